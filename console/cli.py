@@ -1,0 +1,107 @@
+"""The ``boxfish`` command line.
+
+Each subcommand's work lives in its own module (imported lazily so ``boxfish plan``
+does not pay for viser or OpenCV). Errors the user can fix (a bad config, a missing
+port) print one line naming what is wrong and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# subcommand -> "module:function"; the function takes the parsed args, returns exit code
+COMMANDS: dict[str, str] = {
+    "plan": "console.cmd_plan:run",
+    "bench": "console.cmd_bench:run",
+    "trial": "console.cmd_trial:run_trial",
+    "batch": "console.cmd_trial:run_batch",
+    "console": "console.app:run",
+    "emulate-fish": "console.cmd_hw:run_emulator",
+    "calibrate": "console.cmd_hw:run_calibrate",
+}
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="TOML config over the defaults")
+    p.add_argument("--preset", metavar="NAME", help="fuzzy-tuning preset from the presets folder")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="boxfish",
+        description="Two robotic fish push a box to a goal: control core, simulator, console.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("plan", help="print the controller's decision for a scenario; draw it")
+    _common(p)
+    p.add_argument("--scenario", default="paper", help="paper, random, or a TOML file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--png", default="plan.png", help="where to write the top view")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    p = sub.add_parser("bench", help="time the control core against scikit-fuzzy")
+    _common(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--repeat", type=int, default=2000, help="calls per stage")
+
+    p = sub.add_parser("trial", help="run one simulated trial headless")
+    _common(p)
+    p.add_argument("--scenario", default="paper", help="paper, random, or a TOML file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--log", metavar="JSONL")
+    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds")
+    p.add_argument("--hil", action="store_true", help="hardware in the loop: camera + radio")
+
+    p = sub.add_parser("batch", help="run many random trials in parallel and aggregate")
+    _common(p)
+    p.add_argument("--trials", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("console", help="start the operator console (browser)")
+    _common(p)
+    p.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None)
+    p.add_argument("--world", choices=("sim", "hw"), default="sim")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--passphrase", default=None, help="operator passphrase")
+
+    p = sub.add_parser("emulate-fish", help="drive simulated fish from radio frames on a port")
+    _common(p)
+    p.add_argument("--port", required=True, help="serial port or URL (pty path, loop://)")
+    p.add_argument("--scenario", default="paper")
+
+    p = sub.add_parser("calibrate", help="click the tank corners on the camera image")
+    _common(p)
+    p.add_argument("--source", default=None, help="camera index, URL or video file")
+    p.add_argument("--out", default=None, help="config file to write (default: --config)")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8081)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from core.config import ConfigError
+
+    args = build_parser().parse_args(argv)
+    module_name, func_name = COMMANDS[args.command].split(":")
+    func = getattr(importlib.import_module(module_name), func_name)
+    try:
+        return int(func(args) or 0)
+    except ConfigError as e:
+        print(f"boxfish: config error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,732 @@
+"""The one configuration schema of boxfish: frozen dataclasses with the paper's defaults.
+
+``Config.default()`` is the built-in configuration; ``core/default.toml`` is the same
+values written out (a test keeps them equal). ``load_config(path)`` reads a TOML file
+whose tables override the defaults key by key; unknown keys, wrong types and bad values
+raise :class:`ConfigError` naming the dotted key. ``save_config`` writes atomically.
+
+Units are SI unless the name says otherwise (``*_deg``, ``*_mm_s``, ``*_px``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = [
+    "BoxConfig",
+    "CCAConfig",
+    "CameraConfig",
+    "Config",
+    "ConfigError",
+    "ControlConfig",
+    "ControllerSpec",
+    "FishConfig",
+    "FuzzyConfig",
+    "RadioConfig",
+    "RuleSpec",
+    "SetSpec",
+    "SimConfig",
+    "TankConfig",
+    "VariableSpec",
+    "VisionConfig",
+    "config_from_dict",
+    "config_to_dict",
+    "load_config",
+    "save_config",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of range; ``key`` names it."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}" if key else message)
+        self.key = key
+
+
+# ------------------------------------------------------------------- physical world
+
+
+@dataclass(frozen=True)
+class TankConfig:
+    length_m: float = 3.2
+    width_m: float = 2.2
+    wall_margin_m: float = 0.06
+    """Paths closer than this to a wall are not free [m]."""
+
+    def validate(self, key: str) -> None:
+        _positive(key, "length_m", self.length_m)
+        _positive(key, "width_m", self.width_m)
+        _nonneg(key, "wall_margin_m", self.wall_margin_m)
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    length_m: float = 0.365
+    width_m: float = 0.26
+    mass_kg: float = 1.2
+    attack_offset_m: float | None = None
+    """Lateral offset of each attacking point from the centre line [m]; None = width/4."""
+
+    @property
+    def attack_offset(self) -> float:
+        return self.width_m / 4.0 if self.attack_offset_m is None else self.attack_offset_m
+
+    def validate(self, key: str) -> None:
+        _positive(key, "length_m", self.length_m)
+        _positive(key, "width_m", self.width_m)
+        _positive(key, "mass_kg", self.mass_kg)
+        if self.attack_offset_m is not None and not 0.0 <= self.attack_offset_m < self.width_m / 2:
+            raise ConfigError(f"{key}.attack_offset_m", "must be in [0, width_m/2)")
+
+
+# The competition-simulator tables from NOTES.md. Speed gear 15 repeats gear 14.
+DEFAULT_SPEED_TABLE_MM_S: tuple[float, ...] = (
+    0.0, 9.0, 31.6, 60.4, 88.3, 110.7, 132.8, 152.2, 172.9, 204.6, 268.5, 289.3, 295.7,
+    294.0, 303.7, 303.7,
+)
+# Direction gear 0..14, positive = turning left (CCW) in the tank frame: gears below 7
+# turn left, as the radio protocol says. Magnitudes are the NOTES.md table.
+DEFAULT_TURN_TABLE_RAD_S: tuple[float, ...] = (
+    0.3552, 0.2921, 0.2200, 0.1731, 0.1235, 0.0784, 0.0469, 0.0,
+    -0.0469, -0.0784, -0.1235, -0.1731, -0.2200, -0.2921, -0.3438,
+)
+
+
+@dataclass(frozen=True)
+class FishConfig:
+    length_m: float = 0.30
+    width_m: float = 0.05
+    mass_kg: float = 0.8
+    min_turn_radius_m: float = 0.25
+    """Smallest radius the controller may ask for [m]; comfortable radius = 1.2x this."""
+    max_speed_m_s: float = 0.30
+    speed_table_mm_s: tuple[float, ...] = DEFAULT_SPEED_TABLE_MM_S
+    turn_table_rad_s: tuple[float, ...] = DEFAULT_TURN_TABLE_RAD_S
+    sharp_turn_factor: float = 1.5
+    """Turn mode 1 (sharp) multiplies the direction gear's turn rate by this."""
+    speed_tau_s: float = 0.6
+    """Time constant of the speed lag after a gear change [s] (sets the glide)."""
+    turn_tau_s: float = 0.3
+    tail_beat_hz: float = 1.5
+    """Tail-beat frequency at full speed [Hz]; scales with speed."""
+
+    @property
+    def max_turn_rate_rad_s(self) -> float:
+        return max(abs(v) for v in self.turn_table_rad_s) * self.sharp_turn_factor
+
+    def validate(self, key: str) -> None:
+        _positive(key, "length_m", self.length_m)
+        _positive(key, "width_m", self.width_m)
+        _positive(key, "mass_kg", self.mass_kg)
+        _positive(key, "min_turn_radius_m", self.min_turn_radius_m)
+        _positive(key, "max_speed_m_s", self.max_speed_m_s)
+        if len(self.speed_table_mm_s) != 16:
+            raise ConfigError(f"{key}.speed_table_mm_s", "needs 16 entries (gears 0-15)")
+        if len(self.turn_table_rad_s) != 15:
+            raise ConfigError(f"{key}.turn_table_rad_s", "needs 15 entries (gears 0-14)")
+        if self.speed_table_mm_s[0] != 0.0 or any(v < 0 for v in self.speed_table_mm_s):
+            raise ConfigError(f"{key}.speed_table_mm_s", "gear 0 must be 0 and none negative")
+        if self.turn_table_rad_s[7] != 0.0:
+            raise ConfigError(f"{key}.turn_table_rad_s", "gear 7 (straight) must be 0")
+        if any(v < 0 for v in self.turn_table_rad_s[:7]) or any(
+            v > 0 for v in self.turn_table_rad_s[8:]
+        ):
+            raise ConfigError(
+                f"{key}.turn_table_rad_s", "gears 0-6 must turn left (>=0), 8-14 right (<=0)"
+            )
+        if self.sharp_turn_factor < 1.0:
+            raise ConfigError(f"{key}.sharp_turn_factor", "must be >= 1")
+        _positive(key, "speed_tau_s", self.speed_tau_s)
+        _positive(key, "turn_tau_s", self.turn_tau_s)
+        _nonneg(key, "tail_beat_hz", self.tail_beat_hz)
+
+
+# ------------------------------------------------------------------------- method
+
+
+@dataclass(frozen=True)
+class CCAConfig:
+    """Parameters of the Comfortable Circle Approach and of role assignment (eq. 3)."""
+
+    comfortable_factor: float = 1.2
+    attack_region_factor: float = 0.25
+    """Attacking-region radius as a fraction of the box length."""
+    feasible_angle_deg: float = 45.0
+    """FAD: fish heading within this of the box heading (criterion 2)."""
+    obstacle_near_m: float = 0.30
+    """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
+    obstacle_margin_m: float = 0.02
+    """Extra clearance added to every inflated obstacle in the free-path test [m]."""
+    k: float = 0.2
+    C: float = 1.0
+    """Penalty of an obstructed planned path in eq. (3) [m]."""
+    role_margin_m: float = 0.15
+    """A new assignment replaces the current one only when cheaper by this [m]."""
+    goal_radius_m: float = 0.15
+
+    @property
+    def feasible_angle(self) -> float:
+        return math.radians(self.feasible_angle_deg)
+
+    def validate(self, key: str) -> None:
+        if self.comfortable_factor < 1.0:
+            raise ConfigError(f"{key}.comfortable_factor", "must be >= 1")
+        _positive(key, "attack_region_factor", self.attack_region_factor)
+        if not 0.0 < self.feasible_angle_deg < 180.0:
+            raise ConfigError(f"{key}.feasible_angle_deg", "must be in (0, 180)")
+        _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
+        _nonneg(key, "obstacle_margin_m", self.obstacle_margin_m)
+        _positive(key, "k", self.k)
+        _positive(key, "C", self.C)
+        _nonneg(key, "role_margin_m", self.role_margin_m)
+        _positive(key, "goal_radius_m", self.goal_radius_m)
+
+
+@dataclass(frozen=True)
+class SetSpec:
+    """A membership function as data.
+
+    ``shape`` is ``"triangle"`` (points a <= b <= c) or ``"trapezoid"`` (a <= b <= c <= d);
+    a shoulder is a trapezoid whose flat top reaches the universe edge (a == b == min or
+    c == d == max).
+    """
+
+    shape: Literal["triangle", "trapezoid"]
+    points: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class VariableSpec:
+    universe: tuple[float, float]
+    sets: dict[str, SetSpec]
+
+
+@dataclass(frozen=True)
+class RuleSpec:
+    when: dict[str, str]
+    then: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    inputs: dict[str, VariableSpec]
+    outputs: dict[str, VariableSpec]
+    rules: tuple[RuleSpec, ...]
+
+
+def _tri(a: float, b: float, c: float) -> SetSpec:
+    return SetSpec("triangle", (a, b, c))
+
+
+def _trap(a: float, b: float, c: float, d: float) -> SetSpec:
+    return SetSpec("trapezoid", (a, b, c, d))
+
+
+def _speed_variable() -> VariableSpec:
+    # Fig. 9: SLOW, MEDIUM, FAST over the fish's useful speeds [m/s].
+    return VariableSpec(
+        (0.0, 0.20),
+        {
+            "S": _tri(0.0, 0.03, 0.08),
+            "M": _tri(0.03, 0.08, 0.13),
+            "F": _trap(0.08, 0.13, 0.20, 0.20),
+        },
+    )
+
+
+def _cost_variable() -> VariableSpec:
+    # Fig. 8: SMALL, MEDIUM, LARGE over the approach cost W [m of path].
+    return VariableSpec(
+        (0.0, 3.0),
+        {
+            "S": _trap(0.0, 0.0, 0.3, 0.9),
+            "M": _tri(0.3, 0.9, 1.8),
+            "L": _trap(0.9, 1.8, 3.0, 3.0),
+        },
+    )
+
+
+def _r(when: dict[str, str], then: dict[str, str]) -> RuleSpec:
+    return RuleSpec(when, then)
+
+
+def paper_sync_rules() -> tuple[RuleSpec, ...]:
+    """The nine rules of Section III-D-1, in the paper's order."""
+    table = [
+        ("L", "L", "F", "F"),
+        ("L", "M", "F", "M"),
+        ("L", "S", "F", "S"),
+        ("M", "L", "M", "F"),
+        ("M", "M", "F", "F"),
+        ("M", "S", "F", "S"),
+        ("S", "L", "S", "F"),
+        ("S", "M", "S", "F"),
+        ("S", "S", "M", "M"),
+    ]
+    return tuple(_r({"WL": wl, "WR": wr}, {"VL": vl, "VR": vr}) for wl, wr, vl, vr in table)
+
+
+def paper_push_rules() -> tuple[RuleSpec, ...]:
+    """The seven rules of Section III-D-2, in the paper's order."""
+    table = [
+        ("PB", "F", "S"),
+        ("PM", "M", "S"),
+        ("PS", "M", "S"),
+        ("Z", "M", "M"),
+        ("NS", "S", "M"),
+        ("NM", "S", "M"),
+        ("NB", "S", "F"),
+    ]
+    return tuple(_r({"theta": t}, {"VL": vl, "VR": vr}) for t, vl, vr in table)
+
+
+def _sync_spec() -> ControllerSpec:
+    return ControllerSpec(
+        inputs={"WL": _cost_variable(), "WR": _cost_variable()},
+        outputs={"VL": _speed_variable(), "VR": _speed_variable()},
+        rules=paper_sync_rules(),
+    )
+
+
+def _push_spec() -> ControllerSpec:
+    pi = math.pi
+    theta = VariableSpec(
+        (-pi, pi),
+        {
+            "NB": _trap(-pi, -pi, -0.9, -0.5),
+            "NM": _tri(-0.9, -0.5, -0.2),
+            "NS": _tri(-0.45, -0.2, 0.0),
+            "Z": _tri(-0.15, 0.0, 0.15),
+            "PS": _tri(0.0, 0.2, 0.45),
+            "PM": _tri(0.2, 0.5, 0.9),
+            "PB": _trap(0.5, 0.9, pi, pi),
+        },
+    )
+    return ControllerSpec(
+        inputs={"theta": theta},
+        outputs={"VL": _speed_variable(), "VR": _speed_variable()},
+        rules=paper_push_rules(),
+    )
+
+
+@dataclass(frozen=True)
+class FuzzyConfig:
+    defuzz: Literal["centre_average", "centroid"] = "centre_average"
+    """``centre_average`` is the paper's eq. (4); ``centroid`` is Mamdani (skfuzzy.defuzz)."""
+    centroid_resolution: int = 201
+    """Grid points over each output universe in centroid mode."""
+    sync: ControllerSpec = field(default_factory=_sync_spec)
+    push: ControllerSpec = field(default_factory=_push_spec)
+
+    def validate(self, key: str) -> None:
+        if self.centroid_resolution < 11:
+            raise ConfigError(f"{key}.centroid_resolution", "must be >= 11")
+        # Shapes, coverage and rule labels are checked by core.fuzzy, which names the
+        # variable and set; import here to keep one validator.
+        from core.fuzzy import validate_spec
+
+        validate_spec(self.sync, f"{key}.sync")
+        validate_spec(self.push, f"{key}.push")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    rate_hz: float = 10.0
+    """Control ticks per second (the paper's platform: 100 ms)."""
+    lookahead_m: float = 0.10
+    """Pure-pursuit look-ahead distance along the planned path [m]."""
+    heading_gain: float = 1.5
+    """B_SYN heading correction: turn rate per rad of heading error [1/s]."""
+    approach_speed_min_m_s: float = 0.03
+    """Slowest speed a fish approaching its point is commanded (it must keep moving)."""
+    nfad_speed_m_s: float = 0.08
+    """Speed of B_NFAD while leaving the attacking region [m/s]."""
+    push_speed_scale: float = 1.0
+    """Multiplies the push controller's VL, VR."""
+
+    def validate(self, key: str) -> None:
+        _positive(key, "rate_hz", self.rate_hz)
+        _positive(key, "lookahead_m", self.lookahead_m)
+        _nonneg(key, "heading_gain", self.heading_gain)
+        _nonneg(key, "approach_speed_min_m_s", self.approach_speed_min_m_s)
+        _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
+        _positive(key, "push_speed_scale", self.push_speed_scale)
+
+
+# ---------------------------------------------------------------------- simulator
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    physics_hz: float = 200.0
+    time_limit_s: float = 180.0
+    # box in water
+    box_linear_drag: float = 6.0
+    """Quadratic drag coefficient of the box [N/(m/s)^2]: F = -c |v| v."""
+    box_linear_damping: float = 0.4
+    """Linear (viscous) drag of the box [N/(m/s)], keeps slow motion from creeping."""
+    box_angular_drag: float = 0.02
+    """Rotational drag [N m s]."""
+    box_added_mass_factor: float = 0.5
+    """Added mass as a fraction of the box mass (water moved with it)."""
+    # fish in water
+    fish_lateral_drag: float = 40.0
+    """Lateral (sideways) drag of a fish [N/(m/s)]: fish cannot slide sideways."""
+    fish_thrust_gain: float = 8.0
+    """Thrust per unit of speed shortfall [N/(m/s)] when pushing against a load."""
+    friction: float = 0.4
+    # body wave, waves and disturbance (each can be switched off)
+    body_wave: bool = True
+    head_amplitude_m: float = 0.008
+    """Lateral head oscillation amplitude at full speed [m] (eqs. 1-2)."""
+    waves: bool = True
+    wave_force_n: float = 0.02
+    """Peak push of a swimming fish's wake on bodies near it [N]."""
+    wave_range_m: float = 0.35
+    disturbance: bool = True
+    ou_sigma_n: float = 0.01
+    ou_tau_s: float = 2.0
+    # camera
+    camera_hz: float = 25.0
+    camera_latency_frames: int = 1
+    position_noise_m: float = 0.002
+    heading_noise_deg: float = 1.0
+    drop_probability: float = 0.02
+
+    def validate(self, key: str) -> None:
+        _positive(key, "physics_hz", self.physics_hz)
+        _positive(key, "time_limit_s", self.time_limit_s)
+        for name in (
+            "box_linear_drag",
+            "box_linear_damping",
+            "box_angular_drag",
+            "box_added_mass_factor",
+            "fish_lateral_drag",
+            "fish_thrust_gain",
+            "friction",
+            "head_amplitude_m",
+            "wave_force_n",
+            "wave_range_m",
+            "ou_sigma_n",
+            "position_noise_m",
+            "heading_noise_deg",
+        ):
+            _nonneg(key, name, getattr(self, name))
+        _positive(key, "ou_tau_s", self.ou_tau_s)
+        _positive(key, "camera_hz", self.camera_hz)
+        if self.camera_latency_frames < 0:
+            raise ConfigError(f"{key}.camera_latency_frames", "must be >= 0")
+        if not 0.0 <= self.drop_probability < 1.0:
+            raise ConfigError(f"{key}.drop_probability", "must be in [0, 1)")
+
+
+# ----------------------------------------------------------------------- hardware
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    source: str = "0"
+    """Device index, stream URL or video file."""
+    width_px: int = 1280
+    height_px: int = 720
+    corners_px: tuple[tuple[float, float], ...] = ()
+    """Image points of the tank corners (lower-left, lower-right, upper-right, upper-left)."""
+    camera_matrix: tuple[tuple[float, float, float], ...] = ()
+    dist_coeffs: tuple[float, ...] = ()
+
+    def validate(self, key: str) -> None:
+        _positive(key, "width_px", self.width_px)
+        _positive(key, "height_px", self.height_px)
+        if self.corners_px and len(self.corners_px) < 4:
+            raise ConfigError(f"{key}.corners_px", "needs at least 4 points")
+        if self.camera_matrix and len(self.camera_matrix) != 3:
+            raise ConfigError(f"{key}.camera_matrix", "must be 3x3")
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    mode: Literal["aruco", "colour"] = "aruco"
+    fish_marker_ids: tuple[int, ...] = (1, 2)
+    box_marker_id: int = 10
+    marker_side_m: float = 0.04
+    fish_head_offset_m: float = 0.08
+    """From the fish's marker centre forward to its head point [m]."""
+    box_centre_offset_m: float = 0.0
+    lost_after_s: float = 0.5
+    # colour mode: HSV ranges (OpenCV scale H 0-180, S/V 0-255), lower and upper
+    fish_head_hsv: tuple[tuple[int, ...], ...] = ((0, 120, 80, 10, 255, 255), (0, 120, 80, 10, 255, 255))
+    fish_tail_hsv: tuple[tuple[int, ...], ...] = ((20, 120, 80, 35, 255, 255), (100, 120, 80, 130, 255, 255))
+    box_hsv: tuple[int, ...] = (40, 80, 60, 85, 255, 255)
+    box_front_hsv: tuple[int, ...] = (140, 80, 60, 170, 255, 255)
+
+    def validate(self, key: str) -> None:
+        _positive(key, "marker_side_m", self.marker_side_m)
+        _positive(key, "lost_after_s", self.lost_after_s)
+        if len(self.fish_marker_ids) != 2:
+            raise ConfigError(f"{key}.fish_marker_ids", "needs one id per fish (2)")
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    port: str = "/dev/ttyUSB0"
+    """Anything serial.serial_for_url opens: a device, a pty path, loop://."""
+    baudrate: int = 115200
+    fish_ids: tuple[int, ...] = (0, 1)
+    watchdog_s: float = 0.5
+    """No fresh observation for this long stops every fish [s]."""
+    stop_repeat: int = 5
+    """Stop frames sent per fish when stopping."""
+
+    def validate(self, key: str) -> None:
+        _positive(key, "baudrate", self.baudrate)
+        _positive(key, "watchdog_s", self.watchdog_s)
+        if len(self.fish_ids) != 2 or any(not 0 <= i <= 254 for i in self.fish_ids):
+            raise ConfigError(f"{key}.fish_ids", "needs two ids in 0-254")
+        if self.stop_repeat < 1:
+            raise ConfigError(f"{key}.stop_repeat", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class ConsoleConfig:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    passphrase: str = ""
+    """Operator passphrase; required when the console listens beyond loopback."""
+    render_hz: float = 30.0
+    presets_dir: str = "presets"
+
+    def validate(self, key: str) -> None:
+        if not 0 < self.port < 65536:
+            raise ConfigError(f"{key}.port", "must be in 1-65535")
+        _positive(key, "render_hz", self.render_hz)
+
+
+@dataclass(frozen=True)
+class Config:
+    tank: TankConfig = field(default_factory=TankConfig)
+    box: BoxConfig = field(default_factory=BoxConfig)
+    fish: FishConfig = field(default_factory=FishConfig)
+    cca: CCAConfig = field(default_factory=CCAConfig)
+    fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    console: ConsoleConfig = field(default_factory=ConsoleConfig)
+
+    @staticmethod
+    def default() -> Config:
+        return Config()
+
+    # derived values (never stored copies)
+    @property
+    def comfortable_radius(self) -> float:
+        """Comfortable radius R_c = factor x minimum turn radius [m]."""
+        return self.cca.comfortable_factor * self.fish.min_turn_radius_m
+
+    @property
+    def attack_region_radius(self) -> float:
+        return self.cca.attack_region_factor * self.box.length_m
+
+    def validate(self) -> Config:
+        """Check every section; return self so it chains. Raises ConfigError."""
+        for f in dataclasses.fields(self):
+            getattr(self, f.name).validate(f.name)
+        return self
+
+    def replace(self, **sections: Any) -> Config:
+        """A copy with whole sections replaced, validated."""
+        return dataclasses.replace(self, **sections).validate()
+
+
+# --------------------------------------------------------------- (de)serialisation
+
+
+def _positive(section: str, name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{section}.{name}", f"must be a positive number, got {value!r}")
+
+
+def _nonneg(section: str, name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{section}.{name}", f"must be a number >= 0, got {value!r}")
+
+
+def _convert(tp: Any, value: Any, key: str) -> Any:
+    """Convert a TOML value to the annotated type ``tp``, or raise ConfigError."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(a, value, key)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(key, f"bad value {value!r}")
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(key, f"must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, Mapping):
+            raise ConfigError(key, f"must be a table, got {type(value).__name__}")
+        return _build(tp, value, key)  # type: ignore[arg-type]
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, f"must be an array, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(key, f"must have {len(args)} items, got {len(value)}")
+        return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(key, f"must be a table, got {type(value).__name__}")
+        kt, vt = args
+        return {_convert(kt, k, key): _convert(vt, v, f"{key}.{k}") for k, v in value.items()}
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(key, f"must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, f"must be an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"must be a string, got {value!r}")
+        return value
+    raise ConfigError(key, f"unsupported type {tp!r}")  # pragma: no cover
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k in data:
+        if k not in names:
+            where = f"{prefix}.{k}" if prefix else k
+            raise ConfigError(where, f"unknown key (known: {', '.join(sorted(names))})")
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if f.name in data:
+            tp = hints[f.name]
+            value = data[f.name]
+            sub_base = getattr(base, f.name) if base is not None else None
+            if dataclasses.is_dataclass(tp) and isinstance(value, Mapping) and sub_base is not None:
+                kwargs[f.name] = _build(tp, value, key, sub_base)  # type: ignore[arg-type]
+            else:
+                kwargs[f.name] = _convert(tp, value, key)
+        elif base is not None:
+            kwargs[f.name] = getattr(base, f.name)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(key, "missing")
+    try:
+        return cls(**kwargs)
+    except TypeError as e:  # pragma: no cover - guarded above
+        raise ConfigError(prefix, str(e)) from e
+
+
+def config_from_dict(data: Mapping[str, Any], base: Config | None = None) -> Config:
+    """Build a validated Config: ``data`` overrides ``base`` (default: paper defaults)
+    table by table. A section given in ``data`` overrides only the keys it names, except
+    the fuzzy controllers, whose variables and rules are replaced whole when given."""
+    cfg = _build(Config, data, "", base if base is not None else Config.default())
+    return cfg.validate()
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out = {}
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            if v is None:
+                continue  # TOML has no null: absent means default (None)
+            out[f.name] = _plain(v)
+        return out
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """Plain TOML-ready dict of a Config (or any section)."""
+    return _plain(config)
+
+
+def load_config(path: str | os.PathLike[str] | None = None) -> Config:
+    """Read a TOML config file over the defaults; ``None`` gives the defaults.
+
+    Raises:
+        ConfigError: the file is missing or malformed, or a key is unknown or bad.
+    """
+    if path is None:
+        return Config.default()
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError("", f"config file not found: {p}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("", f"{p}: not valid TOML: {e}") from None
+    try:
+        return config_from_dict(data)
+    except ConfigError as e:
+        raise ConfigError(e.key, f"{e} (in {p})") from None
+
+
+def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
+    """Write a TOML document atomically: a temporary file in the same folder, fsync,
+    then rename over the target, so a crash leaves the old file or the new one."""
+    import tomli_w
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = tomli_w.dumps(dict(data))
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def save_config(config: Config, path: str | os.PathLike[str]) -> None:
+    """Validate ``config`` and write it as TOML atomically."""
+    config.validate()
+    write_toml_atomic(config_to_dict(config), path)

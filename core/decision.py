@@ -1,0 +1,109 @@
+"""What one control step decides: frozen data holding everything the console draws."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from core.geometry import Circle, Path, Pose
+from core.world import MotionCommand
+
+__all__ = [
+    "AttackSide",
+    "Decision",
+    "FishDecision",
+    "FuzzyTrace",
+    "Role",
+    "Situation",
+]
+
+
+class Role(Enum):
+    """Which attacking point a fish is responsible for."""
+
+    LEFT = "Left"
+    RIGHT = "Right"
+
+    @property
+    def other(self) -> Role:
+        return Role.RIGHT if self is Role.LEFT else Role.LEFT
+
+
+class Situation(Enum):
+    """The five leaves of the CCA decision tree (Fig. 5)."""
+
+    SYN = "SYN"
+    """In the attacking region with a feasible direction, and so is the other fish."""
+    NSYN = "NSYN"
+    """In the attacking region with a feasible direction; the other fish is not."""
+    NFAD = "NFAD"
+    """In the attacking region without a feasible attacking direction."""
+    FP = "FP"
+    """Outside the attacking region, a feasible (free) path exists."""
+    NFP = "NFP"
+    """Outside the attacking region, no feasible path exists."""
+
+
+@dataclass(frozen=True, slots=True)
+class AttackSide:
+    """One attacking point with the regions built around it (Fig. 4)."""
+
+    role: Role
+    point: Pose
+    """Attacking point on the rear face, heading = box heading."""
+    region_radius: float
+    """Radius of the semicircular attacking region behind ``point`` [m]."""
+    forbidden: tuple[Circle, Circle]
+    """The two forbidden-region circles through the point: (turning left, turning right)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FuzzyTrace:
+    """One evaluation of a fuzzy controller: inputs, outputs and each rule's strength."""
+
+    controller: str
+    """``"sync"`` or ``"push"``."""
+    inputs: dict[str, float]
+    outputs: dict[str, float]
+    firing: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class FishDecision:
+    index: int
+    role: Role
+    situation: Situation
+    path: Path | None
+    """The path the fish follows (feasible, else semi-feasible), None when pushing/waiting."""
+    comfortable: tuple[Circle, Circle]
+    """The fish's two comfortable circles (left, right)."""
+    cost: float
+    """Its W of eq. (3): planned path length + C * obstructed [m]."""
+    command: MotionCommand
+    behaviour: str
+    """A short human-readable description of what it does this tick."""
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    time_s: float
+    goal: tuple[float, float]
+    box: Pose | None
+    sides: tuple[AttackSide, AttackSide] | None
+    """(left, right) attacking sides, None when the box is not seen."""
+    fish: tuple[FishDecision, ...]
+    """Per fish, in fish-index order."""
+    WL: float
+    WR: float
+    assignment_cost: float
+    theta: float
+    """Box heading minus goal bearing, wrapped [rad] (positive: box points left of goal)."""
+    fuzzy: tuple[FuzzyTrace, ...]
+    """The evaluations made this tick (sync and/or push)."""
+    goal_reached: bool
+    note: str = ""
+    """Why the fish are stopped, when they are (lost box, goal reached...)."""
+
+    @property
+    def commands(self) -> tuple[MotionCommand, ...]:
+        return tuple(f.command for f in self.fish)
