@@ -1,0 +1,99 @@
+"""Behaviours of the five situations (Section III-C-2), as motion commands.
+
+Every command passes through :func:`limit`: speed in ``[0, max_speed]`` (fish cannot
+swim backwards) and a turn rate that never asks for a radius below the fish's minimum
+turn radius (``|turn_rate| <= speed / min_turn_radius``) nor a rate above its
+sharpest turn.
+"""
+
+from __future__ import annotations
+
+import math
+
+from core.config import Config
+from core.decision import AttackSide
+from core.geometry import Path, Pose, wrap_angle
+from core.paths import Obstacles, nearest_obstacle
+from core.world import STOP, MotionCommand
+
+__all__ = ["limit", "follow_path", "push", "leave_region", "wait", "avoid", "pursuit_curvature"]
+
+
+def limit(speed: float, turn_rate: float, config: Config) -> MotionCommand:
+    """Clamp a wish to what the fish can do: 0 <= speed <= max, |omega| <= v / r_min."""
+    f = config.fish
+    v = min(max(speed, 0.0), f.max_speed_m_s)
+    if not math.isfinite(v):
+        v = 0.0
+    w_cap = min(v / f.min_turn_radius_m, f.max_turn_rate_rad_s)
+    w = max(-w_cap, min(w_cap, turn_rate)) if math.isfinite(turn_rate) else 0.0
+    return MotionCommand(v, w)
+
+
+def pursuit_curvature(fish: Pose, target: tuple[float, float]) -> float:
+    """Pure-pursuit curvature [1/m] that brings the head to ``target``: 2 sin(alpha) / d."""
+    dx, dy = target[0] - fish.x, target[1] - fish.y
+    d = math.hypot(dx, dy)
+    if d < 1e-9:
+        return 0.0
+    alpha = wrap_angle(math.atan2(dy, dx) - fish.heading)
+    return 2.0 * math.sin(alpha) / d
+
+
+def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionCommand:
+    """B_FP: track ``path`` by pure pursuit at ``speed`` [m/s].
+
+    The path is replanned from the current pose every tick, so the look-ahead point is
+    measured from its start; past the path's end the point continues along the final
+    heading (the box heading), so the fish arrives aligned.
+    """
+    ld = config.control.lookahead_m
+    if path.length >= ld:
+        target = path.point_at(ld)
+    else:
+        end = path.end
+        extra = ld - path.length
+        target = (end.x + extra * math.cos(end.heading), end.y + extra * math.sin(end.heading))
+    kappa = pursuit_curvature(fish, target)
+    return limit(speed, speed * kappa, config)
+
+
+def push(fish: Pose, side: AttackSide, box: Pose, speed: float, config: Config) -> MotionCommand:
+    """B_SYN: push at ``speed`` while turning the head toward the box heading and back
+    onto the attacking point's line."""
+    heading_err = wrap_angle(box.heading - fish.heading)
+    # lateral offset of the head from the attacking point, in the box frame (+ = left)
+    _, lateral = side.point.to_local(fish.x, fish.y)
+    turn = config.control.heading_gain * heading_err - 4.0 * lateral * max(speed, 0.02)
+    return limit(speed, turn, config)
+
+
+def leave_region(fish: Pose, side: AttackSide, box: Pose, config: Config) -> MotionCommand:
+    """B_NFAD: swim out of the attacking region, turning away from the box."""
+    away = math.atan2(fish.y - box.y, fish.x - box.x)
+    err = wrap_angle(away - fish.heading)
+    v = config.control.nfad_speed_m_s
+    return limit(v, math.copysign(config.fish.max_turn_rate_rad_s, err), config)
+
+
+def wait() -> MotionCommand:
+    """B_NSYN: stop and wait for the other fish (the fish glides on)."""
+    return STOP
+
+
+def avoid(fish: Pose, cmd: MotionCommand, obs: Obstacles, config: Config) -> MotionCommand:
+    """B_NFP's obstacle avoidance: when an obstacle is nearer than ``obstacle_near_m``
+    and ahead, add a turn away from it that grows as it gets closer."""
+    r = config.cca.obstacle_near_m
+    if r <= 0.0:
+        return cmd
+    d, pt = nearest_obstacle(fish, obs, config)
+    if d >= r:
+        return cmd
+    bearing = wrap_angle(math.atan2(pt[1] - fish.y, pt[0] - fish.x) - fish.heading)
+    if abs(bearing) >= math.pi / 2:
+        return cmd
+    w_max = config.fish.max_turn_rate_rad_s
+    strength = 1.0 - d / r
+    turn = cmd.turn_rate - math.copysign(w_max * strength, bearing if bearing != 0 else 1.0)
+    return limit(max(cmd.speed, config.control.approach_speed_min_m_s), turn, config)

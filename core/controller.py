@@ -1,0 +1,277 @@
+"""The controller: one observation in, one decision out.
+
+Per tick: task regions from the box; W for every (fish, role) with its CCA plan (eq.
+3); the role assignment, kept while an approach is under way unless a new one is
+cheaper by ``role_margin_m``; each fish's situation (the decision tree); the fuzzy
+synchronisation of the approach speeds and, when both fish push, the fuzzy pushing
+controller; each situation's behaviour turned into a motion command.
+
+The controller keeps only what the method needs between ticks (the current roles and
+whether the goal was reached). It has no clock: time comes with the observation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from core.config import Config
+from core.decision import Decision, FishDecision, FuzzyTrace, Role, Situation
+from core.fuzzy import FuzzyController, push_controller, sync_controller
+from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
+from core.paths import Obstacles, Plan, obstacles_for, plan_path
+from core.regions import task_regions
+from core.roles import Assignment, approach_cost, best_assignment, eq3
+from core.situations import Classification, classify_with, in_fad
+from core.world import STOP, MotionCommand, Observation
+from core import behaviours
+
+__all__ = ["Controller", "goal_bearing", "box_theta"]
+
+
+def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
+    """Bearing from the box centre to the goal [rad]."""
+    return math.atan2(goal[1] - box.y, goal[0] - box.x)
+
+
+def box_theta(box: Pose, goal: tuple[float, float]) -> float:
+    """theta of Section III-D-2: box heading minus goal bearing, wrapped [rad]."""
+    return wrap_angle(box.heading - goal_bearing(box, goal))
+
+
+@dataclass(frozen=True, slots=True)
+class _State:
+    assignment: Assignment | None = None
+    goal_reached: bool = False
+    goal: tuple[float, float] | None = None
+    role_changes: int = 0
+
+
+class Controller:
+    """The CCA + fuzzy controller for two fish.
+
+    Args:
+        config: the configuration (validated).
+    """
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self._sync: FuzzyController = sync_controller(config)
+        self._push: FuzzyController = push_controller(config)
+        self._state = _State()
+
+    # --- tuning at run time (the fuzzy workbench) -------------------------------
+    @property
+    def sync(self) -> FuzzyController:
+        return self._sync
+
+    @property
+    def push(self) -> FuzzyController:
+        return self._push
+
+    def set_fuzzy(self, sync: FuzzyController | None = None, push: FuzzyController | None = None) -> None:
+        """Replace either fuzzy controller; takes effect at the next step."""
+        if sync is not None:
+            self._sync = sync
+        if push is not None:
+            self._push = push
+
+    def reset(self) -> None:
+        """Forget roles and the goal-reached latch (a new trial)."""
+        self._state = _State()
+
+    @property
+    def role_changes(self) -> int:
+        return self._state.role_changes
+
+    @property
+    def assignment(self) -> Assignment | None:
+        return self._state.assignment
+
+    # --- the step ------------------------------------------------------------------
+    def step(self, obs: Observation) -> Decision:
+        """Decide one tick from one observation."""
+        cfg = self.config
+        st = self._state
+        goal = obs.goal
+        if st.goal is None or math.hypot(goal[0] - st.goal[0], goal[1] - st.goal[1]) > 1e-3:
+            st = _State(st.assignment, False, goal, st.role_changes)
+
+        if obs.box is None or len(obs.fish) != 2 or any(f is None for f in obs.fish):
+            self._state = st
+            return self._stopped(obs, None, "waiting for the camera to see the box and both fish")
+        box = obs.box.pose
+        fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
+        theta = box_theta(box, goal)
+        reached = st.goal_reached or (
+            math.hypot(box.x - goal[0], box.y - goal[1]) <= cfg.cca.goal_radius_m
+        )
+
+        regions = task_regions(box, cfg)
+        rc = cfg.comfortable_radius
+        obstacles: tuple[Obstacles, Obstacles] = (
+            obstacles_for(fish[0], (fish[1],), box, cfg),
+            obstacles_for(fish[1], (fish[0],), box, cfg),
+        )
+        plans: dict[tuple[int, Role], Plan] = {}
+
+        def plan(i: int, role: Role) -> Plan:
+            key = (i, role)
+            if key not in plans:
+                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc)
+            return plans[key]
+
+        costs: dict[tuple[int, Role], float] = {}
+        for i in (0, 1):
+            for role in (Role.LEFT, Role.RIGHT):
+                costs[(i, role)] = approach_cost(
+                    fish[i], regions.side(role), lambda i=i, role=role: plan(i, role), box, cfg
+                )
+        best = best_assignment(costs, cfg.cca.k)
+        current = st.assignment
+        role_changes = st.role_changes
+        if current is None:
+            chosen = best
+        else:
+            wl = costs[(current.left, Role.LEFT)]
+            wr = costs[(current.right, Role.RIGHT)]
+            now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, cfg.cca.k))
+            pushing = all(
+                in_fad(fish[now.index_of(r)], regions.side(r), box, cfg) for r in (Role.LEFT, Role.RIGHT)
+            )
+            if best.left != now.left and not pushing and best.cost < now.cost - cfg.cca.role_margin_m:
+                chosen = best
+                role_changes += 1
+            else:
+                chosen = now
+        roles = (chosen.role_of(0), chosen.role_of(1))
+
+        fad = tuple(in_fad(fish[i], regions.side(roles[i]), box, cfg) for i in (0, 1))
+        cls: list[Classification] = []
+        for i in (0, 1):
+            cls.append(
+                classify_with(
+                    fish[i],
+                    regions.side(roles[i]),
+                    fad[1 - i],
+                    box,
+                    lambda i=i: plan(i, roles[i]),
+                    cfg,
+                )
+            )
+
+        traces: list[FuzzyTrace] = []
+        sync = self._sync.evaluate_trace(WL=chosen.WL, WR=chosen.WR)
+        traces.append(sync)
+        push_out: dict[str, float] | None = None
+        if all(c.situation is Situation.SYN for c in cls):
+            push_trace = self._push.evaluate_trace(theta=theta)
+            traces.append(push_trace)
+            push_out = push_trace.outputs
+
+        decisions: list[FishDecision] = []
+        for i in (0, 1):
+            role = roles[i]
+            side = regions.side(role)
+            c = cls[i]
+            out_key = "VL" if role is Role.LEFT else "VR"
+            cmd: MotionCommand
+            if c.situation is Situation.SYN:
+                v = (push_out or sync.outputs)[out_key] * cfg.control.push_speed_scale
+                cmd = behaviours.push(fish[i], side, box, v, cfg)
+                what = f"push at {v * 1000:.0f} mm/s"
+            elif c.situation is Situation.NSYN:
+                cmd = behaviours.wait()
+                what = "wait for the other fish"
+            elif c.situation is Situation.NFAD:
+                cmd = behaviours.leave_region(fish[i], side, box, cfg)
+                what = "leave the attacking region"
+            else:
+                assert c.path is not None  # NIAR always has a semi-feasible path
+                v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
+                cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
+                what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
+                if c.situation is Situation.NFP:
+                    cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg)
+                    what += " avoiding obstacles"
+            decisions.append(
+                FishDecision(
+                    index=i,
+                    role=role,
+                    situation=c.situation,
+                    path=c.path,
+                    comfortable=(comfortable_circle(fish[i], rc, LEFT), comfortable_circle(fish[i], rc, RIGHT)),
+                    cost=costs[(i, role)],
+                    command=cmd,
+                    behaviour=what,
+                )
+            )
+        note = ""
+        if reached:
+            # Goal reached: every fish stops; the geometry is still shown.
+            decisions = [
+                FishDecision(
+                    d.index, d.role, d.situation, None, d.comfortable, d.cost, STOP,
+                    "stop: goal reached",
+                )
+                for d in decisions
+            ]
+            note = "goal reached"
+        self._state = _State(chosen, reached, goal, role_changes)
+        return Decision(
+            time_s=obs.time_s,
+            goal=goal,
+            box=box,
+            sides=(regions.left, regions.right),
+            fish=tuple(decisions),
+            WL=chosen.WL,
+            WR=chosen.WR,
+            assignment_cost=chosen.cost,
+            theta=theta,
+            fuzzy=tuple(traces),
+            goal_reached=reached,
+            note=note,
+        )
+
+    def _stopped(
+        self,
+        obs: Observation,
+        box: Pose | None,
+        note: str,
+        *,
+        theta: float = 0.0,
+    ) -> Decision:
+        cfg = self.config
+        rc = cfg.comfortable_radius
+        a = self._state.assignment
+        fds = []
+        for i, t in enumerate(obs.fish):
+            pose = t.pose if t is not None else Pose(0.0, 0.0, 0.0)
+            role = a.role_of(i) if a is not None else (Role.LEFT if i == 0 else Role.RIGHT)
+            fds.append(
+                FishDecision(
+                    index=i,
+                    role=role,
+                    situation=Situation.NFP,
+                    path=None,
+                    comfortable=(comfortable_circle(pose, rc, LEFT), comfortable_circle(pose, rc, RIGHT)),
+                    cost=0.0,
+                    command=STOP,
+                    behaviour="stop: " + note,
+                )
+            )
+        regions = task_regions(box, cfg) if box is not None else None
+        return Decision(
+            time_s=obs.time_s,
+            goal=obs.goal,
+            box=box,
+            sides=(regions.left, regions.right) if regions is not None else None,
+            fish=tuple(fds),
+            WL=a.WL if a else 0.0,
+            WR=a.WR if a else 0.0,
+            assignment_cost=a.cost if a else 0.0,
+            theta=theta,
+            fuzzy=(),
+            goal_reached=False,
+            note=note,
+        )

@@ -1,0 +1,259 @@
+"""Semi-feasible and feasible paths (Section III-C-1, Fig. 7).
+
+A semi-feasible path takes a fish from its pose to an attacking point, arriving with
+the box heading: an arc of one of the fish's comfortable circles, the directed common
+tangent, and an arc of one of the point's forbidden circles — four combinations
+(LSL, LSR, RSL, RSR). A feasible path is a semi-feasible path that is free: it keeps
+clear of the box (grown by the fish's half width), of the other fish (a capsule from
+its head to its tail) and of the tank walls (with a margin).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from core.config import Config
+from core.decision import AttackSide
+from core.geometry import (
+    LEFT,
+    RIGHT,
+    Arc,
+    Line,
+    Path,
+    Pose,
+    Segment,
+    comfortable_circle,
+    csc_path,
+    segment_bounds,
+    segment_distance,
+)
+from core.regions import box_corners, in_box
+
+__all__ = [
+    "Obstacles",
+    "Plan",
+    "semi_feasible_paths",
+    "is_free",
+    "plan_path",
+    "obstacles_for",
+    "truncate",
+    "nearest_obstacle",
+]
+
+_KINDS = ((LEFT, LEFT, "LSL"), (LEFT, RIGHT, "LSR"), (RIGHT, LEFT, "RSL"), (RIGHT, RIGHT, "RSR"))
+
+
+def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Path]:
+    """All semi-feasible paths from ``fish`` to ``side.point``, shortest first.
+
+    Args:
+        fish: the fish's head pose.
+        side: the target attacking point with its forbidden circles (left, right).
+        radius: comfortable radius of the fish's own circles [m].
+    """
+    out: list[Path] = []
+    for t1, t2, kind in _KINDS:
+        first = comfortable_circle(fish, radius, t1)
+        second = side.forbidden[0] if t2 == LEFT else side.forbidden[1]
+        p = csc_path(fish, first, second, side.point, kind)
+        if p is not None:
+            out.append(p)
+    out.sort(key=lambda p: p.length)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacles:
+    """What a path must keep clear of, already grown by the needed clearances.
+
+    Attributes:
+        box_corners: corners of the box grown by the fish's half width + margin.
+        box: the box pose (for the inside test) and ``box_inflate`` its growth [m].
+        capsules: other fish as (head, tail, radius) [m].
+        bounds: (xmin, ymin, xmax, ymax) the path must stay within [m].
+        trim_end: the last metres of a path (inside the attacking region) are not
+            tested against the box: the path ends on its rear face by definition.
+    """
+
+    box: Pose
+    box_length: float
+    box_width: float
+    box_inflate: float
+    box_corners: tuple[tuple[float, float], ...]
+    capsules: tuple[tuple[tuple[float, float], tuple[float, float], float], ...]
+    bounds: tuple[float, float, float, float]
+    trim_end: float
+
+
+def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config) -> Obstacles:
+    """The obstacles for ``fish``: the box, the other fish, the walls."""
+    margin = config.cca.obstacle_margin_m
+    half_w = config.fish.width_m / 2.0
+    inflate = half_w + margin
+    caps = []
+    for o in others:
+        tail = (
+            o.x - config.fish.length_m * math.cos(o.heading),
+            o.y - config.fish.length_m * math.sin(o.heading),
+        )
+        caps.append(((o.x, o.y), tail, config.fish.width_m + margin))
+    wm = config.tank.wall_margin_m
+    t = config.tank
+    # a fish already closer to a wall than the margin may still leave it
+    bounds = (
+        min(wm, fish.x),
+        min(wm, fish.y),
+        max(t.length_m - wm, fish.x),
+        max(t.width_m - wm, fish.y),
+    )
+    return Obstacles(
+        box=box,
+        box_length=config.box.length_m,
+        box_width=config.box.width_m,
+        box_inflate=inflate,
+        box_corners=tuple(box_corners(box, config, inflate)),
+        capsules=tuple(caps),
+        bounds=bounds,
+        trim_end=config.attack_region_radius,
+    )
+
+
+def truncate(path: Path, s_end: float) -> list[Segment]:
+    """The segments of ``path`` up to arc length ``s_end`` [m]."""
+    out: list[Segment] = []
+    remaining = s_end
+    for seg in path.segments:
+        if remaining <= 1e-12:
+            break
+        if seg.length <= remaining:
+            out.append(seg)
+            remaining -= seg.length
+            continue
+        if isinstance(seg, Arc):
+            out.append(Arc(seg.circle, seg.start_angle, remaining / seg.circle.radius))
+        else:
+            end = seg.pose_at(remaining)
+            out.append(Line(seg.start, end.xy))
+        break
+    return out
+
+
+def _hits_box(segs: Sequence[Segment], obs: Obstacles) -> bool:
+    if not segs:
+        return False
+    cs = obs.box_corners
+    bx0 = min(c[0] for c in cs)
+    by0 = min(c[1] for c in cs)
+    bx1 = max(c[0] for c in cs)
+    by1 = max(c[1] for c in cs)
+    for seg in segs:
+        x0, y0, x1, y1 = segment_bounds(seg)
+        if x1 < bx0 or x0 > bx1 or y1 < by0 or y0 > by1:
+            continue
+        start = seg.start
+        u, v = obs.box.to_local(*start)
+        if abs(u) <= obs.box_length / 2 + obs.box_inflate and abs(v) <= obs.box_width / 2 + obs.box_inflate:
+            return True
+        for i in range(4):
+            if segment_distance(seg, cs[i], cs[(i + 1) % 4]) <= 0.0:
+                return True
+    return False
+
+
+def is_free(path: Path, obs: Obstacles) -> bool:
+    """Whether ``path`` keeps clear of every obstacle in ``obs``."""
+    xmin, ymin, xmax, ymax = obs.bounds
+    for seg in path.segments:
+        x0, y0, x1, y1 = segment_bounds(seg)
+        if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
+            return False
+    for head, tail, radius in obs.capsules:
+        for seg in path.segments:
+            if segment_distance(seg, head, tail) < radius:
+                return False
+    return not _hits_box(truncate(path, path.length - obs.trim_end), obs)
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """The CCA plan from one fish to one attacking point.
+
+    ``feasible`` is the shortest free path (None if none is free); ``semi`` the
+    shortest semi-feasible path; ``path`` what the fish follows (feasible, else semi).
+    """
+
+    paths: tuple[Path, ...]
+    feasible: Path | None
+    semi: Path | None
+
+    @property
+    def path(self) -> Path | None:
+        return self.feasible if self.feasible is not None else self.semi
+
+    @property
+    def obstructed(self) -> bool:
+        """N_obj of eq. (3): the planned path meets an obstacle."""
+        return self.feasible is None
+
+    @property
+    def length(self) -> float:
+        p = self.path
+        return p.length if p is not None else math.inf
+
+
+def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Plan:
+    """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
+
+    Paths are tested for freedom shortest first, so usually only one is tested.
+    """
+    paths = semi_feasible_paths(fish, side, radius)
+    feasible = next((p for p in paths if is_free(p, obs)), None)
+    return Plan(tuple(paths), feasible, paths[0] if paths else None)
+
+
+def nearest_obstacle(fish: Pose, obs: Obstacles, config: Config) -> tuple[float, tuple[float, float]]:
+    """Distance [m] from the fish's head to the nearest obstacle surface, and that
+    surface point. Walls count (the tank edge itself, not the margin)."""
+    from core.geometry import point_segment_distance
+
+    best = math.inf
+    best_pt = (fish.x, fish.y)
+    # box (its real outline)
+    if in_box(fish.x, fish.y, obs.box, config):
+        return 0.0, obs.box.xy
+    cs = box_corners(obs.box, config)
+    for i in range(4):
+        a, b = cs[i], cs[(i + 1) % 4]
+        d = point_segment_distance(fish.x, fish.y, a[0], a[1], b[0], b[1])
+        if d < best:
+            best = d
+            best_pt = _closest_on_segment(fish.x, fish.y, a, b)
+    for head, tail, _r in obs.capsules:
+        d = point_segment_distance(fish.x, fish.y, head[0], head[1], tail[0], tail[1])
+        d -= config.fish.width_m / 2
+        if d < best:
+            best = d
+            best_pt = _closest_on_segment(fish.x, fish.y, head, tail)
+    t = config.tank
+    for d, pt in (
+        (fish.x, (0.0, fish.y)),
+        (t.length_m - fish.x, (t.length_m, fish.y)),
+        (fish.y, (fish.x, 0.0)),
+        (t.width_m - fish.y, (fish.x, t.width_m)),
+    ):
+        if d < best:
+            best, best_pt = d, pt
+    return max(best, 0.0), best_pt
+
+
+def _closest_on_segment(
+    px: float, py: float, a: tuple[float, float], b: tuple[float, float]
+) -> tuple[float, float]:
+    vx, vy = b[0] - a[0], b[1] - a[1]
+    l2 = vx * vx + vy * vy
+    if l2 < 1e-18:
+        return a
+    t = max(0.0, min(1.0, ((px - a[0]) * vx + (py - a[1]) * vy) / l2))
+    return (a[0] + t * vx, a[1] + t * vy)

@@ -1,0 +1,82 @@
+"""The CCA decision tree (Fig. 5): criteria 1-4 and its five leaves.
+
+Criterion 1 (attacking region) splits IAR from NIAR; criterion 2 (feasible attacking
+direction) splits IAR into FAD and NFAD; criterion 3 (synchronisation) splits FAD into
+SYN and NSYN; criterion 4 (feasible path) splits NIAR into FP and NFP. Every state
+reaches exactly one leaf.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from core.config import Config
+from core.decision import AttackSide, Role, Situation
+from core.geometry import Path, Pose
+from core.paths import Plan, obstacles_for, plan_path
+from core.regions import attack_side, feasible_direction, in_attack_region
+
+__all__ = ["Situation", "Classification", "classify", "classify_with", "in_fad"]
+
+
+@dataclass(frozen=True, slots=True)
+class Classification:
+    situation: Situation
+    path: Path | None
+    """The path the fish would follow (FP: shortest feasible; NFP: shortest
+    semi-feasible); None in the attacking region."""
+    plan: Plan | None
+    in_region: bool
+    fad: bool
+
+
+def in_fad(fish: Pose, side: AttackSide, box: Pose, config: Config) -> bool:
+    """Criteria 1 and 2 together: in the attacking region with a feasible direction."""
+    return in_attack_region(fish.x, fish.y, side) and feasible_direction(fish, box, config)
+
+
+def classify_with(
+    fish: Pose,
+    side: AttackSide,
+    other_fad: bool,
+    box: Pose,
+    plan_fn,
+    config: Config,
+) -> Classification:
+    """The decision tree with the other fish's FAD status and a planner given.
+
+    ``plan_fn()`` is called only in the NIAR branch (planning is the costly part).
+    """
+    if in_attack_region(fish.x, fish.y, side):
+        if feasible_direction(fish, box, config):
+            sit = Situation.SYN if other_fad else Situation.NSYN
+            return Classification(sit, None, None, True, True)
+        return Classification(Situation.NFAD, None, None, True, False)
+    plan: Plan = plan_fn()
+    if plan.feasible is not None:
+        return Classification(Situation.FP, plan.feasible, plan, False, False)
+    return Classification(Situation.NFP, plan.semi, plan, False, False)
+
+
+def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> Classification:
+    """Classify one fish of ``role`` given the other fish (whose role is the other one).
+
+    Args:
+        fish: head pose of the fish to classify.
+        other: head pose of the other fish.
+        box: box pose (centre, pushing heading).
+        role: the attacking point this fish goes for.
+        config: the configuration.
+    """
+    side = attack_side(box, role, config)
+    other_side = attack_side(box, role.other, config)
+    other_fad = in_fad(other, other_side, box, config)
+    obs = obstacles_for(fish, (other,), box, config)
+    return classify_with(
+        fish,
+        side,
+        other_fad,
+        box,
+        lambda: plan_path(fish, side, obs, config.comfortable_radius),
+        config,
+    )

@@ -1,0 +1,181 @@
+"""Geometry: hand-solved tangents and paths, and invariants over all poses."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.geometry import (
+    LEFT,
+    RIGHT,
+    Arc,
+    Circle,
+    Line,
+    Pose,
+    arc_segment_distance,
+    ccw_sweep,
+    comfortable_circle,
+    csc_path,
+    point_arc_distance,
+    segment_bounds,
+    segment_segment_distance,
+    tangent,
+    wrap_angle,
+)
+
+angles = st.one_of(
+    st.floats(-10 * math.pi, 10 * math.pi, allow_nan=False),
+    st.sampled_from([math.pi, -math.pi, math.pi - 1e-12, -math.pi + 1e-12, 0.0, 2 * math.pi]),
+)
+coords = st.floats(-3.0, 3.0, allow_nan=False)
+poses = st.builds(Pose, coords, coords, angles)
+
+
+@given(angles)
+def test_wrap_angle_range_and_equivalence(a: float) -> None:
+    w = wrap_angle(a)
+    assert -math.pi < w <= math.pi
+    assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-9)
+    assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-9)
+
+
+def test_wrap_angle_values() -> None:
+    assert wrap_angle(math.pi) == pytest.approx(math.pi)
+    assert wrap_angle(-math.pi) == pytest.approx(math.pi)
+    assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap_angle(-0.25) == pytest.approx(-0.25)
+
+
+def test_comfortable_circle_sides() -> None:
+    p = Pose(1.0, 2.0, math.pi / 2)  # heading +y: left is -x
+    left = comfortable_circle(p, 0.5, LEFT)
+    right = comfortable_circle(p, 0.5, RIGHT)
+    assert (left.cx, left.cy) == pytest.approx((0.5, 2.0))
+    assert (right.cx, right.cy) == pytest.approx((1.5, 2.0))
+    a = left.angle_of(p.x, p.y)
+    assert left.heading_at(a) == pytest.approx(p.heading)
+    assert wrap_angle(right.heading_at(right.angle_of(p.x, p.y)) - p.heading) == pytest.approx(0)
+
+
+def test_outer_tangent_hand_solved() -> None:
+    a = Circle(0.0, 0.0, 1.0, LEFT)
+    b = Circle(4.0, 0.0, 1.0, LEFT)
+    t = tangent(a, b)
+    assert t is not None
+    assert t.start == pytest.approx((0.0, -1.0))
+    assert t.end == pytest.approx((4.0, -1.0))
+    assert t.heading == pytest.approx(0.0)
+    t2 = tangent(Circle(0, 0, 1, RIGHT), Circle(4, 0, 1, RIGHT))
+    assert t2 is not None and t2.start == pytest.approx((0.0, 1.0))
+
+
+def test_inner_tangent_hand_solved() -> None:
+    # LSR between unit circles 4 m apart: L = sqrt(16 - 4), heading +30 deg
+    t = tangent(Circle(0, 0, 1, LEFT), Circle(4, 0, 1, RIGHT))
+    assert t is not None
+    assert t.length == pytest.approx(math.sqrt(12.0))
+    assert t.heading == pytest.approx(math.radians(30.0))
+    assert t.start == pytest.approx((0.5, -math.sqrt(3) / 2))
+    assert t.end == pytest.approx((3.5, math.sqrt(3) / 2))
+
+
+def test_inner_tangent_needs_separation_and_different_radii_outer() -> None:
+    assert tangent(Circle(0, 0, 1, LEFT), Circle(1.5, 0, 1, RIGHT)) is None
+    assert tangent(Circle(0, 0, 1, LEFT), Circle(0, 0, 1, LEFT)) is None
+    # outer tangent of unequal circles: |d| must exceed the radius difference
+    t = tangent(Circle(0, 0, 2, LEFT), Circle(5, 0, 1, LEFT))
+    assert t is not None
+    assert t.length == pytest.approx(math.sqrt(25 - 1))
+    assert tangent(Circle(0, 0, 2, LEFT), Circle(0.5, 0, 1, LEFT)) is None
+
+
+def test_straight_path_and_u_turn() -> None:
+    start, end = Pose(0, 0, 0), Pose(4, 0, 0)
+    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    assert p is not None and p.length == pytest.approx(4.0)
+    end = Pose(0, 2, math.pi)
+    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    assert p is not None and len(p.segments) == 1 and p.length == pytest.approx(math.pi)
+    # the right-turn way round is a full loop of 3 pi / 2 + ... : RSR here is longer
+    p2 = csc_path(start, comfortable_circle(start, 1, RIGHT), comfortable_circle(end, 1, RIGHT), end, "RSR")
+    assert p2 is not None and p2.length > p.length
+
+
+def test_quarter_turn_lsl() -> None:
+    # start heading +x at origin, end heading +y at (2, 2), R = 1: arc 90 deg? No: LSL
+    # circles centred (0, 1) and (1, 2): tangent from (0.. ) -> hand: straight 1 m + 2 arcs
+    start, end = Pose(0, 0, 0), Pose(2, 3, math.pi / 2)
+    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    # centres (0, 1) and (1, 3): tangent length = sqrt(1 + 4) = sqrt(5); arcs sum to pi/2
+    assert p is not None
+    assert p.length == pytest.approx(math.sqrt(5) + math.pi / 2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(poses, poses, st.floats(0.1, 1.0), st.sampled_from([LEFT, RIGHT]), st.sampled_from([LEFT, RIGHT]))
+def test_path_endpoints_and_length(start: Pose, end: Pose, r: float, t1, t2) -> None:
+    p = csc_path(start, comfortable_circle(start, r, t1), comfortable_circle(end, r, t2), end)
+    if p is None:
+        return
+    s0 = p.pose_at(0.0)
+    assert (s0.x, s0.y) == pytest.approx(start.xy, abs=1e-7)
+    e = p.pose_at(p.length)
+    assert (e.x, e.y) == pytest.approx(end.xy, abs=1e-6)
+    if p.segments:
+        last = p.segments[-1].pose_at(p.segments[-1].length)
+        assert (last.x, last.y) == pytest.approx(end.xy, abs=1e-6)
+        assert abs(wrap_angle(last.heading - end.heading)) < 1e-6
+        first = p.segments[0].pose_at(0.0)
+        assert abs(wrap_angle(first.heading - start.heading)) < 1e-6
+    # continuity and sampled length
+    pts = p.sample(0.005)
+    poly = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+    assert poly <= p.length + 1e-6
+    assert poly == pytest.approx(p.length, rel=1e-3, abs=1e-4)
+    for a, b in zip(pts, pts[1:]):
+        assert math.dist(a, b) <= 0.0051
+
+
+def test_ccw_sweep() -> None:
+    assert ccw_sweep(0.0, math.pi / 2) == pytest.approx(math.pi / 2)
+    assert ccw_sweep(math.pi / 2, 0.0) == pytest.approx(3 * math.pi / 2)
+    assert ccw_sweep(1.0, 1.0) == 0.0
+
+
+def test_distances_hand_solved() -> None:
+    assert segment_segment_distance((0, 0), (1, 0), (0, 1), (1, 1)) == pytest.approx(1.0)
+    assert segment_segment_distance((0, 0), (1, 1), (0, 1), (1, 0)) == 0.0
+    quarter = Arc(Circle(0, 0, 1, LEFT), 0.0, math.pi / 2)  # from (1,0) to (0,1)
+    assert point_arc_distance(0, 0, quarter) == pytest.approx(1.0)
+    assert point_arc_distance(-2, 0, quarter) == pytest.approx(math.hypot(2, 1))
+    # a horizontal segment at y = 2 above the arc: nearest arc point (0, 1)... no (0,1) is
+    # the end; the perpendicular foot at angle pi/2 is in the sweep -> distance 1
+    assert arc_segment_distance(quarter, (-1, 2), (1, 2)) == pytest.approx(1.0)
+    assert arc_segment_distance(quarter, (0, 0), (2, 2)) == 0.0  # crosses at 45 deg
+    assert arc_segment_distance(quarter, (-0.5, -0.5), (-0.4, -0.9)) > 0.5
+    b = segment_bounds(quarter)
+    assert b == pytest.approx((0.0, 0.0, 1.0, 1.0))
+    line = Line((0, 0), (3, 4))
+    assert line.length == 5.0
+    assert segment_bounds(line) == (0, 0, 3, 4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-2, 2), st.floats(-2, 2), st.floats(0.2, 1.5), angles, st.floats(0.05, 2 * math.pi),
+    st.sampled_from([LEFT, RIGHT]), coords, coords, coords, coords,
+)
+def test_arc_segment_distance_matches_sampling(cx, cy, r, a0, sweep, turn, ax, ay, bx, by) -> None:
+    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+    d = arc_segment_distance(arc, (ax, ay), (bx, by))
+    n = 400
+    sampled = min(
+        segment_segment_distance(arc.pose_at(arc.length * i / n).xy, arc.pose_at(arc.length * (i + 1) / n).xy, (ax, ay), (bx, by))
+        for i in range(n)
+    )
+    # the chord polyline lies within r(1 - cos(dtheta/2)) of the arc
+    tol = r * (1 - math.cos(sweep / n / 2)) + 1e-7
+    assert d == pytest.approx(sampled, abs=tol + 1e-6)
