@@ -459,11 +459,27 @@ class VisionConfig:
     mode: Literal["aruco", "colour"] = "aruco"
     fish_marker_ids: tuple[int, ...] = (1, 2)
     box_marker_id: int = 10
-    marker_side_m: float = 0.04
+    marker_side_m: float = 0.06
+    """Side of a fish's ArUco marker (its black square) [m]; ~17 px at 1280x720."""
+    box_marker_side_m: float = 0.12
+    """Side of the box's ArUco marker [m]."""
     fish_head_offset_m: float = 0.08
     """From the fish's marker centre forward to its head point [m]."""
     box_centre_offset_m: float = 0.0
+    """From the box marker's centre forward (along the push heading) to the box centre [m]."""
     lost_after_s: float = 0.5
+    roi_margin_m: float = 0.10
+    """Search window beyond an object's extent around its predicted pose [m]."""
+    track_accel_sigma_m_s2: float = 0.5
+    """Tracking filter: white-noise acceleration of position [m/s^2] (higher = less smoothing)."""
+    track_turn_accel_sigma_rad_s2: float = 3.0
+    """Tracking filter: white-noise angular acceleration of heading [rad/s^2]."""
+    # colour mode geometry: two disks on each fish's back
+    colour_blob_radius_m: float = 0.018
+    colour_head_offset_m: float = 0.04
+    """From the head-colour disk's centre forward to the fish's head point [m]."""
+    colour_tail_spacing_m: float = 0.12
+    """From the head-colour disk's centre back to the tail-colour disk's centre [m]."""
     # colour mode: HSV ranges (OpenCV scale H 0-180, S/V 0-255), lower and upper
     fish_head_hsv: tuple[tuple[int, ...], ...] = ((0, 120, 80, 10, 255, 255), (0, 120, 80, 10, 255, 255))
     fish_tail_hsv: tuple[tuple[int, ...], ...] = ((20, 120, 80, 35, 255, 255), (100, 120, 80, 130, 255, 255))
@@ -472,9 +488,26 @@ class VisionConfig:
 
     def validate(self, key: str) -> None:
         _positive(key, "marker_side_m", self.marker_side_m)
+        _positive(key, "box_marker_side_m", self.box_marker_side_m)
         _positive(key, "lost_after_s", self.lost_after_s)
+        _nonneg(key, "roi_margin_m", self.roi_margin_m)
+        _positive(key, "track_accel_sigma_m_s2", self.track_accel_sigma_m_s2)
+        _positive(key, "track_turn_accel_sigma_rad_s2", self.track_turn_accel_sigma_rad_s2)
+        _positive(key, "colour_blob_radius_m", self.colour_blob_radius_m)
+        _nonneg(key, "colour_head_offset_m", self.colour_head_offset_m)
+        _positive(key, "colour_tail_spacing_m", self.colour_tail_spacing_m)
         if len(self.fish_marker_ids) != 2:
             raise ConfigError(f"{key}.fish_marker_ids", "needs one id per fish (2)")
+        ids = (*self.fish_marker_ids, self.box_marker_id)
+        if len(set(ids)) != 3 or any(not 0 <= i < 50 for i in ids):
+            raise ConfigError(f"{key}.fish_marker_ids", "marker ids must differ and be 0-49")
+        for name in ("fish_head_hsv", "fish_tail_hsv"):
+            ranges = getattr(self, name)
+            if len(ranges) != 2 or any(len(r) != 6 for r in ranges):
+                raise ConfigError(f"{key}.{name}", "needs one 6-value HSV range per fish")
+        for name in ("box_hsv", "box_front_hsv"):
+            if len(getattr(self, name)) != 6:
+                raise ConfigError(f"{key}.{name}", "needs 6 values: H S V low, H S V high")
 
 
 @dataclass(frozen=True)
