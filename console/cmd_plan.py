@@ -85,15 +85,20 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f"scenario {scenario.name}: box at ({scenario.box.x:.2f}, {scenario.box.y:.2f}) m, "
-          f"heading {math.degrees(scenario.box.heading):.0f} deg; goal ({scenario.goal[0]:.2f}, "
-          f"{scenario.goal[1]:.2f}) m; theta {summary['theta_deg']:.1f} deg")
-    print(f"roles by eq. (3): WL = {decision.WL:.3f} m, WR = {decision.WR:.3f} m, "
-          f"F = {decision.assignment_cost:.3f}")
+    print(
+        f"scenario {scenario.name}: box at ({scenario.box.x:.2f}, {scenario.box.y:.2f}) m, "
+        f"heading {math.degrees(scenario.box.heading):.0f} deg; goal ({scenario.goal[0]:.2f}, "
+        f"{scenario.goal[1]:.2f}) m; theta {summary['theta_deg']:.1f} deg"
+    )
+    print(
+        f"roles by eq. (3): WL = {decision.WL:.3f} m, WR = {decision.WR:.3f} m, "
+        f"F = {decision.assignment_cost:.3f}"
+    )
     for f in summary["fish"]:
         length = f"{f['path_length_m']:.3f} m ({f['path_kind']})" if f["path_length_m"] else "-"
         print(
-            f"  fish {f['fish']}: role {f['role']:<5}  situation {f['situation']:<4}  path {length:<16}"
+            f"  fish {f['fish']}: role {f['role']:<5}  situation {f['situation']:<4}"
+            f"  path {length:<16}"
             f"  speed {f['speed_m_s'] * 1000:5.1f} mm/s  turn {f['turn_rate_rad_s']:+.3f} rad/s"
             f"  gears {tuple(f['gears'])}"
         )

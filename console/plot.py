@@ -24,6 +24,7 @@ def _figure(config: Config):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import patches
 
     t = config.tank
     fig, ax = plt.subplots(figsize=(9.6, 6.6 + 0.4), dpi=110)
@@ -31,7 +32,9 @@ def _figure(config: Config):
     ax.set_ylim(-0.05, t.width_m + 0.05)
     ax.set_aspect("equal")
     ax.add_patch(
-        plt.Rectangle((0, 0), t.length_m, t.width_m, facecolor="#dcefff", edgecolor="#1d3557", lw=2)
+        patches.Rectangle(
+            (0, 0), t.length_m, t.width_m, facecolor="#dcefff", edgecolor="#1d3557", lw=2
+        )
     )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -40,9 +43,9 @@ def _figure(config: Config):
 
 
 def _circle(ax, c: Circle, **kw) -> None:
-    import matplotlib.pyplot as plt
+    from matplotlib import patches
 
-    ax.add_patch(plt.Circle((c.cx, c.cy), c.radius, fill=False, **kw))
+    ax.add_patch(patches.Circle((c.cx, c.cy), c.radius, fill=False, **kw))
 
 
 def _path(ax, p: Path, **kw) -> None:
@@ -51,10 +54,10 @@ def _path(ax, p: Path, **kw) -> None:
 
 
 def _box(ax, box: Pose, config: Config, **kw) -> None:
-    import matplotlib.pyplot as plt
+    from matplotlib import patches
 
     cs = rectangle_corners(box, config.box.length_m, config.box.width_m)
-    ax.add_patch(plt.Polygon(cs, closed=True, **kw))
+    ax.add_patch(patches.Polygon(cs, closed=True, **kw))
 
 
 def _fish(ax, pose: Pose, config: Config, colour: str) -> None:
@@ -65,23 +68,35 @@ def _fish(ax, pose: Pose, config: Config, colour: str) -> None:
     ax.plot([pose.x], [pose.y], "o", color="#333333", ms=4)
 
 
-def plot_decision(decision: Decision, fish: tuple[Pose, ...], config: Config, path: str | os.PathLike[str]) -> None:
+def plot_decision(
+    decision: Decision, fish: tuple[Pose, ...], config: Config, path: str | os.PathLike[str]
+) -> None:
     """Draw one decision: regions, forbidden and comfortable circles, paths, labels."""
+    from matplotlib.patches import Circle as CirclePatch
     from matplotlib.patches import Wedge
 
     fig, ax, plt = _figure(config)
     g = decision.goal
-    ax.add_patch(plt.Circle(g, config.cca.goal_radius_m, color="#1f77b4", alpha=0.25))
+    ax.add_patch(CirclePatch(g, config.cca.goal_radius_m, color="#1f77b4", alpha=0.25))
     ax.plot([g[0]], [g[1]], "*", color="#1f77b4", ms=14, label="goal")
     if decision.box is not None:
         _box(ax, decision.box, config, facecolor="#c8a165", edgecolor="#6b4f2a", lw=1.5)
         b = decision.box
-        ax.arrow(b.x, b.y, 0.25 * math.cos(b.heading), 0.25 * math.sin(b.heading), width=0.008, color="#6b4f2a")
+        ax.arrow(
+            b.x,
+            b.y,
+            0.25 * math.cos(b.heading),
+            0.25 * math.sin(b.heading),
+            width=0.008,
+            color="#6b4f2a",
+        )
     if decision.sides is not None:
         for side in decision.sides:
             p = side.point
             deg = math.degrees(p.heading)
-            ax.add_patch(Wedge(p.xy, side.region_radius, deg + 90, deg + 270, color="#2a9d8f", alpha=0.35))
+            ax.add_patch(
+                Wedge(p.xy, side.region_radius, deg + 90, deg + 270, color="#2a9d8f", alpha=0.35)
+            )
             for c in side.forbidden:
                 _circle(ax, c, color="#e63946", lw=1, ls="--")
             ax.plot([p.x], [p.y], "x", color="#e63946", ms=8)

@@ -92,14 +92,41 @@ class BoxConfig:
 
 # The competition-simulator tables from NOTES.md. Speed gear 15 repeats gear 14.
 DEFAULT_SPEED_TABLE_MM_S: tuple[float, ...] = (
-    0.0, 9.0, 31.6, 60.4, 88.3, 110.7, 132.8, 152.2, 172.9, 204.6, 268.5, 289.3, 295.7,
-    294.0, 303.7, 303.7,
+    0.0,
+    9.0,
+    31.6,
+    60.4,
+    88.3,
+    110.7,
+    132.8,
+    152.2,
+    172.9,
+    204.6,
+    268.5,
+    289.3,
+    295.7,
+    294.0,
+    303.7,
+    303.7,
 )
 # Direction gear 0..14, positive = turning left (CCW) in the tank frame: gears below 7
 # turn left, as the radio protocol says. Magnitudes are the NOTES.md table.
 DEFAULT_TURN_TABLE_RAD_S: tuple[float, ...] = (
-    0.3552, 0.2921, 0.2200, 0.1731, 0.1235, 0.0784, 0.0469, 0.0,
-    -0.0469, -0.0784, -0.1235, -0.1731, -0.2200, -0.2921, -0.3438,
+    0.3552,
+    0.2921,
+    0.2200,
+    0.1731,
+    0.1235,
+    0.0784,
+    0.0469,
+    0.0,
+    -0.0469,
+    -0.0784,
+    -0.1235,
+    -0.1731,
+    -0.2200,
+    -0.2921,
+    -0.3438,
 )
 
 
@@ -481,8 +508,14 @@ class VisionConfig:
     colour_tail_spacing_m: float = 0.12
     """From the head-colour disk's centre back to the tail-colour disk's centre [m]."""
     # colour mode: HSV ranges (OpenCV scale H 0-180, S/V 0-255), lower and upper
-    fish_head_hsv: tuple[tuple[int, ...], ...] = ((0, 120, 80, 10, 255, 255), (0, 120, 80, 10, 255, 255))
-    fish_tail_hsv: tuple[tuple[int, ...], ...] = ((20, 120, 80, 35, 255, 255), (100, 120, 80, 130, 255, 255))
+    fish_head_hsv: tuple[tuple[int, ...], ...] = (
+        (0, 120, 80, 10, 255, 255),
+        (0, 120, 80, 10, 255, 255),
+    )
+    fish_tail_hsv: tuple[tuple[int, ...], ...] = (
+        (20, 120, 80, 35, 255, 255),
+        (100, 120, 80, 130, 255, 255),
+    )
     box_hsv: tuple[int, ...] = (40, 80, 60, 85, 255, 255)
     box_front_hsv: tuple[int, ...] = (140, 80, 60, 170, 255, 255)
 
@@ -538,11 +571,17 @@ class ConsoleConfig:
     """Operator passphrase; required when the console listens beyond loopback."""
     render_hz: float = 30.0
     presets_dir: str = "presets"
+    goal_margin_m: float = 0.2
+    """A goal dragged or clicked in the console is kept this far inside the walls [m]."""
+    drag_margin_m: float = 0.1
+    """The box or a fish placed by hand is kept this far inside the walls [m]."""
 
     def validate(self, key: str) -> None:
         if not 0 < self.port < 65536:
             raise ConfigError(f"{key}.port", "must be in 1-65535")
         _positive(key, "render_hz", self.render_hz)
+        _nonneg(key, "goal_margin_m", self.goal_margin_m)
+        _nonneg(key, "drag_margin_m", self.drag_margin_m)
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from core import behaviours
 from core.config import Config
 from core.decision import Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
@@ -24,7 +25,6 @@ from core.regions import task_regions
 from core.roles import Assignment, approach_cost, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
-from core import behaviours
 
 __all__ = ["Controller", "goal_bearing", "box_theta"]
 
@@ -69,7 +69,9 @@ class Controller:
     def push(self) -> FuzzyController:
         return self._push
 
-    def set_fuzzy(self, sync: FuzzyController | None = None, push: FuzzyController | None = None) -> None:
+    def set_fuzzy(
+        self, sync: FuzzyController | None = None, push: FuzzyController | None = None
+    ) -> None:
         """Replace either fuzzy controller; takes effect at the next step."""
         if sync is not None:
             self._sync = sync
@@ -137,9 +139,14 @@ class Controller:
             wr = costs[(current.right, Role.RIGHT)]
             now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, cfg.cca.k))
             pushing = all(
-                in_fad(fish[now.index_of(r)], regions.side(r), box, cfg) for r in (Role.LEFT, Role.RIGHT)
+                in_fad(fish[now.index_of(r)], regions.side(r), box, cfg)
+                for r in (Role.LEFT, Role.RIGHT)
             )
-            if best.left != now.left and not pushing and best.cost < now.cost - cfg.cca.role_margin_m:
+            if (
+                best.left != now.left
+                and not pushing
+                and best.cost < now.cost - cfg.cca.role_margin_m
+            ):
                 chosen = best
                 role_changes += 1
             else:
@@ -200,7 +207,10 @@ class Controller:
                     role=role,
                     situation=c.situation,
                     path=c.path,
-                    comfortable=(comfortable_circle(fish[i], rc, LEFT), comfortable_circle(fish[i], rc, RIGHT)),
+                    comfortable=(
+                        comfortable_circle(fish[i], rc, LEFT),
+                        comfortable_circle(fish[i], rc, RIGHT),
+                    ),
                     cost=costs[(i, role)],
                     command=cmd,
                     behaviour=what,
@@ -211,7 +221,13 @@ class Controller:
             # Goal reached: every fish stops; the geometry is still shown.
             decisions = [
                 FishDecision(
-                    d.index, d.role, d.situation, None, d.comfortable, d.cost, STOP,
+                    d.index,
+                    d.role,
+                    d.situation,
+                    None,
+                    d.comfortable,
+                    d.cost,
+                    STOP,
                     "stop: goal reached",
                 )
                 for d in decisions
@@ -254,7 +270,10 @@ class Controller:
                     role=role,
                     situation=Situation.NFP,
                     path=None,
-                    comfortable=(comfortable_circle(pose, rc, LEFT), comfortable_circle(pose, rc, RIGHT)),
+                    comfortable=(
+                        comfortable_circle(pose, rc, LEFT),
+                        comfortable_circle(pose, rc, RIGHT),
+                    ),
                     cost=0.0,
                     command=STOP,
                     behaviour="stop: " + note,

@@ -24,6 +24,7 @@ from core.geometry import (
     Path,
     Pose,
     Segment,
+    Turn,
     comfortable_circle,
     csc_path,
     segment_bounds,
@@ -42,7 +43,12 @@ __all__ = [
     "nearest_obstacle",
 ]
 
-_KINDS = ((LEFT, LEFT, "LSL"), (LEFT, RIGHT, "LSR"), (RIGHT, LEFT, "RSL"), (RIGHT, RIGHT, "RSR"))
+_KINDS: tuple[tuple[Turn, Turn, str], ...] = (
+    (LEFT, LEFT, "LSL"),
+    (LEFT, RIGHT, "LSR"),
+    (RIGHT, LEFT, "RSL"),
+    (RIGHT, RIGHT, "RSR"),
+)
 
 
 def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Path]:
@@ -154,7 +160,10 @@ def _hits_box(segs: Sequence[Segment], obs: Obstacles) -> bool:
             continue
         start = seg.start
         u, v = obs.box.to_local(*start)
-        if abs(u) <= obs.box_length / 2 + obs.box_inflate and abs(v) <= obs.box_width / 2 + obs.box_inflate:
+        if (
+            abs(u) <= obs.box_length / 2 + obs.box_inflate
+            and abs(v) <= obs.box_width / 2 + obs.box_inflate
+        ):
             return True
         for i in range(4):
             if segment_distance(seg, cs[i], cs[(i + 1) % 4]) <= 0.0:
@@ -213,7 +222,9 @@ def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Pl
     return Plan(tuple(paths), feasible, paths[0] if paths else None)
 
 
-def nearest_obstacle(fish: Pose, obs: Obstacles, config: Config) -> tuple[float, tuple[float, float]]:
+def nearest_obstacle(
+    fish: Pose, obs: Obstacles, config: Config
+) -> tuple[float, tuple[float, float]]:
     """Distance [m] from the fish's head to the nearest obstacle surface, and that
     surface point. Walls count (the tank edge itself, not the margin)."""
     from core.geometry import point_segment_distance

@@ -51,7 +51,9 @@ class TaskRegions:
 
 
 def task_regions(box: Pose, config: Config) -> TaskRegions:
-    return TaskRegions(box, attack_side(box, Role.LEFT, config), attack_side(box, Role.RIGHT, config))
+    return TaskRegions(
+        box, attack_side(box, Role.LEFT, config), attack_side(box, Role.RIGHT, config)
+    )
 
 
 def in_attack_region(x: float, y: float, side: AttackSide) -> bool:
@@ -68,7 +70,8 @@ def in_box(x: float, y: float, box: Pose, config: Config, inflate: float = 0.0) 
     """Whether a point lies in the box rectangle grown by ``inflate`` on every side [m]."""
     u, v = box.to_local(x, y)
     return (
-        abs(u) <= config.box.length_m / 2.0 + inflate and abs(v) <= config.box.width_m / 2.0 + inflate
+        abs(u) <= config.box.length_m / 2.0 + inflate
+        and abs(v) <= config.box.width_m / 2.0 + inflate
     )
 
 
@@ -104,4 +107,6 @@ def feasible_direction(fish: Pose, box: Pose, config: Config) -> bool:
 
 def box_corners(box: Pose, config: Config, inflate: float = 0.0):
     """Corners of the box grown by ``inflate`` [m], CCW from the rear right."""
-    return rectangle_corners(box, config.box.length_m + 2 * inflate, config.box.width_m + 2 * inflate)
+    return rectangle_corners(
+        box, config.box.length_m + 2 * inflate, config.box.width_m + 2 * inflate
+    )

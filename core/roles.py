@@ -40,7 +40,9 @@ class Assignment:
         return self.left if role is Role.LEFT else self.right
 
 
-def approach_cost(fish: Pose, side: AttackSide, plan: Callable[[], Plan], box: Pose, config: Config) -> float:
+def approach_cost(
+    fish: Pose, side: AttackSide, plan: Callable[[], Plan], box: Pose, config: Config
+) -> float:
     """W of eq. (3) for one fish and one attacking point [m]."""
     if in_fad(fish, side, box, config):
         return fish.distance_to(side.point.x, side.point.y)

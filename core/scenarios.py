@@ -114,8 +114,10 @@ def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenar
         raise ConfigError("scenario.fish", "needs exactly two fish")
     fish = tuple(_pose(f, f"scenario.fish[{i}]") for i, f in enumerate(fish_data))
     t = config.tank
+
     def inside(x: float, y: float) -> bool:
         return 0.0 < x < t.length_m and 0.0 < y < t.width_m
+
     if not inside(float(goal[0]), float(goal[1])):
         raise ConfigError("scenario.goal", "outside the tank")
     if not all(inside(*c) for c in rectangle_corners(box, config.box.length_m, config.box.width_m)):

@@ -93,7 +93,9 @@ def test_path_through_the_box_is_not_free() -> None:
     obs = obstacles_for(fish, (Pose(3.0, 2.0, 0.0),), BOX, CFG)
     for p in semi_feasible_paths(fish, side, CFG.comfortable_radius):
         pts = p.sample(0.01)
-        inside = any(abs(BOX.to_local(*q)[0]) < 0.18 and abs(BOX.to_local(*q)[1]) < 0.13 for q in pts[:-10])
+        inside = any(
+            abs(BOX.to_local(*q)[0]) < 0.18 and abs(BOX.to_local(*q)[1]) < 0.13 for q in pts[:-10]
+        )
         if inside:
             assert not is_free(p, obs)
 
@@ -137,7 +139,9 @@ def _near_point(draw_side):
 
 @st.composite
 def states(draw):
-    box = Pose(draw(st.floats(0.6, 2.6)), draw(st.floats(0.6, 1.6)), draw(st.floats(-math.pi, math.pi)))
+    box = Pose(
+        draw(st.floats(0.6, 2.6)), draw(st.floats(0.6, 1.6)), draw(st.floats(-math.pi, math.pi))
+    )
     role = draw(st.sampled_from([Role.LEFT, Role.RIGHT]))
     # half the time put the fish near its attacking point, to reach the IAR leaves
     if draw(st.booleans()):
@@ -165,7 +169,9 @@ def test_leaves_are_exclusive_and_complete(state) -> None:
     other_side = attack_side(box, role.other, CFG)
     iar = in_attack_region(fish.x, fish.y, side)
     fad = iar and feasible_direction(fish, box, CFG)
-    other_fad = in_attack_region(other.x, other.y, other_side) and feasible_direction(other, box, CFG)
+    other_fad = in_attack_region(other.x, other.y, other_side) and feasible_direction(
+        other, box, CFG
+    )
     plan = plan_path(fish, side, obstacles_for(fish, (other,), box, CFG), CFG.comfortable_radius)
     leaves = {
         Situation.SYN: iar and fad and other_fad,

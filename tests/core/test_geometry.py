@@ -94,13 +94,19 @@ def test_inner_tangent_needs_separation_and_different_radii_outer() -> None:
 
 def test_straight_path_and_u_turn() -> None:
     start, end = Pose(0, 0, 0), Pose(4, 0, 0)
-    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    p = csc_path(
+        start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL"
+    )
     assert p is not None and p.length == pytest.approx(4.0)
     end = Pose(0, 2, math.pi)
-    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    p = csc_path(
+        start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL"
+    )
     assert p is not None and len(p.segments) == 1 and p.length == pytest.approx(math.pi)
     # the right-turn way round is a full loop of 3 pi / 2 + ... : RSR here is longer
-    p2 = csc_path(start, comfortable_circle(start, 1, RIGHT), comfortable_circle(end, 1, RIGHT), end, "RSR")
+    p2 = csc_path(
+        start, comfortable_circle(start, 1, RIGHT), comfortable_circle(end, 1, RIGHT), end, "RSR"
+    )
     assert p2 is not None and p2.length > p.length
 
 
@@ -108,14 +114,22 @@ def test_quarter_turn_lsl() -> None:
     # start heading +x at origin, end heading +y at (2, 2), R = 1: arc 90 deg? No: LSL
     # circles centred (0, 1) and (1, 2): tangent from (0.. ) -> hand: straight 1 m + 2 arcs
     start, end = Pose(0, 0, 0), Pose(2, 3, math.pi / 2)
-    p = csc_path(start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL")
+    p = csc_path(
+        start, comfortable_circle(start, 1, LEFT), comfortable_circle(end, 1, LEFT), end, "LSL"
+    )
     # centres (0, 1) and (1, 3): tangent length = sqrt(1 + 4) = sqrt(5); arcs sum to pi/2
     assert p is not None
     assert p.length == pytest.approx(math.sqrt(5) + math.pi / 2)
 
 
 @settings(max_examples=300, deadline=None)
-@given(poses, poses, st.floats(0.1, 1.0), st.sampled_from([LEFT, RIGHT]), st.sampled_from([LEFT, RIGHT]))
+@given(
+    poses,
+    poses,
+    st.floats(0.1, 1.0),
+    st.sampled_from([LEFT, RIGHT]),
+    st.sampled_from([LEFT, RIGHT]),
+)
 def test_path_endpoints_and_length(start: Pose, end: Pose, r: float, t1, t2) -> None:
     p = csc_path(start, comfortable_circle(start, r, t1), comfortable_circle(end, r, t2), end)
     if p is None:
@@ -165,15 +179,28 @@ def test_distances_hand_solved() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.floats(-2, 2), st.floats(-2, 2), st.floats(0.2, 1.5), angles, st.floats(0.05, 2 * math.pi),
-    st.sampled_from([LEFT, RIGHT]), coords, coords, coords, coords,
+    st.floats(-2, 2),
+    st.floats(-2, 2),
+    st.floats(0.2, 1.5),
+    angles,
+    st.floats(0.05, 2 * math.pi),
+    st.sampled_from([LEFT, RIGHT]),
+    coords,
+    coords,
+    coords,
+    coords,
 )
 def test_arc_segment_distance_matches_sampling(cx, cy, r, a0, sweep, turn, ax, ay, bx, by) -> None:
     arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
     d = arc_segment_distance(arc, (ax, ay), (bx, by))
     n = 400
     sampled = min(
-        segment_segment_distance(arc.pose_at(arc.length * i / n).xy, arc.pose_at(arc.length * (i + 1) / n).xy, (ax, ay), (bx, by))
+        segment_segment_distance(
+            arc.pose_at(arc.length * i / n).xy,
+            arc.pose_at(arc.length * (i + 1) / n).xy,
+            (ax, ay),
+            (bx, by),
+        )
         for i in range(n)
     )
     # the chord polyline lies within r(1 - cos(dtheta/2)) of the arc

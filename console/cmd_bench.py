@@ -1,0 +1,94 @@
+"""``boxfish bench``: medians of the control core's stages, with scikit-fuzzy as the peer.
+
+Each stage is called ``--repeat`` times; every call is timed on its own and the
+median is reported in microseconds (the machine is noisy: medians, not means).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from console.cmd_plan import load_run_config, scenario_observation
+from core.config import Config
+from core.controller import Controller
+from core.decision import Role
+from core.fuzzy import push_controller, skfuzzy_reference, sync_controller
+from core.paths import semi_feasible_paths
+from core.regions import attack_side
+from core.scenarios import paper, random_scenario
+
+
+def _median_us(fn: Callable[[], object], repeat: int, warmup: int = 50) -> tuple[float, float]:
+    for _ in range(warmup):
+        fn()
+    samples = []
+    clock = time.perf_counter_ns
+    for _ in range(repeat):
+        t0 = clock()
+        fn()
+        samples.append(clock() - t0)
+    samples.sort()
+    return statistics.median(samples) / 1000.0, samples[int(0.99 * (len(samples) - 1))] / 1000.0
+
+
+def bench(config: Config, repeat: int = 2000) -> dict:
+    """Time every stage; returns medians [us] (and p99 for the control step)."""
+    scen = paper()
+    obs = scenario_observation(scen)
+    ctrl = Controller(config)
+    step_med, step_p99 = _median_us(lambda: ctrl.step(obs), repeat)
+
+    # the control step over varied random layouts (one observation each, cycled)
+    rng = np.random.default_rng(7)
+    layouts = [scenario_observation(random_scenario(rng, config)) for _ in range(50)]
+    ctrl2 = Controller(config)
+    it = iter(range(10**9))
+    varied_med, varied_p99 = _median_us(lambda: ctrl2.step(layouts[next(it) % 50]), repeat)
+
+    sync = sync_controller(config)
+    push = push_controller(config)
+    sync_med, _ = _median_us(lambda: sync.evaluate(WL=1.3, WR=0.6), repeat)
+    push_med, _ = _median_us(lambda: push.evaluate(theta=0.4), repeat)
+    side = attack_side(scen.box, Role.LEFT, config)
+    fish = scen.fish[0]
+    rc = config.comfortable_radius
+    paths_med, _ = _median_us(lambda: semi_feasible_paths(fish, side, rc), repeat)
+    ref = skfuzzy_reference(config.fuzzy.sync, config.fuzzy.centroid_resolution)
+    sk_repeat = max(50, repeat // 20)
+    sk_med, sk_p99 = _median_us(lambda: ref(WL=1.3, WR=0.6), sk_repeat, warmup=5)
+    out = {
+        "control_step_us": round(step_med, 2),
+        "control_step_p99_us": round(step_p99, 2),
+        "control_step_random_layouts_us": round(varied_med, 2),
+        "control_step_random_layouts_p99_us": round(varied_p99, 2),
+        "sync_fuzzy_us": round(sync_med, 3),
+        "push_fuzzy_us": round(push_med, 3),
+        "paths_us": round(paths_med, 2),
+        "skfuzzy_sync_us": round(sk_med, 1),
+        "skfuzzy_sync_p99_us": round(sk_p99, 1),
+        "speedup_sync_vs_skfuzzy": round(sk_med / sync_med, 1) if sync_med > 0 else math.inf,
+        "targets": {"control_step_us_max": 200.0, "speedup_min": 100.0},
+        "repeat": repeat,
+    }
+    out["targets_met"] = bool(
+        out["control_step_us"] <= 200.0 and out["speedup_sync_vs_skfuzzy"] >= 100.0
+    )
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_run_config(args)
+    result = bench(config, repeat=max(100, int(args.repeat)))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for k, v in result.items():
+            print(f"{k:>36}: {v}")
+    return 0

@@ -1,0 +1,124 @@
+"""Configuration: defaults, the default file, round trips and errors that name the key."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from core.config import Config, ConfigError, config_from_dict, load_config, save_config
+
+DEFAULT_TOML = Path(__file__).resolve().parents[2] / "core" / "default.toml"
+
+
+def test_default_file_equals_builtin_defaults() -> None:
+    # if this fails after a schema change, regenerate the file:
+    #   .venv/bin/python -c "from core.config import *; save_config(Config(), 'core/default.toml')"
+    assert load_config(DEFAULT_TOML) == Config.default()
+
+
+def test_defaults_validate_and_derived_values() -> None:
+    c = Config.default().validate()
+    assert c.comfortable_radius == pytest.approx(1.2 * c.fish.min_turn_radius_m)
+    assert c.attack_region_radius == pytest.approx(c.box.length_m / 4)
+    assert c.box.attack_offset == pytest.approx(c.box.width_m / 4)
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    c = Config.default()
+    c = dataclasses.replace(c, cca=dataclasses.replace(c.cca, k=0.35, C=2.5))
+    p = tmp_path / "lab.toml"
+    save_config(c, p)
+    assert load_config(p) == c
+    assert not list(tmp_path.glob("*.tmp"))  # atomic write leaves no temporary behind
+
+
+def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
+    p = tmp_path / "lab.toml"
+    p.write_text("[cca]\nk = 0.5\n[fish]\nmin_turn_radius_m = 0.3\n")
+    c = load_config(p)
+    assert c.cca.k == 0.5 and c.fish.min_turn_radius_m == 0.3
+    assert c.cca.C == Config.default().cca.C
+    assert c.comfortable_radius == pytest.approx(0.36)
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"cca": {"kk": 1.0}}, "cca.kk"),
+        ({"nonsense": {}}, "nonsense"),
+        ({"cca": {"k": -1.0}}, "cca.k"),
+        ({"cca": {"k": "fast"}}, "cca.k"),
+        ({"tank": {"length_m": 0}}, "tank.length_m"),
+        ({"fish": {"speed_table_mm_s": [0.0, 1.0]}}, "fish.speed_table_mm_s"),
+        ({"fuzzy": {"defuzz": "bisector"}}, "fuzzy.defuzz"),
+        ({"sim": {"drop_probability": 1.5}}, "sim.drop_probability"),
+        ({"cca": {"feasible_angle_deg": 200}}, "cca.feasible_angle_deg"),
+        ({"fish": {"sharp_turn_factor": True}}, "fish.sharp_turn_factor"),
+    ],
+)
+def test_bad_values_name_the_key(data: dict, key: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(data)
+    assert e.value.key.startswith(key)
+    assert key in str(e.value)
+
+
+def test_bad_fuzzy_set_names_variable_and_set() -> None:
+    data = {
+        "fuzzy": {
+            "sync": {
+                "inputs": {
+                    "WL": {
+                        "universe": [0.0, 3.0],
+                        "sets": {
+                            "S": {"shape": "triangle", "points": [0.5, 0.2, 1.0]},
+                            "M": {"shape": "triangle", "points": [0.3, 0.9, 1.8]},
+                            "L": {"shape": "trapezoid", "points": [0.9, 1.8, 3.0, 3.0]},
+                        },
+                    },
+                    "WR": {
+                        "universe": [0.0, 3.0],
+                        "sets": {
+                            "S": {"shape": "trapezoid", "points": [0.0, 0.0, 0.3, 0.9]},
+                            "M": {"shape": "triangle", "points": [0.3, 0.9, 1.8]},
+                            "L": {"shape": "trapezoid", "points": [0.9, 1.8, 3.0, 3.0]},
+                        },
+                    },
+                },
+                "outputs": {
+                    "VL": {
+                        "universe": [0.0, 0.2],
+                        "sets": {
+                            "S": {"shape": "triangle", "points": [0.0, 0.03, 0.08]},
+                            "M": {"shape": "triangle", "points": [0.03, 0.08, 0.13]},
+                            "F": {"shape": "trapezoid", "points": [0.08, 0.13, 0.2, 0.2]},
+                        },
+                    },
+                    "VR": {
+                        "universe": [0.0, 0.2],
+                        "sets": {
+                            "S": {"shape": "triangle", "points": [0.0, 0.03, 0.08]},
+                            "M": {"shape": "triangle", "points": [0.03, 0.08, 0.13]},
+                            "F": {"shape": "trapezoid", "points": [0.08, 0.13, 0.2, 0.2]},
+                        },
+                    },
+                },
+                "rules": [],
+            }
+        }
+    }
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(data)
+    msg = str(e.value)
+    assert "WL" in msg and "S" in msg
+
+
+def test_missing_and_malformed_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cca\nk = 1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
