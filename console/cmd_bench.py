@@ -54,15 +54,30 @@ def bench(config: Config, repeat: int = 2000) -> dict:
 
     sync = sync_controller(config)
     push = push_controller(config)
-    sync_med, _ = _median_us(lambda: sync.evaluate(WL=1.3, WR=0.6), repeat)
-    push_med, _ = _median_us(lambda: push.evaluate(theta=0.4), repeat)
+    # distinct inputs on every call: skfuzzy's ControlSystemSimulation caches results by
+    # input values, so repeating one input would time a dictionary lookup
+    lo, hi = config.fuzzy.sync.inputs["WL"].universe
+    pairs = [tuple(v) for v in rng.uniform(lo, hi, size=(repeat + 100, 2)).tolist()]
+    thetas = rng.uniform(-math.pi, math.pi, size=repeat + 100).tolist()
+    k = iter(range(10**9))
+    sync_med, _ = _median_us(
+        lambda: sync.evaluate(WL=pairs[next(k) % len(pairs)][0], WR=pairs[next(k) % len(pairs)][1]),
+        repeat,
+    )
+    k = iter(range(10**9))
+    push_med, _ = _median_us(lambda: push.evaluate(theta=thetas[next(k) % len(thetas)]), repeat)
     side = attack_side(scen.box, Role.LEFT, config)
     fish = scen.fish[0]
     rc = config.comfortable_radius
     paths_med, _ = _median_us(lambda: semi_feasible_paths(fish, side, rc), repeat)
     ref = skfuzzy_reference(config.fuzzy.sync, config.fuzzy.centroid_resolution)
     sk_repeat = max(50, repeat // 20)
-    sk_med, sk_p99 = _median_us(lambda: ref(WL=1.3, WR=0.6), sk_repeat, warmup=5)
+    k = iter(range(10**9))
+    sk_med, sk_p99 = _median_us(
+        lambda: ref(WL=pairs[next(k) % len(pairs)][0], WR=pairs[next(k) % len(pairs)][1]),
+        sk_repeat,
+        warmup=5,
+    )
     out = {
         "control_step_us": round(step_med, 2),
         "control_step_p99_us": round(step_p99, 2),

@@ -22,7 +22,7 @@ from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
 from core.paths import Obstacles, Plan, obstacles_for, plan_path
 from core.regions import task_regions
-from core.roles import Assignment, approach_cost, best_assignment, eq3
+from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
 
@@ -123,12 +123,21 @@ class Controller:
                 plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc)
             return plans[key]
 
+        # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
+        fadm: dict[tuple[int, Role], bool] = {
+            (i, r): in_fad(fish[i], regions.side(r), box, cfg)
+            for i in (0, 1)
+            for r in (Role.LEFT, Role.RIGHT)
+        }
         costs: dict[tuple[int, Role], float] = {}
         for i in (0, 1):
             for role in (Role.LEFT, Role.RIGHT):
-                costs[(i, role)] = approach_cost(
-                    fish[i], regions.side(role), lambda i=i, role=role: plan(i, role), box, cfg
-                )
+                if fadm[(i, role)]:
+                    p = regions.side(role).point
+                    costs[(i, role)] = fish[i].distance_to(p.x, p.y)
+                else:
+                    pl = plan(i, role)
+                    costs[(i, role)] = pl.length + (cfg.cca.C if pl.obstructed else 0.0)
         best = best_assignment(costs, cfg.cca.k)
         current = st.assignment
         role_changes = st.role_changes
@@ -138,10 +147,7 @@ class Controller:
             wl = costs[(current.left, Role.LEFT)]
             wr = costs[(current.right, Role.RIGHT)]
             now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, cfg.cca.k))
-            pushing = all(
-                in_fad(fish[now.index_of(r)], regions.side(r), box, cfg)
-                for r in (Role.LEFT, Role.RIGHT)
-            )
+            pushing = fadm[(now.left, Role.LEFT)] and fadm[(now.right, Role.RIGHT)]
             if (
                 best.left != now.left
                 and not pushing
@@ -153,7 +159,7 @@ class Controller:
                 chosen = now
         roles = (chosen.role_of(0), chosen.role_of(1))
 
-        fad = tuple(in_fad(fish[i], regions.side(roles[i]), box, cfg) for i in (0, 1))
+        fad = (fadm[(0, roles[0])], fadm[(1, roles[1])])
         cls: list[Classification] = []
         for i in (0, 1):
             cls.append(

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 TAU = 2.0 * math.pi
@@ -39,8 +39,8 @@ def ccw_sweep(start: float, end: float) -> float:
     s = math.fmod(end - start, TAU)
     if s < 0.0:
         s += TAU
-    if s >= TAU - 1e-12:
-        s = 0.0
+    if s >= TAU - 1e-9:
+        s = 0.0  # a full turn from rounding is no turn
     return s
 
 
@@ -234,10 +234,12 @@ class Path:
     start: Pose
     end: Pose
     kind: str = ""
+    length: float = field(init=False)
+    """Exact length [m]: the sum of the segments' lengths (computed once; the
+    controller compares sixteen path lengths per tick)."""
 
-    @property
-    def length(self) -> float:
-        return sum(seg.length for seg in self.segments)
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "length", sum(seg.length for seg in self.segments))
 
     def pose_at(self, s: float) -> Pose:
         """The pose at arc length ``s`` [m], clamped to the path."""
@@ -417,17 +419,28 @@ def segment_bounds(seg: Segment) -> tuple[float, float, float, float]:
     if isinstance(seg, Line):
         (x0, y0), (x1, y1) = seg.start, seg.end
         return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
-    (x0, y0), (x1, y1) = seg.start, seg.end
-    xs = [x0, x1]
-    ys = [y0, y1]
     c = seg.circle
-    for k, ang in enumerate((0.0, math.pi / 2.0, math.pi, -math.pi / 2.0)):
-        if _in_sweep(seg, ang):
-            if k % 2 == 0:
-                xs.append(c.cx + c.radius * math.cos(ang))
-            else:
-                ys.append(c.cy + c.radius * math.sin(ang))
-    return (min(xs), min(ys), max(xs), max(ys))
+    r = c.radius
+    # the arc covers the polar angles [lo, hi] counter-clockwise, lo in [0, 2 pi)
+    lo = (seg.start_angle if c.turn > 0 else seg.start_angle - seg.sweep) % TAU
+    hi = lo + seg.sweep
+    xa, xb = c.cx + r * math.cos(lo), c.cx + r * math.cos(hi)
+    ya, yb = c.cy + r * math.sin(lo), c.cy + r * math.sin(hi)
+    xmin, xmax = (xa, xb) if xa < xb else (xb, xa)
+    ymin, ymax = (ya, yb) if ya < yb else (yb, ya)
+    half = math.pi / 2.0
+    # an axis extreme at angle q is on the arc if q or q + 2 pi lies in [lo, hi]
+    if lo <= TAU <= hi or hi >= TAU * 2:
+        xmax = c.cx + r
+    if lo <= half <= hi or lo <= half + TAU <= hi:
+        ymax = c.cy + r
+    if lo <= math.pi <= hi or lo <= math.pi + TAU <= hi:
+        xmin = c.cx - r
+    if lo <= 3 * half <= hi or lo <= 3 * half + TAU <= hi:
+        ymin = c.cy - r
+    if lo == 0.0:
+        xmax = c.cx + r
+    return (xmin, ymin, xmax, ymax)
 
 
 def rectangle_corners(

@@ -25,14 +25,17 @@ from core.geometry import (
     Pose,
     Segment,
     Turn,
+    ccw_sweep,
     comfortable_circle,
-    csc_path,
     segment_bounds,
     segment_distance,
 )
 from core.regions import box_corners, in_box
 
 __all__ = [
+    "Word",
+    "word_lengths",
+    "build_path",
     "Obstacles",
     "Plan",
     "semi_feasible_paths",
@@ -51,6 +54,84 @@ _KINDS: tuple[tuple[Turn, Turn, str], ...] = (
 )
 
 
+@dataclass(frozen=True, slots=True)
+class Word:
+    """One semi-feasible path, described by numbers: its length and how to build it.
+
+    ``t1``/``t2`` are the turns of the fish's circle and of the forbidden circle,
+    ``tangent_heading`` the direction of the tangent, ``sweep1``/``sweep2`` the arcs'
+    angles [rad] and ``tangent_length`` the straight part [m].
+    """
+
+    length: float
+    t1: Turn
+    t2: Turn
+    kind: str
+    tangent_heading: float
+    tangent_length: float
+    sweep1: float
+    sweep2: float
+
+
+def word_lengths(fish: Pose, side: AttackSide, radius: float) -> list[Word]:
+    """The semi-feasible paths that exist, as :class:`Word`, shortest first.
+
+    For a word (first turn t1, second turn t2) the tangent heading is
+    ``atan2(D) - atan2(delta, L)`` (see :func:`core.geometry.tangent`); the arcs sweep
+    from the fish heading to it and from it to the box heading, in each circle's
+    direction. The same numbers as :func:`core.geometry.csc_path` (a test keeps them
+    equal) without building any path.
+    """
+    h = fish.heading
+    ch, sh = math.cos(h), math.sin(h)
+    h_end = side.point.heading
+    out: list[Word] = []
+    for t1, t2, kind in _KINDS:
+        c1x = fish.x - t1 * radius * sh
+        c1y = fish.y + t1 * radius * ch
+        circ = side.forbidden[0] if t2 == LEFT else side.forbidden[1]
+        dx, dy = circ.cx - c1x, circ.cy - c1y
+        d2 = dx * dx + dy * dy
+        delta = t2 * circ.radius - t1 * radius
+        if d2 < 1e-18:
+            if t1 != t2 or abs(circ.radius - radius) > 1e-9:
+                continue
+            sweep = ccw_sweep(h, h_end) if t1 > 0 else ccw_sweep(h_end, h)
+            out.append(Word(radius * sweep, t1, t2, kind, h_end, 0.0, sweep, 0.0))
+            continue
+        l2 = d2 - delta * delta
+        if l2 < -1e-12:
+            continue
+        length = math.sqrt(l2) if l2 > 0.0 else 0.0
+        th = math.atan2(dy, dx) - math.atan2(delta, length)
+        s1 = ccw_sweep(h, th) if t1 > 0 else ccw_sweep(th, h)
+        s2 = ccw_sweep(th, h_end) if t2 > 0 else ccw_sweep(h_end, th)
+        total = radius * s1 + length + circ.radius * s2
+        out.append(Word(total, t1, t2, kind, th, length, s1, s2))
+    out.sort(key=lambda w: w.length)
+    return out
+
+
+def build_path(fish: Pose, side: AttackSide, radius: float, word: Word) -> Path:
+    """The path of one word: arc on the fish's circle, tangent, arc on the forbidden circle.
+
+    Polar angle on a circle = travel heading - turn * pi/2, so no angle is recomputed.
+    """
+    first = comfortable_circle(fish, radius, word.t1)
+    second = side.forbidden[0] if word.t2 == LEFT else side.forbidden[1]
+    half = math.pi / 2.0
+    segs: list[Segment] = []
+    if word.sweep1 * radius > 1e-12:
+        segs.append(Arc(first, fish.heading - word.t1 * half, word.sweep1))
+    if word.tangent_length > 1e-12:
+        a1 = word.tangent_heading - word.t1 * half
+        a2 = word.tangent_heading - word.t2 * half
+        segs.append(Line(first.point(a1), second.point(a2)))
+    if word.sweep2 * second.radius > 1e-12:
+        segs.append(Arc(second, word.tangent_heading - word.t2 * half, word.sweep2))
+    return Path(tuple(segs), fish, side.point, word.kind)
+
+
 def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Path]:
     """All semi-feasible paths from ``fish`` to ``side.point``, shortest first.
 
@@ -59,15 +140,7 @@ def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Pat
         side: the target attacking point with its forbidden circles (left, right).
         radius: comfortable radius of the fish's own circles [m].
     """
-    out: list[Path] = []
-    for t1, t2, kind in _KINDS:
-        first = comfortable_circle(fish, radius, t1)
-        second = side.forbidden[0] if t2 == LEFT else side.forbidden[1]
-        p = csc_path(fish, first, second, side.point, kind)
-        if p is not None:
-            out.append(p)
-    out.sort(key=lambda p: p.length)
-    return out
+    return [build_path(fish, side, radius, w) for w in word_lengths(fish, side, radius)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +164,8 @@ class Obstacles:
     capsules: tuple[tuple[tuple[float, float], tuple[float, float], float], ...]
     bounds: tuple[float, float, float, float]
     trim_end: float
+    box_bounds: tuple[float, float, float, float]
+    """Axis-aligned bounds of the grown box [m]."""
 
 
 def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config) -> Obstacles:
@@ -114,15 +189,19 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         max(t.length_m - wm, fish.x),
         max(t.width_m - wm, fish.y),
     )
+    corners = tuple(box_corners(box, config, inflate))
+    xs = [c[0] for c in corners]
+    ys = [c[1] for c in corners]
     return Obstacles(
         box=box,
         box_length=config.box.length_m,
         box_width=config.box.width_m,
         box_inflate=inflate,
-        box_corners=tuple(box_corners(box, config, inflate)),
+        box_corners=corners,
         capsules=tuple(caps),
         bounds=bounds,
         trim_end=config.attack_region_radius,
+        box_bounds=(min(xs), min(ys), max(xs), max(ys)),
     )
 
 
@@ -146,24 +225,18 @@ def truncate(path: Path, s_end: float) -> list[Segment]:
     return out
 
 
-def _hits_box(segs: Sequence[Segment], obs: Obstacles) -> bool:
-    if not segs:
-        return False
+def _hits_box(
+    segs: Sequence[Segment], bounds: Sequence[tuple[float, float, float, float]], obs: Obstacles
+) -> bool:
     cs = obs.box_corners
-    bx0 = min(c[0] for c in cs)
-    by0 = min(c[1] for c in cs)
-    bx1 = max(c[0] for c in cs)
-    by1 = max(c[1] for c in cs)
-    for seg in segs:
-        x0, y0, x1, y1 = segment_bounds(seg)
+    bx0, by0, bx1, by1 = obs.box_bounds
+    hl = obs.box_length / 2 + obs.box_inflate
+    hw = obs.box_width / 2 + obs.box_inflate
+    for seg, (x0, y0, x1, y1) in zip(segs, bounds):
         if x1 < bx0 or x0 > bx1 or y1 < by0 or y0 > by1:
             continue
-        start = seg.start
-        u, v = obs.box.to_local(*start)
-        if (
-            abs(u) <= obs.box_length / 2 + obs.box_inflate
-            and abs(v) <= obs.box_width / 2 + obs.box_inflate
-        ):
+        u, v = obs.box.to_local(*seg.start)
+        if abs(u) <= hl and abs(v) <= hw:
             return True
         for i in range(4):
             if segment_distance(seg, cs[i], cs[(i + 1) % 4]) <= 0.0:
@@ -174,15 +247,27 @@ def _hits_box(segs: Sequence[Segment], obs: Obstacles) -> bool:
 def is_free(path: Path, obs: Obstacles) -> bool:
     """Whether ``path`` keeps clear of every obstacle in ``obs``."""
     xmin, ymin, xmax, ymax = obs.bounds
-    for seg in path.segments:
-        x0, y0, x1, y1 = segment_bounds(seg)
+    segs = path.segments
+    bounds = [segment_bounds(seg) for seg in segs]
+    for x0, y0, x1, y1 in bounds:
         if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
             return False
     for head, tail, radius in obs.capsules:
-        for seg in path.segments:
+        cx0 = min(head[0], tail[0]) - radius
+        cx1 = max(head[0], tail[0]) + radius
+        cy0 = min(head[1], tail[1]) - radius
+        cy1 = max(head[1], tail[1]) + radius
+        for seg, (x0, y0, x1, y1) in zip(segs, bounds):
+            if x1 < cx0 or x0 > cx1 or y1 < cy0 or y0 > cy1:
+                continue  # bounding boxes apart: cannot be within ``radius``
             if segment_distance(seg, head, tail) < radius:
                 return False
-    return not _hits_box(truncate(path, path.length - obs.trim_end), obs)
+    trimmed = truncate(path, path.length - obs.trim_end)
+    # truncation keeps whole segments as they are: reuse their bounds
+    trimmed_bounds = [
+        bounds[i] if seg is segs[i] else segment_bounds(seg) for i, seg in enumerate(trimmed)
+    ]
+    return not _hits_box(trimmed, trimmed_bounds, obs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,9 +278,17 @@ class Plan:
     shortest semi-feasible path; ``path`` what the fish follows (feasible, else semi).
     """
 
-    paths: tuple[Path, ...]
+    fish: Pose
+    side: AttackSide
+    radius: float
+    words: tuple[Word, ...]
     feasible: Path | None
     semi: Path | None
+
+    @property
+    def paths(self) -> tuple[Path, ...]:
+        """Every semi-feasible path, shortest first (built on demand)."""
+        return tuple(build_path(self.fish, self.side, self.radius, w) for w in self.words)
 
     @property
     def path(self) -> Path | None:
@@ -215,11 +308,19 @@ class Plan:
 def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Plan:
     """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
 
-    Paths are tested for freedom shortest first, so usually only one is tested.
+    Paths are built and tested for freedom shortest first, so usually only one is.
     """
-    paths = semi_feasible_paths(fish, side, radius)
-    feasible = next((p for p in paths if is_free(p, obs)), None)
-    return Plan(tuple(paths), feasible, paths[0] if paths else None)
+    words = word_lengths(fish, side, radius)
+    semi: Path | None = None
+    feasible: Path | None = None
+    for i, word in enumerate(words):
+        p = build_path(fish, side, radius, word)
+        if i == 0:
+            semi = p
+        if is_free(p, obs):
+            feasible = p
+            break
+    return Plan(fish, side, radius, tuple(words), feasible, semi)
 
 
 def nearest_obstacle(

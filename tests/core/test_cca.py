@@ -200,9 +200,9 @@ def test_feasible_path_is_the_shortest_free_one(fish, bx, by, bh) -> None:
     obs = obstacles_for(fish, (Pose(0.2, 0.2, 0.0),), box, CFG)
     plan = plan_path(fish, side, obs, CFG.comfortable_radius)
     lengths = [p.length for p in plan.paths]
-    assert lengths == sorted(lengths)
+    assert all(a <= b + 1e-9 for a, b in zip(lengths, lengths[1:]))
     assert 2 <= len(plan.paths) <= 4
-    assert plan.semi is plan.paths[0]
+    assert plan.semi is not None and plan.semi.length == pytest.approx(lengths[0])
     if plan.feasible is not None:
         assert is_free(plan.feasible, obs)
         shorter = [p for p in plan.paths if p.length < plan.feasible.length - 1e-12]
@@ -242,3 +242,40 @@ def test_obstructed_path_costs_C() -> None:
     w0 = asg.WL if asg.left == 0 else asg.WR
     assert plan.obstructed
     assert w0 == pytest.approx(plan.length + CFG.cca.C)
+
+
+@settings(max_examples=200, deadline=None)
+@given(fish_poses, st.floats(0.6, 2.6), st.floats(0.6, 1.6), st.floats(-math.pi, math.pi))
+def test_word_lengths_equal_built_path_lengths(fish, bx, by, bh) -> None:
+    from core.paths import build_path, word_lengths
+
+    side = attack_side(Pose(bx, by, bh), Role.RIGHT, CFG)
+    rc = CFG.comfortable_radius
+    from core.geometry import LEFT, comfortable_circle, csc_path
+
+    words = word_lengths(fish, side, rc)
+    assert {w.kind for w in words} == {
+        k
+        for k, t1, t2 in (("LSL", 1, 1), ("LSR", 1, -1), ("RSL", -1, 1), ("RSR", -1, -1))
+        if csc_path(
+            fish,
+            comfortable_circle(fish, rc, t1),
+            side.forbidden[0 if t2 == LEFT else 1],
+            side.point,
+        )
+        is not None
+    }
+    for w in words:
+        p = build_path(fish, side, rc, w)
+        ref = csc_path(
+            fish,
+            comfortable_circle(fish, rc, w.t1),
+            side.forbidden[0 if w.t2 == LEFT else 1],
+            side.point,
+        )
+        assert ref is not None
+        assert p.length == pytest.approx(w.length, abs=1e-9)
+        assert ref.length == pytest.approx(w.length, abs=1e-9)
+        assert p.kind == w.kind
+        for s in (0.0, 0.3 * p.length, 0.7 * p.length, p.length):
+            assert p.point_at(s) == pytest.approx(ref.point_at(s), abs=1e-7)

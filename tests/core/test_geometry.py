@@ -206,3 +206,24 @@ def test_arc_segment_distance_matches_sampling(cx, cy, r, a0, sweep, turn, ax, a
     # the chord polyline lies within r(1 - cos(dtheta/2)) of the arc
     tol = r * (1 - math.cos(sweep / n / 2)) + 1e-7
     assert d == pytest.approx(sampled, abs=tol + 1e-6)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(-2, 2),
+    st.floats(-2, 2),
+    st.floats(0.1, 1.5),
+    angles,
+    st.floats(0.0, 2 * math.pi),
+    st.sampled_from([LEFT, RIGHT]),
+)
+def test_arc_bounds_contain_the_arc_tightly(cx, cy, r, a0, sweep, turn) -> None:
+    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+    x0, y0, x1, y1 = segment_bounds(arc)
+    pts = [arc.pose_at(arc.length * i / 720).xy for i in range(721)]
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    tol = r * (1 - math.cos(2 * math.pi / 720)) + 1e-9
+    assert x0 <= min(xs) + 1e-9 and y0 <= min(ys) + 1e-9
+    assert x1 >= max(xs) - 1e-9 and y1 >= max(ys) - 1e-9
+    assert min(xs) - x0 <= tol and min(ys) - y0 <= tol
+    assert x1 - max(xs) <= tol and y1 - max(ys) <= tol
