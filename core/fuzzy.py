@@ -1,0 +1,895 @@
+"""The paper's two fuzzy controllers (Section III-D), built from specs held as data.
+
+The fuzzy sets and rules live in :mod:`core.config` (``ControllerSpec``); this module
+checks them (:func:`validate_spec`), turns them into a :class:`FuzzyController` and
+evaluates it:
+
+- ``"centre_average"`` (default) is the paper's eq. (4): each rule fires with strength
+  mu_k = min over its antecedents (AND = min) and every output is
+  ``sum(mu_k * peak(then_k)) / sum(mu_k)``. The paper calls this "centroid", but it is
+  the weighted average of the output sets' centres; it runs as plain Python over a
+  precomputed rule table (a few microseconds).
+- ``"centroid"`` is Mamdani inference: each rule clips its output set at its strength,
+  the clipped sets are aggregated by max, and the output is the centroid of the
+  aggregate sampled on ``centroid_resolution`` points over the output universe. The
+  centroid is scikit-fuzzy's ``defuzz(x, mf, "centroid")`` (exact area and moment of the
+  piecewise-linear aggregate), written as two dot products with weights precomputed at
+  construction; a test checks it against ``skfuzzy.defuzz`` and ``skfuzzy.control``.
+
+Conventions:
+
+- Inputs saturate: an input outside its universe is clamped to the nearest edge before
+  fuzzification, so a shoulder set (a trapezoid with ``a == b == lo`` or
+  ``c == d == hi``) keeps membership 1 beyond the edge. Inside the universe the sets
+  follow scikit-fuzzy's ``trimf``/``trapmf`` (a vertical edge ``a == b`` has
+  membership 1 at ``x == a`` and 0 left of it).
+- A set's peak (its centre, used by eq. (4)) is ``b`` for a triangle and the midpoint of
+  the flat top ``(b + c) / 2`` for a trapezoid, shoulders included.
+- If no rule fires (impossible for a validated spec whose rules cover every set
+  combination, but a hand-written rule table may leave holes), every output is the
+  lowest value of its universe: for speeds that is the slowest, safest command.
+
+``skfuzzy_reference`` builds the same controller with ``skfuzzy.control``; it is the
+test oracle and the peer in ``boxfish bench`` (about 10 ms per call, too slow for the
+loop). scikit-fuzzy is imported only there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from operator import itemgetter, mul
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.config import Config, ConfigError, ControllerSpec, RuleSpec, SetSpec, VariableSpec
+from core.decision import FuzzyTrace
+
+__all__ = [
+    "DEFUZZ_METHODS",
+    "FuzzyController",
+    "MembershipFunction",
+    "Rule",
+    "Variable",
+    "push_controller",
+    "replace_consequent",
+    "replace_set",
+    "replace_universe",
+    "skfuzzy_reference",
+    "surface",
+    "sync_controller",
+    "validate_spec",
+]
+
+Defuzz = Literal["centre_average", "centroid"]
+DEFUZZ_METHODS: tuple[str, ...] = ("centre_average", "centroid")
+_POINT_COUNT = {"triangle": 3, "trapezoid": 4}
+
+
+# --------------------------------------------------------------------- key helpers
+
+
+def _join(*parts: str) -> str:
+    return ".".join(p for p in parts if p)
+
+
+def _var_key(key: str, role: str, name: str) -> str:
+    return _join(key, role, name)
+
+
+def _as_trapezoid(shape: str, points: Sequence[float]) -> tuple[float, float, float, float]:
+    """Triangle (a, b, c) as the trapezoid (a, b, b, c); trapezoid unchanged."""
+    if shape == "triangle":
+        a, b, c = points
+        return (float(a), float(b), float(b), float(c))
+    a, b, c, d = points
+    return (float(a), float(b), float(c), float(d))
+
+
+def _mu(x: float, a: float, b: float, c: float, d: float) -> float:
+    """Membership of ``x`` in the trapezoid (a, b, c, d) (triangle: b == c), no clamping."""
+    if x < a or x > d:
+        return 0.0
+    if x < b:  # here a <= x < b, so b > a
+        return (x - a) / (b - a)
+    if x <= c:
+        return 1.0
+    return (d - x) / (d - c)  # here c < x <= d, so d > c
+
+
+def _mu_array(
+    x: NDArray[np.float64], a: float, b: float, c: float, d: float
+) -> NDArray[np.float64]:
+    """Vectorised :func:`_mu` over a grid (same vertical-edge convention)."""
+    rise = (x - a) / (b - a) if b > a else (x >= a).astype(np.float64)
+    fall = (d - x) / (d - c) if d > c else (x <= d).astype(np.float64)
+    return np.clip(np.minimum(rise, fall), 0.0, 1.0)
+
+
+# ------------------------------------------------------------------- validation
+
+
+def _check_universe(vkey: str, vname: str, universe: object) -> tuple[float, float]:
+    if not isinstance(universe, tuple | list) or len(universe) != 2:
+        raise ConfigError(_join(vkey, "universe"), f"variable {vname!r}: universe must be (lo, hi)")
+    lo, hi = universe
+    for v in (lo, hi):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(
+                _join(vkey, "universe"),
+                f"variable {vname!r}: universe bounds must be finite numbers, got {universe!r}",
+            )
+    if not lo < hi:
+        raise ConfigError(
+            _join(vkey, "universe"),
+            f"variable {vname!r}: universe needs lo < hi, got ({lo!r}, {hi!r})",
+        )
+    return float(lo), float(hi)
+
+
+def _check_set(skey: str, vname: str, label: str, s: object, lo: float, hi: float) -> None:
+    where = f"variable {vname!r}, set {label!r}"
+    if not isinstance(s, SetSpec):
+        raise ConfigError(skey, f"{where}: expected a SetSpec, got {type(s).__name__}")
+    if s.shape not in _POINT_COUNT:
+        raise ConfigError(
+            _join(skey, "shape"),
+            f"{where}: shape must be 'triangle' or 'trapezoid', got {s.shape!r}",
+        )
+    n = _POINT_COUNT[s.shape]
+    pkey = _join(skey, "points")
+    pts = s.points
+    if not isinstance(pts, tuple | list) or len(pts) != n:
+        got = len(pts) if isinstance(pts, tuple | list) else type(pts).__name__
+        raise ConfigError(pkey, f"{where}: a {s.shape} needs {n} points, got {got}")
+    for p in pts:
+        if isinstance(p, bool) or not isinstance(p, int | float) or not math.isfinite(p):
+            raise ConfigError(pkey, f"{where}: points must be finite numbers, got {tuple(pts)!r}")
+    if any(pts[i] > pts[i + 1] for i in range(n - 1)):
+        order = "a <= b <= c" if n == 3 else "a <= b <= c <= d"
+        raise ConfigError(pkey, f"{where}: points must satisfy {order}, got {tuple(pts)!r}")
+    if pts[0] < lo or pts[-1] > hi:
+        raise ConfigError(
+            pkey, f"{where}: points {tuple(pts)!r} lie outside the universe [{lo!r}, {hi!r}]"
+        )
+
+
+def _check_coverage(vkey: str, vname: str, var: VariableSpec, lo: float, hi: float) -> None:
+    """Every x in [lo, hi] must belong to some set with membership > 0.
+
+    Each membership function is linear between consecutive breakpoints (of all sets), so a
+    zero of their maximum inside such an interval makes them all zero on the whole
+    interval: checking the breakpoints and the midpoints between them is exhaustive.
+    """
+    shapes = {label: _as_trapezoid(s.shape, s.points) for label, s in var.sets.items()}
+    xs = sorted({lo, hi, *(p for abcd in shapes.values() for p in abcd)})
+    probes = [*xs, *((u + v) / 2.0 for u, v in itertools.pairwise(xs))]
+    for x in sorted(probes):
+        if any(_mu(x, *abcd) > 0.0 for abcd in shapes.values()):
+            continue
+        # Every set is 0 here, so each lies wholly left (d <= x) or right (a >= x) of x.
+        left = [(abcd[3], lab) for lab, abcd in shapes.items() if abcd[3] <= x]
+        right = [(abcd[0], lab) for lab, abcd in shapes.items() if abcd[0] >= x]
+        parts = []
+        if left:
+            parts.append(f"after set {max(left)[1]!r}")
+        if right:
+            parts.append(f"before set {min(right)[1]!r}")
+        raise ConfigError(
+            _join(vkey, "sets"),
+            f"variable {vname!r}: no set covers x = {x:g} ({' and '.join(parts)}); "
+            "a gap (or sets touching at a point where both are 0) leaves inputs there "
+            "without any firing rule",
+        )
+
+
+def _check_variable(vkey: str, vname: str, var: object, *, coverage: bool) -> None:
+    if not isinstance(var, VariableSpec):
+        raise ConfigError(vkey, f"variable {vname!r}: expected a VariableSpec")
+    lo, hi = _check_universe(vkey, vname, var.universe)
+    if not isinstance(var.sets, Mapping) or not var.sets:
+        raise ConfigError(_join(vkey, "sets"), f"variable {vname!r}: needs at least one set")
+    for label, s in var.sets.items():
+        _check_set(_join(vkey, "sets", label), vname, label, s, lo, hi)
+    if coverage:
+        _check_coverage(vkey, vname, var, lo, hi)
+
+
+def _check_rule(rkey: str, i: int, rule: object, spec: ControllerSpec) -> None:
+    if not isinstance(rule, RuleSpec):
+        raise ConfigError(rkey, f"rule {i}: expected a RuleSpec")
+    if not rule.when:
+        raise ConfigError(_join(rkey, "when"), f"rule {i}: needs at least one antecedent")
+    for part, table, role in (("when", spec.inputs, "input"), ("then", spec.outputs, "output")):
+        clauses: Mapping[str, str] = getattr(rule, part)
+        for vname, label in clauses.items():
+            ckey = _join(rkey, part, vname)
+            if vname not in table:
+                known = ", ".join(map(repr, table))
+                raise ConfigError(
+                    ckey, f"rule {i}: unknown {role} variable {vname!r} (known: {known})"
+                )
+            if label not in table[vname].sets:
+                known = ", ".join(map(repr, table[vname].sets))
+                raise ConfigError(
+                    ckey, f"rule {i}: {role} {vname!r} has no set {label!r} (known: {known})"
+                )
+    missing = [o for o in spec.outputs if o not in rule.then]
+    if missing:
+        raise ConfigError(
+            _join(rkey, "then"),
+            f"rule {i}: gives no set for output(s) {', '.join(map(repr, missing))}",
+        )
+
+
+def validate_spec(spec: ControllerSpec, key: str) -> None:
+    """Check a controller spec; raise on the first problem.
+
+    Checks every variable (a finite universe with lo < hi, at least one set, each set with
+    the right number of ordered points inside the universe), that the sets of each input
+    cover its universe with no gap, and that every rule names known variables and sets
+    and gives every output. Output variables are not required to cover their universe:
+    they are never fuzzified, and a gap there only means no output lands in it (the
+    default speed set S is 0 at 0 m/s).
+
+    Args:
+        spec: The controller spec.
+        key: Dotted prefix for error keys (e.g. ``"fuzzy.sync"``).
+
+    Raises:
+        ConfigError: naming the variable and set (or the rule) at fault, with ``key`` the
+            dotted path to it (``fuzzy.sync.inputs.WL.sets.S.points``).
+    """
+    if not isinstance(spec, ControllerSpec):
+        raise ConfigError(key, f"expected a ControllerSpec, got {type(spec).__name__}")
+    for role, table in (("inputs", spec.inputs), ("outputs", spec.outputs)):
+        if not isinstance(table, Mapping) or not table:
+            raise ConfigError(_join(key, role), f"needs at least one {role[:-1]} variable")
+    both = sorted(set(spec.inputs) & set(spec.outputs))
+    if both:
+        raise ConfigError(
+            _join(key, "outputs", both[0]), f"variable {both[0]!r} is both an input and an output"
+        )
+    for vname, var in spec.inputs.items():
+        _check_variable(_var_key(key, "inputs", vname), vname, var, coverage=True)
+    for vname, var in spec.outputs.items():
+        _check_variable(_var_key(key, "outputs", vname), vname, var, coverage=False)
+    if not spec.rules:
+        raise ConfigError(_join(key, "rules"), "needs at least one rule")
+    for i, rule in enumerate(spec.rules):
+        _check_rule(f"{_join(key, 'rules')}[{i}]", i, rule, spec)
+
+
+# -------------------------------------------------------------- sets and variables
+
+
+@dataclass(frozen=True, slots=True)
+class MembershipFunction:
+    """One fuzzy set: a triangle (a, b, c) or trapezoid (a, b, c, d) over a universe.
+
+    Calling it gives the membership in [0, 1]. With ``universe`` set, ``x`` is first
+    clamped into it (inputs saturate), so a shoulder (``a == b == lo`` or
+    ``c == d == hi``) stays at 1 beyond the edge; without it there is no clamping.
+    """
+
+    label: str
+    shape: Literal["triangle", "trapezoid"]
+    points: tuple[float, ...]
+    universe: tuple[float, float] | None = None
+    """Clamp range for ``x`` [same unit as the points]; None = no clamping."""
+    _abcd: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n = _POINT_COUNT.get(self.shape)
+        if n is None or len(self.points) != n:
+            raise ValueError(f"set {self.label!r}: bad shape/points {self.shape!r} {self.points!r}")
+        abcd = _as_trapezoid(self.shape, self.points)
+        if not all(math.isfinite(p) for p in abcd) or any(abcd[i] > abcd[i + 1] for i in range(3)):
+            raise ValueError(f"set {self.label!r}: points must be finite and ordered {self.points}")
+        object.__setattr__(self, "_abcd", abcd)
+
+    @classmethod
+    def from_spec(
+        cls, label: str, spec: SetSpec, universe: tuple[float, float] | None = None
+    ) -> MembershipFunction:
+        return cls(label, spec.shape, tuple(float(p) for p in spec.points), universe)
+
+    def __call__(self, x: float) -> float:
+        """Membership of ``x`` in [0, 1]. Raises ValueError for NaN."""
+        if x != x:
+            raise ValueError(f"set {self.label!r}: membership of NaN")
+        u = self.universe
+        if u is not None:
+            x = u[0] if x < u[0] else u[1] if x > u[1] else x
+        return _mu(x, *self._abcd)
+
+    @property
+    def peak(self) -> float:
+        """Centre of the set: b (triangle) or the middle of the flat top (b + c) / 2
+        (trapezoid, shoulders included). Eq. (4) uses it as the rule's output value."""
+        _, b, c, _ = self._abcd
+        return (b + c) / 2.0
+
+    @property
+    def centre(self) -> float:
+        """Alias of :attr:`peak`."""
+        return self.peak
+
+    @property
+    def support(self) -> tuple[float, float]:
+        """(a, last point): where the membership can be > 0."""
+        return (self._abcd[0], self._abcd[3])
+
+    def sample(self, x: NDArray[np.float64] | Sequence[float]) -> NDArray[np.float64]:
+        """Membership over an array of points (clamped like ``__call__``), for plots."""
+        xa = np.asarray(x, dtype=np.float64)
+        if self.universe is not None:
+            xa = np.clip(xa, *self.universe)
+        return _mu_array(xa, *self._abcd)
+
+
+@dataclass(frozen=True, slots=True)
+class Variable:
+    """A linguistic variable: a universe [lo, hi] and its labelled sets."""
+
+    name: str
+    universe: tuple[float, float]
+    terms: dict[str, MembershipFunction]
+
+    @classmethod
+    def from_spec(cls, name: str, spec: VariableSpec) -> Variable:
+        u = (float(spec.universe[0]), float(spec.universe[1]))
+        return cls(
+            name, u, {lab: MembershipFunction.from_spec(lab, s, u) for lab, s in spec.sets.items()}
+        )
+
+    def memberships(self, x: float) -> dict[str, float]:
+        """Membership of ``x`` (clamped into the universe) in every set, by label."""
+        if x != x:
+            raise ValueError(f"variable {self.name!r}: membership of NaN")
+        return {label: mf(x) for label, mf in self.terms.items()}
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(self.terms)
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    """IF every ``when`` variable is in its set THEN each ``then`` output is in its set."""
+
+    when: dict[str, str]
+    then: dict[str, str]
+
+
+# -------------------------------------------------------------------- controller
+
+
+def _centroid_weights(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weights (A, B) with area = A @ y and moment = B @ y for the piecewise-linear
+    function through (x_i, y_i): the same exact trapezoid sums as skfuzzy's centroid."""
+    dx = np.diff(x)
+    area = np.zeros_like(x)
+    area[:-1] += dx / 2.0
+    area[1:] += dx / 2.0
+    moment = np.zeros_like(x)
+    moment[:-1] += dx * (2.0 * x[:-1] + x[1:]) / 6.0
+    moment[1:] += dx * (x[:-1] + 2.0 * x[1:]) / 6.0
+    return area, moment
+
+
+class FuzzyController:
+    """A validated fuzzy controller, ready to evaluate.
+
+    Construction validates the spec and precomputes flat tables (well under 1 ms), so
+    retuning at run time means building a new controller; an instance never changes.
+
+    Args:
+        name: Controller name carried into traces (``"sync"`` or ``"push"``).
+        spec: Sets and rules.
+        defuzz: ``"centre_average"`` (eq. (4)) or ``"centroid"`` (Mamdani).
+        centroid_resolution: Grid points over each output universe (centroid mode).
+
+    Raises:
+        ConfigError: the spec is invalid (names the variable and set), or ``defuzz`` or
+            ``centroid_resolution`` is bad.
+    """
+
+    __slots__ = (
+        "_name",
+        "_spec",
+        "_defuzz",
+        "_resolution",
+        "_inputs",
+        "_outputs",
+        "_input_keys",
+        "_in_table",
+        "_arity",
+        "_ants",
+        "_out_table",
+        "_fallback",
+        "_variables",
+        "_rules",
+        "_c_then",
+        "_c_nsets",
+        "_c_mf",
+        "_c_starts",
+        "_c_area",
+        "_c_moment",
+        "_c_lo",
+        "_c_hi",
+    )
+
+    def __init__(
+        self,
+        name: str,
+        spec: ControllerSpec,
+        defuzz: Defuzz = "centre_average",
+        centroid_resolution: int = 201,
+    ) -> None:
+        if defuzz not in DEFUZZ_METHODS:
+            raise ConfigError(
+                _join(name, "defuzz"), f"must be one of {DEFUZZ_METHODS}, got {defuzz!r}"
+            )
+        if (
+            isinstance(centroid_resolution, bool)
+            or not isinstance(centroid_resolution, int)
+            or (centroid_resolution < 2)
+        ):
+            raise ConfigError(
+                _join(name, "centroid_resolution"),
+                f"must be an integer >= 2, got {centroid_resolution!r}",
+            )
+        validate_spec(spec, name)
+        self._name = name
+        self._spec = _copy_spec(spec)  # callers may not mutate what we were built from
+        self._defuzz: Defuzz = defuzz
+        self._resolution = centroid_resolution
+        spec = self._spec
+
+        self._inputs = tuple(spec.inputs)
+        self._outputs = tuple(spec.outputs)
+        self._input_keys = frozenset(self._inputs)
+        variables = {n: Variable.from_spec(n, v) for n, v in spec.inputs.items()}
+        variables.update({n: Variable.from_spec(n, v) for n, v in spec.outputs.items()})
+        self._variables = variables
+        self._rules = tuple(Rule(dict(r.when), dict(r.then)) for r in spec.rules)
+
+        # Input table: (name, lo, hi, ((a, b, c, d), ...)); memberships land in one flat
+        # list, set j of input i at offset[i] + j.
+        flat_index: dict[tuple[str, str], int] = {}
+        in_table = []
+        for n in self._inputs:
+            var = variables[n]
+            for label in var.terms:
+                flat_index[(n, label)] = len(flat_index)
+            sets = tuple(mf._abcd for mf in var.terms.values())
+            in_table.append((n, var.universe[0], var.universe[1], sets))
+        self._in_table = tuple(in_table)
+        ants: list[tuple[int, ...]] = [
+            tuple(flat_index[(v, lab)] for v, lab in r.when.items()) for r in self._rules
+        ]
+        arities = {len(a) for a in ants}
+        self._arity = arities.pop() if len(arities) == 1 else 0  # 0 = mixed
+        if self._arity == 1:
+            self._ants: tuple = tuple(a[0] for a in ants)
+        elif self._arity == 2:
+            self._ants = tuple(ants)
+        else:
+            # itemgetter of one index returns a scalar, of two a tuple: repeat singletons
+            self._ants = tuple(itemgetter(*(a if len(a) > 1 else a * 2)) for a in ants)
+
+        # Output table for eq. (4): (name, lo, hi, peak of each rule's consequent).
+        self._out_table = tuple(
+            (
+                o,
+                variables[o].universe[0],
+                variables[o].universe[1],
+                tuple(variables[o].terms[r.then[o]].peak for r in self._rules),
+            )
+            for o in self._outputs
+        )
+        self._fallback = tuple((o, variables[o].universe[0]) for o in self._outputs)
+
+        if defuzz == "centroid":
+            self._build_centroid(variables)
+
+    def _build_centroid(self, variables: dict[str, Variable]) -> None:
+        # All output sets stacked in one (n_sets, resolution) array; rule r clips set
+        # _c_then[r][k] (a row index) for output k.
+        rows: list[NDArray[np.float64]] = []
+        starts: list[int] = []
+        areas: list[NDArray[np.float64]] = []
+        moments: list[NDArray[np.float64]] = []
+        row_of: dict[tuple[str, str], int] = {}
+        for o in self._outputs:
+            var = variables[o]
+            x = np.linspace(var.universe[0], var.universe[1], self._resolution)
+            starts.append(len(rows))
+            for label, mf in var.terms.items():
+                row_of[(o, label)] = len(rows)
+                rows.append(_mu_array(x, *mf._abcd))
+            a, m = _centroid_weights(x)
+            areas.append(a)
+            moments.append(m)
+        self._c_then = tuple(
+            tuple(row_of[(o, r.then[o])] for o in self._outputs) for r in self._rules
+        )
+        self._c_nsets = len(rows)
+        self._c_mf = np.array(rows)
+        self._c_starts = np.array(starts, dtype=np.intp)
+        self._c_area = np.array(areas)
+        self._c_moment = np.array(moments)
+        self._c_lo = tuple(variables[o].universe[0] for o in self._outputs)
+        self._c_hi = tuple(variables[o].universe[1] for o in self._outputs)
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def spec(self) -> ControllerSpec:
+        """The spec this controller was built from (a private copy)."""
+        return self._spec
+
+    @property
+    def defuzz(self) -> Defuzz:
+        return self._defuzz
+
+    @property
+    def centroid_resolution(self) -> int:
+        return self._resolution
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """Input variable names, in spec order (the axis order of :func:`surface`)."""
+        return self._inputs
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        return self._outputs
+
+    @property
+    def rules(self) -> tuple[Rule, ...]:
+        return self._rules
+
+    def variable(self, name: str) -> Variable:
+        """An input or output variable by name. Raises KeyError naming it."""
+        try:
+            return self._variables[name]
+        except KeyError:
+            raise KeyError(
+                f"{self._name}: no variable {name!r} (known: {', '.join(self._variables)})"
+            ) from None
+
+    def with_spec(self, spec: ControllerSpec) -> FuzzyController:
+        """A new controller with the same name and defuzzification over ``spec``."""
+        return FuzzyController(self._name, spec, self._defuzz, self._resolution)
+
+    def __repr__(self) -> str:
+        return (
+            f"FuzzyController({self._name!r}, inputs={self._inputs}, outputs={self._outputs}, "
+            f"rules={len(self._rules)}, defuzz={self._defuzz!r})"
+        )
+
+    # ------------------------------------------------------------------ evaluation
+
+    def _bad_inputs(self, given: Mapping[str, object]) -> TypeError:
+        unknown = sorted(set(given) - self._input_keys)
+        missing = [n for n in self._inputs if n not in given]
+        parts = []
+        if unknown:
+            parts.append(f"unknown input(s) {', '.join(map(repr, unknown))}")
+        if missing:
+            parts.append(f"missing input(s) {', '.join(map(repr, missing))}")
+        return TypeError(f"{self._name}.evaluate(): {'; '.join(parts)}")
+
+    def firing(self, **inputs: float) -> list[float]:
+        """Firing strength of each rule in [0, 1], in rule order (AND = min)."""
+        return self._fire(inputs)
+
+    def _fire(self, inputs: dict[str, float]) -> list[float]:
+        if inputs.keys() != self._input_keys:
+            raise self._bad_inputs(inputs)
+        mu: list[float] = []
+        append = mu.append
+        for name, lo, hi, sets in self._in_table:
+            x = float(inputs[name])
+            if x != x:
+                raise ValueError(f"{self._name}: input {name!r} is NaN")
+            if x < lo:
+                x = lo
+            elif x > hi:
+                x = hi
+            for a, b, c, d in sets:  # _mu inlined: this loop is the hot path
+                if x < a or x > d:
+                    append(0.0)
+                elif x < b:
+                    append((x - a) / (b - a))
+                elif x <= c:
+                    append(1.0)
+                else:
+                    append((d - x) / (d - c))
+        arity = self._arity
+        if arity == 2:
+            return [mu[i] if mu[i] < mu[j] else mu[j] for i, j in self._ants]
+        if arity == 1:
+            return [mu[i] for i in self._ants]
+        return [min(g(mu)) for g in self._ants]
+
+    def _centre_average(self, w: list[float]) -> dict[str, float]:
+        den = sum(w)
+        if den <= 0.0:
+            return dict(self._fallback)
+        out: dict[str, float] = {}
+        for name, lo, hi, peaks in self._out_table:
+            v = sum(map(mul, w, peaks)) / den
+            # a weighted mean of peaks in [lo, hi]; the clamp only absorbs rounding
+            out[name] = lo if v < lo else hi if v > hi else v
+        return out
+
+    def _centroid(self, w: list[float]) -> dict[str, float]:
+        strength = [0.0] * self._c_nsets
+        for wr, rows in zip(w, self._c_then, strict=True):
+            for row in rows:
+                if wr > strength[row]:
+                    strength[row] = wr
+        clipped = np.minimum(self._c_mf, np.array(strength)[:, None])
+        agg = np.maximum.reduceat(clipped, self._c_starts, axis=0)  # (n_outputs, res)
+        area = np.einsum("ij,ij->i", agg, self._c_area)
+        moment = np.einsum("ij,ij->i", agg, self._c_moment)
+        out: dict[str, float] = {}
+        for k, name in enumerate(self._outputs):
+            lo, hi = self._c_lo[k], self._c_hi[k]
+            if area[k] <= 0.0:
+                out[name] = lo  # nothing fired: slowest = safest
+                continue
+            v = float(moment[k] / area[k])
+            out[name] = lo if v < lo else hi if v > hi else v
+        return out
+
+    def evaluate(self, **inputs: float) -> dict[str, float]:
+        """Crisp outputs for crisp inputs, e.g. ``evaluate(WL=1.0, WR=0.5)``.
+
+        Args:
+            **inputs: One value per input variable, in its unit ([m] for W, [rad] for
+                theta); values outside the universe saturate at its edge.
+
+        Returns:
+            One value per output variable, inside its universe ([m/s] for speeds).
+
+        Raises:
+            TypeError: an input is unknown or missing (names them).
+            ValueError: an input is NaN.
+        """
+        w = self._fire(inputs)
+        if self._defuzz == "centroid":
+            return self._centroid(w)
+        return self._centre_average(w)
+
+    def evaluate_trace(self, **inputs: float) -> FuzzyTrace:
+        """Like :meth:`evaluate`, also recording the inputs as given and each rule's
+        firing strength (rule order), for the console."""
+        w = self._fire(inputs)
+        out = self._centroid(w) if self._defuzz == "centroid" else self._centre_average(w)
+        return FuzzyTrace(
+            controller=self._name,
+            inputs={n: float(inputs[n]) for n in self._inputs},
+            outputs=out,
+            firing=tuple(w),
+        )
+
+
+def sync_controller(config: Config) -> FuzzyController:
+    """The synchronising controller (WL, WR [m] -> VL, VR [m/s]) of Section III-D-1."""
+    f = config.fuzzy
+    return FuzzyController("sync", f.sync, f.defuzz, f.centroid_resolution)
+
+
+def push_controller(config: Config) -> FuzzyController:
+    """The pushing controller (theta [rad] -> VL, VR [m/s]) of Section III-D-2."""
+    f = config.fuzzy
+    return FuzzyController("push", f.push, f.defuzz, f.centroid_resolution)
+
+
+# ------------------------------------------------------------ workbench helpers
+
+
+def _copy_variable(v: VariableSpec) -> VariableSpec:
+    return VariableSpec((v.universe[0], v.universe[1]), dict(v.sets))
+
+
+def _copy_spec(spec: ControllerSpec) -> ControllerSpec:
+    return ControllerSpec(
+        inputs={n: _copy_variable(v) for n, v in spec.inputs.items()},
+        outputs={n: _copy_variable(v) for n, v in spec.outputs.items()},
+        rules=tuple(RuleSpec(dict(r.when), dict(r.then)) for r in spec.rules),
+    )
+
+
+def _role_of(spec: ControllerSpec, variable: str, key: str) -> str:
+    if variable in spec.inputs:
+        return "inputs"
+    if variable in spec.outputs:
+        return "outputs"
+    known = ", ".join(map(repr, [*spec.inputs, *spec.outputs]))
+    raise ConfigError(_join(key, variable), f"no variable {variable!r} (known: {known})")
+
+
+def replace_set(
+    spec: ControllerSpec, variable: str, label: str, new: SetSpec, *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec with set ``label`` of ``variable`` replaced by ``new``.
+
+    Raises:
+        ConfigError: unknown variable or label, or the result is invalid (names the
+            variable and set). ``spec`` is never modified.
+    """
+    role = _role_of(spec, variable, key)
+    table: dict[str, VariableSpec] = getattr(spec, role)
+    var = table[variable]
+    if label not in var.sets:
+        raise ConfigError(
+            _join(key, role, variable, "sets", label),
+            f"variable {variable!r} has no set {label!r} (known: {', '.join(map(repr, var.sets))})",
+        )
+    sets = dict(var.sets)
+    sets[label] = SetSpec(new.shape, tuple(new.points))
+    new_table = dict(table)
+    new_table[variable] = VariableSpec(var.universe, sets)
+    out = dataclasses.replace(spec, **{role: new_table})
+    validate_spec(out, key)
+    return out
+
+
+def replace_universe(
+    spec: ControllerSpec, variable: str, universe: tuple[float, float], *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec with the universe of ``variable`` set to (lo, hi).
+
+    Raises:
+        ConfigError: unknown variable, bad universe, or a set falls outside it (names
+            the variable and set). ``spec`` is never modified.
+    """
+    role = _role_of(spec, variable, key)
+    table: dict[str, VariableSpec] = getattr(spec, role)
+    lo, hi = universe
+    new_table = dict(table)
+    new_table[variable] = VariableSpec((lo, hi), dict(table[variable].sets))
+    out = dataclasses.replace(spec, **{role: new_table})
+    validate_spec(out, key)
+    return out
+
+
+def replace_consequent(
+    spec: ControllerSpec, rule_index: int, output: str, label: str, *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec where rule ``rule_index`` (0-based) sets ``output`` to
+    ``label``.
+
+    Raises:
+        ConfigError: no such rule, output or label. ``spec`` is never modified.
+    """
+    rkey = f"{_join(key, 'rules')}[{rule_index}]"
+    if not 0 <= rule_index < len(spec.rules):
+        raise ConfigError(rkey, f"no rule {rule_index} (there are {len(spec.rules)})")
+    if output not in spec.outputs:
+        known = ", ".join(map(repr, spec.outputs))
+        raise ConfigError(
+            _join(rkey, "then", output), f"unknown output variable {output!r} (known: {known})"
+        )
+    old = spec.rules[rule_index]
+    then = dict(old.then)
+    then[output] = label
+    rules = list(spec.rules)
+    rules[rule_index] = RuleSpec(dict(old.when), then)
+    out = dataclasses.replace(spec, rules=tuple(rules))
+    validate_spec(out, key)
+    return out
+
+
+# ------------------------------------------------------------ surface, oracle
+
+
+def surface(
+    controller: FuzzyController, grid: Mapping[str, Sequence[float] | NDArray[np.float64]]
+) -> dict[str, NDArray[np.float64]]:
+    """Outputs over the cartesian grid of the inputs.
+
+    Args:
+        controller: The controller.
+        grid: One sequence of values per input (exactly the controller's inputs).
+
+    Returns:
+        Per output an array of shape ``tuple(len(grid[n]) for n in controller.inputs)``
+        whose entry ``[i, j, ...]`` is ``evaluate(n0=grid[n0][i], n1=grid[n1][j], ...)``
+        (for sync: ``[i, j]`` at ``WL[i], WR[j]``; for push a 1-D array).
+
+    Raises:
+        TypeError: ``grid`` names unknown inputs or misses some.
+    """
+    names = controller.inputs
+    if set(grid) != set(names):
+        raise TypeError(f"surface(): grid must give exactly the inputs {names}, got {tuple(grid)}")
+    axes = [[float(v) for v in grid[n]] for n in names]
+    shape = tuple(len(a) for a in axes)
+    out = {o: np.empty(shape, dtype=np.float64) for o in controller.outputs}
+    evaluate = controller.evaluate
+    for idx in np.ndindex(*shape):
+        point = {n: axes[k][i] for k, (n, i) in enumerate(zip(names, idx, strict=True))}
+        values = evaluate(**point)
+        for o, v in values.items():
+            out[o][idx] = v
+    return out
+
+
+def skfuzzy_reference(
+    spec: ControllerSpec, resolution: int = 201
+) -> Callable[..., dict[str, float]]:
+    """The same controller built with ``skfuzzy.control`` (Mamdani, min/max, centroid).
+
+    Output universes are ``np.linspace(lo, hi, resolution)``, as in centroid mode. Input
+    universes are that grid plus every breakpoint, so skfuzzy's interpolated fuzzification
+    is exact for sets without interior vertical edges. Inputs outside a universe are
+    clipped (``clip_to_bounds``), as here.
+
+    Args:
+        spec: A spec (validated here).
+        resolution: Grid points over each universe.
+
+    Returns:
+        ``f(**inputs) -> {output: value}``. It reuses one ``ControlSystemSimulation``, so
+        it is not thread-safe; about 10 ms per call.
+    """
+    validate_spec(spec, "")
+    import skfuzzy as fuzz
+    from skfuzzy import control as ctrl
+
+    def mf_on(x: NDArray[np.float64], s: SetSpec) -> NDArray[np.float64]:
+        if s.shape == "triangle":
+            return fuzz.trimf(x, list(s.points))
+        return fuzz.trapmf(x, list(s.points))
+
+    terms: dict[str, dict[str, object]] = {}
+    for n, v in spec.inputs.items():
+        lo, hi = float(v.universe[0]), float(v.universe[1])
+        pts = [float(p) for s in v.sets.values() for p in s.points]
+        x = np.union1d(np.linspace(lo, hi, resolution), np.clip(pts, lo, hi))
+        ant = ctrl.Antecedent(x, n)
+        for label, s in v.sets.items():
+            ant[label] = mf_on(x, s)
+        terms[n] = {label: ant[label] for label in v.sets}
+    for n, v in spec.outputs.items():
+        x = np.linspace(float(v.universe[0]), float(v.universe[1]), resolution)
+        con = ctrl.Consequent(x, n, defuzzify_method="centroid")
+        for label, s in v.sets.items():
+            con[label] = mf_on(x, s)
+        terms[n] = {label: con[label] for label in v.sets}
+
+    rules = []
+    for r in spec.rules:
+        clauses = [terms[n][label] for n, label in r.when.items()]
+        antecedent = clauses[0]
+        for c in clauses[1:]:
+            antecedent = antecedent & c  # type: ignore[operator]
+        rules.append(ctrl.Rule(antecedent, [terms[o][r.then[o]] for o in spec.outputs]))
+    sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), clip_to_bounds=True)
+    input_names = tuple(spec.inputs)
+    output_names = tuple(spec.outputs)
+
+    def reference(**inputs: float) -> dict[str, float]:
+        if set(inputs) != set(input_names):
+            raise TypeError(f"reference(): needs exactly the inputs {input_names}")
+        for n in input_names:
+            sim.input[n] = float(inputs[n])
+        sim.compute()
+        return {o: float(sim.output[o]) for o in output_names}
+
+    return reference
