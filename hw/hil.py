@@ -1,0 +1,321 @@
+"""Hardware in the loop: the real camera/vision/radio code closed around the simulator.
+
+::
+
+    SimWorld --truth--> TankRenderer --image--> Capture (thread) --> TankWorld:
+        detect -> track -> Observation -> Controller -> to_gears -> Radio
+    --bytes--> pty slave ... pty master --> FishEmulator --gears--> SimWorld
+
+Only the fish, the water and the camera's optics are simulated; every byte and every
+pixel goes through the code that runs on the tank. :class:`HilWorld` is a
+:class:`core.world.World` (plus the simulator's ``truth()`` and ``wall_contacts``), so
+:func:`hw.trial.run_trial` drives it with the same loop and metrics as a simulated
+trial. Time is the simulator's: the loop runs as fast as the machine allows, while the
+frame-to-radio latency is measured on the real clock.
+
+The camera renders the frame due at each control tick (frames sit on the
+``sim.camera_hz`` grid, so the observed frame is 0-1 camera period old, as on the tank);
+frames no tick would look at are not drawn (``render_all_frames`` draws them too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from core.config import Config
+from core.geometry import Pose, wrap_angle
+from core.world import MotionCommand, Observation, Scenario
+from hw.emulator import FishEmulator, open_pty
+from hw.radio import Radio
+from hw.sim.world import SimWorld, Truth
+from hw.tank import TankWorld
+from hw.trial import TrialResult, run_trial
+from hw.vision.capture import Capture
+from hw.vision.detect import BOX, fish_key
+from hw.vision.render import TankRenderer, TankView, default_corners_px
+
+__all__ = ["HilResult", "HilWorld", "run_hil_trial"]
+
+
+def _percentile(values: Sequence[float], q: float) -> float:
+    if not values:
+        return math.nan
+    return float(np.percentile(np.asarray(values), q))
+
+
+@dataclass(frozen=True)
+class HilResult:
+    """A hardware-in-the-loop trial: the trial's metrics plus the chain's own.
+
+    Attributes:
+        trial: the same metrics as a simulated trial.
+        vision_error_mm: median distance between detections and the true poses [mm].
+        vision_heading_error_deg: median heading error of the detections [deg].
+        frame_to_radio_ms: capture -> radio write latency, p50 and p99 [ms].
+        vision_ms: detection time per frame, p50 and p99 [ms].
+        malformed_frames: frames the emulator rejected.
+        radio_frames: good frames the emulator decoded.
+        frames: camera frames rendered and processed.
+        mode: vision mode (``aruco`` or ``colour``).
+    """
+
+    trial: TrialResult
+    vision_error_mm: float
+    vision_heading_error_deg: float
+    frame_to_radio_ms: dict[str, float]
+    vision_ms: dict[str, float]
+    malformed_frames: int
+    radio_frames: int
+    frames: int
+    mode: str
+
+    @property
+    def success(self) -> bool:
+        return self.trial.success
+
+    def to_json(self) -> dict[str, Any]:
+        """The trial's JSON plus ``hil``, ``vision_error_mm``, ``frame_to_radio_ms``,
+        ``malformed_frames`` and the other chain figures."""
+        return {
+            **self.trial.to_json(),
+            "hil": True,
+            "vision_mode": self.mode,
+            "vision_error_mm": self.vision_error_mm,
+            "vision_heading_error_deg": self.vision_heading_error_deg,
+            "frame_to_radio_ms": dict(self.frame_to_radio_ms),
+            "vision_ms": dict(self.vision_ms),
+            "malformed_frames": self.malformed_frames,
+            "radio_frames": self.radio_frames,
+            "camera_frames": self.frames,
+        }
+
+
+class HilWorld:
+    """The simulator seen through the tank's camera/vision and driven through its radio.
+
+    Args:
+        config: the configuration; ``camera.corners_px`` (default: the synthetic
+            camera's corners) is both the renderer's camera and the calibration.
+        seed: seeds the simulator and the renderer's noise.
+        mode: vision mode; default ``config.vision.mode``.
+        render_all_frames: draw every camera frame, not only the ones a tick observes.
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        seed: int = 0,
+        mode: Literal["aruco", "colour"] | None = None,
+        render_all_frames: bool = False,
+    ) -> None:
+        cam = config.camera
+        if not cam.corners_px:
+            corners = default_corners_px(cam.width_px, cam.height_px)
+            cam = dataclasses.replace(cam, corners_px=corners)
+        vision = config.vision if mode is None else dataclasses.replace(config.vision, mode=mode)
+        self._pty, slave = open_pty()
+        cfg = dataclasses.replace(
+            config, camera=cam, vision=vision, radio=dataclasses.replace(config.radio, port=slave)
+        ).validate()
+        self.config = cfg
+        self.sim = SimWorld(cfg, seed=seed)
+        view = TankView.from_config(cfg.camera, cfg.tank)
+        self._renderer = TankRenderer(cfg, rng=np.random.default_rng(seed + 7919), view=view)
+        self._render_all = render_all_frames
+        self._frames: queue.Queue[tuple[np.ndarray, float]] = queue.Queue()
+        self._pushed = 0
+        self._truths: dict[int, Truth] = {}
+        self._pos_err_mm: list[float] = []
+        self._head_err_deg: list[float] = []
+        self._vision_ms: list[float] = []
+        self._scored = 0
+        self._capture = Capture(self._next_frame, reconnect_s=0.01).start()
+        radio = Radio(cfg.radio).open()
+        self.tank = TankWorld(
+            cfg,
+            self._capture,
+            radio,
+            calibration=view.calibration,
+            clock=lambda: self.sim.time_s,
+            guard=False,  # simulated time: the loop cannot stall the (simulated) fish
+        )
+        self.emulator = FishEmulator(cfg, self.sim, self._pty)
+        self._next_frame_k = 0
+
+    # the camera thread's source: the frames the simulator side pushed, in order
+    def _next_frame(self) -> tuple[np.ndarray, float] | None:
+        try:
+            return self._frames.get(timeout=0.05)
+        except queue.Empty:
+            return None
+
+    def _shoot(self) -> None:
+        """Render the true scene now and hand it to the camera thread."""
+        truth = self.sim.truth()
+        image = self._renderer.render(truth.box, truth.fish_poses)
+        self._pushed += 1
+        self._truths[self._pushed] = truth
+        self._frames.put((image, truth.time_s))
+
+    # ------------------------------------------------------------------ World API
+    @property
+    def time_s(self) -> float:
+        return self.sim.time_s
+
+    def reset(self, scenario: Scenario, *, seed: int | None = None) -> Observation:
+        self.sim.reset(scenario, seed=seed)
+        self._next_frame_k = 1
+        self._shoot()
+        self._wait_frame()
+        return self.tank.reset(scenario)
+
+    def observe(self) -> Observation:
+        self._wait_frame()
+        obs = self.tank.observe()
+        self._score()
+        return obs
+
+    def act(self, commands: Sequence[MotionCommand]) -> None:
+        self.tank.act(commands)
+        # the bytes are in the pty already: the fish get them before time moves on
+        self.emulator.poll()
+
+    def advance(self, dt: float) -> None:
+        hz = self.config.sim.camera_hz
+        end = self.sim.time_s + dt
+        while (t_frame := self._next_frame_k / hz) <= end + 1e-9:
+            self.sim.advance(max(t_frame - self.sim.time_s, 0.0))
+            self._next_frame_k += 1
+            # the next tick looks at the last frame before it: by default draw only that
+            last_before_tick = self._next_frame_k / hz > end + 1e-9
+            if self._render_all or last_before_tick:
+                self._shoot()
+            self.emulator.poll()
+        self.sim.advance(max(end - self.sim.time_s, 0.0))
+        self.emulator.poll()
+
+    def set_goal(self, goal: tuple[float, float]) -> None:
+        self.tank.set_goal(goal)
+        self.sim.set_goal(goal)
+
+    def stop_all(self, reason: str) -> None:
+        self.tank.stop_all(reason)
+        self.emulator.poll()
+
+    def close(self) -> None:
+        self.tank.close()  # stops the fish, closes the radio and the capture
+        self._pty.close()
+        self.sim.close()
+
+    # ------------------------------------------------------- simulator pass-through
+    def truth(self) -> Truth:
+        return self.sim.truth()
+
+    @property
+    def wall_contacts(self) -> int:
+        return self.sim.wall_contacts
+
+    # -------------------------------------------------------------------- figures
+    def _wait_frame(self) -> None:
+        if self._capture.wait_for(self._pushed, 5.0) is None:
+            raise RuntimeError(f"HIL camera did not deliver frame {self._pushed} within 5 s")
+
+    def _score(self) -> None:
+        frame = self.tank.latest_frame
+        if frame is None or frame.number <= self._scored:
+            return
+        self._scored = frame.number
+        truth = self._truths.pop(frame.number, None)
+        for k in [k for k in self._truths if k < frame.number]:
+            del self._truths[k]
+        if truth is None:
+            return
+        self._vision_ms.append(self.tank.health.vision_ms)
+        poses: dict[str, Pose] = {BOX: truth.box}
+        for i, f in enumerate(truth.fish):
+            poses[fish_key(i)] = f.pose
+        for name, det in self.tank.detections.items():
+            p = poses.get(name)
+            if p is None:
+                continue
+            self._pos_err_mm.append(1000.0 * math.hypot(det.pose.x - p.x, det.pose.y - p.y))
+            d = wrap_angle(det.pose.heading - p.heading)
+            self._head_err_deg.append(abs(math.degrees(d)))
+
+    def figures(self) -> dict[str, Any]:
+        """The chain's figures so far (see :class:`HilResult`)."""
+        lat = self.tank.latencies_ms()
+        stats = self.emulator.stats
+        return {
+            "vision_error_mm": (
+                statistics.median(self._pos_err_mm) if self._pos_err_mm else math.nan
+            ),
+            "vision_heading_error_deg": (
+                statistics.median(self._head_err_deg) if self._head_err_deg else math.nan
+            ),
+            "frame_to_radio_ms": {"p50": _percentile(lat, 50.0), "p99": _percentile(lat, 99.0)},
+            "vision_ms": {
+                "p50": _percentile(self._vision_ms, 50.0),
+                "p99": _percentile(self._vision_ms, 99.0),
+            },
+            "malformed_frames": stats.malformed,
+            "radio_frames": stats.frames,
+            "frames": self._pushed,
+        }
+
+
+def run_hil_trial(
+    config: Config,
+    scenario: Scenario,
+    seed: int = 0,
+    *,
+    time_limit_s: float | None = None,
+    mode: Literal["aruco", "colour"] | None = None,
+    log_path: str | None = None,
+    record_trace: bool = False,
+) -> HilResult:
+    """One trial through the whole hardware chain (see the module docstring).
+
+    Args:
+        config: the configuration.
+        scenario: the starting layout.
+        seed: seeds the simulator and the camera noise.
+        time_limit_s: simulated time limit [s]; default ``config.sim.time_limit_s``.
+        mode: vision mode; default ``config.vision.mode``.
+        log_path: JSON-lines log of every tick, as for simulated trials.
+        record_trace: keep the poses for :func:`hw.trial.plot_trial`.
+    """
+    world = HilWorld(config, seed=seed, mode=mode)
+    try:
+        result = run_trial(
+            world.config,
+            scenario,
+            seed=seed,
+            world=world,
+            time_limit_s=time_limit_s,
+            log_path=log_path,
+            record_trace=record_trace,
+        )
+        fig = world.figures()
+    finally:
+        world.close()
+    return HilResult(
+        trial=result,
+        vision_error_mm=fig["vision_error_mm"],
+        vision_heading_error_deg=fig["vision_heading_error_deg"],
+        frame_to_radio_ms=fig["frame_to_radio_ms"],
+        vision_ms=fig["vision_ms"],
+        malformed_frames=fig["malformed_frames"],
+        radio_frames=fig["radio_frames"],
+        frames=fig["frames"],
+        mode=world.config.vision.mode,
+    )
