@@ -1,0 +1,139 @@
+"""``boxfish trial`` and ``boxfish batch``: headless simulated trials from the command line.
+
+The work is in :mod:`hw.trial`; this module reads the arguments, prints, and returns the
+exit status (0 = trial succeeded / batch ran, 1 = the trial did not reach the goal,
+2 = a usage error such as an option that is not available yet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import IO
+
+from core.config import Config, load_config
+from core.scenarios import resolve
+
+__all__ = ["run_batch", "run_trial"]
+
+
+def _config(args: argparse.Namespace) -> Config | None:
+    """The configuration, or None (after printing why) when an option is unusable."""
+    if getattr(args, "preset", None):
+        print(
+            f"boxfish: --preset {args.preset}: fuzzy-tuning presets are not available yet",
+            file=sys.stderr,
+        )
+        return None
+    return load_config(getattr(args, "config", None))
+
+
+def run_trial(args: argparse.Namespace) -> int:
+    """Run one trial; print its metrics (``--json``: the JSON object)."""
+    from hw.trial import plot_trial
+    from hw.trial import run_trial as trial
+
+    if getattr(args, "hil", False):
+        print("boxfish: hardware-in-the-loop: not available yet", file=sys.stderr)
+        return 2
+    config = _config(args)
+    if config is None:
+        return 2
+    scenario = resolve(args.scenario, config, args.seed)
+    result = trial(
+        config,
+        scenario,
+        seed=args.seed,
+        time_limit_s=args.time_limit,
+        log_path=args.log,
+        record_trace=bool(args.plot),
+    )
+    if args.plot:
+        plot_trial(result, args.plot)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        r = result
+        print(f"scenario {r.scenario}, seed {r.seed}")
+        print(
+            f"  {'SUCCESS' if r.success else 'no success'} after {r.time_s:.1f} s simulated "
+            f"({r.realtime_factor:.0f}x real time)"
+        )
+        print(
+            f"  box {r.final_distance_m:.3f} m from the goal, heading error "
+            f"{r.final_heading_error_deg:+.1f} deg, path {r.box_path_m:.2f} m, "
+            f"efficiency {r.efficiency:.2f}"
+        )
+        gap = "-" if r.sync_gap_s is None else f"{r.sync_gap_s:.1f} s"
+        counts = ", ".join(f"{k} {v}" for k, v in r.situation_counts.items())
+        print(f"  sync gap {gap}; fish-ticks: {counts}")
+        print(f"  role changes {r.role_changes}, wall contacts {r.wall_contacts}")
+        if args.plot:
+            print(f"  plot: {args.plot}")
+        if args.log:
+            print(f"  log: {args.log}")
+    return 0 if result.success else 1
+
+
+class _Progress:
+    """A one-line progress bar on a stream: ``\\r`` redraws, a newline at the end."""
+
+    def __init__(self, stream: IO[str], width: int = 30) -> None:
+        self._stream = stream
+        self._width = width
+        self._t0 = time.perf_counter()
+        self._wins = 0
+
+    def __call__(self, done: int, total: int, result: object) -> None:
+        if getattr(result, "success", False):
+            self._wins += 1
+        filled = int(self._width * done / total)
+        elapsed = time.perf_counter() - self._t0
+        eta = elapsed / done * (total - done) if done else 0.0
+        bar = "#" * filled + "." * (self._width - filled)
+        self._stream.write(
+            f"\rbatch [{bar}] {done}/{total}  success {self._wins}/{done}  "
+            f"{elapsed:4.0f} s elapsed, ~{eta:.0f} s left "
+        )
+        if done == total:
+            self._stream.write("\n")
+        self._stream.flush()
+
+
+def run_batch(args: argparse.Namespace) -> int:
+    """Run ``--trials`` random trials in ``--workers`` processes; print the aggregate."""
+    from hw.trial import run_batch as batch
+
+    config = _config(args)
+    if config is None:
+        return 2
+    if args.trials < 1:
+        print("boxfish: --trials must be at least 1", file=sys.stderr)
+        return 2
+    result = batch(
+        config,
+        args.trials,
+        seed=args.seed,
+        workers=args.workers,
+        progress=_Progress(sys.stderr),
+    )
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+        return 0
+    lo, hi = result.success_ci
+    print(f"{result.trials} random trials from seed {result.seed}")
+    print(f"  success rate {result.success_rate:.1%} (95% Wilson interval {lo:.1%} - {hi:.1%})")
+    if result.median_time_s is not None and result.p90_time_s is not None:
+        print(
+            f"  time to goal over successful trials: median {result.median_time_s:.1f} s, "
+            f"p90 {result.p90_time_s:.1f} s"
+        )
+    else:
+        print("  no trial reached the goal")
+    failed = [r for r in result.results if not r.success]
+    if failed:
+        print("  failed: " + ", ".join(f"seed {r.seed}" for r in failed))
+    print(f"  wall time {result.wall_time_s:.1f} s")
+    return 0
