@@ -1,0 +1,199 @@
+"""``boxfish console``: the operator console on viser.
+
+:class:`Console` wires a :class:`~console.session.Session` (the control loop on its
+own thread), a :class:`~console.scene.TankScene` and a :class:`~console.panel.Panel`
+to one viser server, and runs the render loop: at up to ``console.render_hz`` it
+draws the latest snapshot inside ``server.atomic()``. :func:`run` is the command.
+
+The server binds ``console.host`` (127.0.0.1 by default). Listening anywhere else
+(``--host 0.0.0.0``, a LAN address, 127.0.0.2) needs an operator passphrase; without
+one the console refuses to start. Share tunnels are refused whoever asks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import threading
+import time
+import traceback
+
+import viser
+
+from console.panel import Access, Panel, is_loopback
+from console.scene import TankScene
+from console.session import (
+    Session,
+    WorldFactory,
+    WorldKind,
+    default_world_factory,
+    hardware_available,
+)
+from core.config import Config, ConfigError, load_config
+from core.scenarios import resolve
+
+__all__ = ["Console", "ConsoleServer", "run"]
+
+
+class ConsoleServer(viser.ViserServer):
+    """A viser server that never opens a public share tunnel.
+
+    viser lets any connected browser ask for a share URL (a tunnel through a public
+    relay); the console must not be reachable that way, so the request is refused.
+    """
+
+    refused_share_requests: int = 0
+
+    def request_share_url(self, verbose: bool = True) -> str | None:  # noqa: ARG002
+        self.refused_share_requests += 1
+        print("boxfish console: refused a request to open a public share tunnel")
+        return None
+
+
+class Console:
+    """A running console: server, session, scene, panel and render loop.
+
+    Args:
+        config: the configuration; ``config.console`` gives host, port, passphrase
+            and render rate.
+        world: ``"sim"`` or ``"hw"`` (falls back to the simulator, and says so,
+            while the hardware world is unavailable).
+        scenario: ``paper``, ``random`` or a TOML file.
+        seed: seed of the random scenario and of the simulator.
+        world_factory: builds the world (tests may inject one).
+        verbose: print viser's banner.
+
+    Raises:
+        ConfigError: listening beyond loopback without a passphrase.
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        world: WorldKind = "sim",
+        scenario: str = "paper",
+        seed: int = 0,
+        world_factory: WorldFactory = default_world_factory,
+        verbose: bool = False,
+    ) -> None:
+        cc = config.console
+        loopback = is_loopback(cc.host)
+        if not loopback and not cc.passphrase:
+            raise ConfigError(
+                "console.passphrase",
+                f"required when the console listens beyond loopback (host {cc.host}); "
+                "give --passphrase or set it in the config",
+            )
+        self.config = config
+        self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
+        self.session = Session(
+            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
+        )
+        self.scene = TankScene(self.server, config)
+        self.panel = Panel(
+            self.server,
+            self.session,
+            self.scene,
+            config,
+            access=Access(open_to_all=loopback, passphrase=cc.passphrase),
+        )
+        self._stop = threading.Event()
+        self.frame_ms: list[float] = []
+        """Server time of the most recent rendered frames [ms] (last 300)."""
+        self.session.start()
+        self._render_thread = threading.Thread(
+            target=self._render_loop, name="boxfish-render", daemon=True
+        )
+        self._render_thread.start()
+
+    @property
+    def host(self) -> str:
+        return self.server.get_host()
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        host = self.host
+        shown = "localhost" if host in ("0.0.0.0", "::") else host
+        if ":" in shown:
+            shown = f"[{shown}]"
+        return f"http://{shown}:{self.port}/"
+
+    def _render_loop(self) -> None:
+        period = 1.0 / self.config.console.render_hz
+        next_due = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                snap = self.session.latest
+                t0 = time.perf_counter()
+                drawn = self.scene.draw(snap)
+                self.panel.update(snap)
+                if drawn:
+                    self.frame_ms.append((time.perf_counter() - t0) * 1000.0)
+                    del self.frame_ms[:-300]
+            except Exception:  # rendering must never take the console down
+                traceback.print_exc()
+            next_due += period
+            now = time.monotonic()
+            if next_due < now:
+                next_due = now
+            self._stop.wait(next_due - now)
+
+    def close(self) -> None:
+        """Stop the fish, the session, the render loop and the server."""
+        self._stop.set()
+        self.session.close()
+        self._render_thread.join(2.0)
+        self.server.stop()
+
+
+def _config_from_args(args: argparse.Namespace) -> Config:
+    path = getattr(args, "config", None)
+    config = load_config(path) if path else Config.default()
+    cc = config.console
+    updates: dict[str, object] = {}
+    if getattr(args, "host", None):
+        updates["host"] = args.host
+    if getattr(args, "port", None) is not None:
+        updates["port"] = int(args.port)
+    if getattr(args, "passphrase", None) is not None:
+        updates["passphrase"] = args.passphrase
+    if updates:
+        config = config.replace(console=dataclasses.replace(cc, **updates))
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """``boxfish console``: start the console, print its address, serve until Ctrl-C."""
+    config = _config_from_args(args)
+    scenario = getattr(args, "scenario", "paper") or "paper"
+    seed = int(getattr(args, "seed", 0) or 0)
+    resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
+    world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" else "sim"
+    if world == "hw" and not hardware_available():
+        print("boxfish console: hardware world unavailable; starting on the simulator")
+    if getattr(args, "preset", None):
+        from core.presets import apply_preset
+
+        config = apply_preset(config, args.preset)  # a bad preset is a ConfigError naming the key
+        print(f"boxfish console: fuzzy preset {args.preset!r}")
+    console = Console(
+        config, world=world, scenario=scenario, seed=seed, world_factory=default_world_factory
+    )
+    cc = config.console
+    access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"
+    if console.port != cc.port:
+        print(f"boxfish console: port {cc.port} was busy, using {console.port}")
+    print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("\nboxfish console: stopping the fish and shutting down")
+    finally:
+        console.close()
+    return 0

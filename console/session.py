@@ -1,0 +1,1021 @@
+"""The console's session: one thread that owns the world, the controller and all state.
+
+GUI callbacks never touch control state (see DESIGN.md, "Threads in the console"):
+they put one of the small frozen commands below on the session's queue with
+:meth:`Session.submit`. The session thread, each tick, drains the queue, observes
+the world, steps the controller, acts, advances the world at the chosen speed (paced
+on ``time.monotonic``) and publishes a frozen :class:`Snapshot`. Rendering reads
+:attr:`Session.latest` and draws it.
+
+An error in the world, the controller or a command stops every fish
+(``world.stop_all``) and is reported in the snapshot; the thread keeps running so an
+operator can reset.
+
+Public names: the commands (:class:`Start`, :class:`Pause`, :class:`Step`,
+:class:`Reset`, :class:`SetSpeed`, :class:`SetGoal`, :class:`SetPose`,
+:class:`StopAll`, :class:`SelectWorld`), :class:`Speed`, :class:`RunState`,
+:class:`Telemetry`, :class:`Trails`, :class:`Snapshot`, :class:`Session`,
+:func:`hardware_available`.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import math
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from core.config import Config, ConfigError
+from core.controller import box_theta
+from core.decision import Decision, Situation
+from core.geometry import Pose
+from core.scenarios import resolve
+from core.world import STOP, MotionCommand, Observation, Scenario, World
+
+__all__ = [
+    "Command",
+    "Pause",
+    "Reset",
+    "RunState",
+    "SelectWorld",
+    "Session",
+    "SetGoal",
+    "SetPose",
+    "SetSpeed",
+    "Snapshot",
+    "Speed",
+    "Start",
+    "Step",
+    "StopAll",
+    "Telemetry",
+    "Trails",
+    "WorldKind",
+    "hardware_available",
+    "SITUATION_CODES",
+]
+
+WorldKind = Literal["sim", "hw"]
+PoseTarget = Literal["box", 0, 1]
+
+TELEMETRY_WINDOW_S = 60.0
+"""Telemetry and trails cover the last minute of world time [s]."""
+REST_SPEED_M_S = 0.005
+"""After a stop the simulator coasts until every fish is slower than this [m/s]..."""
+COAST_LIMIT_S = 10.0
+"""...or for at most this long [s of world time]."""
+
+SITUATION_CODES: dict[Situation, int] = {
+    Situation.SYN: 0,
+    Situation.NSYN: 1,
+    Situation.NFAD: 2,
+    Situation.FP: 3,
+    Situation.NFP: 4,
+}
+"""Situation -> small integer, for the situation timeline (-1 = none)."""
+
+
+class Speed(Enum):
+    """Simulation speed relative to real time."""
+
+    X1 = "1x"
+    X2 = "2x"
+    X5 = "5x"
+    MAX = "max"
+
+    @property
+    def factor(self) -> float:
+        """World seconds per wall second (``inf`` = as fast as possible)."""
+        return {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": math.inf}[self.value]
+
+
+class RunState(Enum):
+    """Where the run is."""
+
+    READY = "ready"
+    """Reset and waiting for Start."""
+    RUNNING = "running"
+    PAUSED = "paused"
+    STOPPED = "stopped"
+    """STOP was pressed: every fish was told to stop."""
+    SUCCESS = "success"
+    """The box reached the goal; the fish were stopped."""
+    TIMEOUT = "timeout"
+    """The simulated time limit passed; the fish were stopped."""
+    ERROR = "error"
+    """The world or the controller failed; the fish were stopped."""
+
+
+# ----------------------------------------------------------------------- commands
+
+
+@dataclass(frozen=True, slots=True)
+class Start:
+    """Run (or resume) the control loop."""
+
+
+@dataclass(frozen=True, slots=True)
+class Pause:
+    """Hold the fish and the world clock (the fish are told to stop)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """Advance one control period, then pause."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reset:
+    """Start over from a scenario.
+
+    Attributes:
+        scenario: ``paper``, ``random`` or a TOML file; None keeps the current one.
+        seed: seed of the random scenario and of the world; None keeps the current one.
+    """
+
+    scenario: str | None = None
+    seed: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class SetSpeed:
+    speed: Speed
+
+
+@dataclass(frozen=True, slots=True)
+class SetGoal:
+    """Move the goal to ``(x, y)`` [m]; clamped inside the tank with a margin."""
+
+    x: float
+    y: float
+
+
+@dataclass(frozen=True, slots=True)
+class SetPose:
+    """Place the box or a fish by hand (simulator, while not running)."""
+
+    target: PoseTarget
+    pose: Pose
+
+
+@dataclass(frozen=True, slots=True)
+class StopAll:
+    """Stop every fish at once."""
+
+    reason: str = "STOP pressed"
+
+
+@dataclass(frozen=True, slots=True)
+class SelectWorld:
+    kind: WorldKind
+
+
+Command = Start | Pause | Step | Reset | SetSpeed | SetGoal | SetPose | StopAll | SelectWorld
+
+
+# ------------------------------------------------------------------ published data
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """The last minute of the run, one sample per control tick (oldest first).
+
+    The arrays are fresh copies owned by the snapshot; nobody writes to them.
+
+    Attributes:
+        t: world time [s].
+        cmd_speed: commanded speed of fish 0 and fish 1 [m/s].
+        act_speed: actual speed of fish 0 and fish 1 [m/s] (truth in the simulator,
+            the tracker's estimate on the tank).
+        theta: box heading minus goal bearing [rad].
+        distance: box centre to goal [m].
+        situation: situation code of fish 0 and fish 1 (:data:`SITUATION_CODES`, -1 none).
+    """
+
+    t: np.ndarray
+    cmd_speed: tuple[np.ndarray, np.ndarray]
+    act_speed: tuple[np.ndarray, np.ndarray]
+    theta: np.ndarray
+    distance: np.ndarray
+    situation: tuple[np.ndarray, np.ndarray]
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class Trails:
+    """Where the box and the fish have been: ``(N, 2)`` arrays of positions [m]."""
+
+    box: np.ndarray
+    fish: tuple[np.ndarray, np.ndarray]
+
+
+def _empty_telemetry() -> Telemetry:
+    z = np.zeros(0)
+    return Telemetry(z, (z, z), (z, z), z, z, (z, z))
+
+
+def _empty_trails() -> Trails:
+    z = np.zeros((0, 2))
+    return Trails(z, (z, z))
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """Everything the console shows, frozen at one instant.
+
+    Attributes:
+        seq: publication counter (increases by one per snapshot).
+        state: run state.
+        speed: simulation speed.
+        world_kind: ``"sim"`` or ``"hw"``.
+        scenario: scenario name; ``seed`` its seed.
+        time_s: world time [s].
+        goal: goal position [m].
+        observation: the latest observation (None before the world exists).
+        decision: the controller's latest decision (a preview while not running).
+        truth: true poses ``(box, fish0, fish1)`` in the simulator, else None.
+        commands: the commands in force, one per fish.
+        gears: radio gears of those commands (None when ``hw.gears`` is unavailable).
+        actual_speed: actual speed of each fish [m/s].
+        telemetry: the last minute of samples.
+        trails: box and fish trails.
+        message: the latest event, for the operator.
+        error: what failed, when ``state`` is ERROR (or a world switch failed).
+        hw_available: whether the hardware world can be imported.
+        success_time_s: world time the goal was reached [s], or None.
+        realtime_factor: measured world seconds per wall second while running.
+        ticks: control ticks since reset.
+    """
+
+    seq: int
+    state: RunState
+    speed: Speed
+    world_kind: WorldKind
+    scenario: str
+    seed: int
+    time_s: float
+    goal: tuple[float, float]
+    observation: Observation | None
+    decision: Decision | None
+    truth: tuple[Pose, ...] | None
+    commands: tuple[MotionCommand, ...]
+    gears: tuple[Any, ...] | None
+    actual_speed: tuple[float, ...]
+    telemetry: Telemetry = field(default_factory=_empty_telemetry)
+    trails: Trails = field(default_factory=_empty_trails)
+    message: str = ""
+    error: str | None = None
+    hw_available: bool = False
+    success_time_s: float | None = None
+    realtime_factor: float = 0.0
+    ticks: int = 0
+
+    @property
+    def running(self) -> bool:
+        return self.state is RunState.RUNNING
+
+    @property
+    def box_pose(self) -> Pose | None:
+        """The box as drawn: truth in the simulator, else what the camera sees."""
+        if self.truth is not None:
+            return self.truth[0]
+        obs = self.observation
+        return obs.box.pose if obs is not None and obs.box is not None else None
+
+    @property
+    def fish_poses(self) -> tuple[Pose | None, ...]:
+        """Each fish as drawn (head point and heading)."""
+        if self.truth is not None:
+            return tuple(self.truth[1:])
+        obs = self.observation
+        if obs is None:
+            return (None, None)
+        return tuple(f.pose if f is not None else None for f in obs.fish)
+
+
+# ------------------------------------------------------------------------ helpers
+
+
+class _Ring:
+    """Fixed-capacity ring of float rows (written by the session thread only)."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self._data = np.zeros((capacity, width))
+        self._n = 0
+        self._i = 0
+
+    def clear(self) -> None:
+        self._n = 0
+        self._i = 0
+
+    def append(self, row: Sequence[float]) -> None:
+        self._data[self._i] = row
+        self._i = (self._i + 1) % self._data.shape[0]
+        self._n = min(self._n + 1, self._data.shape[0])
+
+    def ordered(self) -> np.ndarray:
+        """A fresh ``(n, width)`` copy, oldest row first."""
+        if self._n < self._data.shape[0]:
+            return self._data[: self._n].copy()
+        return np.concatenate((self._data[self._i :], self._data[: self._i]))
+
+
+def hardware_available() -> bool:
+    """Whether the hardware world (``hw.tank``) can be imported."""
+    try:
+        importlib.import_module("hw.tank")
+    except Exception:  # ImportError, or a device library missing underneath
+        return False
+    return True
+
+
+class _Controller(Protocol):
+    def step(self, obs: Observation) -> Decision: ...
+
+    def reset(self) -> None: ...
+
+
+WorldFactory = Callable[[WorldKind, Config, int], World]
+ControllerFactory = Callable[[Config], _Controller]
+
+
+def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
+    """The simulator, or the tank when ``kind == "hw"`` and ``hw.tank`` exists."""
+    if kind == "hw":
+        try:
+            tank = importlib.import_module("hw.tank")
+        except Exception as e:
+            raise RuntimeError("hardware world unavailable") from e
+        make = getattr(tank, "TankWorld", None) or getattr(tank, "make_world", None)
+        if make is None:
+            raise RuntimeError("hardware world unavailable (hw.tank has no TankWorld)")
+        return make(config)
+    from hw.sim.world import SimWorld
+
+    return SimWorld(config, seed=seed)
+
+
+def default_controller_factory(config: Config) -> _Controller:
+    from core.controller import Controller
+
+    return Controller(config)
+
+
+def _gears_function() -> Callable[..., Any] | None:
+    try:
+        return importlib.import_module("hw.gears").to_gears
+    except Exception:
+        return None
+
+
+def _truth(world: World) -> tuple[Pose, ...] | None:
+    """True poses ``(box, fish0, fish1)`` when the world can tell (the simulator)."""
+    fn = getattr(world, "truth", None)
+    if fn is None:
+        return None
+    t = fn()
+    box = getattr(t, "box", None)
+    fish = getattr(t, "fish", None)
+    if box is None or fish is None:
+        return None
+    box_pose = getattr(box, "pose", box)
+    return (box_pose, *(getattr(f, "pose", f) for f in fish))
+
+
+def _truth_speeds(world: World) -> tuple[float, ...] | None:
+    fn = getattr(world, "truth", None)
+    if fn is None:
+        return None
+    fish = getattr(fn(), "fish", None)
+    if fish is None:
+        return None
+    out: list[float] = []
+    for f in fish:
+        speed = getattr(f, "speed", None)
+        if speed is None:
+            vel = getattr(f, "velocity", None)
+            if vel is None:
+                return None
+            speed = math.hypot(vel[0], vel[1])
+        out.append(float(speed))
+    return tuple(out)
+
+
+# ------------------------------------------------------------------------ session
+
+
+class Session:
+    """Owns the world and the controller; runs them on its own thread.
+
+    Args:
+        config: the configuration (validated).
+        world: ``"sim"`` or ``"hw"``; an unavailable hardware world falls back to
+            the simulator and says so in the snapshot.
+        scenario: ``paper``, ``random`` or a TOML file.
+        seed: seed of the random scenario and of the simulator.
+        world_factory: builds a world (tests inject their own).
+        controller_factory: builds a controller.
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        world: WorldKind = "sim",
+        scenario: str = "paper",
+        seed: int = 0,
+        world_factory: WorldFactory = default_world_factory,
+        controller_factory: ControllerFactory = default_controller_factory,
+    ) -> None:
+        self.config = config
+        self._queue: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._world_factory = world_factory
+        self._controller_factory = controller_factory
+        self._cond = threading.Condition()
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._to_gears = _gears_function()
+        self._hw_available = hardware_available()
+
+        # --- everything below is owned by the session thread after start() ---
+        self._world_kind: WorldKind = world
+        self._scenario_name = scenario
+        self._seed = seed
+        self._world: World | None = None
+        self._controller: _Controller | None = None
+        self._state = RunState.READY
+        self._speed = Speed.X1
+        self._goal: tuple[float, float] = (0.0, 0.0)
+        self._obs: Observation | None = None
+        self._decision: Decision | None = None
+        self._commands: tuple[MotionCommand, ...] = (STOP, STOP)
+        self._message = ""
+        self._error: str | None = None
+        self._success_time: float | None = None
+        self._ticks = 0
+        self._substep = 0
+        self._step_pending = False
+        self._coasting = False
+        self._coast_until = 0.0
+        self._seq = 0
+        self._rate_wall0 = 0.0
+        self._rate_world0 = 0.0
+        self._rtf = 0.0
+        window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
+        self._tele = _Ring(window, 11)
+        self._trail = _Ring(window, 6)
+        self._latest = Snapshot(
+            seq=0,
+            state=RunState.READY,
+            speed=Speed.X1,
+            world_kind=world,
+            scenario=scenario,
+            seed=seed,
+            time_s=0.0,
+            goal=(0.0, 0.0),
+            observation=None,
+            decision=None,
+            truth=None,
+            commands=(STOP, STOP),
+            gears=None,
+            actual_speed=(0.0, 0.0),
+            message="starting",
+            hw_available=self._hw_available,
+        )
+
+    # --- public, any thread ------------------------------------------------------
+    @property
+    def latest(self) -> Snapshot:
+        """The most recently published snapshot (never blocks)."""
+        return self._latest
+
+    def submit(self, command: Command) -> None:
+        """Queue an operator command for the session thread (never blocks)."""
+        self._queue.put(command)
+
+    def start(self) -> None:
+        """Start the session thread (builds the world on it)."""
+        if self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="boxfish-session", daemon=True)
+        self._thread.start()
+
+    def wait_for(self, predicate: Callable[[Snapshot], bool], timeout: float = 5.0) -> Snapshot:
+        """Block until a published snapshot satisfies ``predicate`` [s of timeout].
+
+        Raises:
+            TimeoutError: with the last snapshot's state when it does not happen.
+        """
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate(self._latest):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    s = self._latest
+                    raise TimeoutError(
+                        f"session: condition not met in {timeout} s "
+                        f"(state {s.state.value}, t={s.time_s:.2f} s, {s.message!r})"
+                    )
+                self._cond.wait(left)
+            return self._latest
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the fish, close the world and end the thread."""
+        self._closing.set()
+        self._queue.put(Pause())  # wake the loop
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    # --- the session thread ---------------------------------------------------------
+    def _run(self) -> None:
+        self._guard(self._open_world, self._world_kind, self._scenario_name, self._seed)
+        self._publish()
+        next_due = time.monotonic()
+        while not self._closing.is_set():
+            active = self._active()
+            if active:
+                timeout = max(0.0, next_due - time.monotonic())
+            else:
+                timeout = 0.5
+            changed = self._drain(timeout)
+            if self._closing.is_set():
+                break
+            now = time.monotonic()
+            active = self._active()
+            if active and now >= next_due:
+                n, wall_dt = self._pacing()
+                if self._running():
+                    self._guard(self._substep_once, n)
+                else:
+                    self._guard(self._coast_once, n)
+                if not self._world_paced():
+                    next_due = max(next_due + wall_dt, now - 0.25)
+                else:
+                    next_due = now
+                changed = True
+            elif not active:
+                next_due = time.monotonic()
+            if changed:
+                self._publish_throttled()
+        self._shutdown()
+
+    def _drain(self, timeout: float) -> bool:
+        """Apply queued commands, waiting up to ``timeout`` [s] for the first."""
+        changed = False
+        try:
+            cmd = self._queue.get(timeout=timeout) if timeout > 0 else self._queue.get_nowait()
+        except queue.Empty:
+            return False
+        while True:
+            self._guard(self._apply, cmd)
+            changed = True
+            try:
+                cmd = self._queue.get_nowait()
+            except queue.Empty:
+                return changed
+
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Run ``fn``; on any error stop the fish and report it (never raise)."""
+        try:
+            fn(*args)
+        except ConfigError as e:
+            self._message = f"refused: {e}"
+        except Exception as e:
+            detail = "".join(traceback.format_exception_only(type(e), e)).strip()
+            self._error = detail
+            self._state = RunState.ERROR
+            self._step_pending = False
+            self._message = f"error: {detail}"
+            self._stop_fish(f"console error: {detail}")
+            traceback.print_exc()
+
+    def _stop_fish(self, reason: str) -> None:
+        self._commands = (STOP, STOP)
+        if self._world is None:
+            return
+        try:
+            self._world.stop_all(reason)
+        except Exception:
+            traceback.print_exc()
+
+    def _world_paced(self) -> bool:
+        """The tank's advance() waits on the real clock itself."""
+        return self._world_kind == "hw"
+
+    def _pacing(self) -> tuple[int, float]:
+        """Display substeps per control period and wall seconds per substep."""
+        period = 1.0 / self.config.control.rate_hz
+        if self._world_paced():
+            return 1, 0.0
+        factor = self._speed.factor
+        if math.isinf(factor):
+            return 1, 0.0
+        # Split each control period so the world is shown near render_hz.
+        n = max(1, round(self.config.console.render_hz * period / factor))
+        return n, period / n / factor
+
+    # --- building and resetting -----------------------------------------------------
+    def _open_world(self, kind: WorldKind, scenario: str, seed: int) -> None:
+        """Build the world of ``kind`` (the new one first: if it cannot be built, the
+        old one stays in charge) and reset it to ``scenario``."""
+        if kind == "hw" and not self._hw_available:
+            kind = "sim"
+            self._error = "hardware world unavailable"
+            self._message = "hardware world unavailable: running the simulator"
+        try:
+            new = self._world_factory(kind, self.config, seed)
+        except Exception as e:
+            if kind != "hw":
+                raise
+            detail = "".join(traceback.format_exception_only(type(e), e)).strip()
+            self._error = f"hardware world unavailable: {detail}"
+            self._message = "hardware world unavailable"
+            if self._world is not None:
+                return  # keep driving the world we have
+            kind = "sim"
+            new = self._world_factory(kind, self.config, seed)
+        old = self._world
+        if old is not None:
+            self._stop_fish("switching worlds")
+            try:
+                old.close()
+            except Exception:
+                traceback.print_exc()
+        self._world = new
+        self._world_kind = kind
+        if self._controller is None:
+            self._controller = self._controller_factory(self.config)
+        self._reset(scenario, seed)
+
+    def _reset(self, scenario_name: str, seed: int) -> None:
+        scen: Scenario = resolve(scenario_name, self.config, seed)
+        assert self._world is not None and self._controller is not None
+        self._stop_fish("reset")
+        self._obs = self._world.reset(scen, seed=seed)
+        self._controller.reset()
+        self._scenario_name = scenario_name
+        self._seed = seed
+        self._goal = self._obs.goal
+        self._state = RunState.READY
+        self._step_pending = False
+        self._coasting = False
+        self._substep = 0
+        self._ticks = 0
+        self._success_time = None
+        self._commands = (STOP, STOP)
+        self._tele.clear()
+        self._trail.clear()
+        if not (self._error or "").startswith("hardware world unavailable"):
+            self._error = None  # an unavailable tank stays reported until it is picked again
+        self._message = f"reset: {scen.name}"
+        self._preview()
+
+    def _preview(self) -> None:
+        """Plan from the current world without touching the controller's state.
+
+        While not running, the operator still sees what the controller would do
+        (a moved goal re-plans at once): a copy of the controller decides.
+        """
+        if self._world is None or self._controller is None:
+            return
+        self._obs = self._world.observe()
+        self._decision = copy.deepcopy(self._controller).step(self._obs)
+
+    # --- commands --------------------------------------------------------------------
+    def _apply(self, cmd: Command) -> None:
+        world = self._world
+        if isinstance(cmd, StopAll):
+            self._stop_fish(cmd.reason)
+            self._step_pending = False
+            if self._state is not RunState.ERROR:
+                self._state = RunState.STOPPED
+                self._start_coasting()
+            self._message = f"all fish stopped: {cmd.reason}"
+            return
+        if isinstance(cmd, SelectWorld):
+            if cmd.kind == "hw" and not self._hw_available:
+                self._error = "hardware world unavailable"
+                self._message = "hardware world unavailable"
+                return
+            self._error = None
+            if cmd.kind != self._world_kind or world is None:
+                self._open_world(cmd.kind, self._scenario_name, self._seed)
+            return
+        if isinstance(cmd, Reset):
+            if world is None:
+                self._open_world(
+                    self._world_kind,
+                    cmd.scenario or self._scenario_name,
+                    self._seed if cmd.seed is None else cmd.seed,
+                )
+            else:
+                self._reset(
+                    cmd.scenario or self._scenario_name,
+                    self._seed if cmd.seed is None else cmd.seed,
+                )
+            return
+        if isinstance(cmd, SetSpeed):
+            self._speed = cmd.speed
+            self._mark_rate()
+            self._message = f"speed {cmd.speed.value}"
+            return
+        if world is None:
+            raise RuntimeError("no world (reset to try again)")
+        if isinstance(cmd, Start):
+            if self._state is RunState.ERROR:
+                self._message = "refused: reset after an error"
+                return
+            self._state = RunState.RUNNING
+            self._coasting = False
+            self._substep = 0
+            self._mark_rate()
+            self._message = "running"
+        elif isinstance(cmd, Pause):
+            self._coasting = False
+            if self._state is RunState.RUNNING:
+                self._state = RunState.PAUSED
+                self._stop_fish("paused")
+                self._message = "paused"
+        elif isinstance(cmd, Step):
+            if self._state is RunState.ERROR:
+                self._message = "refused: reset after an error"
+                return
+            if self._state is RunState.RUNNING:
+                self._state = RunState.PAUSED
+            self._coasting = False
+            self._substep = 0
+            self._step_pending = True
+            self._message = "single step"
+        elif isinstance(cmd, SetGoal):
+            goal = self._clamp_goal(cmd.x, cmd.y)
+            world.set_goal(goal)
+            self._goal = goal
+            self._message = f"goal moved to ({goal[0]:.2f}, {goal[1]:.2f}) m"
+            if not self._running():
+                self._preview()
+        elif isinstance(cmd, SetPose):
+            self._set_pose(cmd)
+
+    def _running(self) -> bool:
+        return self._state is RunState.RUNNING or self._step_pending
+
+    def _active(self) -> bool:
+        """Whether the world clock runs: under control, or coasting after a stop."""
+        return self._running() or self._coasting
+
+    def _clamp_goal(self, x: float, y: float) -> tuple[float, float]:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ConfigError("goal", f"not a position: ({x}, {y})")
+        t = self.config.tank
+        m = min(self.config.console.goal_margin_m, 0.5 * min(t.length_m, t.width_m))
+        return (min(max(x, m), t.length_m - m), min(max(y, m), t.width_m - m))
+
+    def _set_pose(self, cmd: SetPose) -> None:
+        world = self._world
+        set_pose = getattr(world, "set_pose", None)
+        if set_pose is None or self._world_kind != "sim":
+            raise ConfigError("pose", "only the simulator's objects can be moved by hand")
+        if self._running():
+            raise ConfigError("pose", "pause before moving the box or a fish")
+        p = cmd.pose
+        if not all(math.isfinite(v) for v in (p.x, p.y, p.heading)):
+            raise ConfigError("pose", f"not a pose: {p}")
+        t = self.config.tank
+        m = self.config.console.drag_margin_m
+        pose = Pose(min(max(p.x, m), t.length_m - m), min(max(p.y, m), t.width_m - m), p.heading)
+        self._coasting = False
+        set_pose(cmd.target, pose)
+        name = "box" if cmd.target == "box" else f"fish {cmd.target}"
+        self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
+        self._preview()
+
+    # --- one tick -----------------------------------------------------------------------
+    def _substep_once(self, n: int) -> None:
+        world = self._world
+        controller = self._controller
+        assert world is not None and controller is not None
+        period = 1.0 / self.config.control.rate_hz
+        if self._substep == 0:
+            obs = world.observe()
+            decision = controller.step(obs)
+            self._obs = obs
+            self._decision = decision
+            self._goal = obs.goal
+            if decision.goal_reached:
+                self._stop_fish("goal reached")
+                self._record(obs, decision, self._commands, world)
+                self._state = RunState.SUCCESS
+                self._success_time = obs.time_s
+                self._step_pending = False
+                self._start_coasting()
+                self._message = f"goal reached at {obs.time_s:.1f} s"
+                return
+            self._commands = tuple(decision.commands)
+            world.act(self._commands)
+            self._record(obs, decision, self._commands, world)
+        world.advance(period / n)
+        self._substep = (self._substep + 1) % n
+        if self._substep == 0:
+            self._ticks += 1
+            if self._step_pending:
+                self._step_pending = False
+                self._stop_fish("single step done")
+                if self._state is not RunState.RUNNING:
+                    self._state = RunState.PAUSED
+                    self._message = "stepped one control period"
+        if self._world_kind == "sim" and world.time_s >= self.config.sim.time_limit_s:
+            self._stop_fish("time limit")
+            self._state = RunState.TIMEOUT
+            self._step_pending = False
+            self._message = f"time limit {self.config.sim.time_limit_s:.0f} s reached"
+        self._measure_rate(world.time_s)
+
+    def _start_coasting(self) -> None:
+        """After a stop the simulated fish glide to rest, as real ones do: keep the
+        physics (not the controller) running until they are still."""
+        if self._world_kind == "sim" and self._world is not None:
+            self._coasting = True
+            self._substep = 0
+            self._coast_until = self._world.time_s + COAST_LIMIT_S
+
+    def _coast_once(self, n: int) -> None:
+        world = self._world
+        assert world is not None
+        period = 1.0 / self.config.control.rate_hz
+        world.advance(period / n)
+        self._substep = (self._substep + 1) % n
+        if self._substep != 0:
+            return
+        obs = world.observe()
+        self._obs = obs
+        self._record(obs, None, self._commands, world)
+        speeds = self._actual_speeds(obs, world)
+        at_rest = all(abs(v) < REST_SPEED_M_S for v in speeds if math.isfinite(v))
+        if at_rest or world.time_s >= self._coast_until:
+            self._coasting = False
+            self._message += " · fish at rest" if at_rest else " · stopped coasting"
+
+    def _record(
+        self,
+        obs: Observation,
+        decision: Decision | None,
+        cmds: Sequence[MotionCommand],
+        world: World,
+    ) -> None:
+        speeds = self._actual_speeds(obs, world)
+        sit = [-1.0, -1.0]
+        if decision is not None:
+            for f in decision.fish:
+                if 0 <= f.index < 2:
+                    sit[f.index] = float(SITUATION_CODES.get(f.situation, -1))
+        box = obs.box.pose if obs.box is not None else None
+        dist = math.hypot(box.x - obs.goal[0], box.y - obs.goal[1]) if box is not None else math.nan
+        theta = math.nan
+        if decision is not None and decision.box is not None:
+            theta = decision.theta
+        elif box is not None:
+            theta = box_theta(box, obs.goal)  # while coasting no decision is made
+        c0 = cmds[0].speed if len(cmds) > 0 else 0.0
+        c1 = cmds[1].speed if len(cmds) > 1 else 0.0
+        self._tele.append(
+            (
+                obs.time_s,
+                c0,
+                c1,
+                speeds[0],
+                speeds[1],
+                theta,
+                dist,
+                sit[0],
+                sit[1],
+                0.0,
+                0.0,
+            )
+        )
+        truth = _truth(world)
+        poses: list[Pose | None]
+        if truth is not None:
+            poses = list(truth)
+        else:
+            poses = [obs.box.pose if obs.box else None] + [
+                f.pose if f is not None else None for f in obs.fish
+            ]
+        row: list[float] = []
+        for p in poses[:3]:
+            row.extend((p.x, p.y) if p is not None else (math.nan, math.nan))
+        while len(row) < 6:
+            row.extend((math.nan, math.nan))
+        self._trail.append(row)
+
+    def _actual_speeds(self, obs: Observation, world: World) -> tuple[float, float]:
+        truth = _truth_speeds(world)
+        if truth is not None and len(truth) >= 2:
+            return (truth[0], truth[1])
+        out = []
+        for f in obs.fish[:2]:
+            out.append(math.hypot(*f.velocity) if f is not None else math.nan)
+        while len(out) < 2:
+            out.append(math.nan)
+        return (out[0], out[1])
+
+    def _mark_rate(self) -> None:
+        self._rate_wall0 = time.monotonic()
+        self._rate_world0 = self._world.time_s if self._world is not None else 0.0
+
+    def _measure_rate(self, world_time: float) -> None:
+        wall = time.monotonic() - self._rate_wall0
+        if wall >= 1.0:
+            self._rtf = (world_time - self._rate_world0) / wall
+            self._rate_wall0 = time.monotonic()
+            self._rate_world0 = world_time
+
+    # --- publishing ------------------------------------------------------------------------
+    def _publish_throttled(self) -> None:
+        # As fast as possible the loop ticks thousands of times a second; copying
+        # the telemetry each time would dominate, and nobody renders faster than
+        # render_hz anyway.
+        now = time.monotonic()
+        if (
+            self._state is RunState.RUNNING
+            and now - getattr(self, "_last_publish", 0.0) < 0.5 / self.config.console.render_hz
+        ):
+            return
+        self._last_publish = now
+        self._publish()
+
+    def _publish(self) -> None:
+        world = self._world
+        tele = self._tele.ordered()
+        trail = self._trail.ordered()
+        truth = _truth(world) if world is not None else None
+        obs = self._obs
+        speeds: tuple[float, ...] = (math.nan, math.nan)
+        if world is not None and obs is not None:
+            try:
+                speeds = self._actual_speeds(obs, world)
+            except Exception:
+                traceback.print_exc()
+        gears: tuple[Any, ...] | None = None
+        if self._to_gears is not None:
+            try:
+                gears = tuple(self._to_gears(c, self.config.fish) for c in self._commands)
+            except Exception:
+                gears = None
+        self._seq += 1
+        snap = Snapshot(
+            seq=self._seq,
+            state=self._state,
+            speed=self._speed,
+            world_kind=self._world_kind,
+            scenario=self._scenario_name,
+            seed=self._seed,
+            time_s=world.time_s if world is not None else 0.0,
+            goal=self._goal,
+            observation=obs,
+            decision=self._decision,
+            truth=truth,
+            commands=self._commands,
+            gears=gears,
+            actual_speed=speeds,
+            telemetry=Telemetry(
+                t=tele[:, 0],
+                cmd_speed=(tele[:, 1], tele[:, 2]),
+                act_speed=(tele[:, 3], tele[:, 4]),
+                theta=tele[:, 5],
+                distance=tele[:, 6],
+                situation=(tele[:, 7], tele[:, 8]),
+            ),
+            trails=Trails(box=trail[:, 0:2], fish=(trail[:, 2:4], trail[:, 4:6])),
+            message=self._message,
+            error=self._error,
+            hw_available=self._hw_available,
+            success_time_s=self._success_time,
+            realtime_factor=self._rtf if self._state is RunState.RUNNING else 0.0,
+            ticks=self._ticks,
+        )
+        with self._cond:
+            self._latest = snap
+            self._cond.notify_all()
+
+    def _shutdown(self) -> None:
+        self._stop_fish("console closed")
+        self._state = RunState.STOPPED
+        self._message = "closed"
+        try:
+            self._publish()
+        finally:
+            if self._world is not None:
+                try:
+                    self._world.close()
+                except Exception:
+                    traceback.print_exc()
