@@ -158,9 +158,11 @@ class HilWorld:
         except queue.Empty:
             return None
 
-    def _shoot(self) -> None:
-        """Render the true scene now and hand it to the camera thread."""
-        truth = self.sim.truth()
+    def _shoot(self, truth: Truth | None = None) -> None:
+        """Render the true scene (now, or the given snapshot) and hand it to the camera
+        thread."""
+        if truth is None:
+            truth = self.sim.truth()
         image = self._renderer.render(truth.box, truth.fish_poses)
         self._pushed += 1
         self._truths[self._pushed] = truth
@@ -192,16 +194,22 @@ class HilWorld:
     def advance(self, dt: float) -> None:
         hz = self.config.sim.camera_hz
         end = self.sim.time_s + dt
+        due: Truth | None = None
         while (t_frame := self._next_frame_k / hz) <= end + 1e-9:
             self.sim.advance(max(t_frame - self.sim.time_s, 0.0))
             self._next_frame_k += 1
-            # the next tick looks at the last frame before it: by default draw only that
-            last_before_tick = self._next_frame_k / hz > end + 1e-9
-            if self._render_all or last_before_tick:
+            if self._render_all:
                 self._shoot()
+            else:
+                due = self.sim.truth()  # the newest frame the next tick can see
             self.emulator.poll()
         self.sim.advance(max(end - self.sim.time_s, 0.0))
         self.emulator.poll()
+        if due is not None:
+            # Drawn only now, after the rest of the tick's physics: on the tank the
+            # world does not use the computer's time, so the frame-to-radio latency
+            # must not include the simulator's work.
+            self._shoot(due)
 
     def set_goal(self, goal: tuple[float, float]) -> None:
         self.tank.set_goal(goal)
