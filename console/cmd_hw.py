@@ -4,8 +4,9 @@
 arriving on PORT (``--port pty`` makes a new pseudo-terminal and prints the path the
 radio should open). ``calibrate`` writes the tank corners' image positions into the
 config file's ``[camera] corners_px``: given as ``--corners "u,v;u,v;u,v;u,v"`` (lower
-left, lower right, upper right, upper left), or else it saves one frame from the camera
-as a PNG to read them off and says how to pass them.
+left, lower right, upper right, upper left), or clicked on one camera frame shown in a
+small viser page (:class:`CornerPicker`, at ``--host``/``--port``). The frame is also
+saved as a PNG next to the config file.
 
 A missing port or camera is one line naming it and exit status 2, not a traceback.
 """
@@ -13,7 +14,9 @@ A missing port or camera is one line naming it and exit status 2, not a tracebac
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,7 +29,9 @@ if TYPE_CHECKING:
     from hw.sim.world import SimWorld
     from hw.vision.capture import Frame
 
-__all__ = ["parse_corners", "run_calibrate", "run_emulator", "serve_emulator"]
+__all__ = ["CornerPicker", "parse_corners", "run_calibrate", "run_emulator", "serve_emulator"]
+
+CORNER_NAMES = ("lower-left (tank origin)", "lower-right", "upper-right", "upper-left")
 
 
 def _fail(message: str) -> int:
@@ -168,6 +173,142 @@ def _grab_frame(source: str, timeout_s: float = 5.0) -> Frame:
     return frame
 
 
+class CornerPicker:
+    """A viser page showing one camera frame; the operator clicks the tank corners.
+
+    The frame lies on the scene's ground plane, one scene unit per ``PX_PER_UNIT``
+    pixels, centred on the origin with image right = +x and image up = +y; a click's
+    ray meets that plane at the pixel clicked. Callbacks only record the click under a
+    lock and redraw; :meth:`wait` returns the corners once "Save" is pressed.
+
+    Args:
+        image: the BGR frame.
+        host: bind address of the page.
+        port: its port (viser takes the next free one if it is busy).
+    """
+
+    PX_PER_UNIT = 100.0
+
+    def __init__(self, image: object, *, host: str = "127.0.0.1", port: int = 8081) -> None:
+        import cv2
+        import numpy as np
+        import viser
+
+        img = np.asarray(image)
+        self._h, self._w = int(img.shape[0]), int(img.shape[1])
+        self._lock = threading.Lock()
+        self._corners: list[tuple[float, float]] = []
+        self._done = threading.Event()
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        sc = self.server.scene
+        sc.set_up_direction("+z")
+        sc.configure_environment_map(hdri=None)
+        # viser lays an image's first row at -y; flip it so image up is scene +y (checked
+        # in a browser: without the flip the picture shows upside down)
+        rgb = np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB)[::-1])
+        sc.add_image(
+            "/frame", rgb, self._w / self.PX_PER_UNIT, self._h / self.PX_PER_UNIT,
+            format="jpeg", receive_shadow=False, cast_shadow=False,
+        )  # fmt: skip
+        gui = self.server.gui
+        self._help = gui.add_markdown(self._prompt())
+        undo = gui.add_button("Undo last corner")
+        self._save = gui.add_button("Save", disabled=True)
+
+        @undo.on_click
+        def _(_event: object) -> None:
+            with self._lock:
+                if self._corners:
+                    self._corners.pop()
+            self._redraw()
+
+        @self._save.on_click
+        def _(_event: object) -> None:
+            with self._lock:
+                ready = len(self._corners) == 4
+            if ready:
+                self._done.set()
+
+        @sc.on_click()
+        def _(event: viser.SceneClickEvent) -> None:
+            self.click_ray(event.ray_origin, event.ray_direction)
+
+        @self.server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            fov = math.radians(30.0)
+            half = 0.5 * max(self._h, self._w / max(client.camera.aspect, 0.1)) / self.PX_PER_UNIT
+            with client.atomic():
+                client.camera.fov = fov
+                client.camera.up_direction = (0.0, 1.0, 0.0)
+                client.camera.position = (0.0, 0.0, 1.05 * half / math.tan(fov / 2))
+                client.camera.look_at = (0.0, 0.0, 0.0)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    @property
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        with self._lock:
+            return tuple(self._corners)
+
+    def pixel_of(self, x: float, y: float) -> tuple[float, float]:
+        """Scene point on the frame -> image pixel (u right, v down) [px]."""
+        k = self.PX_PER_UNIT
+        return (x * k + 0.5 * self._w, 0.5 * self._h - y * k)
+
+    def click_ray(
+        self, origin: tuple[float, float, float], direction: tuple[float, float, float]
+    ) -> tuple[float, float] | None:
+        """Record the pixel a click ray hits (None if it misses the frame)."""
+        ox, oy, oz = origin
+        dx, dy, dz = direction
+        if abs(dz) < 1e-12 or -oz / dz <= 0:
+            return None
+        s = -oz / dz
+        u, v = self.pixel_of(ox + s * dx, oy + s * dy)
+        if not (0.0 <= u <= self._w and 0.0 <= v <= self._h):
+            return None
+        with self._lock:
+            if len(self._corners) >= 4:
+                return None
+            self._corners.append((u, v))
+        self._redraw()
+        return (u, v)
+
+    def _prompt(self) -> str:
+        n = len(self._corners)
+        if n >= 4:
+            return "All four corners set: press **Save** (or undo)."
+        return f"Click the tank's **{CORNER_NAMES[n]}** corner ({n}/4 done)."
+
+    def _redraw(self) -> None:
+        with self._lock:
+            pts = list(self._corners)
+            self._help.content = self._prompt()
+            self._save.disabled = len(pts) < 4
+        sc = self.server.scene
+        k = self.PX_PER_UNIT
+        for i in range(4):
+            name = f"/corner{i}"
+            if i < len(pts):
+                u, v = pts[i]
+                pos = ((u - 0.5 * self._w) / k, (0.5 * self._h - v) / k, 0.02)
+                sc.add_icosphere(name, radius=0.06, color=(255, 40, 40), position=pos)
+                sc.add_label(f"{name}/label", CORNER_NAMES[i].split(" ")[0], position=(0, 0, 0.1))
+            else:
+                sc.remove_by_name(name)
+
+    def wait(self, timeout_s: float | None = None) -> tuple[tuple[float, float], ...] | None:
+        """Block until Save (the four corners) or the timeout (None)."""
+        if not self._done.wait(timeout_s):
+            return None
+        return self.corners
+
+    def close(self) -> None:
+        self.server.stop()
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
     """``boxfish calibrate [--source S] [--corners "u,v;..."] --out FILE``."""
     import cv2
@@ -186,7 +327,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if not out:
         return _fail("calibrate: say which config file to write (--out FILE or --config FILE)")
     corners_text = getattr(args, "corners", None)
-    if not corners_text:
+    if corners_text:
+        try:
+            corners = parse_corners(corners_text)
+        except ValueError as e:
+            return _fail(f"calibrate: {e}")
+    else:
         source = args.source or config.camera.source
         try:
             frame = _grab_frame(source)
@@ -194,17 +340,22 @@ def run_calibrate(args: argparse.Namespace) -> int:
             return _fail(str(e))
         png = Path(out).with_suffix(".calibrate.png")
         cv2.imwrite(str(png), frame.image)
+        picker = CornerPicker(frame.image, host=args.host, port=args.port)
         print(
-            f"saved a {frame.image.shape[1]}x{frame.image.shape[0]} frame from {source!r} to "
-            f"{png}.\nRead the tank corners' pixel positions off it and run\n"
-            f'  boxfish calibrate --out {out} --corners "u,v;u,v;u,v;u,v"\n'
-            "in the order lower-left (tank origin), lower-right, upper-right, upper-left."
+            f"frame from {source!r} saved to {png}; open {picker.url} and click the tank "
+            "corners: lower-left (origin), lower-right, upper-right, upper-left; then Save.",
+            flush=True,
         )
-        return 0
+        try:
+            picked = picker.wait()
+        finally:
+            picker.close()
+        if picked is None:
+            return _fail("calibrate: no corners saved")
+        corners = picked
     try:
-        corners = parse_corners(corners_text)
         cal = Calibration.from_points(corners[:4], tank_corners_m(config.tank))
-    except (ValueError, CalibrationError) as e:
+    except CalibrationError as e:
         return _fail(f"calibrate: {e}")
     try:
         saved = save_calibration(out, corners[:4], base=config)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -182,28 +183,76 @@ def test_calibrate_writes_corners_into_the_config(tmp_path: Path) -> None:
     assert run_calibrate(args) == 2  # too few corners: a message, not a traceback
 
 
-def test_calibrate_without_corners_saves_a_frame_to_read_them_from(tmp_path: Path) -> None:
+@pytest.mark.browser
+def test_calibrate_by_clicking_the_corners_in_a_browser(tmp_path: Path) -> None:
+    if not os.path.exists("/usr/bin/chromium"):
+        pytest.skip("Debian chromium not installed (make test installs it)")
+    from playwright.sync_api import sync_playwright
+
+    # a camera: a video file of the rendered tank
+    from core.geometry import Pose
+    from hw.vision.render import TankRenderer
+
+    renderer = TankRenderer(CFG, rng=np.random.default_rng(0))
+    frame = renderer.render(Pose(1.6, 1.1, 0.0), [None, None])
     video = tmp_path / "cam.avi"
-    w = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 25.0, (320, 240))
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 25.0, (1280, 720))
     if not w.isOpened():
         pytest.skip("no MJPG writer in this OpenCV build")
     for _ in range(5):
-        w.write(np.full((240, 320, 3), 90, np.uint8))
+        w.write(frame)
     w.release()
     out = tmp_path / "lab.toml"
-    proc = subprocess.run(
-        [sys.executable, "-m", "console.cli", "calibrate"]
-        + ["--source", str(video), "--out", str(out)],
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console.cli", "calibrate", "--source", str(video)]
+        + ["--out", str(out), "--port", str(port)],
         cwd=ROOT,
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=60,
     )
-    assert proc.returncode == 0, proc.stderr
-    png = tmp_path / "lab.calibrate.png"
-    img = cv2.imread(str(png))
-    assert img is not None and img.shape == (240, 320, 3)
-    assert "--corners" in proc.stdout
+    try:
+        assert proc.stdout is not None
+        line = ""
+        while "click the tank" not in line:  # viser prints its banner first
+            line = proc.stdout.readline()
+            assert line, "calibrate exited early"
+        assert f"http://127.0.0.1:{port}" in line, line
+        with sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path="/usr/bin/chromium", headless=True, args=["--no-sandbox"]
+            )
+            # tall enough that the picture's top lies below the panel and the notices
+            page = browser.new_page(viewport={"width": 800, "height": 900})
+            page.goto(f"http://127.0.0.1:{port}")
+            page.wait_for_function(
+                "() => !!(window.__viserMutable?.nodeRefFromName?.['/frame'])", timeout=60_000
+            )
+            page.get_by_text("(0/4 done)").wait_for(timeout=30_000)
+            time.sleep(1.0)  # the camera pose set on connect reaches the canvas
+            # the page's camera shows 1.68 image px per screen px, centred on the image
+            scale = 1.05 * 0.5 * max(720, 1280 / (800 / 900)) / 450
+            for k, (u, v) in enumerate(default_corners_px(1280, 720)):
+                page.mouse.click(400 + (u - 640) / scale, 450 + (v - 360) / scale)
+                page.get_by_text(f"({k + 1}/4 done)" if k < 3 else "press Save").wait_for(
+                    timeout=30_000
+                )
+            page.get_by_role("button", name="Save").click()
+            proc.wait(timeout=30)
+            browser.close()
+        out_text, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "wrote [camera] corners_px" in out_text
+    got = np.array(load_config(out).camera.corners_px)
+    want = np.array(default_corners_px(1280, 720))
+    assert np.max(np.abs(got - want)) < 3.0  # within a couple of pixels of the true corners
+    assert (tmp_path / "lab.calibrate.png").exists()
 
 
 # --------------------------------------------------------------------------- HIL
