@@ -427,3 +427,18 @@ def test_physics_is_at_least_200x_real_time() -> None:
             w.observe()
         best = max(best, 20.0 / (time.process_time() - t0))
     assert best >= 200.0, best
+
+
+@pytest.mark.parametrize("turn", [0.53, -0.53])
+def test_a_fish_nosed_into_a_wall_turns_off_it_only_when_told(turn: float) -> None:
+    start = Pose(0.01, 1.1, math.pi)  # head against the left wall
+    w = world()
+    w.reset(open_water(start))
+    trail = run(w, [MotionCommand(0.17, turn), STOP], 5.0)
+    f = trail[-1].fish[0]
+    # it pivots on its head, then swims along the wall, away from it
+    assert f.speed > 0.1 and math.copysign(1.0, f.pose.heading) == math.copysign(1.0, turn)
+    assert abs(f.pose.y - 1.1) > 0.2
+    w.reset(open_water(start))
+    pinned = run(w, [MotionCommand(0.17, 0.0), STOP], 5.0)[-1].fish[0]
+    assert pinned.speed < 0.01 and pinned.pose.distance_to(*start.xy) < 0.02
