@@ -13,6 +13,7 @@ rendered camera).
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -211,7 +212,9 @@ class Capture:
                     self._fail("cannot open")
                     continue
                 self._set_status("running")
-            if self._pace and isinstance(src, str) and period == 0.0:
+            # pace only files: a live stream or camera already delivers at its own rate,
+            # and sleeping after its reads would let frames queue up in its buffer
+            if self._pace and isinstance(src, str) and period == 0.0 and os.path.isfile(src):
                 fps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
                 period = 1.0 / fps if 0 < fps < 1000 else 0.0
             ok, image = self._cap.read()
