@@ -436,9 +436,11 @@ def test_a_fish_nosed_into_a_wall_turns_off_it_only_when_told(turn: float) -> No
     w.reset(open_water(start))
     trail = run(w, [MotionCommand(0.17, turn), STOP], 5.0)
     f = trail[-1].fish[0]
-    # it pivots on its head, then swims along the wall, away from it
-    assert f.speed > 0.1 and math.copysign(1.0, f.pose.heading) == math.copysign(1.0, turn)
-    assert abs(f.pose.y - 1.1) > 0.2
+    # it pivots on its head, then swims along the wall: from heading 180 deg a left
+    # (CCW) turn points it down the wall (-y), a right turn up it
+    assert f.speed > 0.1
+    assert (f.pose.y - 1.1) * turn < -0.1
+    assert abs(abs(f.pose.heading) - math.pi / 2) < 0.3
     w.reset(open_water(start))
     pinned = run(w, [MotionCommand(0.17, 0.0), STOP], 5.0)[-1].fish[0]
     assert pinned.speed < 0.01 and pinned.pose.distance_to(*start.xy) < 0.02
