@@ -19,15 +19,20 @@ from core.scenarios import resolve
 __all__ = ["run_batch", "run_trial"]
 
 
-def _config(args: argparse.Namespace) -> Config | None:
-    """The configuration, or None (after printing why) when an option is unusable."""
-    if getattr(args, "preset", None):
-        print(
-            f"boxfish: --preset {args.preset}: fuzzy-tuning presets are not available yet",
-            file=sys.stderr,
-        )
-        return None
-    return load_config(getattr(args, "config", None))
+def _config(args: argparse.Namespace) -> Config:
+    """The configuration: ``--config`` over the defaults, then ``--preset`` (a name in
+    the console's presets folder, or a path to a .toml) over its fuzzy tuning.
+
+    Raises:
+        ConfigError: a bad file or an unknown preset (the CLI prints it, exit 2).
+    """
+    config = load_config(getattr(args, "config", None))
+    preset = getattr(args, "preset", None)
+    if preset:
+        from core.presets import apply_preset
+
+        config = apply_preset(config, preset)
+    return config
 
 
 def run_trial(args: argparse.Namespace) -> int:
@@ -39,8 +44,6 @@ def run_trial(args: argparse.Namespace) -> int:
         print("boxfish: hardware-in-the-loop: not available yet", file=sys.stderr)
         return 2
     config = _config(args)
-    if config is None:
-        return 2
     scenario = resolve(args.scenario, config, args.seed)
     result = trial(
         config,
@@ -107,8 +110,6 @@ def run_batch(args: argparse.Namespace) -> int:
     from hw.trial import run_batch as batch
 
     config = _config(args)
-    if config is None:
-        return 2
     if args.trials < 1:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2

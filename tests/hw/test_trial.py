@@ -12,6 +12,7 @@ from console.cli import main
 from core.config import Config
 from core.decision import Decision, FishDecision, Role, Situation
 from core.geometry import LEFT, RIGHT, comfortable_circle
+from core.presets import save_preset
 from core.scenarios import paper, resolve
 from core.world import MotionCommand, Observation
 from hw.trial import (
@@ -250,8 +251,11 @@ def test_cli_trial_json_plot_log(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert png.exists() and log.exists()
     assert main(["trial", "--hil"]) == 2
     assert "hardware-in-the-loop: not available yet" in capsys.readouterr().err
-    assert main(["trial", "--preset", "gentle"]) == 2
-    assert "--preset" in capsys.readouterr().err
+    assert main(["trial", "--preset", "no-such-preset", "--time-limit", "1"]) == 2
+    assert "preset not found" in capsys.readouterr().err
+    preset = save_preset(CFG.fuzzy, "mine", tmp_path)
+    assert main(["trial", "--preset", str(preset), "--time-limit", "1", "--json"]) in (0, 1)
+    assert json.loads(capsys.readouterr().out)["time_s"] == pytest.approx(1.0)
 
 
 def test_cli_batch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
