@@ -553,10 +553,14 @@ class RadioConfig:
     """No fresh observation for this long stops every fish [s]."""
     stop_repeat: int = 5
     """Stop frames sent per fish when stopping."""
+    write_timeout_s: float = 0.2
+    """A write still blocked after this long takes the link down [s] (a receiver that
+    stopped reading); unplugging fails at once. Keep it below watchdog_s."""
 
     def validate(self, key: str) -> None:
         _positive(key, "baudrate", self.baudrate)
         _positive(key, "watchdog_s", self.watchdog_s)
+        _positive(key, "write_timeout_s", self.write_timeout_s)
         if len(self.fish_ids) != 2 or any(not 0 <= i <= 254 for i in self.fish_ids):
             raise ConfigError(f"{key}.fish_ids", "needs two ids in 0-254")
         if self.stop_repeat < 1:

@@ -24,6 +24,7 @@ import dataclasses
 import math
 import queue
 import statistics
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -140,6 +141,7 @@ class HilWorld:
         self._scored = 0
         self._capture = Capture(self._next_frame, reconnect_s=0.01).start()
         radio = Radio(cfg.radio).open()
+        self._radio = radio
         self.tank = TankWorld(
             cfg,
             self._capture,
@@ -188,8 +190,27 @@ class HilWorld:
 
     def act(self, commands: Sequence[MotionCommand]) -> None:
         self.tank.act(commands)
-        # the bytes are in the pty already: the fish get them before time moves on
-        self.emulator.poll()
+        self._deliver()
+
+    def _deliver(self, timeout_s: float = 2.0) -> None:
+        """Let the emulator read every frame the radio has written before time moves on.
+
+        A pty hands bytes from slave to master through a kernel work queue, so they can
+        arrive a moment after the write; waiting for them keeps the run deterministic
+        (the fish get each tick's gears at the tick, not one physics chunk later).
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.emulator.poll()
+            s = self.emulator.stats
+            if s.frames + s.malformed >= self._radio.frames_sent:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(
+                    f"HIL radio: {self._radio.frames_sent} frames sent, "
+                    f"{s.frames + s.malformed} reached the emulator in {timeout_s:g} s"
+                )
+            time.sleep(0.0002)
 
     def advance(self, dt: float) -> None:
         hz = self.config.sim.camera_hz
@@ -217,7 +238,7 @@ class HilWorld:
 
     def stop_all(self, reason: str) -> None:
         self.tank.stop_all(reason)
-        self.emulator.poll()
+        self._deliver()
 
     def close(self) -> None:
         self.tank.close()  # stops the fish, closes the radio and the capture

@@ -191,8 +191,12 @@ class DefaultDecoder:
         return out
 
 
-def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.05) -> Any:
+def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.2) -> Any:
     """Open ``port`` with :func:`serial.serial_for_url` (non-blocking reads).
+
+    ``write_timeout_s`` must not be tight: pyserial checks the timeout even after a
+    write completed, so a thread descheduled for that long on a loaded machine gets a
+    ``SerialTimeoutException`` for bytes that went out (seen at 50 ms under load).
 
     Raises:
         HardwareError: the port does not exist or cannot be opened; names the port.
@@ -289,9 +293,13 @@ class Radio:
 
     def open(self) -> Radio:
         """Open the port now. Raises HardwareError naming the port; returns self."""
-        self._port = open_serial(self._config.port, self._config.baudrate)
+        self._port = self._open()
         self._link_reason = self._retry_error = ""
         return self
+
+    def _open(self) -> Any:
+        c = self._config
+        return open_serial(c.port, c.baudrate, write_timeout_s=c.write_timeout_s)
 
     def close(self) -> None:
         port, self._port = self._port, None
@@ -324,7 +332,7 @@ class Radio:
         if self._clock() < self._next_attempt_s:
             return False
         try:
-            self._port = open_serial(self._config.port, self._config.baudrate)
+            self._port = self._open()
         except HardwareError as e:
             self._retry_error = str(e)
             self._next_attempt_s = self._clock() + self._delay_s
