@@ -288,10 +288,8 @@ def test_hil_paper_trial_reaches_the_goal(mode: str) -> None:
     assert j["malformed_frames"] == 0
     assert j["frame_to_radio_ms"]["p99"] <= 10.0  # issue 6 budget on this machine
     assert j["radio_frames"] >= 2 * round(j["time_s"] * CFG.control.rate_hz) - 2
-    if not r.success:
-        # Reaching the goal is the controller's part; while it reaches the paper goal
-        # only for some seeds in plain simulation too, say so instead of failing.
-        pytest.xfail(f"controller did not reach the goal through HIL: {j}")
+    assert r.success, j
+    assert j["time_s"] < 90.0  # about 31 s, as in plain simulation
 
 
 def test_hil_figures_do_not_leak_descriptors() -> None:
