@@ -55,6 +55,11 @@ def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionC
         extra = ld - path.length
         target = (end.x + extra * math.cos(end.heading), end.y + extra * math.sin(end.heading))
     kappa = pursuit_curvature(fish, target)
+    # the sharpest curvature ahead (the segment under the fish and the one after it)
+    k_path = max(abs(path.curvature_at(0.0)), abs(path.curvature_at(min(ld, path.length))))
+    if k_path > 1e-9:
+        v_curve = config.control.curve_speed_factor * config.fish.max_turn_rate_rad_s / k_path
+        speed = min(speed, max(v_curve, config.control.approach_speed_min_m_s))
     return limit(speed, speed * kappa, config)
 
 
@@ -62,8 +67,11 @@ def push(fish: Pose, side: AttackSide, box: Pose, speed: float, config: Config) 
     """B_SYN: push at ``speed`` while turning the head toward the box heading and back
     onto the attacking point's line."""
     heading_err = wrap_angle(box.heading - fish.heading)
-    # lateral offset of the head from the attacking point, in the box frame (+ = left)
-    _, lateral = side.point.to_local(fish.x, fish.y)
+    # offset of the head from the attacking point in the box frame: along (negative =
+    # behind the rear face) and lateral (+ = left)
+    along, lateral = side.point.to_local(fish.x, fish.y)
+    # keep contact: a fish that has fallen behind the face closes the gap
+    speed = speed + config.control.contact_gain * max(0.0, -along)
     turn = config.control.heading_gain * heading_err - 4.0 * lateral * max(speed, 0.02)
     return limit(speed, turn, config)
 
@@ -95,5 +103,15 @@ def avoid(fish: Pose, cmd: MotionCommand, obs: Obstacles, config: Config) -> Mot
         return cmd
     w_max = config.fish.max_turn_rate_rad_s
     strength = 1.0 - d / r
-    turn = cmd.turn_rate - math.copysign(w_max * strength, bearing if bearing != 0 else 1.0)
-    return limit(max(cmd.speed, config.control.approach_speed_min_m_s), turn, config)
+    # Turn away from the obstacle. When it is nearly dead ahead either way is "away":
+    # take the way the path already turns, so the two never cancel into a straight
+    # line at the obstacle.
+    if abs(bearing) < math.radians(20.0) and abs(cmd.turn_rate) > 1e-6:
+        away = math.copysign(1.0, cmd.turn_rate)
+    else:
+        away = -math.copysign(1.0, bearing) if bearing != 0 else 1.0
+    turn = cmd.turn_rate + away * w_max * strength
+    # slow down as it gets close: a slower fish turns on a tighter circle
+    v_min = config.control.approach_speed_min_m_s
+    speed = max(v_min, cmd.speed * (0.4 + 0.6 * d / r))
+    return limit(speed, turn, config)

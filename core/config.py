@@ -135,7 +135,7 @@ class FishConfig:
     length_m: float = 0.30
     width_m: float = 0.05
     mass_kg: float = 0.8
-    min_turn_radius_m: float = 0.25
+    min_turn_radius_m: float = 0.22
     """Smallest radius the controller may ask for [m]; comfortable radius = 1.2x this."""
     max_speed_m_s: float = 0.30
     speed_table_mm_s: tuple[float, ...] = DEFAULT_SPEED_TABLE_MM_S
@@ -189,6 +189,10 @@ class CCAConfig:
     comfortable_factor: float = 1.2
     attack_region_factor: float = 0.25
     """Attacking-region radius as a fraction of the box length."""
+    face_tolerance_m: float = 0.03
+    """A head this far in front of the rear face still counts as in the attacking region
+    [m]: a pushing fish's head is at the face, and the camera and the head's sway put
+    it a little beyond."""
     feasible_angle_deg: float = 45.0
     """FAD: fish heading within this of the box heading (criterion 2)."""
     obstacle_near_m: float = 0.30
@@ -198,7 +202,7 @@ class CCAConfig:
     k: float = 0.2
     C: float = 1.0
     """Penalty of an obstructed planned path in eq. (3) [m]."""
-    role_margin_m: float = 0.15
+    role_margin_m: float = 0.3
     """A new assignment replaces the current one only when cheaper by this [m]."""
     goal_radius_m: float = 0.15
 
@@ -210,6 +214,7 @@ class CCAConfig:
         if self.comfortable_factor < 1.0:
             raise ConfigError(f"{key}.comfortable_factor", "must be >= 1")
         _positive(key, "attack_region_factor", self.attack_region_factor)
+        _nonneg(key, "face_tolerance_m", self.face_tolerance_m)
         if not 0.0 < self.feasible_angle_deg < 180.0:
             raise ConfigError(f"{key}.feasible_angle_deg", "must be in (0, 180)")
         _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
@@ -342,8 +347,20 @@ def _push_spec() -> ControllerSpec:
     )
     return ControllerSpec(
         inputs={"theta": theta},
-        outputs={"VL": _speed_variable(), "VR": _speed_variable()},
+        outputs={"VL": _push_speed_variable(), "VR": _push_speed_variable()},
         rules=paper_push_rules(),
+    )
+
+
+def _push_speed_variable() -> VariableSpec:
+    # Pushing speeds [m/s]: SLOW must still keep the head on the box while it turns.
+    return VariableSpec(
+        (0.0, 0.16),
+        {
+            "S": _tri(0.0, 0.045, 0.08),
+            "M": _tri(0.045, 0.08, 0.115),
+            "F": _trap(0.08, 0.115, 0.16, 0.16),
+        },
     )
 
 
@@ -381,6 +398,20 @@ class ControlConfig:
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
     push_speed_scale: float = 1.0
     """Multiplies the push controller's VL, VR."""
+    contact_gain: float = 1.0
+    """B_SYN: extra speed per metre a pushing head has fallen behind the rear face
+    [1/s], so the slower fish keeps contact while the box turns."""
+    replan_distance_m: float = 0.06
+    """A fish keeps following its planned path until it strays this far from it [m]
+    (replanning every tick from a noisy pose flips between near-equal paths and turns
+    a slight overshoot of a tangent point into a full loop)."""
+    replan_heading_deg: float = 35.0
+    """... or its heading differs from the path's by more than this [deg]..."""
+    replan_target_m: float = 0.03
+    """... or its attacking point has moved by more than this [m] (the box moved)."""
+    curve_speed_factor: float = 0.8
+    """On an arc the speed is capped at this fraction of what the sharpest turn can
+    follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
 
     def validate(self, key: str) -> None:
         _positive(key, "rate_hz", self.rate_hz)
@@ -389,6 +420,12 @@ class ControlConfig:
         _nonneg(key, "approach_speed_min_m_s", self.approach_speed_min_m_s)
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
         _positive(key, "push_speed_scale", self.push_speed_scale)
+        _nonneg(key, "contact_gain", self.contact_gain)
+        _positive(key, "replan_distance_m", self.replan_distance_m)
+        _positive(key, "replan_heading_deg", self.replan_heading_deg)
+        _positive(key, "replan_target_m", self.replan_target_m)
+        if not 0.0 < self.curve_speed_factor <= 1.0:
+            raise ConfigError(f"{key}.curve_speed_factor", "must be in (0, 1]")
 
 
 # ---------------------------------------------------------------------- simulator

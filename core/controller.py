@@ -13,15 +13,16 @@ whether the goal was reached). It has no clock: time comes with the observation.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from core import behaviours
 from core.config import Config
-from core.decision import Decision, FishDecision, FuzzyTrace, Role, Situation
+from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
-from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
-from core.paths import Obstacles, Plan, obstacles_for, plan_path
-from core.regions import task_regions
+from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
+from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path
+from core.regions import in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
@@ -45,6 +46,22 @@ class _State:
     goal_reached: bool = False
     goal: tuple[float, float] | None = None
     role_changes: int = 0
+    tracks: tuple[_Track | None, _Track | None] = (None, None)
+    """The path each fish is following, kept between ticks."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Track:
+    """A planned path a fish is following, and how far along it is."""
+
+    role: Role
+    path: Path
+    s: float
+    """Arc length reached [m]."""
+    target: Pose
+    """The attacking point the path was planned to."""
+    free: bool
+    """Whether it was a feasible (free) path when planned."""
 
 
 class Controller:
@@ -97,7 +114,7 @@ class Controller:
         st = self._state
         goal = obs.goal
         if st.goal is None or math.hypot(goal[0] - st.goal[0], goal[1] - st.goal[1]) > 1e-3:
-            st = _State(st.assignment, False, goal, st.role_changes)
+            st = _State(st.assignment, False, goal, st.role_changes, st.tracks)
 
         if obs.box is None or len(obs.fish) != 2 or any(f is None for f in obs.fish):
             self._state = st
@@ -129,15 +146,35 @@ class Controller:
             for i in (0, 1)
             for r in (Role.LEFT, Role.RIGHT)
         }
+        approach: dict[tuple[int, Role], tuple[Classification, _Track | None]] = {}
+
+        def niar(i: int, role: Role) -> tuple[Classification, _Track | None]:
+            """Criterion 4 and the path fish ``i`` takes to ``role``'s point."""
+            key = (i, role)
+            if key not in approach:
+                side = regions.side(role)
+                prev = st.tracks[i]
+                approach[key] = self._follow(
+                    fish[i], side, lambda: plan(i, role), prev, obstacles[i]
+                )
+            return approach[key]
+
+        # W of eq. (3) for every (fish, point): the rest of the path being followed (or
+        # the fresh plan) + C when it is obstructed; straight distance once in FAD
         costs: dict[tuple[int, Role], float] = {}
         for i in (0, 1):
             for role in (Role.LEFT, Role.RIGHT):
+                side = regions.side(role)
                 if fadm[(i, role)]:
-                    p = regions.side(role).point
-                    costs[(i, role)] = fish[i].distance_to(p.x, p.y)
-                else:
+                    costs[(i, role)] = fish[i].distance_to(side.point.x, side.point.y)
+                elif in_region(fish[i], side, cfg):
                     pl = plan(i, role)
                     costs[(i, role)] = pl.length + (cfg.cca.C if pl.obstructed else 0.0)
+                else:
+                    c, _ = niar(i, role)
+                    assert c.path is not None
+                    obstructed = c.situation is Situation.NFP
+                    costs[(i, role)] = c.path.length + (cfg.cca.C if obstructed else 0.0)
         best = best_assignment(costs, cfg.cca.k)
         current = st.assignment
         role_changes = st.role_changes
@@ -147,7 +184,10 @@ class Controller:
             wl = costs[(current.left, Role.LEFT)]
             wr = costs[(current.right, Role.RIGHT)]
             now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, cfg.cca.k))
-            pushing = fadm[(now.left, Role.LEFT)] and fadm[(now.right, Role.RIGHT)]
+            # a fish at its point with a feasible direction is engaged: swapping would
+            # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
+            # favour two long approaches over one short and one long)
+            pushing = fadm[(now.left, Role.LEFT)] or fadm[(now.right, Role.RIGHT)]
             if (
                 best.left != now.left
                 and not pushing
@@ -161,17 +201,13 @@ class Controller:
 
         fad = (fadm[(0, roles[0])], fadm[(1, roles[1])])
         cls: list[Classification] = []
+        tracks: list[_Track | None] = [None, None]
         for i in (0, 1):
-            cls.append(
-                classify_with(
-                    fish[i],
-                    regions.side(roles[i]),
-                    fad[1 - i],
-                    box,
-                    lambda i=i: plan(i, roles[i]),
-                    cfg,
-                )
-            )
+            side = regions.side(roles[i])
+            c = classify_with(fish[i], side, fad[1 - i], box, lambda i=i: plan(i, roles[i]), cfg)
+            if c.situation in (Situation.FP, Situation.NFP):
+                c, tracks[i] = niar(i, roles[i])
+            cls.append(c)
 
         traces: list[FuzzyTrace] = []
         sync = self._sync.evaluate_trace(WL=chosen.WL, WR=chosen.WR)
@@ -239,7 +275,7 @@ class Controller:
                 for d in decisions
             ]
             note = "goal reached"
-        self._state = _State(chosen, reached, goal, role_changes)
+        self._state = _State(chosen, reached, goal, role_changes, (tracks[0], tracks[1]))
         return Decision(
             time_s=obs.time_s,
             goal=goal,
@@ -254,6 +290,54 @@ class Controller:
             goal_reached=reached,
             note=note,
         )
+
+    def _follow(
+        self,
+        fish: Pose,
+        side: AttackSide,
+        plan: Callable[[], Plan],
+        track: _Track | None,
+        obs: Obstacles,
+    ) -> tuple[Classification, _Track]:
+        """Criterion 4 and B_FP/B_NFP's path, with the path kept between ticks.
+
+        The fish keeps the path it follows while it stays near it, its attacking point
+        has not moved and (for a feasible path) the rest of it is still free; otherwise
+        it takes this tick's plan (shortest feasible, else shortest semi-feasible). The
+        situation is FP whenever a feasible path exists: the kept one or a fresh one.
+        """
+        cc = self.config.control
+        keep: Path | None = None
+        s_new = 0.0
+        if track is not None and track.role is side.role:
+            moved = math.hypot(side.point.x - track.target.x, side.point.y - track.target.y)
+            turned = abs(wrap_angle(side.point.heading - track.target.heading))
+            if moved <= cc.replan_target_m and turned <= math.radians(10.0):
+                s_new, dist = track.path.project(fish.x, fish.y, track.s - 0.02, track.s + 0.5)
+                tangent = track.path.pose_at(s_new).heading
+                herr = abs(wrap_angle(fish.heading - tangent))
+                if (
+                    dist <= cc.replan_distance_m
+                    and herr <= math.radians(cc.replan_heading_deg)
+                    and s_new < track.path.length - 1e-3
+                ):
+                    keep = track.path
+        if keep is not None and track is not None:
+            rest = keep.remaining(s_new)
+            if track.free and is_free(rest, obs):
+                c = Classification(Situation.FP, rest, None, False, False)
+                return c, _Track(side.role, keep, s_new, track.target, True)
+            fresh = plan()
+            if not track.free and fresh.feasible is None:
+                c = Classification(Situation.NFP, rest, fresh, False, False)
+                return c, _Track(side.role, keep, s_new, track.target, False)
+        fresh = plan()
+        if fresh.feasible is not None:
+            c = Classification(Situation.FP, fresh.feasible, fresh, False, False)
+            return c, _Track(side.role, fresh.feasible, 0.0, side.point, True)
+        assert fresh.semi is not None  # two semi-feasible paths always exist
+        c = Classification(Situation.NFP, fresh.semi, fresh, False, False)
+        return c, _Track(side.role, fresh.semi, 0.0, side.point, False)
 
     def _stopped(
         self,

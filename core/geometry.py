@@ -262,6 +262,71 @@ class Path:
             s -= seg.length
         return self.segments[-1].curvature if self.segments else 0.0
 
+    def project(self, x: float, y: float, s_min: float = 0.0, s_max: float = math.inf) -> tuple[float, float]:
+        """The arc length of the path point nearest ``(x, y)`` within ``[s_min, s_max]``
+        and its distance [m]. Exact per segment (no sampling)."""
+        best_s, best_d = s_min, math.inf
+        s0 = 0.0
+        for seg in self.segments:
+            s1 = s0 + seg.length
+            lo, hi = max(s_min, s0), min(s_max, s1)
+            if lo <= hi:
+                if isinstance(seg, Line):
+                    (ax, ay), (bx, by) = seg.start, seg.end
+                    vx, vy = bx - ax, by - ay
+                    l2 = vx * vx + vy * vy
+                    t = ((x - ax) * vx + (y - ay) * vy) / l2 if l2 > 1e-18 else 0.0
+                    local = t * seg.length
+                else:
+                    c = seg.circle
+                    phi = math.atan2(y - c.cy, x - c.cx)
+                    if c.turn > 0:
+                        off = ccw_sweep(seg.start_angle, phi)
+                    else:
+                        off = ccw_sweep(phi, seg.start_angle)
+                    if off > seg.sweep:
+                        # beyond the arc: nearer to its end or to its start
+                        rest = (TAU - off) * c.radius
+                        local = seg.length if (off - seg.sweep) * c.radius < rest else 0.0
+                    else:
+                        local = off * c.radius
+                sl = min(max(s0 + local, lo), hi)
+                px, py = seg.pose_at(sl - s0).xy
+                d = math.hypot(px - x, py - y)
+                if d < best_d:
+                    best_s, best_d = sl, d
+            s0 = s1
+        if best_d == math.inf:
+            s = min(max(s_min, 0.0), self.length)
+            px, py = self.point_at(s)
+            return s, math.hypot(px - x, py - y)
+        return best_s, best_d
+
+    def remaining(self, s_from: float) -> Path:
+        """The part of the path from arc length ``s_from`` to its end."""
+        if s_from <= 0.0:
+            return self
+        segs: list[Segment] = []
+        s0 = 0.0
+        for seg in self.segments:
+            s1 = s0 + seg.length
+            if s1 <= s_from:
+                s0 = s1
+                continue
+            if s0 >= s_from:
+                segs.append(seg)
+            else:
+                cut = s_from - s0
+                if isinstance(seg, Arc):
+                    da = cut / seg.circle.radius
+                    segs.append(
+                        Arc(seg.circle, seg.start_angle + seg.circle.turn * da, seg.sweep - da)
+                    )
+                else:
+                    segs.append(Line(seg.pose_at(cut).xy, seg.end))
+            s0 = s1
+        return Path(tuple(segs), self.pose_at(s_from), self.end, self.kind)
+
     def sample(self, spacing: float = 0.02) -> list[tuple[float, float]]:
         """Points along the path every ``spacing`` [m] or closer, ends included."""
         pts: list[tuple[float, float]] = [self.start.xy]

@@ -15,6 +15,7 @@ __all__ = [
     "attack_side",
     "task_regions",
     "in_attack_region",
+    "in_region",
     "heading_ray_hits_box",
     "feasible_direction",
     "in_box",
@@ -56,14 +57,15 @@ def task_regions(box: Pose, config: Config) -> TaskRegions:
     )
 
 
-def in_attack_region(x: float, y: float, side: AttackSide) -> bool:
+def in_attack_region(x: float, y: float, side: AttackSide, face_tolerance: float = 0.0) -> bool:
     """Criterion 1: inside the semicircle of ``region_radius`` behind the attacking point
-    (its flat side on the rear face; points on the face itself count as inside)."""
+    (its flat side on the rear face; points on the face, or up to ``face_tolerance``
+    [m] in front of it, count as inside)."""
     p = side.point
     dx, dy = x - p.x, y - p.y
     if dx * dx + dy * dy > side.region_radius * side.region_radius:
         return False
-    return dx * math.cos(p.heading) + dy * math.sin(p.heading) <= 1e-9
+    return dx * math.cos(p.heading) + dy * math.sin(p.heading) <= face_tolerance + 1e-9
 
 
 def in_box(x: float, y: float, box: Pose, config: Config, inflate: float = 0.0) -> bool:
@@ -95,6 +97,11 @@ def heading_ray_hits_box(fish: Pose, box: Pose, config: Config) -> bool:
         if t_lo > t_hi:
             return False
     return True
+
+
+def in_region(fish: Pose, side: AttackSide, config: Config) -> bool:
+    """Criterion 1 for a fish's head with the configured face tolerance."""
+    return in_attack_region(fish.x, fish.y, side, config.cca.face_tolerance_m)
 
 
 def feasible_direction(fish: Pose, box: Pose, config: Config) -> bool:

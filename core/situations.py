@@ -14,7 +14,7 @@ from core.config import Config
 from core.decision import AttackSide, Role, Situation
 from core.geometry import Path, Pose
 from core.paths import Plan, obstacles_for, plan_path
-from core.regions import attack_side, feasible_direction, in_attack_region
+from core.regions import attack_side, feasible_direction, in_region
 
 __all__ = ["Situation", "Classification", "classify", "classify_with", "in_fad"]
 
@@ -32,7 +32,7 @@ class Classification:
 
 def in_fad(fish: Pose, side: AttackSide, box: Pose, config: Config) -> bool:
     """Criteria 1 and 2 together: in the attacking region with a feasible direction."""
-    return in_attack_region(fish.x, fish.y, side) and feasible_direction(fish, box, config)
+    return in_region(fish, side, config) and feasible_direction(fish, box, config)
 
 
 def classify_with(
@@ -47,7 +47,7 @@ def classify_with(
 
     ``plan_fn()`` is called only in the NIAR branch (planning is the costly part).
     """
-    if in_attack_region(fish.x, fish.y, side):
+    if in_region(fish, side, config):
         if feasible_direction(fish, box, config):
             sit = Situation.SYN if other_fad else Situation.NSYN
             return Classification(sit, None, None, True, True)

@@ -51,6 +51,8 @@ def test_attacking_region_is_the_semicircle_behind_the_point() -> None:
     assert in_attack_region(p.x, p.y - 0.05, side)
     assert in_attack_region(p.x + 0.05, p.y - 0.05, side)
     assert not in_attack_region(p.x, p.y + 0.01, side)  # in front of the rear face
+    assert in_attack_region(p.x, p.y + 0.01, side, face_tolerance=0.03)  # touching it
+    assert not in_attack_region(p.x, p.y + 0.04, side, face_tolerance=0.03)
     assert not in_attack_region(p.x, p.y - 0.1, side)  # beyond the radius (0.091)
 
 
@@ -167,9 +169,10 @@ def test_leaves_are_exclusive_and_complete(state) -> None:
     fish, other, box, role = state
     side = attack_side(box, role, CFG)
     other_side = attack_side(box, role.other, CFG)
-    iar = in_attack_region(fish.x, fish.y, side)
+    tol = CFG.cca.face_tolerance_m
+    iar = in_attack_region(fish.x, fish.y, side, tol)
     fad = iar and feasible_direction(fish, box, CFG)
-    other_fad = in_attack_region(other.x, other.y, other_side) and feasible_direction(
+    other_fad = in_attack_region(other.x, other.y, other_side, tol) and feasible_direction(
         other, box, CFG
     )
     plan = plan_path(fish, side, obstacles_for(fish, (other,), box, CFG), CFG.comfortable_radius)

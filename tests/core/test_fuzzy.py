@@ -36,6 +36,7 @@ SPEED_RANGE = 0.20  # width of the default VL/VR universe [m/s]
 # Peaks of the default sets, worked out from core/config.py by hand.
 COST_PEAK = {"S": 0.15, "M": 0.9, "L": 2.4}  # S = mid of flat top [0, 0.3], L of [1.8, 3]
 SPEED_PEAK = {"S": 0.03, "M": 0.08, "F": 0.165}  # F = mid of flat top [0.13, 0.2]
+PUSH_SPEED_PEAK = {"S": 0.045, "M": 0.08, "F": 0.1375}  # F = mid of flat top [0.115, 0.16]
 THETA_PEAK = {
     "NB": (-PI - 0.9) / 2,
     "NM": -0.5,
@@ -110,9 +111,9 @@ def test_default_peaks_are_the_hand_values(sync_ca, push_ca):
     for v in ("WL", "WR"):
         for label, peak in COST_PEAK.items():
             assert sync_ca.variable(v).terms[label].peak == pytest.approx(peak, abs=1e-12)
-    for c in (sync_ca, push_ca):
+    for c, peaks in ((sync_ca, SPEED_PEAK), (push_ca, PUSH_SPEED_PEAK)):
         for v in ("VL", "VR"):
-            for label, peak in SPEED_PEAK.items():
+            for label, peak in peaks.items():
                 assert c.variable(v).terms[label].peak == pytest.approx(peak, abs=1e-12)
     for label, peak in THETA_PEAK.items():
         mf = push_ca.variable("theta").terms[label]
@@ -143,7 +144,9 @@ def test_push_rule_at_antecedent_peak_gives_its_output_peaks(push_ca, k):
     t, vl, vr = PAPER_PUSH[k]
     trace = push_ca.evaluate_trace(theta=THETA_PEAK[t])
     assert trace.firing == tuple(1.0 if i == k else 0.0 for i in range(7))
-    assert trace.outputs == pytest.approx({"VL": SPEED_PEAK[vl], "VR": SPEED_PEAK[vr]}, abs=1e-12)
+    assert trace.outputs == pytest.approx(
+        {"VL": PUSH_SPEED_PEAK[vl], "VR": PUSH_SPEED_PEAK[vr]}, abs=1e-12
+    )
 
 
 def test_eq4_by_hand_sync(sync_ca):
@@ -165,10 +168,11 @@ def test_eq4_by_hand_sync(sync_ca):
 
 def test_eq4_by_hand_push(push_ca):
     # theta = 0.1 rad: Z = (0.15-0.1)/0.15 = 1/3, PS = 0.1/0.2 = 0.5, others 0
-    # PS -> (M, S), Z -> (M, M): VL = 0.08, VR = (0.5*0.03 + (1/3)*0.08) / (5/6) = 0.05
+    # PS -> (M, S), Z -> (M, M) with the push speeds S = 0.045, M = 0.08:
+    # VL = 0.08, VR = (0.5*0.045 + (1/3)*0.08) / (5/6) = 0.059
     trace = push_ca.evaluate_trace(theta=0.1)
     assert trace.firing == pytest.approx([0, 0, 0.5, 1 / 3, 0, 0, 0], abs=1e-12)
-    assert trace.outputs == pytest.approx({"VL": 0.08, "VR": 0.05}, abs=1e-12)
+    assert trace.outputs == pytest.approx({"VL": 0.08, "VR": 0.059}, abs=1e-12)
 
 
 def test_trace_is_a_fuzzy_trace(sync_ca, push_c):
@@ -318,8 +322,8 @@ def test_edges_of_universes(sync_ca, sync_c, push_ca):
     assert sync_ca.evaluate(WL=0.0, WR=0.0) == pytest.approx({"VL": 0.08, "VR": 0.08})  # SS
     assert sync_ca.evaluate(WL=3.0, WR=3.0) == pytest.approx({"VL": 0.165, "VR": 0.165})  # LL
     assert sync_ca.evaluate(WL=3.0, WR=0.0) == pytest.approx({"VL": 0.165, "VR": 0.03})  # LS
-    assert push_ca.evaluate(theta=PI) == pytest.approx({"VL": 0.165, "VR": 0.03})  # PB
-    assert push_ca.evaluate(theta=-PI) == pytest.approx({"VL": 0.03, "VR": 0.165})  # NB
+    assert push_ca.evaluate(theta=PI) == pytest.approx({"VL": 0.1375, "VR": 0.045})  # PB
+    assert push_ca.evaluate(theta=-PI) == pytest.approx({"VL": 0.045, "VR": 0.1375})  # NB
     assert push_ca.evaluate(theta=1e6) == push_ca.evaluate(theta=PI)
     assert push_ca.evaluate(theta=-math.inf) == push_ca.evaluate(theta=-PI)
     assert sync_c.evaluate(WL=-5.0, WR=1e9) == sync_c.evaluate(WL=0.0, WR=3.0)

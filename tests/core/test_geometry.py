@@ -227,3 +227,24 @@ def test_arc_bounds_contain_the_arc_tightly(cx, cy, r, a0, sweep, turn) -> None:
     assert x1 >= max(xs) - 1e-9 and y1 >= max(ys) - 1e-9
     assert min(xs) - x0 <= tol and min(ys) - y0 <= tol
     assert x1 - max(xs) <= tol and y1 - max(ys) <= tol
+
+
+@settings(max_examples=200, deadline=None)
+@given(poses, poses, st.floats(0.2, 0.6), coords, coords, st.floats(0.0, 1.0))
+def test_project_matches_dense_sampling_and_remaining(start, end, r, px, py, frac) -> None:
+    p = csc_path(start, comfortable_circle(start, r, LEFT), comfortable_circle(end, r, RIGHT), end)
+    if p is None or p.length < 1e-6:
+        return
+    s, d = p.project(px, py)
+    n = 2000
+    dense = min(
+        (math.dist(p.point_at(p.length * i / n), (px, py)), p.length * i / n) for i in range(n + 1)
+    )
+    assert d <= dense[0] + 1e-9
+    assert d == pytest.approx(dense[0], abs=p.length / n + 1e-9)
+    assert math.dist(p.point_at(s), (px, py)) == pytest.approx(d, abs=1e-9)
+    cut = frac * p.length
+    rest = p.remaining(cut)
+    assert rest.length == pytest.approx(p.length - cut, abs=1e-9)
+    assert rest.pose_at(0).xy == pytest.approx(p.pose_at(cut).xy, abs=1e-9)
+    assert rest.pose_at(rest.length).xy == pytest.approx(end.xy, abs=1e-6)
