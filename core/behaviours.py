@@ -89,29 +89,42 @@ def wait() -> MotionCommand:
     return STOP
 
 
-def avoid(fish: Pose, cmd: MotionCommand, obs: Obstacles, config: Config) -> MotionCommand:
+def avoid(
+    fish: Pose,
+    cmd: MotionCommand,
+    obs: Obstacles,
+    config: Config,
+    toward: tuple[float, float] | None = None,
+) -> MotionCommand:
     """B_NFP's obstacle avoidance: when an obstacle is nearer than ``obstacle_near_m``
-    and ahead, add a turn away from it that grows as it gets closer."""
+    and ahead, steer along its surface instead of into it.
+
+    The fish turns toward the tangent of the obstacle's surface on the side of
+    ``toward`` (the path's look-ahead point), more strongly the closer it is. The
+    side follows from the geometry, not from the sign of a noisy bearing, so it does
+    not flip from tick to tick at an obstacle dead ahead.
+    """
     r = config.cca.obstacle_near_m
     if r <= 0.0:
         return cmd
     d, pt = nearest_obstacle(fish, obs, config)
     if d >= r:
         return cmd
-    bearing = wrap_angle(math.atan2(pt[1] - fish.y, pt[0] - fish.x) - fish.heading)
+    to_obstacle = math.atan2(pt[1] - fish.y, pt[0] - fish.x)
+    bearing = wrap_angle(to_obstacle - fish.heading)
     if abs(bearing) >= math.pi / 2:
-        return cmd
-    w_max = config.fish.max_turn_rate_rad_s
+        return cmd  # behind or beside: the fish swims away from it anyway
+    away = to_obstacle + math.pi
+    goal_dir = (
+        math.atan2(toward[1] - fish.y, toward[0] - fish.x) if toward is not None else fish.heading
+    )
+    tangents = (wrap_angle(away + math.pi / 2), wrap_angle(away - math.pi / 2))
+    desired = min(tangents, key=lambda t: abs(wrap_angle(goal_dir - t)))
     strength = 1.0 - d / r
-    # Turn away from the obstacle. When it is nearly dead ahead either way is "away":
-    # take the way the path already turns, so the two never cancel into a straight
-    # line at the obstacle.
-    if abs(bearing) < math.radians(20.0) and abs(cmd.turn_rate) > 1e-6:
-        away = math.copysign(1.0, cmd.turn_rate)
-    else:
-        away = -math.copysign(1.0, bearing) if bearing != 0 else 1.0
-    turn = cmd.turn_rate + away * w_max * strength
-    # slow down as it gets close: a slower fish turns on a tighter circle
+    err = wrap_angle(desired - fish.heading)
+    w_max = config.fish.max_turn_rate_rad_s
+    turn = (1.0 - strength) * cmd.turn_rate + strength * math.copysign(w_max, err)
+    # slow down near it (a slower fish turns on a tighter circle) but keep steerage
     v_min = config.control.approach_speed_min_m_s
-    speed = max(v_min, cmd.speed * (0.4 + 0.6 * d / r))
+    speed = max(v_min, cmd.speed * (0.5 + 0.5 * d / r))
     return limit(speed, turn, config)

@@ -205,6 +205,12 @@ class CCAConfig:
     role_margin_m: float = 0.3
     """A new assignment replaces the current one only when cheaper by this [m]."""
     goal_radius_m: float = 0.15
+    push_either_end: bool = True
+    """The box is a rectangle, so "its heading" may be taken along its long axis either
+    way: push from the end that points the box nearer the goal (|theta| <= 90 deg),
+    chosen while no fish is engaged. False: always push along the observed heading."""
+    end_switch_margin_deg: float = 20.0
+    """The other end is taken only when it points nearer the goal by this much [deg]."""
 
     @property
     def feasible_angle(self) -> float:
@@ -223,6 +229,7 @@ class CCAConfig:
         _positive(key, "C", self.C)
         _nonneg(key, "role_margin_m", self.role_margin_m)
         _positive(key, "goal_radius_m", self.goal_radius_m)
+        _nonneg(key, "end_switch_margin_deg", self.end_switch_margin_deg)
 
 
 @dataclass(frozen=True)

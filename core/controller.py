@@ -12,6 +12,7 @@ whether the goal was reached). It has no clock: time comes with the observation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,6 +49,8 @@ class _State:
     role_changes: int = 0
     tracks: tuple[_Track | None, _Track | None] = (None, None)
     """The path each fish is following, kept between ticks."""
+    flipped: bool = False
+    """Pushing from the box's other end (``cca.push_either_end``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,13 +117,18 @@ class Controller:
         st = self._state
         goal = obs.goal
         if st.goal is None or math.hypot(goal[0] - st.goal[0], goal[1] - st.goal[1]) > 1e-3:
-            st = _State(st.assignment, False, goal, st.role_changes, st.tracks)
+            st = dataclasses.replace(st, goal_reached=False, goal=goal)
 
         if obs.box is None or len(obs.fish) != 2 or any(f is None for f in obs.fish):
             self._state = st
             return self._stopped(obs, None, "waiting for the camera to see the box and both fish")
-        box = obs.box.pose
         fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
+        flipped = self._choose_end(obs.box.pose, fish, goal, st.flipped)
+        if flipped != st.flipped:
+            # the other end: new attacking points, so the old paths no longer apply
+            st = dataclasses.replace(st, flipped=flipped, tracks=(None, None))
+        seen = obs.box.pose
+        box = Pose(seen.x, seen.y, wrap_angle(seen.heading + math.pi)) if flipped else seen
         theta = box_theta(box, goal)
         reached = st.goal_reached or (
             math.hypot(box.x - goal[0], box.y - goal[1]) <= cfg.cca.goal_radius_m
@@ -241,7 +249,8 @@ class Controller:
                 cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 if c.situation is Situation.NFP:
-                    cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg)
+                    ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
+                    cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg, toward=ahead)
                     what += " avoiding obstacles"
             decisions.append(
                 FishDecision(
@@ -275,7 +284,9 @@ class Controller:
                 for d in decisions
             ]
             note = "goal reached"
-        self._state = _State(chosen, reached, goal, role_changes, (tracks[0], tracks[1]))
+        self._state = _State(
+            chosen, reached, goal, role_changes, (tracks[0], tracks[1]), st.flipped
+        )
         return Decision(
             time_s=obs.time_s,
             goal=goal,
@@ -290,6 +301,29 @@ class Controller:
             goal_reached=reached,
             note=note,
         )
+
+    def _choose_end(
+        self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], flipped: bool
+    ) -> bool:
+        """Which end of the box to push from (see ``CCAConfig.push_either_end``).
+
+        Kept while either fish is engaged (in FAD at a point of the current end);
+        otherwise the end whose heading points nearer the goal, by a margin.
+        """
+        cfg = self.config
+        if not cfg.cca.push_either_end:
+            return False
+        current = Pose(seen.x, seen.y, seen.heading + (math.pi if flipped else 0.0))
+        regions = task_regions(current, cfg)
+        for f in fish:
+            if in_fad(f, regions.left, current, cfg) or in_fad(f, regions.right, current, cfg):
+                return flipped
+        th_now = abs(box_theta(current, goal))
+        other = Pose(seen.x, seen.y, current.heading + math.pi)
+        th_other = abs(box_theta(other, goal))
+        if th_other < th_now - math.radians(cfg.cca.end_switch_margin_deg):
+            return not flipped
+        return flipped
 
     def _follow(
         self,

@@ -262,7 +262,9 @@ class Path:
             s -= seg.length
         return self.segments[-1].curvature if self.segments else 0.0
 
-    def project(self, x: float, y: float, s_min: float = 0.0, s_max: float = math.inf) -> tuple[float, float]:
+    def project(
+        self, x: float, y: float, s_min: float = 0.0, s_max: float = math.inf
+    ) -> tuple[float, float]:
         """The arc length of the path point nearest ``(x, y)`` within ``[s_min, s_max]``
         and its distance [m]. Exact per segment (no sampling)."""
         best_s, best_d = s_min, math.inf

@@ -106,7 +106,25 @@ def test_commands_respect_the_fish(f0: Pose, f1: Pose, bx: float, by: float, bh:
         assert abs(w) <= v / CFG.fish.min_turn_radius_m + 1e-12
         assert abs(w) <= CFG.fish.max_turn_rate_rad_s + 1e-12
     assert -math.pi < d.theta <= math.pi
-    assert d.theta == pytest.approx(box_theta(Pose(bx, by, bh), (0.3, 0.3)))
+    assert d.box is not None
+    assert d.theta == pytest.approx(box_theta(d.box, (0.3, 0.3)))
+    # pushing from either end: the box is pushed from the end facing the goal
+    assert abs(d.theta) <= math.pi / 2 + math.radians(CFG.cca.end_switch_margin_deg) + 1e-9
+    assert abs(wrap_angle(d.box.heading - bh)) in (pytest.approx(0.0), pytest.approx(math.pi))
+
+
+def test_box_pushed_from_the_end_facing_the_goal_unless_configured() -> None:
+    import dataclasses
+
+    box = Pose(2.0, 1.0, 0.0)  # heading +x, goal behind it at -x
+    far = (Pose(0.5, 0.3, 0.0), Pose(0.5, 1.9, 0.0))
+    d = Controller(CFG).step(obs(box, far, goal=(0.4, 1.0)))
+    assert d.box is not None and d.box.heading == pytest.approx(math.pi)
+    assert d.theta == pytest.approx(0.0)
+    fixed = dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, push_either_end=False))
+    d = Controller(fixed).step(obs(box, far, goal=(0.4, 1.0)))
+    assert d.box is not None and d.box.heading == pytest.approx(0.0)
+    assert abs(d.theta) == pytest.approx(math.pi)
 
 
 def test_theta_sign_and_wrap() -> None:
