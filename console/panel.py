@@ -154,6 +154,7 @@ class _ClientView:
     scenario: Any = None
     seed: Any = None
     banner: Any = None
+    passphrase: Any = None
     last_state: RunState | None = None
     last_speed: Speed | None = None
     last_goal: tuple[float, float] | None = None
@@ -441,6 +442,7 @@ class Panel:
         view.access_folder = gui.add_folder("Operator access", order=11, expand_by_default=False)
         with view.access_folder:
             text = gui.add_text("Passphrase", "", hint="Ask the lab operator", order=11.1)
+            view.passphrase = text
             unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN, order=11.2)
 
         @unlock.on_click
@@ -484,9 +486,18 @@ class Panel:
                 order=10.0,
             )
             view.start = gui.add_button(
-                "Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=10.1
+                "Start",
+                color="green",
+                icon=viser.Icon.PLAYER_PLAY,
+                disabled=snap.state in (RunState.RUNNING, RunState.ERROR),
+                order=10.1,
             )
-            view.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, order=10.2)
+            view.pause = gui.add_button(
+                "Pause",
+                icon=viser.Icon.PLAYER_PAUSE,
+                disabled=snap.state is not RunState.RUNNING,
+                order=10.2,
+            )
             view.step = gui.add_button(
                 "Step",
                 icon=viser.Icon.PLAYER_TRACK_NEXT,
@@ -533,6 +544,7 @@ class Panel:
         client_id = view.client.client_id
         view.last_speed = snap.speed
         view.last_goal = snap.goal
+        view.last_state = snap.state
 
         @stop.on_click
         def _(event: viser.GuiEvent) -> None:

@@ -247,6 +247,30 @@ def _polyline_segments(xy: np.ndarray, z: float) -> np.ndarray:
     return np.stack([p[:-1], p[1:]], axis=1)
 
 
+def _grid_segments(
+    length: float, width: float, *, cell: float, section: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grid lines over the tank: ``(cells, sections)``, each ``(N, 2, 2)`` end points [m]."""
+    cells: list[tuple[tuple[float, float], tuple[float, float]]] = []
+    sections: list[tuple[tuple[float, float], tuple[float, float]]] = []
+    per = round(section / cell)
+    for k in range(1, round(length / cell)):
+        x = k * cell
+        (sections if k % per == 0 else cells).append(((x, 0.0), (x, width)))
+    for k in range(1, round(width / cell)):
+        y = k * cell
+        (sections if k % per == 0 else cells).append(((0.0, y), (length, y)))
+    return np.array(cells), np.array(sections)
+
+
+def _as_segments(ends: np.ndarray, z: float) -> np.ndarray:
+    """``(N, 2, 2)`` end points -> ``(N, 2, 3)`` line segments at height ``z``."""
+    out = np.empty((ends.shape[0], 2, 3), dtype=np.float32)
+    out[:, :, :2] = ends
+    out[:, :, 2] = z
+    return out
+
+
 def _circle_points(c: Circle) -> np.ndarray:
     return np.array([c.cx, c.cy]) + c.radius * _UNIT
 
@@ -387,7 +411,10 @@ class TankScene:
     def _build(self) -> None:
         cfg, pal, sc = self.config, self.palette, self.server.scene
         L, W = cfg.tank.length_m, cfg.tank.width_m
+        # Flat 2D colours and no shadow maps: the canvas appears in a fraction of the
+        # time in software WebGL, and a top view needs neither.
         sc.configure_environment_map(hdri=None)
+        sc.configure_default_lights(enabled=True, cast_shadow=False)
         sc.set_up_direction("+z")
         sc.add_frame(TANK, show_axes=False)
         water_v = np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], dtype=np.float32)
@@ -400,19 +427,22 @@ class TankScene:
             cast_shadow=False,
             receive_shadow=False,
         )
-        sc.add_grid(
+        # The grid as plain line segments: one line shader for the whole scene (a
+        # separate grid shader costs a noticeable compile in software WebGL).
+        cells, sections = _grid_segments(L, W, cell=0.1, section=0.5)
+        sc.add_line_segments(
             TANK_GRID,
-            width=L,
-            height=W,
-            plane="xy",
-            cell_size=0.1,
-            section_size=0.5,
-            cell_color=pal.grid_cell,
-            section_color=pal.grid_section,
-            cell_thickness=0.8,
-            section_thickness=1.2,
-            shadow_opacity=0.0,
-            position=(L / 2, W / 2, _Z_GRID),
+            points=_as_segments(cells, _Z_GRID),
+            colors=pal.grid_cell,
+            thickness=1.0,
+            thickness_units="screen",
+        )
+        sc.add_line_segments(
+            TANK_GRID + "/sections",
+            points=_as_segments(sections, 0.0005),
+            colors=pal.grid_section,
+            thickness=1.5,
+            thickness_units="screen",
         )
         rim = np.array([[0, 0], [L, 0], [L, W], [0, W], [0, 0]], dtype=np.float64)
         sc.add_line_segments(

@@ -934,7 +934,7 @@ class Session:
 
     def _measure_rate(self, world_time: float) -> None:
         wall = time.monotonic() - self._rate_wall0
-        if wall >= 1.0:
+        if wall >= 2.0:
             self._rtf = (world_time - self._rate_world0) / wall
             self._rate_wall0 = time.monotonic()
             self._rate_world0 = world_time

@@ -1,0 +1,170 @@
+"""Scene building and drawing on a real viser server, without a browser."""
+
+from __future__ import annotations
+
+import math
+import socket
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import viser
+
+from console import scene as S
+from console.scene import TankScene, fish_outline, label_text, sample_path, top_view
+from console.session import Session, Snapshot
+from core.config import Config
+from core.decision import Role
+from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, csc_path
+
+CONFIG = Config.default()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    srv = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def snapshot() -> Snapshot:
+    s = Session(CONFIG)
+    s.start()
+    try:
+        return s.wait_for(lambda snap: snap.decision is not None, timeout=20.0)
+    finally:
+        s.close()
+
+
+@pytest.fixture(scope="module")
+def tank(server: viser.ViserServer) -> TankScene:
+    return TankScene(server, CONFIG)
+
+
+def node_names(server: viser.ViserServer) -> set[str]:
+    return set(server.scene._handle_from_node_name)  # noqa: SLF001 (test introspection)
+
+
+def test_every_named_node_exists(server: viser.ViserServer, tank: TankScene) -> None:
+    names = node_names(server)
+    required = {
+        S.TANK, S.TANK_WATER, S.TANK_WALLS, S.TANK_GRID, S.GOAL, S.GOAL_RADIUS, S.BOX,
+        S.BOX_HEADING, *S.FISH, *S.FISH_HEAD, *S.LABELS, S.LABEL_BOX, *S.TRAILS, S.TRAIL_BOX,
+    }
+    for layer_nodes in S.LAYERS.values():
+        required.update(layer_nodes)
+    missing = required - names
+    assert not missing, missing
+    assert all(n.startswith("/cca/") for n in S.LAYERS["regions"] + S.LAYERS["circles"])
+    assert tank.goal.name == S.GOAL and tank.box.name == S.BOX
+    assert [f.name for f in tank.fish] == list(S.FISH)
+
+
+def test_draw_places_bodies_and_overlays_from_the_snapshot(
+    tank: TankScene, snapshot: Snapshot
+) -> None:
+    assert tank.draw(snapshot) is True
+    assert tank.draw(snapshot) is False  # same snapshot: nothing sent
+    box = snapshot.box_pose
+    assert box is not None
+    np.testing.assert_allclose(tank.box.position[:2], box.xy, atol=1e-3)
+    assert tank.box.visible
+    w, _x, _y, z = tank.box.wxyz
+    assert 2 * math.atan2(z, w) == pytest.approx(box.heading, abs=0.01)
+    d = snapshot.decision
+    assert d is not None and d.sides is not None
+    for i, pose in enumerate(snapshot.fish_poses):
+        assert pose is not None
+        np.testing.assert_allclose(tank.fish[i].position[:2], pose.xy, atol=1e-3)
+        f = next(f for f in d.fish if f.index == i)
+        text = tank._label[i].text  # noqa: SLF001
+        assert f.role.value in text and f.situation.value in text and f"Fish {i}" in text
+        path = tank._path[i]  # noqa: SLF001
+        if f.path is not None:
+            assert path.visible
+            np.testing.assert_allclose(path.points[0, 0, :2], f.path.start.xy, atol=1e-4)
+            np.testing.assert_allclose(path.points[-1, 1, :2], f.path.end.xy, atol=1e-4)
+        comf = tank._comfortable[i].points  # noqa: SLF001
+        c0 = f.comfortable[0]
+        r = np.hypot(comf[: S._CIRCLE_SEGS, 0, 0] - c0.cx, comf[: S._CIRCLE_SEGS, 0, 1] - c0.cy)  # noqa: SLF001
+        np.testing.assert_allclose(r, c0.radius, rtol=1e-5)
+    for side in d.sides:
+        frame = tank._side_frame[side.role]  # noqa: SLF001
+        np.testing.assert_allclose(frame.position[:2], side.point.xy, atol=1e-6)
+        assert tank._region[side.role].scale == pytest.approx(side.region_radius)  # noqa: SLF001
+        for h, c in zip(tank._forbidden[side.role], side.forbidden, strict=True):  # noqa: SLF001
+            u, v = side.point.to_local(c.cx, c.cy)
+            np.testing.assert_allclose(h.position[:2], (u, v), atol=1e-5)
+            assert h.scale == pytest.approx(c.radius)
+    assert "to goal" in tank._label_box.text  # noqa: SLF001
+
+
+def test_sample_path_keeps_its_ends_and_length() -> None:
+    rc = CONFIG.comfortable_radius
+    start = Pose(0.5, 0.4, 0.3)
+    end = Pose(2.0, 1.2, math.pi / 2)
+    for first, last in ((LEFT, RIGHT), (RIGHT, RIGHT), (LEFT, LEFT), (RIGHT, LEFT)):
+        path = csc_path(
+            start,
+            comfortable_circle(start, rc, first),
+            comfortable_circle(end, rc, last),
+            end,
+        )
+        if path is None:
+            continue
+        pts = sample_path(path, 160)
+        assert pts.shape == (161, 2)  # fixed count, whatever the path
+        np.testing.assert_allclose(pts[0], start.xy, atol=1e-9)
+        np.testing.assert_allclose(pts[-1], end.xy, atol=1e-6)
+        polyline = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
+        assert polyline == pytest.approx(path.length, rel=5e-3)
+
+
+@pytest.mark.parametrize("aspect", [0.45, 0.8, 1.0, 1.6, 3.0])
+def test_top_view_fits_the_tank_in_any_canvas(aspect: float) -> None:
+    (px, py, pz), (lx, ly, lz), fov = top_view(aspect, CONFIG)
+    assert (px, py) == (lx, ly) == (CONFIG.tank.length_m / 2, CONFIG.tank.width_m / 2)
+    assert lz == 0.0 and pz > 5.0
+    half_h = pz * math.tan(fov / 2)
+    half_w = half_h * aspect
+    assert half_w >= CONFIG.tank.length_m / 2 and half_h >= CONFIG.tank.width_m / 2
+    # tight in one direction (margin 0.15 m), so the tank fills the canvas
+    assert min(half_w - CONFIG.tank.length_m / 2, half_h - CONFIG.tank.width_m / 2) == (
+        pytest.approx(0.15)
+    )
+
+
+def test_fish_outline_is_a_fish_of_the_configured_size() -> None:
+    body, tail, head = fish_outline(0.30, 0.05)
+    for part in (body, tail, head):
+        assert part[:, 0].max() <= 1e-12 and part[:, 0].min() >= -0.30 - 1e-12
+    assert body[:, 0].max() == pytest.approx(0.0)  # the head point is the origin
+    assert np.abs(body[:, 1]).max() == pytest.approx(0.025, rel=1e-6)
+    assert tail[:, 0].min() == pytest.approx(-0.30)
+    assert np.abs(head[:, 0]).max() < 0.1
+
+
+def test_label_text_carries_role_and_situation(snapshot: Snapshot) -> None:
+    assert snapshot.decision is not None
+    f = snapshot.decision.fish[0]
+    assert label_text(0, f) == f"Fish 0 · {f.role.value} · {f.situation.value}"
+    assert label_text(1, None) == "Fish 1"
+
+
+def test_layers_name_nodes_that_partition_the_overlay() -> None:
+    seen: set[str] = set()
+    for nodes in S.LAYERS.values():
+        assert not seen & set(nodes)
+        seen.update(nodes)
+    assert S.side_node(Role.LEFT, "fad") == "/cca/left/fad"
+    assert S.path_node(1) == "/cca/fish1/path"
+    assert S.comfortable_node(0) == "/cca/fish0/comfortable"
+    assert set(S.LAYER_DEFAULTS_VISITOR) == set(S.LAYERS) == set(S.LAYER_DEFAULTS_OPERATOR)
+    assert not S.LAYER_DEFAULTS_VISITOR["circles"] and all(S.LAYER_DEFAULTS_OPERATOR.values())
