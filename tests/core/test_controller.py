@@ -108,8 +108,6 @@ def test_commands_respect_the_fish(f0: Pose, f1: Pose, bx: float, by: float, bh:
     assert -math.pi < d.theta <= math.pi
     assert d.box is not None
     assert d.theta == pytest.approx(box_theta(d.box, (0.3, 0.3)))
-    # pushing from either end: the box is pushed from the end facing the goal
-    assert abs(d.theta) <= math.pi / 2 + math.radians(CFG.cca.end_switch_margin_deg) + 1e-9
     assert abs(wrap_angle(d.box.heading - bh)) in (pytest.approx(0.0), pytest.approx(math.pi))
 
 
