@@ -145,6 +145,7 @@ class _ClientView:
     view_folder: Any = None
     access_folder: Any = None
     controls: Any = None
+    setup: Any = None
     start: Any = None
     pause: Any = None
     step: Any = None
@@ -514,17 +515,19 @@ class Panel:
                 hint="Or drag the green goal, or click the water to place it",
                 order=10.5,
             )
+        view.setup = gui.add_folder("Scenario and world", order=70, expand_by_default=True)
+        with view.setup:
             view.scenario = gui.add_dropdown(
                 "Scenario",
                 SCENARIOS,
                 initial_value=snap.scenario if snap.scenario in SCENARIOS else "paper",
-                order=10.6,
+                order=70.1,
             )
             view.seed = gui.add_number(
-                "Seed", int(snap.seed), min=0, max=MAX_SEED, step=1, order=10.7
+                "Seed", int(snap.seed), min=0, max=MAX_SEED, step=1, order=70.2
             )
             reset = gui.add_button(
-                "Reset", icon=viser.Icon.REFRESH, hint="Start over from the scenario", order=10.8
+                "Reset", icon=viser.Icon.REFRESH, hint="Start over from the scenario", order=70.3
             )
             world_options = (
                 WORLD_LABELS["sim"],
@@ -534,12 +537,12 @@ class Panel:
                 "World",
                 world_options,
                 initial_value=world_options[0 if snap.world_kind == "sim" else 1],
-                order=10.9,
+                order=70.4,
             )
             gui.add_markdown(
                 "<small>Pause, then drag the box or a fish to set a situation "
                 "(shift-drag turns it).</small>",
-                order=10.95,
+                order=70.5,
             )
         client_id = view.client.client_id
         view.last_speed = snap.speed
@@ -852,5 +855,3 @@ def situation_name(code: float) -> str:
         if c == int(code):
             return s.value
     return ""
-
-

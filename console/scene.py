@@ -211,6 +211,8 @@ _POSE_TOL_M = 0.001
 _YAW_TOL = 0.004
 """Quaternion components closer than this are not sent (about 0.5 deg: a fish tail moves
 2.6 mm)."""
+_LABEL_OFFSET_M = 0.12
+"""A fish's label is this far to the side of its body [m]."""
 _LABEL_TOL_M = 0.008
 """Labels follow their fish to within this [m] (about a pixel at 800 px)."""
 _UNIT = np.stack(
@@ -663,8 +665,8 @@ class TankScene:
                     LABELS[i],
                     label_text(i, None),
                     position=(0.0, 0.0, _Z_LABEL),
-                    anchor="bottom-center",
-                    font_screen_scale=0.7,
+                    anchor="center-center",
+                    font_screen_scale=1.1,
                     visible=False,
                 )
             )
@@ -690,8 +692,8 @@ class TankScene:
             LABEL_BOX,
             "",
             position=(0.0, 0.0, _Z_LABEL),
-            anchor="top-center",
-            font_screen_scale=0.65,
+            anchor="center-center",
+            font_screen_scale=1.0,
             visible=False,
         )
 
@@ -832,18 +834,26 @@ class TankScene:
             self._set(self._label_box, "text", "")
 
     def _draw_labels(self, snap: Snapshot) -> None:
-        lift = 0.06
+        # Each fish's label sits beside it on its role's side (Left: on the fish's
+        # left), so the two labels part when the fish push side by side; the box's
+        # label goes ahead of the box.
+        d = snap.decision
+        roles = {f.index: f.role for f in d.fish} if d is not None else {}
         for i, pose in enumerate(snap.fish_poses[:2]):
             lab = self._label[i]
             if pose is not None:
-                self._set_near(lab, "position", (pose.x, pose.y + lift, _Z_LABEL), _LABEL_TOL_M)
+                role = roles.get(i)
+                side = 0.0 if role is None else (1.0 if role is Role.LEFT else -1.0)
+                u, v = (-0.12, _LABEL_OFFSET_M * side) if side else (-0.12, 0.0)
+                x, y = pose.to_world(u, v)
+                if not side:
+                    y += _LABEL_OFFSET_M
+                self._set_near(lab, "position", (x, y, _Z_LABEL), _LABEL_TOL_M)
             self._set(lab, "visible", pose is not None)
         box = snap.box_pose
         if box is not None:
-            r = 0.5 * math.hypot(self.config.box.length_m, self.config.box.width_m)
-            self._set_near(
-                self._label_box, "position", (box.x, box.y - r - 0.02, _Z_LABEL), _LABEL_TOL_M
-            )
+            x, y = box.to_world(0.5 * self.config.box.length_m + 0.25, 0.0)
+            self._set_near(self._label_box, "position", (x, y, _Z_LABEL), _LABEL_TOL_M)
         self._set(self._label_box, "visible", box is not None and bool(self._label_box.text))
 
     def _draw_trails(self, snap: Snapshot) -> None:

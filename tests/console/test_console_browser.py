@@ -77,13 +77,12 @@ def pages() -> Iterator[list[Any]]:
 @pytest.fixture(scope="module")
 def timed_page(console: Console, browser: Any, pages: list[Any]) -> tuple[float, Any, Any]:
     """The operator page the loopback tests share, with its time to scene [s]."""
-    open_page = opener(browser, console.url, pages)
-    elapsed, page, client = time_to_scene(console, open_page)
+    elapsed, page, client = time_to_scene(console, browser, pages)
     for _ in range(2):  # retries: other jobs share these two CPUs
         if elapsed < 5.0:
             break
         print(f"page load took {elapsed:.2f} s; measuring again")
-        elapsed, page, client = time_to_scene(console, open_page)
+        elapsed, page, client = time_to_scene(console, browser, pages)
     return elapsed, page, client
 
 
@@ -133,18 +132,34 @@ def click_button(page: Any, name: str) -> None:
     page.get_by_role("button", name=name, exact=True).click()
 
 
-def time_to_scene(console: Console, open_page: Callable[[], Any]) -> tuple[float, Any, Any]:
-    """Seconds from opening the page until the canvas shows the tank's water."""
+def time_to_scene(console: Console, browser: Any, pages: list[Any]) -> tuple[float, Any, Any]:
+    """Seconds from opening the page until its canvas shows the tank's water, with the
+    page and the server's handle of its client."""
+    ctx = browser.new_context(viewport=VIEWPORT)
+    pages.append(ctx)
+    page = ctx.new_page()
+    before = set(console.server.get_clients())
     t0 = time.monotonic()
-    page, client = new_client(console, open_page)
-    x, y = world_to_page(page, client, 3.0, 0.25)
+    page.goto(console.url)
+    page.wait_for_function(SCENE_READY_JS, timeout=15000, polling=20)
+    box = page.locator("canvas[data-engine]").bounding_box()
+    assert box is not None
+    # where the top view puts the tank point (3.0, 0.25) on this canvas
+    (cx, cy, cz), _look, fov = S.top_view(box["width"] / box["height"], console.config)
+    f = 0.5 * box["height"] / math.tan(0.5 * fov)
+    x = box["x"] + 0.5 * box["width"] + f * (3.0 - cx) / cz
+    y = box["y"] + 0.5 * box["height"] - f * (0.25 - cy) / cz
 
     def water() -> bool:
         shot = page.screenshot(clip={"x": x - 1, "y": y - 1, "width": 3, "height": 3})
         return any(is_water(p) for p in decode(shot).reshape(-1, 3))
 
     wait_until(water, timeout=15.0, every=0.02)
-    return time.monotonic() - t0, page, client
+    elapsed = time.monotonic() - t0
+    cid = wait_until(lambda: set(console.server.get_clients()) - before, timeout=15.0)
+    client = console.server.get_clients()[next(iter(cid))]
+    wait_until(lambda: abs(client.camera.look_at[0] - 1.6) < 1e-3 and client.camera.fov < 0.5)
+    return elapsed, page, client
 
 
 # ------------------------------------------------------------------------------ tests
