@@ -197,7 +197,7 @@ class CCAConfig:
     """FAD: fish heading within this of the box heading (criterion 2)."""
     obstacle_near_m: float = 0.30
     """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
-    obstacle_margin_m: float = 0.02
+    obstacle_margin_m: float = 0.05
     """Extra clearance added to every inflated obstacle in the free-path test [m]."""
     k: float = 0.2
     C: float = 1.0

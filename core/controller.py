@@ -41,6 +41,21 @@ def box_theta(box: Pose, goal: tuple[float, float]) -> float:
     return wrap_angle(box.heading - goal_bearing(box, goal))
 
 
+def _ray_to_walls(x: float, y: float, heading: float, length: float, width: float) -> float:
+    """Distance [m] from a point inside the tank along ``heading`` to the tank wall."""
+    dx, dy = math.cos(heading), math.sin(heading)
+    t = math.inf
+    if dx > 1e-12:
+        t = min(t, (length - x) / dx)
+    elif dx < -1e-12:
+        t = min(t, -x / dx)
+    if dy > 1e-12:
+        t = min(t, (width - y) / dy)
+    elif dy < -1e-12:
+        t = min(t, -y / dy)
+    return max(t, 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class _State:
     assignment: Assignment | None = None
@@ -318,12 +333,22 @@ class Controller:
         for f in fish:
             if in_fad(f, regions.left, current, cfg) or in_fad(f, regions.right, current, cfg):
                 return flipped
-        th_now = abs(box_theta(current, goal))
         other = Pose(seen.x, seen.y, current.heading + math.pi)
-        th_other = abs(box_theta(other, goal))
-        if th_other < th_now - math.radians(cfg.cca.end_switch_margin_deg):
+        if self._end_score(other, goal) < self._end_score(current, goal) - math.radians(
+            cfg.cca.end_switch_margin_deg
+        ):
             return not flipped
         return flipped
+
+    def _end_score(self, box: Pose, goal: tuple[float, float]) -> float:
+        """How good pushing along ``box.heading`` is [rad]: |theta|, plus pi/2 when there
+        is no room behind the rear face for a fish to turn onto its attacking point
+        (two comfortable radii to the wall)."""
+        cfg = self.config
+        rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
+        room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
+        needed = 2.0 * cfg.comfortable_radius
+        return abs(box_theta(box, goal)) + (math.pi / 2.0 if room < needed else 0.0)
 
     def _follow(
         self,
