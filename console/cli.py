@@ -83,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--source", default=None, help="camera index, URL or video file")
     p.add_argument("--out", default=None, help="config file to write (default: --config)")
+    p.add_argument(
+        "--corners", default=None, help='image corners "u,v;u,v;u,v;u,v" (skips the clicking)'
+    )
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8081)
     return parser
@@ -94,13 +97,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     module_name, func_name = COMMANDS[args.command].split(":")
     func = getattr(importlib.import_module(module_name), func_name)
+    from hw.radio import HardwareError
+
     try:
         return int(func(args) or 0)
     except ConfigError as e:
         print(f"boxfish: config error: {e}", file=sys.stderr)
         return 2
+    except HardwareError as e:
+        print(f"boxfish: hardware: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # `boxfish trial | head`: the reader went away; nothing left to say
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

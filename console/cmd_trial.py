@@ -40,23 +40,37 @@ def run_trial(args: argparse.Namespace) -> int:
     from hw.trial import plot_trial
     from hw.trial import run_trial as trial
 
-    if getattr(args, "hil", False):
-        print("boxfish: hardware-in-the-loop: not available yet", file=sys.stderr)
-        return 2
     config = _config(args)
     scenario = resolve(args.scenario, config, args.seed)
-    result = trial(
-        config,
-        scenario,
-        seed=args.seed,
-        time_limit_s=args.time_limit,
-        log_path=args.log,
-        record_trace=bool(args.plot),
-    )
+    extra: dict = {}
+    if getattr(args, "hil", False):
+        # the whole chain: rendered camera -> vision -> controller -> radio -> pty ->
+        # fish emulator -> simulator
+        from hw.hil import run_hil_trial
+
+        hil = run_hil_trial(
+            config,
+            scenario,
+            args.seed,
+            time_limit_s=args.time_limit,
+            log_path=args.log,
+            record_trace=bool(args.plot),
+        )
+        result = hil.trial
+        extra = hil.to_json()
+    else:
+        result = trial(
+            config,
+            scenario,
+            seed=args.seed,
+            time_limit_s=args.time_limit,
+            log_path=args.log,
+            record_trace=bool(args.plot),
+        )
     if args.plot:
         plot_trial(result, args.plot)
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        print(json.dumps(extra or result.to_json(), indent=2))
     else:
         r = result
         print(f"scenario {r.scenario}, seed {r.seed}")
@@ -77,6 +91,13 @@ def run_trial(args: argparse.Namespace) -> int:
             print(f"  plot: {args.plot}")
         if args.log:
             print(f"  log: {args.log}")
+        if extra:
+            lat = extra["frame_to_radio_ms"]
+            print(
+                f"  hardware in the loop: vision error {extra['vision_error_mm']:.1f} mm, "
+                f"frame to radio p50 {lat['p50']:.1f} ms / p99 {lat['p99']:.1f} ms, "
+                f"malformed frames {extra['malformed_frames']}"
+            )
     return 0 if result.success else 1
 
 
