@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import signal
 import threading
 import time
 import traceback
@@ -175,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
     world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" else "sim"
     if world == "hw" and not hardware_available():
-        print("boxfish console: hardware world unavailable; starting on the simulator")
+        print("boxfish console: hardware world unavailable (hw.tank does not import)")
     if getattr(args, "preset", None):
         from core.presets import apply_preset
 
@@ -188,7 +189,14 @@ def run(args: argparse.Namespace) -> int:
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"
     if console.port != cc.port:
         print(f"boxfish console: port {cc.port} was busy, using {console.port}")
+    if world == "hw":
+        snap = console.session.wait_for(lambda s: s.decision is not None or bool(s.error), 30.0)
+        if snap.world_kind != "hw":
+            why = snap.error or "hardware world unavailable"
+            print(f"boxfish console: {why}; on the simulator")
     print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
+    # SIGTERM (systemd, a closing terminal) must stop the fish as Ctrl-C does
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         while True:
             time.sleep(0.5)
@@ -196,4 +204,9 @@ def run(args: argparse.Namespace) -> int:
         print("\nboxfish console: stopping the fish and shutting down")
     finally:
         console.close()
+        signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
