@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser import _messages as _viser_messages
 
 from console.session import Snapshot
 from core.config import Config
@@ -192,6 +193,11 @@ class Palette:
 
 PALETTE = Palette()
 
+_POSE_MESSAGES: dict[str, Any] = {
+    "position": getattr(_viser_messages, "SetPositionMessage", None),
+    "wxyz": getattr(_viser_messages, "SetOrientationMessage", None),
+}
+
 # z of each kind of thing above the water [m]: drawn bottom to top.
 _Z_GRID = 0.002
 _Z_TRAIL = 0.006
@@ -234,6 +240,26 @@ def _mix(a: RGB, b: RGB, f: float) -> RGB:
         int(f * a[1] + (1 - f) * b[1]),
         int(f * a[2] + (1 - f) * b[2]),
     )
+
+
+def write_pose(handle: Any, prop: str, value: tuple[float, ...]) -> None:
+    """Set a node's ``position`` or ``wxyz``, sending what viser's setter would send.
+
+    viser's pose setters run ``np.allclose`` on every call (about 70 us of their
+    80 us here); the console sends up to ten poses a frame and already skips
+    unchanged ones, so it writes the pose and queues the same message itself. Falls
+    back to the public setter if viser's internals are not as expected (viser is
+    pinned; ``tests/console/test_scene.py`` checks that both paths agree).
+    """
+    impl = getattr(handle, "_impl", None)
+    current = getattr(impl, prop, None)
+    queue = getattr(getattr(impl, "api", None), "_queue_scene_message", None)
+    message = _POSE_MESSAGES.get(prop)
+    if impl is None or current is None or queue is None or message is None:
+        setattr(handle, prop, value)
+        return
+    current[:] = value
+    queue(message(impl.name, tuple(float(v) for v in value)))
 
 
 def _yaw(heading: float) -> tuple[float, float, float, float]:
@@ -730,7 +756,10 @@ class TankScene:
         if self._props.get(key) == value:
             return
         self._props[key] = value
-        setattr(handle, prop, value)
+        if prop in _POSE_MESSAGES:
+            write_pose(handle, prop, value)
+        else:
+            setattr(handle, prop, value)
 
     def _set_near(self, handle: Any, prop: str, value: tuple[float, ...], tol: float) -> None:
         """Like :meth:`_set`, but ignore changes smaller than ``tol`` in every component."""
@@ -739,7 +768,7 @@ class TankScene:
         if old is not None and all(abs(a - b) <= tol for a, b in zip(old, value, strict=True)):
             return
         self._props[key] = value
-        setattr(handle, prop, value)
+        write_pose(handle, prop, value)
 
     def _set_array(self, handle: Any, prop: str, value: np.ndarray) -> None:
         self._props.pop((id(handle), prop), None)

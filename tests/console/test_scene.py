@@ -168,3 +168,22 @@ def test_layers_name_nodes_that_partition_the_overlay() -> None:
     assert S.comfortable_node(0) == "/cca/fish0/comfortable"
     assert set(S.LAYER_DEFAULTS_VISITOR) == set(S.LAYERS) == set(S.LAYER_DEFAULTS_OPERATOR)
     assert not S.LAYER_DEFAULTS_VISITOR["circles"] and all(S.LAYER_DEFAULTS_OPERATOR.values())
+
+
+def test_fast_pose_writes_match_the_public_setter(server: viser.ViserServer) -> None:
+    a = server.scene.add_frame("/test/a", show_axes=False)
+    b = server.scene.add_frame("/test/b", show_axes=False)
+    for pos, q in (((1.0, 2.0, 0.5), (0.5, 0.5, 0.5, 0.5)), ((3.0, 0.1, 0.0), (1.0, 0, 0, 0))):
+        a.position = pos
+        a.wxyz = q
+        S.write_pose(b, "position", pos)
+        S.write_pose(b, "wxyz", q)
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.wxyz, b.wxyz)
+
+    class Plain:  # no viser internals: the public setter is used
+        position = (0.0, 0.0, 0.0)
+
+    p = Plain()
+    S.write_pose(p, "position", (1.0, 2.0, 3.0))
+    assert p.position == (1.0, 2.0, 3.0)
