@@ -159,6 +159,7 @@ class _ClientView:
     last_state: RunState | None = None
     last_speed: Speed | None = None
     last_goal: tuple[float, float] | None = None
+    last_world: tuple[str, str | None] | None = None
     drags: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
@@ -721,6 +722,14 @@ class Panel:
         ):
             view.last_goal = g
             view.goal.value = (round(g[0], 3), round(g[1], 3))
+        # the world in force (a refused switch to the tank falls back to the simulator)
+        world = (snap.world_kind, snap.error)
+        if view.last_world != world:
+            view.last_world = world
+            options = tuple(view.world.options)
+            label = options[0] if snap.world_kind == "sim" else options[-1]
+            if view.world.value != label:
+                view.world.value = label
 
     def _update_plots(self, snap: Snapshot) -> None:
         tel = snap.telemetry

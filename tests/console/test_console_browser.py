@@ -421,3 +421,29 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     # is not vacuous: the message is well-formed).
     operator.evaluate(send, start_uuid)
     shared.session.wait_for(lambda s: s.running and s.time_s > 0.2, timeout=5.0)
+
+
+def test_dragging_the_box_while_paused_places_it_in_the_simulator(
+    fresh: Console, main: tuple[Any, Any]
+) -> None:
+    page, client = main
+    box0 = fresh.session.latest.box_pose
+    assert box0 is not None
+    start = world_to_page(page, client, box0.x, box0.y, 0.03)
+    target = (box0.x + 0.4, box0.y - 0.2)
+    end = world_to_page(page, client, *target, 0.03)
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(*end, steps=12)
+    time.sleep(0.2)
+    page.mouse.up()
+    snap = fresh.session.wait_for(
+        lambda s: s.box_pose is not None
+        and math.hypot(s.box_pose.x - target[0], s.box_pose.y - target[1]) < 0.05,
+        timeout=5.0,
+    )
+    assert snap.truth is not None  # the simulator's box itself moved, heading kept
+    assert snap.truth[0].heading == pytest.approx(box0.heading, abs=1e-6)
+    # and the controller re-planned around the box where it now is
+    assert snap.decision is not None and snap.decision.box is not None
+    assert math.hypot(snap.decision.box.x - target[0], snap.decision.box.y - target[1]) < 0.06
