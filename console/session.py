@@ -13,7 +13,7 @@ operator can reset.
 
 Public names: the commands (:class:`Start`, :class:`Pause`, :class:`Step`,
 :class:`Reset`, :class:`SetSpeed`, :class:`SetGoal`, :class:`SetPose`,
-:class:`StopAll`, :class:`SelectWorld`), :class:`Speed`, :class:`RunState`,
+:class:`StopAll`, :class:`SelectWorld`, :class:`SetFuzzy`), :class:`Speed`, :class:`RunState`,
 :class:`Telemetry`, :class:`Trails`, :class:`Snapshot`, :class:`Session`,
 :func:`hardware_available`.
 """
@@ -48,6 +48,7 @@ __all__ = [
     "RunState",
     "SelectWorld",
     "Session",
+    "SetFuzzy",
     "SetGoal",
     "SetPose",
     "SetSpeed",
@@ -178,7 +179,20 @@ class SelectWorld:
     kind: WorldKind
 
 
-Command = Start | Pause | Step | Reset | SetSpeed | SetGoal | SetPose | StopAll | SelectWorld
+@dataclass(frozen=True, slots=True)
+class SetFuzzy:
+    """Replace the controller's fuzzy controllers (the fuzzy workbench); None keeps one.
+
+    Takes effect at the controller's next tick (and re-plans at once while paused).
+    """
+
+    sync: Any = None
+    push: Any = None
+
+
+Command = (
+    Start | Pause | Step | Reset | SetSpeed | SetGoal | SetPose | StopAll | SelectWorld | SetFuzzy
+)
 
 
 # ------------------------------------------------------------------ published data
@@ -723,6 +737,15 @@ class Session:
                     cmd.scenario or self._scenario_name,
                     self._seed if cmd.seed is None else cmd.seed,
                 )
+            return
+        if isinstance(cmd, SetFuzzy):
+            set_fuzzy = getattr(self._controller, "set_fuzzy", None)
+            if set_fuzzy is None:
+                raise ConfigError("fuzzy", "this controller cannot be retuned while running")
+            set_fuzzy(sync=cmd.sync, push=cmd.push)
+            self._message = "fuzzy tuning replaced"
+            if not self._running():
+                self._preview()
             return
         if isinstance(cmd, SetSpeed):
             self._speed = cmd.speed

@@ -250,3 +250,25 @@ def test_snapshots_are_frozen() -> None:
     snap = s.latest
     with pytest.raises(dataclasses.FrozenInstanceError):
         snap.time_s = 3.0  # type: ignore[misc]
+
+
+def test_fuzzy_tuning_is_replaced_between_ticks(session: Session) -> None:
+    from console.session import SetFuzzy
+    from core.config import SetSpec
+    from core.fuzzy import replace_set
+
+    controller = session._controller  # noqa: SLF001 (owned by the session thread)
+    assert controller is not None
+    sync = controller.sync  # type: ignore[attr-defined]
+    before = session.latest.decision
+    assert before is not None
+    # make every approach FAST: the S and M speed sets collapse onto F's range
+    spec = sync.spec
+    for label in ("S", "M"):
+        spec = replace_set(spec, "VL", label, SetSpec("triangle", (0.13, 0.16, 0.2)))
+        spec = replace_set(spec, "VR", label, SetSpec("triangle", (0.13, 0.16, 0.2)))
+    session.submit(SetFuzzy(sync=sync.with_spec(spec)))
+    snap = session.wait_for(lambda s: "fuzzy tuning replaced" in s.message, timeout=3.0)
+    assert controller.sync is not sync  # type: ignore[attr-defined]
+    tr = next(t for t in snap.decision.fuzzy if t.controller == "sync")  # type: ignore[union-attr]
+    assert min(tr.outputs.values()) > 0.13  # the preview already uses the new sets
