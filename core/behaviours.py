@@ -16,7 +16,16 @@ from core.geometry import Path, Pose, wrap_angle
 from core.paths import Obstacles, nearest_obstacle
 from core.world import STOP, MotionCommand
 
-__all__ = ["limit", "follow_path", "push", "leave_region", "wait", "avoid", "pursuit_curvature"]
+__all__ = [
+    "avoid",
+    "follow_path",
+    "head_to",
+    "leave_region",
+    "limit",
+    "pursuit_curvature",
+    "push",
+    "wait",
+]
 
 
 def limit(speed: float, turn_rate: float, config: Config) -> MotionCommand:
@@ -84,6 +93,11 @@ def leave_region(fish: Pose, side: AttackSide, box: Pose, config: Config) -> Mot
     return limit(v, math.copysign(config.fish.max_turn_rate_rad_s, err), config)
 
 
+def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Config) -> MotionCommand:
+    """Swim toward a point by pure pursuit at ``speed`` [m/s]."""
+    return limit(speed, speed * pursuit_curvature(fish, target), config)
+
+
 def wait() -> MotionCommand:
     """B_NSYN: stop and wait for the other fish (the fish glides on)."""
     return STOP
@@ -118,13 +132,15 @@ def avoid(
     goal_dir = (
         math.atan2(toward[1] - fish.y, toward[0] - fish.x) if toward is not None else fish.heading
     )
-    tangents = (wrap_angle(away + math.pi / 2), wrap_angle(away - math.pi / 2))
+    # 60 deg off "away": along the surface but drifting into open water, so a fish at
+    # a wall gains the room its comfortable circles need
+    off = math.radians(60.0)
+    tangents = (wrap_angle(away + off), wrap_angle(away - off))
     desired = min(tangents, key=lambda t: abs(wrap_angle(goal_dir - t)))
     strength = 1.0 - d / r
     err = wrap_angle(desired - fish.heading)
     w_max = config.fish.max_turn_rate_rad_s
     turn = (1.0 - strength) * cmd.turn_rate + strength * math.copysign(w_max, err)
-    # slow down near it (a slower fish turns on a tighter circle) but keep steerage
-    v_min = config.control.approach_speed_min_m_s
-    speed = max(v_min, cmd.speed * (0.5 + 0.5 * d / r))
+    # keep enough speed to turn: the turn rate is capped at speed / min_turn_radius
+    speed = max(config.control.nfad_speed_m_s, cmd.speed)
     return limit(speed, turn, config)

@@ -265,6 +265,13 @@ class Controller:
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 if c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
+                    if c.plan is not None and c.plan.clear is None:
+                        # every path meets a wall or the box: the path cannot be
+                        # swum, so head for open water behind the attacking point
+                        # (where paths start) and let avoidance keep it off things
+                        ahead = self._staging_point(side)
+                        cmd = behaviours.head_to(fish[i], ahead, v, cfg)
+                        what = "make room: head behind the box"
                     cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg, toward=ahead)
                     what += " avoiding obstacles"
             decisions.append(
@@ -340,6 +347,15 @@ class Controller:
             return not flipped
         return flipped
 
+    def _staging_point(self, side: AttackSide) -> tuple[float, float]:
+        """A point two comfortable radii behind an attacking point, kept inside the
+        tank by two comfortable radii where it fits [m]."""
+        cfg = self.config
+        d = 2.0 * cfg.comfortable_radius
+        x, y = side.point.to_world(-d, 0.0)
+        m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
+        return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
+
     def _end_score(self, box: Pose, goal: tuple[float, float]) -> float:
         """How good pushing along ``box.heading`` is [rad]: |theta|, plus pi/2 when there
         is no room behind the rear face for a fish to turn onto its attacking point
@@ -394,9 +410,10 @@ class Controller:
         if fresh.feasible is not None:
             c = Classification(Situation.FP, fresh.feasible, fresh, False, False)
             return c, _Track(side.role, fresh.feasible, 0.0, side.point, True)
-        assert fresh.semi is not None  # two semi-feasible paths always exist
-        c = Classification(Situation.NFP, fresh.semi, fresh, False, False)
-        return c, _Track(side.role, fresh.semi, 0.0, side.point, False)
+        path = fresh.path
+        assert path is not None  # two semi-feasible paths always exist
+        c = Classification(Situation.NFP, path, fresh, False, False)
+        return c, _Track(side.role, path, 0.0, side.point, False)
 
     def _stopped(
         self,

@@ -244,15 +244,18 @@ def _hits_box(
     return False
 
 
-def is_free(path: Path, obs: Obstacles) -> bool:
-    """Whether ``path`` keeps clear of every obstacle in ``obs``."""
+def is_free(path: Path, obs: Obstacles, *, other_fish: bool = True) -> bool:
+    """Whether ``path`` keeps clear of every obstacle in ``obs``.
+
+    With ``other_fish=False`` only the static obstacles count (walls and box).
+    """
     xmin, ymin, xmax, ymax = obs.bounds
     segs = path.segments
     bounds = [segment_bounds(seg) for seg in segs]
     for x0, y0, x1, y1 in bounds:
         if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
             return False
-    for head, tail, radius in obs.capsules:
+    for head, tail, radius in obs.capsules if other_fish else ():
         cx0 = min(head[0], tail[0]) - radius
         cx1 = max(head[0], tail[0]) + radius
         cy0 = min(head[1], tail[1]) - radius
@@ -275,7 +278,12 @@ class Plan:
     """The CCA plan from one fish to one attacking point.
 
     ``feasible`` is the shortest free path (None if none is free); ``semi`` the
-    shortest semi-feasible path; ``path`` what the fish follows (feasible, else semi).
+    shortest semi-feasible path; ``clear`` the shortest semi-feasible path that keeps
+    clear of the walls and the box, obstructed only by the other fish (None if every
+    one meets a wall or the box); ``path`` what the fish follows: feasible, else
+    clear, else semi. The paper's B_NFP follows "the shortest semi-feasible path";
+    which obstacles make it not free it leaves open: a path blocked only by the other
+    fish (which moves) is followed before one through a wall or the box.
     """
 
     fish: Pose
@@ -284,6 +292,7 @@ class Plan:
     words: tuple[Word, ...]
     feasible: Path | None
     semi: Path | None
+    clear: Path | None = None
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -292,7 +301,9 @@ class Plan:
 
     @property
     def path(self) -> Path | None:
-        return self.feasible if self.feasible is not None else self.semi
+        if self.feasible is not None:
+            return self.feasible
+        return self.clear if self.clear is not None else self.semi
 
     @property
     def obstructed(self) -> bool:
@@ -313,14 +324,17 @@ def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Pl
     words = word_lengths(fish, side, radius)
     semi: Path | None = None
     feasible: Path | None = None
+    clear: Path | None = None
     for i, word in enumerate(words):
         p = build_path(fish, side, radius, word)
         if i == 0:
             semi = p
-        if is_free(p, obs):
-            feasible = p
-            break
-    return Plan(fish, side, radius, tuple(words), feasible, semi)
+        if clear is None and is_free(p, obs, other_fish=False):
+            clear = p
+            if is_free(p, obs):
+                feasible = p
+                break
+    return Plan(fish, side, radius, tuple(words), feasible, semi, clear)
 
 
 def nearest_obstacle(

@@ -55,7 +55,7 @@ def classify_with(
     plan: Plan = plan_fn()
     if plan.feasible is not None:
         return Classification(Situation.FP, plan.feasible, plan, False, False)
-    return Classification(Situation.NFP, plan.semi, plan, False, False)
+    return Classification(Situation.NFP, plan.path, plan, False, False)
 
 
 def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> Classification:
