@@ -47,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--json", action="store_true")
     p.add_argument("--repeat", type=int, default=2000, help="calls per stage")
+    p.add_argument(
+        "--console", action="store_true", help="also time the console's frame rendering (~20 s)"
+    )
+    p.add_argument(
+        "--vision", action="store_true", help="also time vision on 1280x720 rendered frames"
+    )
 
     p = sub.add_parser("trial", help="run one simulated trial headless")
     _common(p)
