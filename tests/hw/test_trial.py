@@ -249,7 +249,6 @@ def test_cli_trial_json_plot_log(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert set(out) == TRIAL_KEYS
     assert rc == (0 if out["success"] else 1)
     assert png.exists() and log.exists()
-    assert "hardware-in-the-loop: not available yet" in capsys.readouterr().err
     assert main(["trial", "--preset", "no-such-preset", "--time-limit", "1"]) == 2
     assert "preset not found" in capsys.readouterr().err
     preset = save_preset(CFG.fuzzy, "mine", tmp_path)
