@@ -11,6 +11,7 @@ Units are SI unless the name says otherwise (``*_deg``, ``*_mm_s``, ``*_px``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import tempfile
@@ -148,8 +149,10 @@ class FishConfig:
     tail_beat_hz: float = 1.5
     """Tail-beat frequency at full speed [Hz]; scales with speed."""
 
-    @property
+    @functools.cached_property
     def max_turn_rate_rad_s(self) -> float:
+        """The sharpest turn the fish can make [rad/s] (derived; cached because the
+        controller asks for it dozens of times a tick)."""
         return max(abs(v) for v in self.turn_table_rad_s) * self.sharp_turn_factor
 
     def validate(self, key: str) -> None:

@@ -227,9 +227,13 @@ class Controller:
         tracks: list[_Track | None] = [None, None]
         for i in (0, 1):
             side = regions.side(roles[i])
-            c = classify_with(fish[i], side, fad[1 - i], box, lambda i=i: plan(i, roles[i]), cfg)
-            if c.situation in (Situation.FP, Situation.NFP):
-                c, tracks[i] = niar(i, roles[i])
+            if in_region(fish[i], side, cfg):
+                # criteria 2-3 (the planner is not needed in the attacking region)
+                c = classify_with(
+                    fish[i], side, fad[1 - i], box, lambda i=i: plan(i, roles[i]), cfg
+                )
+            else:
+                c, tracks[i] = niar(i, roles[i])  # criterion 4, with the kept path
             cls.append(c)
 
         traces: list[FuzzyTrace] = []

@@ -39,6 +39,7 @@ __all__ = [
     "Obstacles",
     "Plan",
     "semi_feasible_paths",
+    "clearance",
     "is_free",
     "plan_path",
     "obstacles_for",
@@ -244,18 +245,39 @@ def _hits_box(
     return False
 
 
-def is_free(path: Path, obs: Obstacles, *, other_fish: bool = True) -> bool:
-    """Whether ``path`` keeps clear of every obstacle in ``obs``.
+def _loose_bounds(seg: Segment) -> tuple[float, float, float, float]:
+    """A bounding box of a segment: exact for a line, the whole circle's for an arc."""
+    if isinstance(seg, Line):
+        (x0, y0), (x1, y1) = seg.start, seg.end
+        return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+    c = seg.circle
+    r = c.radius
+    return (c.cx - r, c.cy - r, c.cx + r, c.cy + r)
 
-    With ``other_fish=False`` only the static obstacles count (walls and box).
-    """
+
+def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
+    """``(clear, free)``: whether ``path`` keeps clear of the walls and the box, and
+    whether it is also clear of the other fish (the paper's free path)."""
     xmin, ymin, xmax, ymax = obs.bounds
     segs = path.segments
-    bounds = [segment_bounds(seg) for seg in segs]
-    for x0, y0, x1, y1 in bounds:
+    # a whole circle's box is a cheap, conservative bound of its arc; the exact arc
+    # bounds are computed only where the cheap one is not enough
+    for seg in segs:
+        x0, y0, x1, y1 = _loose_bounds(seg)
         if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
-            return False
-    for head, tail, radius in obs.capsules if other_fish else ():
+            x0, y0, x1, y1 = segment_bounds(seg)
+            if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
+                return False, False
+    # exact bounds reject most segments far from the box or the other fish cheaply
+    bounds = [segment_bounds(seg) for seg in segs]
+    trimmed = truncate(path, path.length - obs.trim_end)
+    # truncation keeps whole segments as they are: reuse their bounds
+    trimmed_bounds = [
+        bounds[i] if seg is segs[i] else segment_bounds(seg) for i, seg in enumerate(trimmed)
+    ]
+    if _hits_box(trimmed, trimmed_bounds, obs):
+        return False, False
+    for head, tail, radius in obs.capsules:
         cx0 = min(head[0], tail[0]) - radius
         cx1 = max(head[0], tail[0]) + radius
         cy0 = min(head[1], tail[1]) - radius
@@ -264,13 +286,17 @@ def is_free(path: Path, obs: Obstacles, *, other_fish: bool = True) -> bool:
             if x1 < cx0 or x0 > cx1 or y1 < cy0 or y0 > cy1:
                 continue  # bounding boxes apart: cannot be within ``radius``
             if segment_distance(seg, head, tail) < radius:
-                return False
-    trimmed = truncate(path, path.length - obs.trim_end)
-    # truncation keeps whole segments as they are: reuse their bounds
-    trimmed_bounds = [
-        bounds[i] if seg is segs[i] else segment_bounds(seg) for i, seg in enumerate(trimmed)
-    ]
-    return not _hits_box(trimmed, trimmed_bounds, obs)
+                return True, False
+    return True, True
+
+
+def is_free(path: Path, obs: Obstacles, *, other_fish: bool = True) -> bool:
+    """Whether ``path`` keeps clear of every obstacle in ``obs``.
+
+    With ``other_fish=False`` only the static obstacles count (walls and box).
+    """
+    clear, free = clearance(path, obs)
+    return free if other_fish else clear
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,9 +355,11 @@ def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Pl
         p = build_path(fish, side, radius, word)
         if i == 0:
             semi = p
-        if clear is None and is_free(p, obs, other_fish=False):
-            clear = p
-            if is_free(p, obs):
+        if clear is None or feasible is None:
+            c_ok, f_ok = clearance(p, obs)
+            if c_ok and clear is None:
+                clear = p
+            if f_ok:
                 feasible = p
                 break
     return Plan(fish, side, radius, tuple(words), feasible, semi, clear)
