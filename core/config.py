@@ -202,6 +202,9 @@ class CCAConfig:
     """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
     obstacle_margin_m: float = 0.05
     """Extra clearance added to every inflated obstacle in the free-path test [m]."""
+    fish_horizon_m: float = 0.0
+    """The other fish obstructs only the first this-many metres of a path [m]; 0 = the
+    whole path, as the paper's free path."""
     k: float = 0.2
     C: float = 1.0
     """Penalty of an obstructed planned path in eq. (3) [m]."""
@@ -228,6 +231,7 @@ class CCAConfig:
             raise ConfigError(f"{key}.feasible_angle_deg", "must be in (0, 180)")
         _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
         _nonneg(key, "obstacle_margin_m", self.obstacle_margin_m)
+        _nonneg(key, "fish_horizon_m", self.fish_horizon_m)
         _positive(key, "k", self.k)
         _positive(key, "C", self.C)
         _nonneg(key, "role_margin_m", self.role_margin_m)

@@ -165,6 +165,9 @@ class Obstacles:
     capsules: tuple[tuple[tuple[float, float], tuple[float, float], float], ...]
     bounds: tuple[float, float, float, float]
     trim_end: float
+    fish_horizon: float
+    """Only the first this-many metres of a path are tested against the other fish [m]:
+    it moves, so where it is now says little about the far part of the path."""
     box_bounds: tuple[float, float, float, float]
     """Axis-aligned bounds of the grown box [m]."""
 
@@ -200,6 +203,7 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         box_inflate=inflate,
         box_corners=corners,
         capsules=tuple(caps),
+        fish_horizon=config.cca.fish_horizon_m or math.inf,
         bounds=bounds,
         trim_end=config.attack_region_radius,
         box_bounds=(min(xs), min(ys), max(xs), max(ys)),
@@ -277,12 +281,19 @@ def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
     ]
     if _hits_box(trimmed, trimmed_bounds, obs):
         return False, False
+    near = segs
+    near_bounds = bounds
+    if obs.fish_horizon < path.length:
+        near = truncate(path, obs.fish_horizon)
+        near_bounds = [
+            bounds[i] if seg is segs[i] else segment_bounds(seg) for i, seg in enumerate(near)
+        ]
     for head, tail, radius in obs.capsules:
         cx0 = min(head[0], tail[0]) - radius
         cx1 = max(head[0], tail[0]) + radius
         cy0 = min(head[1], tail[1]) - radius
         cy1 = max(head[1], tail[1]) + radius
-        for seg, (x0, y0, x1, y1) in zip(segs, bounds):
+        for seg, (x0, y0, x1, y1) in zip(near, near_bounds):
             if x1 < cx0 or x0 > cx1 or y1 < cy0 or y0 > cy1:
                 continue  # bounding boxes apart: cannot be within ``radius``
             if segment_distance(seg, head, tail) < radius:
