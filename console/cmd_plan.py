@@ -59,15 +59,9 @@ def decision_summary(decision: Decision, config: Config) -> dict:
 
 def load_run_config(args: argparse.Namespace) -> Config:
     """The config for a command: --config file, then --preset's fuzzy tuning."""
-    from core.config import load_config
+    from core.presets import load_run_config as load
 
-    config = load_config(getattr(args, "config", None))
-    preset = getattr(args, "preset", None)
-    if preset:
-        from core.presets import apply_preset
-
-        config = apply_preset(config, preset)
-    return config
+    return load(getattr(args, "config", None), getattr(args, "preset", None))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -13,7 +13,7 @@ import sys
 import time
 from typing import IO
 
-from core.config import Config, load_config
+from core.config import Config
 from core.scenarios import resolve
 
 __all__ = ["run_batch", "run_trial"]
@@ -26,13 +26,9 @@ def _config(args: argparse.Namespace) -> Config:
     Raises:
         ConfigError: a bad file or an unknown preset (the CLI prints it, exit 2).
     """
-    config = load_config(getattr(args, "config", None))
-    preset = getattr(args, "preset", None)
-    if preset:
-        from core.presets import apply_preset
+    from core.presets import load_run_config
 
-        config = apply_preset(config, preset)
-    return config
+    return load_run_config(getattr(args, "config", None), getattr(args, "preset", None))
 
 
 def run_trial(args: argparse.Namespace) -> int:

@@ -26,6 +26,7 @@ __all__ = [
     "DEFAULT_PRESETS_DIR",
     "apply_preset",
     "list_presets",
+    "load_run_config",
     "load_preset",
     "preset_path",
     "save_preset",
@@ -103,3 +104,14 @@ def list_presets(presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR) -> l
     if not d.is_dir():
         return []
     return sorted(p.stem for p in d.glob("*.toml") if not p.name.startswith("."))
+
+
+def load_run_config(
+    config_path: str | os.PathLike[str] | None, preset: str | None = None
+) -> Config:
+    """The configuration a command runs with: the config file over the defaults, then
+    the preset's fuzzy tuning (a name in ``console.presets_dir`` or a .toml path)."""
+    from core.config import load_config
+
+    config = load_config(config_path)
+    return apply_preset(config, preset) if preset else config
