@@ -202,6 +202,13 @@ class CCAConfig:
     """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
     obstacle_margin_m: float = 0.05
     """Extra clearance added to every inflated obstacle in the free-path test [m]."""
+    fish_clearance_m: float = 0.02
+    """Clearance kept from the other fish's body in the free test [m] (beyond a fish
+    width between the two centre lines)."""
+    formation_m: float = 0.35
+    """The last this-many metres of an approach are not tested against the other fish
+    [m]: the two attacking points are a box width apart, so two synchronised fish
+    finish their approaches side by side by design."""
     fish_horizon_m: float = 0.0
     """The other fish obstructs only the first this-many metres of a path [m]; 0 = the
     whole path, as the paper's free path."""
@@ -232,6 +239,8 @@ class CCAConfig:
         _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
         _nonneg(key, "obstacle_margin_m", self.obstacle_margin_m)
         _nonneg(key, "fish_horizon_m", self.fish_horizon_m)
+        _nonneg(key, "fish_clearance_m", self.fish_clearance_m)
+        _nonneg(key, "formation_m", self.formation_m)
         _positive(key, "k", self.k)
         _positive(key, "C", self.C)
         _nonneg(key, "role_margin_m", self.role_margin_m)

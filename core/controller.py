@@ -23,7 +23,7 @@ from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, 
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
 from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path
-from core.regions import in_region, task_regions
+from core.regions import attack_side, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
@@ -269,10 +269,10 @@ class Controller:
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 if c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
-                    if c.plan is not None and c.plan.clear is None:
-                        # every path meets a wall or the box: the path cannot be
-                        # swum, so head for open water behind the attacking point
-                        # (where paths start) and let avoidance keep it off things
+                    if c.plan is not None and c.plan.clear is None and self._cornered(fish[i]):
+                        # every path meets a wall and the fish is at one: it cannot
+                        # swim its circles here, so head for open water behind the
+                        # attacking point and let avoidance keep it off things
                         ahead = self._staging_point(side)
                         cmd = behaviours.head_to(fish[i], ahead, v, cfg)
                         what = "make room: head behind the box"
@@ -351,6 +351,13 @@ class Controller:
             return not flipped
         return flipped
 
+    def _cornered(self, fish: Pose) -> bool:
+        """Whether a comfortable circle of the fish would cross a wall (margin included)."""
+        cfg = self.config
+        reach = cfg.comfortable_radius + cfg.tank.wall_margin_m
+        t = cfg.tank
+        return min(fish.x, fish.y, t.length_m - fish.x, t.width_m - fish.y) < reach
+
     def _staging_point(self, side: AttackSide) -> tuple[float, float]:
         """A point two comfortable radii behind an attacking point, kept inside the
         tank by two comfortable radii where it fits [m]."""
@@ -368,7 +375,20 @@ class Controller:
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius
-        return abs(box_theta(box, goal)) + (math.pi / 2.0 if room < needed else 0.0)
+        score = abs(box_theta(box, goal)) + (math.pi / 2.0 if room < needed else 0.0)
+        # a fish arrives along one of a point's forbidden circles: an end where some
+        # point has neither circle inside the tank cannot be reached
+        t, m = cfg.tank, cfg.tank.wall_margin_m
+        for side in (attack_side(box, Role.LEFT, cfg), attack_side(box, Role.RIGHT, cfg)):
+            if not any(
+                m <= c.cx - c.radius
+                and c.cx + c.radius <= t.length_m - m
+                and m <= c.cy - c.radius
+                and c.cy + c.radius <= t.width_m - m
+                for c in side.forbidden
+            ):
+                score += math.pi / 2.0
+        return score
 
     def _follow(
         self,

@@ -166,6 +166,8 @@ class Obstacles:
     bounds: tuple[float, float, float, float]
     trim_end: float
     fish_horizon: float
+    formation: float
+    """The last this-many metres of a path are not tested against the other fish [m]."""
     """Only the first this-many metres of a path are tested against the other fish [m]:
     it moves, so where it is now says little about the far part of the path."""
     box_bounds: tuple[float, float, float, float]
@@ -183,7 +185,7 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
             o.x - config.fish.length_m * math.cos(o.heading),
             o.y - config.fish.length_m * math.sin(o.heading),
         )
-        caps.append(((o.x, o.y), tail, config.fish.width_m + margin))
+        caps.append(((o.x, o.y), tail, config.fish.width_m + config.cca.fish_clearance_m))
     wm = config.tank.wall_margin_m
     t = config.tank
     # a fish already closer to a wall than the margin may still leave it
@@ -204,6 +206,7 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         box_corners=corners,
         capsules=tuple(caps),
         fish_horizon=config.cca.fish_horizon_m or math.inf,
+        formation=config.cca.formation_m,
         bounds=bounds,
         trim_end=config.attack_region_radius,
         box_bounds=(min(xs), min(ys), max(xs), max(ys)),
@@ -283,8 +286,12 @@ def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
         return False, False
     near = segs
     near_bounds = bounds
-    if obs.fish_horizon < path.length:
-        near = truncate(path, obs.fish_horizon)
+    # the last metres of an approach run beside the other fish's own approach (the
+    # attacking points are a box width apart): there the other fish is a partner in
+    # the formation, not an obstacle
+    horizon = min(obs.fish_horizon, path.length - obs.formation)
+    if horizon < path.length:
+        near = truncate(path, horizon)
         near_bounds = [
             bounds[i] if seg is segs[i] else segment_bounds(seg) for i, seg in enumerate(near)
         ]

@@ -32,7 +32,8 @@ def paper() -> Scenario:
 def random_scenario(rng: np.random.Generator, config: Config, name: str = "random") -> Scenario:
     """Box, goal and fish drawn inside the tank with margins.
 
-    The box keeps clear of the walls by its half-diagonal plus a comfortable radius;
+    The box keeps clear of the walls by its half-diagonal plus two comfortable radii
+    (room for a fish to swim a forbidden circle onto either end's attacking points);
     the goal lies at least 0.8 m from the box and a goal radius plus half a box length
     from the walls (so the box can reach it); fish start clear of the box, of each
     other and of the walls.
@@ -40,7 +41,7 @@ def random_scenario(rng: np.random.Generator, config: Config, name: str = "rando
     t, b = config.tank, config.box
     rc = config.comfortable_radius
     half_diag = 0.5 * math.hypot(b.length_m, b.width_m)
-    box_m = half_diag + rc
+    box_m = half_diag + 2.0 * rc
     goal_m = max(config.cca.goal_radius_m, 0.5 * b.length_m) + 0.15
     fish_m = rc + 0.05
     for _ in range(10_000):
