@@ -30,6 +30,7 @@ from console.session import (
     default_world_factory,
     hardware_available,
 )
+from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config
 from core.scenarios import resolve
 
@@ -63,6 +64,8 @@ class Console:
         seed: seed of the random scenario and of the simulator.
         world_factory: builds the world (tests may inject one).
         verbose: print viser's banner.
+        preset: the fuzzy preset ``config.fuzzy`` came from (``--preset``), shown in the
+            Fuzzy tab as the tuning in force.
 
     Raises:
         ConfigError: listening beyond loopback without a passphrase.
@@ -77,6 +80,7 @@ class Console:
         seed: int = 0,
         world_factory: WorldFactory = default_world_factory,
         verbose: bool = False,
+        preset: str | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -99,6 +103,7 @@ class Console:
             config,
             access=Access(open_to_all=loopback, passphrase=cc.passphrase),
         )
+        self.workbench = Workbench(self.server, self.session, self.panel, config, preset=preset)
         self._stop = threading.Event()
         self.frame_ms: list[float] = []
         """Server time of the most recent rendered frames [ms] (last 300)."""
@@ -133,6 +138,7 @@ class Console:
                 t0 = time.perf_counter()
                 drawn = self.scene.draw(snap)
                 self.panel.update(snap)
+                self.workbench.update(snap)
                 if drawn:
                     self.frame_ms.append((time.perf_counter() - t0) * 1000.0)
                     del self.frame_ms[:-300]
@@ -147,6 +153,7 @@ class Console:
     def close(self) -> None:
         """Stop the fish, the session, the render loop and the server."""
         self._stop.set()
+        self.workbench.close()
         self.session.close()
         self._render_thread.join(2.0)
         self.server.stop()
@@ -183,7 +190,12 @@ def run(args: argparse.Namespace) -> int:
         config = apply_preset(config, args.preset)  # a bad preset is a ConfigError naming the key
         print(f"boxfish console: fuzzy preset {args.preset!r}")
     console = Console(
-        config, world=world, scenario=scenario, seed=seed, world_factory=default_world_factory
+        config,
+        world=world,
+        scenario=scenario,
+        seed=seed,
+        world_factory=default_world_factory,
+        preset=getattr(args, "preset", None) or None,
     )
     cc = config.console
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"

@@ -221,13 +221,7 @@ class Panel:
         self.tabs = gui.add_tab_group()
         self.run_tab = self.tabs.add_tab("Run", icon=viser.Icon.PLAYER_PLAY)
         self.fuzzy_tab = self.tabs.add_tab("Fuzzy", icon=viser.Icon.STACK_2)
-        """Reserved for the fuzzy workbench (issue 5)."""
-        with self.fuzzy_tab:
-            gui.add_markdown(
-                "The fuzzy workbench (membership functions, rules, surfaces, presets) "
-                "will live here.",
-                order=1000,
-            )
+        """Filled by :class:`console.workbench.Workbench` (the fuzzy workbench)."""
         with self.run_tab:
             self.status = gui.add_html(self._status_html(self.session.latest), order=50)
             self.plot_speed = gui.add_uplot(

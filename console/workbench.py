@@ -1,0 +1,1605 @@
+"""The console's Fuzzy tab: a workbench for the paper's two fuzzy controllers.
+
+For the synchronising controller (WL, WR -> VL, VR) and the pushing controller
+(theta -> VL, VR) of Section III-D, in the spirit of MATLAB's Fuzzy Logic Designer:
+
+- membership-function editor: each variable's sets drawn together in one uPlot over its
+  universe, the current input (or output) of the running trial marked on it; for
+  operators, each set's breakpoints as a multi-handle slider and as number inputs, and
+  the universe bounds;
+- rule table and rule viewer: each rule's firing strength for the current inputs as a
+  bar, the inputs and outputs; operators edit the consequents (one dropdown per rule)
+  and can reset them to the paper's;
+- control surface: VL and VR over WL x WR as heat maps (a colormap written here with
+  numpy), VL and VR against theta as curves; recomputed on a worker thread after each
+  change;
+- defuzzification switch (eq. (4) centre average or Mamdani centroid), presets (save,
+  load, reset to the paper defaults; the preset in force and unsaved changes shown), and
+  an Evaluate button scoring the tuning on N seeded random trials against the last saved
+  preset (or the paper defaults) on the same seeds.
+
+Every change goes to the running controller as one :class:`~console.session.SetFuzzy`
+through :meth:`Panel.submit` (the operator gate), so it takes effect at the next tick
+with no restart. The fuzzy logic stays in core: edits are :class:`~console.tuning.Tuning`
+methods over ``core.fuzzy.replace_*``, which validate them; a refused edit shows core's
+message next to the control and nothing in force changes. Visitors see the tab without
+any controls, and a hand-made message from one reaches the same gate.
+
+Threads: GUI callbacks (viser's pool) compute the new tuning under a lock and enqueue
+it; the render thread (:meth:`Workbench.update`) draws plots, viewers and the editors'
+values; a worker thread computes surfaces; :class:`~console.tuning.Evaluator` runs the
+trials in background processes.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from console.panel import Panel
+from console.scene import PALETTE
+from console.session import Session, SetFuzzy, Snapshot
+from console.tuning import (
+    CONTROLLERS,
+    DEFUZZ_LABELS,
+    TITLES,
+    Comparison,
+    ControllerName,
+    DisplayUnit,
+    EvalStatus,
+    Evaluator,
+    Figures,
+    Tuning,
+    consequent_options,
+    format_consequent,
+    parse_consequent,
+    refusal,
+    structure,
+    unit_of,
+)
+from core.config import (
+    Config,
+    ConfigError,
+    ControllerSpec,
+    FuzzyConfig,
+    VariableSpec,
+    paper_push_rules,
+    paper_sync_rules,
+)
+from core.decision import FuzzyTrace
+from core.fuzzy import FuzzyController, Variable, surface
+from core.presets import list_presets, load_preset, save_preset
+
+__all__ = ["Heatmap", "Workbench", "colormap", "membership_data", "render_heatmap", "rules_html"]
+
+PLOT_HZ = 4.0
+"""Rule viewer and input markers refresh rate [Hz]."""
+SURFACE_GRID = 61
+"""Grid points per input of the WL x WR heat map."""
+CURVE_GRID = 181
+"""Grid points of the theta curves."""
+NO_PRESET = "(no presets yet)"
+_PRESET_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_DEFUZZ_BY_LABEL = {v: k for k, v in DEFUZZ_LABELS.items()}
+
+_DESCRIPTION = {
+    "WL": "cost of the left role",
+    "WR": "cost of the right role",
+    "VL": "left fish speed",
+    "VR": "right fish speed",
+    "theta": "box heading − goal bearing",
+}
+_SET_COLOURS_FEW = ("#2563eb", "#16a34a", "#dc2626", "#9333ea", "#ea580c")
+_SET_COLOURS_MANY = ("#1e3a8a", "#2563eb", "#38bdf8", "#4b5563", "#f59e0b", "#ea580c", "#b91c1c")
+
+
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def _rgba(hex_colour: str, alpha: float) -> str:
+    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def set_colours(n: int) -> tuple[str, ...]:
+    """Colours of ``n`` sets, left to right (a diverging scale for many)."""
+    if n <= len(_SET_COLOURS_FEW):
+        return _SET_COLOURS_FEW[:n]
+    idx = np.linspace(0, len(_SET_COLOURS_MANY) - 1, n).round().astype(int)
+    return tuple(_SET_COLOURS_MANY[i] for i in idx)
+
+
+_OUTPUT_COLOURS = {"VL": _hex(PALETTE.left), "VR": _hex(PALETTE.right)}
+
+
+# -------------------------------------------------------------------------- plots
+
+
+def membership_data(
+    var: Variable, unit: DisplayUnit, marker: float | None = None, samples: int = 161
+) -> tuple[np.ndarray, ...]:
+    """uPlot data of a variable: x in the shown unit, each set's membership, and a
+    vertical line at ``marker`` [SI] (NaN elsewhere; clamped into the universe).
+
+    Breakpoints are sampled exactly, with a point just either side, so corners and
+    vertical edges are drawn as they are.
+    """
+    lo, hi = var.universe
+    pts = np.array([p for mf in var.terms.values() for p in mf.points], dtype=np.float64)
+    eps = 1e-9 * (hi - lo)
+    xs = np.unique(
+        np.clip(np.concatenate([np.linspace(lo, hi, samples), pts, pts - eps, pts + eps]), lo, hi)
+    )
+    line = np.full(xs.shape[0] + 2, np.nan)
+    if marker is not None and math.isfinite(marker):
+        m = min(max(float(marker), lo), hi)
+        k = int(np.searchsorted(xs, m))
+        xs = np.insert(xs, k, [m, m])
+        line[k], line[k + 1] = 0.0, 1.0
+    else:
+        line = np.full(xs.shape[0], np.nan)
+    sets = [mf.sample(xs) for mf in var.terms.values()]
+    return (xs * unit.scale, *sets, line)
+
+
+_VIRIDIS = np.array(
+    [
+        (68, 1, 84),
+        (71, 44, 122),
+        (59, 81, 139),
+        (44, 113, 142),
+        (33, 144, 141),
+        (39, 173, 129),
+        (92, 200, 99),
+        (170, 220, 50),
+        (253, 231, 37),
+    ],
+    dtype=np.float64,
+)
+
+
+def colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """RGB uint8 of ``values`` on a viridis-like scale from ``lo`` to ``hi``."""
+    t = np.clip((np.asarray(values, dtype=np.float64) - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+    pos = t * (len(_VIRIDIS) - 1)
+    i = np.minimum(pos.astype(int), len(_VIRIDIS) - 2)
+    f = (pos - i)[..., None]
+    rgb = _VIRIDIS[i] * (1.0 - f) + _VIRIDIS[i + 1] * f
+    return rgb.round().astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class Heatmap:
+    """A rendered control surface: the RGB image and where its panels are.
+
+    Attributes:
+        image: ``(H, W, 3)`` uint8.
+        panels: per output, the panel's pixel box ``(left, top, size)``.
+        x_range: the horizontal input's universe [SI]; ``y_range`` the vertical one's.
+    """
+
+    image: np.ndarray
+    panels: dict[str, tuple[int, int, int]]
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+
+    def pixel(self, output: str, x: float, y: float) -> tuple[int, int]:
+        """Pixel of input point ``(x, y)`` [SI] in ``output``'s panel (clamped)."""
+        left, top, size = self.panels[output]
+        (x0, x1), (y0, y1) = self.x_range, self.y_range
+        u = min(max((x - x0) / (x1 - x0), 0.0), 1.0)
+        v = min(max((y - y0) / (y1 - y0), 0.0), 1.0)
+        return (left + round(u * (size - 1)), top + round((1.0 - v) * (size - 1)))
+
+    def with_marker(self, x: float | None, y: float | None) -> np.ndarray:
+        """The image with a ring at input point ``(x, y)`` [SI] in every panel."""
+        img = self.image
+        if x is None or y is None or not (math.isfinite(x) and math.isfinite(y)):
+            return img
+        img = img.copy()
+        h, w, _ = img.shape
+        yy, xx = np.mgrid[-9:10, -9:10]
+        r = np.hypot(xx, yy)
+        for out in self.panels:
+            px, py = self.pixel(out, x, y)
+            for radius, colour in ((7.5, (255, 255, 255)), (5.5, (17, 24, 39))):
+                ring = np.abs(r - radius) < 1.1
+                ys, xs = yy[ring] + py, xx[ring] + px
+                ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
+                img[ys[ok], xs[ok]] = colour
+        return img
+
+
+def _font(size: int) -> Any:
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1 has only the small bitmap font
+        return ImageFont.load_default()
+
+
+def render_heatmap(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    values: dict[str, np.ndarray],
+    z_range: tuple[float, float],
+    *,
+    names: tuple[str, str],
+    x_unit: DisplayUnit,
+    y_unit: DisplayUnit,
+    z_unit: DisplayUnit,
+    step_z: float | None = None,
+) -> Heatmap:
+    """Draw each output over the (x, y) input plane side by side, with a colour bar.
+
+    Args:
+        xs, ys: the grids of the two inputs [SI].
+        values: per output an array ``[i, j]`` at ``(xs[i], ys[j])`` [SI]
+            (:func:`core.fuzzy.surface`'s layout).
+        z_range: the outputs' universe [SI] (the colour scale, fixed so edits compare).
+        names: the two inputs' names.
+        x_unit, y_unit, z_unit: display units.
+        step_z: iso-lines every ``step_z`` [SI] (None: 8 per range).
+
+    Returns:
+        The image (about 620 px wide: twice the panel's width, for sharp text).
+    """
+    from PIL import Image, ImageDraw
+
+    size, left, top, gap, bar_w = 232, 64, 48, 56, 18
+    outputs = list(values)
+    width = left + len(outputs) * size + (len(outputs) - 1) * gap + 28 + bar_w + 60
+    height = top + size + 70
+    img = np.full((height, width, 3), 255, dtype=np.uint8)
+    zlo, zhi = z_range
+    step = step_z if step_z is not None else (zhi - zlo) / 8.0
+    pick = (np.arange(size) * len(xs) / size).astype(int)
+    pick_y = (np.arange(size) * len(ys) / size).astype(int)
+    panels: dict[str, tuple[int, int, int]] = {}
+    for k, out in enumerate(outputs):
+        z = np.asarray(values[out])[np.ix_(pick, pick_y)]  # [x, y]
+        z = z.T[::-1]  # rows: y from top (high) to bottom (low)
+        rgb = colormap(z, zlo, zhi)
+        band = np.floor((z - zlo) / step)
+        edge = np.zeros_like(band, dtype=bool)
+        edge[:, 1:] |= band[:, 1:] != band[:, :-1]
+        edge[1:, :] |= band[1:, :] != band[:-1, :]
+        rgb[edge] = (rgb[edge] * 0.55).astype(np.uint8)  # iso-lines, darker
+        x0 = left + k * (size + gap)
+        img[top : top + size, x0 : x0 + size] = rgb
+        panels[out] = (x0, top, size)
+    bx = left + len(outputs) * size + (len(outputs) - 1) * gap + 28
+    ramp = np.linspace(zhi, zlo, size)[:, None].repeat(bar_w, axis=1)
+    img[top : top + size, bx : bx + bar_w] = colormap(ramp, zlo, zhi)
+
+    pil = Image.fromarray(img)
+    draw = ImageDraw.Draw(pil)
+    font, small = _font(28), _font(24)
+    ink, grey = (17, 24, 39), (92, 108, 128)
+    xname, yname = names
+    (xlo, xhi), (ylo, yhi) = (float(xs[0]), float(xs[-1])), (float(ys[0]), float(ys[-1]))
+    for out, (x0, y0, s) in panels.items():
+        draw.rectangle((x0 - 1, y0 - 1, x0 + s, y0 + s), outline=ink, width=1)
+        draw.text((x0 + s / 2, y0 - 8), f"{out} [{z_unit.label}]", fill=ink, font=font, anchor="mb")
+        for v in _ticks(xlo, xhi):
+            px = x0 + (v - xlo) / (xhi - xlo) * (s - 1)
+            draw.line((px, y0 + s, px, y0 + s + 5), fill=ink)
+            draw.text((px, y0 + s + 7), _fmt(x_unit.show(v)), fill=grey, font=small, anchor="mt")
+        draw.text(
+            (x0 + s / 2, y0 + s + 36),
+            f"{xname} [{x_unit.label}]",
+            fill=ink,
+            font=small,
+            anchor="mt",
+        )
+        for v in _ticks(ylo, yhi):
+            py = y0 + (1.0 - (v - ylo) / (yhi - ylo)) * (s - 1)
+            draw.line((x0 - 6, py, x0 - 1, py), fill=ink)
+            draw.text((x0 - 8, py), _fmt(y_unit.show(v)), fill=grey, font=small, anchor="rm")
+        draw.text((x0 - 8, y0 - 8), yname, fill=ink, font=small, anchor="rb")
+    draw.rectangle((bx - 1, top - 1, bx + bar_w, top + size), outline=ink, width=1)
+    for v in _ticks(zlo, zhi):
+        py = top + (1.0 - (v - zlo) / (zhi - zlo)) * (size - 1)
+        draw.line((bx + bar_w, py, bx + bar_w + 5, py), fill=ink)
+        draw.text((bx + bar_w + 7, py), _fmt(z_unit.show(v)), fill=grey, font=small, anchor="lm")
+    return Heatmap(np.asarray(pil), panels, (xlo, xhi), (ylo, yhi))
+
+
+def _ticks(lo: float, hi: float, n: int = 4) -> list[float]:
+    """About ``n`` round tick values in [lo, hi]."""
+    span = hi - lo
+    raw = span / n
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = min((m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw), default=mag)
+    first = math.ceil(lo / step - 1e-9) * step
+    out, v = [], first
+    while v <= hi + 1e-9 * span:
+        out.append(round(v, 12))
+        v += step
+    return out
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.0f}" if abs(v) >= 10 or float(v).is_integer() else f"{v:.1f}"
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A controller's outputs over a grid of its inputs (compute), and its drawing.
+
+    Attributes:
+        grid: per input, its grid over the universe [SI].
+        values: per output, :func:`core.fuzzy.surface` on that grid [SI].
+        heatmap: the drawing, for a controller with two inputs (else None).
+    """
+
+    grid: dict[str, np.ndarray]
+    values: dict[str, np.ndarray]
+    heatmap: Heatmap | None = None
+
+
+def compute_surface(
+    ctrl: FuzzyController, *, grid2: int = SURFACE_GRID, grid1: int = CURVE_GRID
+) -> Surface:
+    """The control surface of ``ctrl``: a heat map over two inputs, curves over one."""
+    names = ctrl.inputs
+    n = grid2 if len(names) == 2 else grid1
+    grid = {v: np.linspace(*ctrl.variable(v).universe, n) for v in names}
+    values = surface(ctrl, grid) if len(names) <= 2 else {}
+    heatmap = None
+    if len(names) == 2:
+        outs = list(ctrl.outputs)
+        zlo = min(ctrl.variable(o).universe[0] for o in outs)
+        zhi = max(ctrl.variable(o).universe[1] for o in outs)
+        heatmap = render_heatmap(
+            grid[names[0]],
+            grid[names[1]],
+            values,
+            (zlo, zhi),
+            names=(names[0], names[1]),
+            x_unit=unit_of(names[0]),
+            y_unit=unit_of(names[1]),
+            z_unit=unit_of(outs[0]),
+        )
+    return Surface(grid, values, heatmap)
+
+
+# ---------------------------------------------------------------------- rule viewer
+
+
+def rules_html(
+    name: str,
+    spec: ControllerSpec,
+    paper: Sequence[Any],
+    trace: FuzzyTrace | None,
+    *,
+    note: str = "",
+) -> str:
+    """The rule table with each rule's firing strength as a bar.
+
+    Args:
+        name: the controller (``sync`` or ``push``), for the table's data attribute.
+        spec: the controller's spec in force (antecedents and consequents).
+        paper: the paper's rules (consequents that differ are marked as edited).
+        trace: the latest evaluation (inputs, outputs, firing), None before any.
+        note: shown after the inputs and outputs (e.g. "preview").
+    """
+    inputs, outputs = list(spec.inputs), list(spec.outputs)
+    firing = trace.firing if trace is not None and len(trace.firing) == len(spec.rules) else None
+    top = max(firing) if firing else 0.0
+    head = "".join(f"<th>{html.escape(n)}</th>" for n in inputs)
+    head += "".join(
+        f"<th>{'→ ' if i == 0 else ''}{html.escape(n)}</th>" for i, n in enumerate(outputs)
+    )
+    rows = []
+    for k, rule in enumerate(spec.rules):
+        w = firing[k] if firing is not None else 0.0
+        cells = "".join(f"<td>{html.escape(rule.when.get(n, '·'))}</td>" for n in inputs)
+        for o in outputs:
+            label = rule.then.get(o, "?")
+            edited = k < len(paper) and paper[k].when == rule.when and paper[k].then.get(o) != label
+            style = f' class="ed" title="edited (paper: {paper[k].then.get(o)})"' if edited else ""
+            cells += f"<td{style}>{html.escape(label)}</td>"
+        hot = " hot" if firing is not None and w > 0 and w == top else ""
+        rows.append(
+            f'<tr class="wbr{hot}" data-rule="{k}" data-firing="{w:.4f}"><td>{k + 1}</td>{cells}'
+            f'<td class="wbf"><div class="wbb"><div style="width:{100.0 * w:.1f}%"></div></div>'
+            f"<span>{w:.2f}</span></td></tr>"
+        )
+    if trace is not None:
+        ins = " · ".join(f"{n} {_shown(n, v)}" for n, v in trace.inputs.items())
+        outs = " · ".join(f"{n} {_shown(n, v)}" for n, v in trace.outputs.items())
+        io = (
+            f'<div class="wbio" data-controller="{html.escape(trace.controller)}">'
+            f"{ins} → <b>{outs}</b></div>"
+        )
+    else:
+        io = '<div class="wbio">not evaluated yet</div>'
+    extra = f'<div class="wbn">{html.escape(note)}</div>' if note else ""
+    return (
+        "<style>.wbt{width:100%;border-collapse:collapse;font-size:0.8em}"
+        ".wbt th{color:#5c6c80;font-weight:600;text-align:left;padding:0 3px}"
+        ".wbt td{padding:0 3px;line-height:1.35}.wbt .ed{color:#c2410c;font-weight:700}"
+        ".wbt .hot td{background:#ecfdf5}.wbf{width:44%;white-space:nowrap}"
+        ".wbb{display:inline-block;width:70%;height:8px;background:#e5e7eb;border-radius:2px;"
+        "vertical-align:middle;margin-right:4px}.wbb div{height:8px;background:#16a34a;"
+        "border-radius:2px}.wbio{font-size:0.82em;margin-top:3px}"
+        ".wbn{font-size:0.78em;color:#5c6c80}</style>"
+        f'<table class="wbt" data-controller="{html.escape(name)}">'
+        f"<tr><th>#</th>{head}<th>firing</th></tr>{''.join(rows)}</table>"
+        f"{io}{extra}"
+    )
+
+
+def _shown(variable: str, si: float) -> str:
+    u = unit_of(variable)
+    v = u.show(si)
+    digits = 2 if u.label == "m" else 0 if u.label == "mm/s" else 1
+    return f"{v:.{digits}f} {u.label}".strip()
+
+
+# ------------------------------------------------------------------- per browser
+
+
+@dataclass
+class _VarEditor:
+    """One variable's editor in one operator's browser."""
+
+    controller: ControllerName
+    variable: str
+    unit: DisplayUnit
+    folder: Any
+    universe: Any
+    sliders: dict[str, Any]
+    pick: Any
+    points: list[Any]
+    message: Any
+    synced_universe: tuple[float, float] | None = None
+    synced_points: tuple[str, tuple[float, ...]] | None = None
+
+
+@dataclass
+class _RuleEditor:
+    folder: Any
+    rules: list[Any]
+    reset: Any
+    message: Any
+
+
+@dataclass
+class _Editor:
+    """The workbench controls of one operator's browser."""
+
+    client: viser.ClientHandle
+    tools: Any = None
+    defuzz: Any = None
+    presets: Any = None
+    name: Any = None
+    message: Any = None
+    trials: Any = None
+    seed: Any = None
+    evaluate: Any = None
+    cancel: Any = None
+    eval_message: Any = None
+    variables: dict[tuple[str, str], _VarEditor] = field(default_factory=dict)
+    rules: dict[str, _RuleEditor] = field(default_factory=dict)
+    shown: int = -1
+    """Tuning revision the widgets show (-1: resync)."""
+    presets_shown: int = -1
+
+
+@dataclass
+class _ControllerUI:
+    """The shared (every browser) part of one controller's folder."""
+
+    folder: Any
+    plots: dict[str, Any]
+    rules: Any
+    surface: Any
+    caption: Any
+
+
+# -------------------------------------------------------------------------- workbench
+
+
+class Workbench:
+    """The Fuzzy tab of one console.
+
+    Args:
+        server: the viser server.
+        session: the session (its controller is retuned with SetFuzzy).
+        panel: the panel (its ``fuzzy_tab``, and :meth:`Panel.submit`, the gate).
+        config: the configuration; ``config.fuzzy`` is the tuning in force at start and
+            ``config.console.presets_dir`` the presets folder.
+        preset: the preset ``config.fuzzy`` came from (``--preset``), if any.
+        evaluator: runs evaluations (default: :class:`~console.tuning.Evaluator`).
+        plot_hz: refresh rate of the rule viewer and the markers [Hz].
+
+    Attributes:
+        evaluate_time_limit_s: simulated time limit of each evaluation trial [s]
+            (None: ``config.sim.time_limit_s``).
+        refusals: (client id, message) of refused edits, newest last (for tests).
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        session: Session,
+        panel: Panel,
+        config: Config,
+        *,
+        preset: str | None = None,
+        evaluator: Evaluator | None = None,
+        plot_hz: float = PLOT_HZ,
+    ) -> None:
+        self.server = server
+        self.session = session
+        self.panel = panel
+        self.config = config
+        self.presets_dir = config.console.presets_dir
+        self.evaluator = evaluator if evaluator is not None else Evaluator(config)
+        self.evaluate_time_limit_s: float | None = None
+        self.refusals: list[tuple[int | None, str]] = []
+        self._plot_period = 1.0 / plot_hz
+        saved = config.fuzzy if preset else FuzzyConfig()
+        self._tuning = Tuning(fuzzy=config.fuzzy, saved=saved, preset=preset)
+        self._lock = threading.Lock()
+        """Guards the tuning: edits are computed and enqueued under it, in order."""
+        self._gui_lock = threading.RLock()
+        """Guards the GUI structure (editors being built, rebuilds)."""
+        self._editors: dict[int, _Editor] = {}
+        self._visitor_notes: dict[int, Any] = {}
+        self._building: set[int] = set()
+        self._last_scan = 0.0
+        self._ui: dict[str, _ControllerUI] = {}
+        self._structure = structure(config.fuzzy)
+        self._presets_serial = 0
+        self._closing = threading.Event()
+        # render-thread state
+        self._header_key: Any = None
+        self._last_plot = 0.0
+        self._plot_key: dict[str, Any] = {}
+        self._rules_key: dict[str, str] = {}
+        self._eval_serial = -1
+        self._last_push: tuple[FuzzyTrace, float] | None = None
+        self._surface: dict[str, Any] = {}
+        self._surface_rev = -1
+        self._surface_shown: dict[str, Any] = {}
+        self._surface_due = threading.Event()
+        self._controllers = self._tuning.controllers()
+
+        self._build_shared()
+        hooks = getattr(panel, "operator_hooks", None)
+        if isinstance(hooks, list):
+            hooks.append(self._on_operator)
+        else:  # a panel without promotion hooks: operators on connect only
+            server.on_client_connect(self._on_connect)
+        server.on_client_connect(self._on_any_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self._surface_thread = threading.Thread(
+            target=self._surface_loop, name="boxfish-workbench-surface", daemon=True
+        )
+        self._surface_thread.start()
+        self._surface_due.set()
+
+    # --- public state ------------------------------------------------------------------
+    @property
+    def tuning(self) -> Tuning:
+        """The tuning in force (as sent to the session)."""
+        return self._tuning
+
+    @property
+    def controllers(self) -> tuple[FuzzyController, FuzzyController]:
+        """The (sync, push) controllers last sent to the session (the ones in force from
+        its next tick)."""
+        return self._controllers
+
+    def editor_of(self, client_id: int) -> _Editor | None:
+        with self._gui_lock:
+            return self._editors.get(client_id)
+
+    def close(self) -> None:
+        self._closing.set()
+        self._surface_due.set()
+        self.evaluator.close()
+
+    # --- shared GUI --------------------------------------------------------------------
+    def _build_shared(self) -> None:
+        gui = self.server.gui
+        with self.panel.fuzzy_tab:
+            self.header = gui.add_html(self._header_html(self._tuning), order=1)
+            self.score = gui.add_folder("Score this tuning", order=3, expand_by_default=True)
+            with self.score:
+                self.progress = gui.add_progress_bar(0.0, order=3.5, visible=False)
+                self.results = gui.add_html(self._results_html(EvalStatus()), order=3.6)
+        for k, name in enumerate(CONTROLLERS):
+            self._ui[name] = self._build_controller(name, 10.0 + k)
+
+    def _build_controller(self, name: ControllerName, order: float) -> _ControllerUI:
+        gui = self.server.gui
+        spec = self._tuning.spec(name)
+        ctrl = self._tuning.controller(name)
+        title = f"{TITLES[name]}: {', '.join(spec.inputs)} → {', '.join(spec.outputs)}"
+        with self.panel.fuzzy_tab:
+            folder = gui.add_folder(title, order=order, expand_by_default=name == "sync")
+        plots: dict[str, Any] = {}
+        with folder:
+            for k, v in enumerate([*spec.inputs, *spec.outputs]):
+                plots[v] = self._add_membership_plot(ctrl.variable(v), 10.0 * k + 1.0)
+            rules = gui.add_html(rules_html(name, spec, _paper(name), None), order=100.0)
+            caption = gui.add_markdown("", order=199.0)
+            surface_handle: Any = None
+            if len(spec.inputs) == 2:
+                blank = np.full((10, 10, 3), 255, dtype=np.uint8)
+                surface_handle = gui.add_image(blank, format="png", order=200.0)
+                caption.content = (
+                    f"**Control surface** over {' × '.join(spec.inputs)} (ring: the current inputs)"
+                )
+            elif len(spec.inputs) == 1:
+                surface_handle = self._add_curves(name, spec, 200.0)
+                caption.content = f"**Control curves** against {next(iter(spec.inputs))}"
+        return _ControllerUI(folder, plots, rules, surface_handle, caption)
+
+    def _add_membership_plot(self, var: Variable, order: float) -> Any:
+        unit = unit_of(var.name)
+        colours = set_colours(len(var.terms))
+        series = [uplot.Series(label=f"{var.name} [{unit.label}]")]
+        for label, colour in zip(var.terms, colours, strict=True):
+            series.append(
+                uplot.Series(
+                    label=label,
+                    stroke=colour,
+                    fill=_rgba(colour, 0.08),
+                    width=2,
+                    points={"show": False},
+                )
+            )
+        series.append(
+            uplot.Series(
+                label="now", stroke="#111827", width=1.5, dash=(4, 3), points={"show": False}
+            )
+        )
+        lo, hi = var.universe
+        return self.server.gui.add_uplot(
+            data=membership_data(var, unit),
+            series=tuple(series),
+            title=f"{var.name} · {_DESCRIPTION.get(var.name, '')} [{unit.label}]",
+            scales={
+                "x": uplot.Scale(time=False, auto=False, range=(unit.show(lo), unit.show(hi))),
+                "y": uplot.Scale(auto=False, range=(0.0, 1.05)),
+            },
+            legend=uplot.Legend(show=True, live=False),
+            height=140,
+            aspect=2.0,
+            order=order,
+        )
+
+    def _add_curves(self, name: ControllerName, spec: ControllerSpec, order: float) -> Any:
+        (x_name,) = spec.inputs
+        xu = unit_of(x_name)
+        lo, hi = spec.inputs[x_name].universe
+        outs = list(spec.outputs)
+        series = [uplot.Series(label=f"{x_name} [{xu.label}]")]
+        for o in outs:
+            series.append(
+                uplot.Series(
+                    label=o,
+                    stroke=_OUTPUT_COLOURS.get(o, "#334155"),
+                    width=2,
+                    points={"show": False},
+                )
+            )
+        series.append(
+            uplot.Series(
+                label="now", stroke="#111827", width=1.5, dash=(4, 3), points={"show": False}
+            )
+        )
+        x = np.linspace(lo, hi, 3)
+        zeros = np.zeros(3)
+        ou = unit_of(outs[0]) if outs else xu
+        return self.server.gui.add_uplot(
+            data=(x * xu.scale, *([zeros] * len(outs)), np.full(3, np.nan)),
+            series=tuple(series),
+            title=f"{', '.join(outs)} [{ou.label}] against {x_name} [{xu.label}]",
+            scales={
+                "x": uplot.Scale(time=False, auto=False, range=(xu.show(lo), xu.show(hi))),
+                "y": uplot.Scale(auto=True),
+            },
+            legend=uplot.Legend(show=True, live=False),
+            height=160,
+            aspect=2.0,
+            order=order,
+        )
+
+    # --- clients ---------------------------------------------------------------------
+    def _on_any_connect(self, client: viser.ClientHandle) -> None:
+        if self.panel.access.is_operator(client.client_id):
+            return
+        # every `with` on a server container is under the GUI lock: viser refuses a
+        # container entered from two threads at once
+        with self._gui_lock:
+            if client.client_id in self._editors:
+                return
+            with self.panel.fuzzy_tab:
+                note = client.gui.add_markdown(
+                    "<small>View-only: operators tune the sets here; you see the tuning in "
+                    "force, the rules firing and the surfaces live.</small>",
+                    order=1.5,
+                )
+            self._visitor_notes[client.client_id] = note
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.panel.access.is_operator(client.client_id):
+            self._on_operator(client)
+
+    def _on_operator(self, client: viser.ClientHandle) -> None:
+        """Build the editors in a browser that is (or just became) an operator's."""
+        with self._gui_lock:
+            if client.client_id in self._editors:
+                return
+            note = self._visitor_notes.pop(client.client_id, None)
+            if note is not None:
+                try:
+                    note.remove()
+                except Exception:
+                    pass
+            ed = _Editor(client=client)
+            self._editors[client.client_id] = ed
+            try:
+                self._build_tools(ed)
+                for name in CONTROLLERS:
+                    self._build_controller_editors(ed, name)
+            except Exception:  # a browser that left while being built
+                traceback.print_exc()
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._gui_lock:
+            self._editors.pop(client.client_id, None)
+            self._visitor_notes.pop(client.client_id, None)
+
+    # --- operator controls -------------------------------------------------------------
+    def _build_tools(self, ed: _Editor) -> None:
+        gui = ed.client.gui
+        t = self._tuning
+        with self.panel.fuzzy_tab:
+            ed.tools = gui.add_folder("Tuning and presets", order=2, expand_by_default=True)
+        with ed.tools:
+            ed.defuzz = gui.add_dropdown(
+                "Defuzzify",
+                tuple(DEFUZZ_LABELS.values()),
+                initial_value=DEFUZZ_LABELS[t.fuzzy.defuzz],
+                hint="eq. (4): weighted average of the output sets' centres; centroid: "
+                "Mamdani (clip, max, centre of area)",
+                order=2.1,
+            )
+            options = self._preset_options()
+            ed.presets = gui.add_dropdown(
+                "Preset",
+                options,
+                initial_value=t.preset if t.preset in options else None,
+                order=2.2,
+            )
+            load = gui.add_button("Load preset", icon=viser.Icon.FOLDER_OPEN, order=2.3)
+            ed.name = gui.add_text(
+                "Save as", t.preset or "", hint="letters, digits, - _ .", order=2.4
+            )
+            save = gui.add_button("Save preset", icon=viser.Icon.DEVICE_FLOPPY, order=2.5)
+            paper = gui.add_button(
+                "Reset to paper defaults",
+                icon=viser.Icon.REFRESH,
+                order=2.6,
+                hint="The paper's sets and rules, eq. (4)",
+            )
+            ed.message = gui.add_markdown("", order=2.7)
+        ed.presets_shown = self._presets_serial
+        with self.score:
+            ed.trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
+            ed.seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
+            ed.evaluate = gui.add_button(
+                "Evaluate",
+                icon=viser.Icon.CHART_BAR,
+                order=3.3,
+                hint="N seeded random trials with this tuning and with the last saved preset "
+                "(or the paper defaults), same seeds",
+            )
+            ed.cancel = gui.add_button(
+                "Cancel evaluation", icon=viser.Icon.X, order=3.4, visible=False
+            )
+            ed.eval_message = gui.add_markdown("", order=3.45)
+
+        @ed.defuzz.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            method = _DEFUZZ_BY_LABEL.get(str(event.target.value), str(event.target.value))
+            self.change(event.client_id, lambda t: t.with_defuzz(method), where=ed.message)
+
+        @load.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.load(event.client_id, str(ed.presets.value), where=ed.message)
+
+        @save.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.save(event.client_id, str(ed.name.value).strip(), where=ed.message)
+
+        @paper.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.reset_to_paper(event.client_id, where=ed.message)
+
+        @ed.evaluate.on_click
+        def _(event: viser.GuiEvent) -> None:
+            try:
+                trials, seed = int(ed.trials.value), int(ed.seed.value)
+            except (TypeError, ValueError):
+                self._say(ed.eval_message, "N and the seed must be whole numbers.", error=True)
+                return
+            self.evaluate(event.client_id, trials, seed, where=ed.eval_message)
+
+        @ed.cancel.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if self._gate(event.client_id, "cancel an evaluation"):
+                self.evaluator.cancel()
+
+    def _build_controller_editors(self, ed: _Editor, name: ControllerName) -> None:
+        ui = self._ui[name]
+        spec = self._tuning.spec(name)
+        for k, v in enumerate([*spec.inputs, *spec.outputs]):
+            var = spec.inputs[v] if v in spec.inputs else spec.outputs[v]
+            with ui.folder:
+                ed.variables[(name, v)] = self._build_var_editor(ed, name, v, var, 10.0 * k + 2.0)
+        with ui.folder:
+            ed.rules[name] = self._build_rule_editor(ed, name, spec)
+
+    def _build_var_editor(
+        self, ed: _Editor, name: ControllerName, v: str, var: VariableSpec, order: float
+    ) -> _VarEditor:
+        gui = ed.client.gui
+        unit = unit_of(v)
+        lo, hi = (float(b) for b in var.universe)
+        folder = gui.add_folder(f"Edit {v}", order=order, expand_by_default=False)
+        with folder:
+            universe = gui.add_vector2(
+                f"Universe [{unit.label}]",
+                (_round(unit.show(lo), unit), _round(unit.show(hi), unit)),
+                step=unit.step,
+                hint="Breakpoints on an edge follow it",
+                order=0.0,
+            )
+            sliders: dict[str, Any] = {}
+            for j, (label, s) in enumerate(var.sets.items()):
+                sliders[label] = gui.add_multi_slider(
+                    label,
+                    min=unit.show(lo),
+                    max=unit.show(hi),
+                    step=unit.step,
+                    initial_value=tuple(unit.show(p) for p in s.points),
+                    hint=f"{s.shape} {label}: drag a breakpoint",
+                    order=1.0 + 0.01 * j,
+                )
+            labels = tuple(var.sets)
+            pick = gui.add_dropdown("Set", labels, initial_value=labels[0], order=2.0)
+            first = var.sets[labels[0]]
+            points = []
+            for i, letter in enumerate("abcd"):
+                value = unit.show(first.points[i]) if i < len(first.points) else 0.0
+                points.append(
+                    gui.add_number(
+                        f"{letter} [{unit.label}]",
+                        value,
+                        step=unit.step,
+                        visible=i < len(first.points),
+                        order=3.0 + 0.01 * i,
+                    )
+                )
+            message = gui.add_markdown("", order=4.0)
+        ve = _VarEditor(name, v, unit, folder, universe, sliders, pick, points, message)
+        ve.synced_universe = (lo, hi)
+        ve.synced_points = (labels[0], tuple(first.points))
+
+        @universe.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            cur = self._var(name, v).universe
+            shown = tuple(float(x) for x in event.target.value)
+            new = tuple(_typed(s, c, unit) for s, c in zip(shown, cur, strict=True))
+            self.change(
+                event.client_id, lambda t: t.with_universe(name, v, new[0], new[1]), where=message
+            )
+
+        for label, slider in sliders.items():
+
+            @slider.on_update
+            def _(event: viser.GuiEvent, label: str = label) -> None:
+                if event.client is None:
+                    return
+                var_now = self._var(name, v)
+                cur = var_now.sets[label].points
+                shown = tuple(float(x) for x in event.target.value)
+                if len(shown) != len(cur):
+                    return
+                lo_, hi_ = var_now.universe
+                new = tuple(
+                    _snap(_from_shown(s, c, unit), lo_, hi_)
+                    for s, c in zip(shown, cur, strict=True)
+                )
+                if new == tuple(cur):
+                    return
+                self.change(
+                    event.client_id,
+                    lambda t: t.with_points(name, v, label, new),
+                    where=message,
+                    resync=True,
+                )
+
+        @pick.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            self._show_points(ve, self._var(name, v), str(event.target.value))
+
+        for i, box in enumerate(points):
+
+            @box.on_update
+            def _(event: viser.GuiEvent, i: int = i) -> None:
+                if event.client is None:
+                    return
+                label = str(pick.value)
+                var_now = self._var(name, v)
+                s = var_now.sets.get(label)
+                if s is None or i >= len(s.points):
+                    return
+                try:
+                    shown = float(event.target.value)
+                except (TypeError, ValueError):
+                    return
+                new = _snap(_typed(shown, s.points[i], unit), *var_now.universe)
+                if new == s.points[i]:
+                    return
+                ok = self.change(
+                    event.client_id,
+                    lambda t: t.with_point(name, v, label, i, new),
+                    where=message,
+                )
+                if ok:
+                    ve.synced_points = (label, self._var(name, v).sets[label].points)
+
+        return ve
+
+    def _build_rule_editor(self, ed: _Editor, name: ControllerName, spec: ControllerSpec) -> Any:
+        gui = ed.client.gui
+        folder = gui.add_folder("Edit rules", order=101.0, expand_by_default=False)
+        options = tuple(format_consequent(c) for c in consequent_options(spec))
+        inputs = list(spec.inputs)
+        handles = []
+        with folder:
+            for k, rule in enumerate(spec.rules):
+                when = " ".join(rule.when.get(n, "·") for n in inputs)
+                text = " AND ".join(f"{n} is {rule.when[n]}" for n in inputs if n in rule.when)
+                handles.append(
+                    gui.add_dropdown(
+                        f"R{k + 1}  {when}",
+                        options,
+                        initial_value=format_consequent(rule.then),
+                        hint=f"IF {text} THEN …",
+                        order=float(k),
+                    )
+                )
+            reset = gui.add_button(
+                "Reset to paper rules", icon=viser.Icon.REFRESH, order=float(len(spec.rules))
+            )
+            message = gui.add_markdown("", order=float(len(spec.rules)) + 0.5)
+        for k, handle in enumerate(handles):
+
+            @handle.on_update
+            def _(event: viser.GuiEvent, k: int = k) -> None:
+                if event.client is None:
+                    return
+                text = str(event.target.value)
+
+                def edit(t: Tuning) -> Tuning:
+                    return t.with_consequent(name, k, parse_consequent(text, t.spec(name)))
+
+                self.change(event.client_id, edit, where=message, resync=True)
+
+        @reset.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.change(
+                event.client_id, lambda t: t.with_paper_rules(name), where=message, resync=True
+            )
+
+        return _RuleEditor(folder, handles, reset, message)
+
+    # --- the operations (any thread) ----------------------------------------------------
+    def change(
+        self,
+        client_id: int | None,
+        edit: Callable[[Tuning], Tuning],
+        *,
+        where: Any = None,
+        resync: bool = False,
+        send_all: bool = False,
+    ) -> bool:
+        """Apply ``edit`` to the tuning in force and send it to the session.
+
+        The new tuning is built (and validated by core) from the current one under the
+        lock and sent through :meth:`Panel.submit`; only if the sender is an operator
+        does it become the tuning in force. A refused edit writes its reason into
+        ``where`` (a markdown next to the control) and changes nothing.
+
+        Args:
+            client_id: the browser asking.
+            edit: ``Tuning -> Tuning``; raises ConfigError to refuse.
+            where: the markdown for the outcome, if any.
+            resync: after a refusal, put the sender's widgets back to the tuning in force
+                (sliders and dropdowns; typed numbers are left for the operator to fix).
+            send_all: send both controllers even if one did not change (a preset).
+
+        Returns:
+            Whether the edit is in force.
+        """
+        client = self._client(client_id)
+        with self._lock:
+            old = self._tuning
+            try:
+                new = edit(old)
+                sync = new.controller("sync") if send_all or _differs(old, new, "sync") else None
+                push = new.controller("push") if send_all or _differs(old, new, "push") else None
+            except ConfigError as e:
+                text = refusal(e)
+                self.refusals.append((client_id, text))
+                del self.refusals[:-50]
+                self._say(where, text, error=True)
+                if resync:
+                    self._resync(client_id)
+                return False
+            if sync is not None or push is not None:
+                if not self.panel.submit(client_id, SetFuzzy(sync=sync, push=push), client=client):
+                    self._resync(client_id)
+                    return False
+            elif not self._gate(client_id, "change the fuzzy tuning"):
+                return False
+            self._tuning = new
+            self._controllers = (sync or self._controllers[0], push or self._controllers[1])
+        self._say(where, "")
+        self._surface_due.set()
+        return True
+
+    def save(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+        """Save the tuning in force as preset ``name`` (atomic TOML in the presets folder)."""
+        if not self._gate(client_id, "save a preset"):
+            return False
+        if not _PRESET_NAME.match(name) or name.endswith(".toml"):
+            self._say(
+                where,
+                f"Refused — bad preset name {name!r}: letters, digits, - _ . (up to 64).",
+                error=True,
+            )
+            return False
+        with self._lock:
+            t = self._tuning
+            try:
+                path = save_preset(t.fuzzy, name, self.presets_dir)
+            except (ConfigError, OSError) as e:
+                self._say(where, f"Refused — could not save: {e}", error=True)
+                return False
+            self._tuning = t.saved_as(name)
+        self._presets_serial += 1
+        self._say(where, f"Saved preset “{name}” ({path}).")
+        return True
+
+    def load(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+        """Load preset ``name``: validated first; a bad file changes nothing."""
+        if not self._gate(client_id, "load a preset"):
+            return False
+        if name == NO_PRESET or not name:
+            self._say(where, "No preset chosen.", error=True)
+            return False
+        try:
+            fuzzy = load_preset(name, self.presets_dir)
+        except ConfigError as e:
+            self._say(where, f"Refused preset “{name}” — {e}. Nothing changed.", error=True)
+            self.refusals.append((client_id, str(e)))
+            return False
+        ok = self.change(client_id, lambda t: t.loaded(name, fuzzy), where=where, send_all=True)
+        if ok:
+            self._say(where, f"Loaded preset “{name}”.")
+        return ok
+
+    def reset_to_paper(self, client_id: int | None, *, where: Any = None) -> bool:
+        """The paper's sets, rules and eq. (4) (no preset)."""
+        ok = self.change(
+            client_id, lambda t: t.loaded(None, FuzzyConfig()), where=where, send_all=True
+        )
+        if ok:
+            self._say(where, "Paper defaults in force.")
+        return ok
+
+    def evaluate(
+        self, client_id: int | None, trials: int, seed: int = 0, *, where: Any = None
+    ) -> bool:
+        """Score the tuning in force against its baseline on ``trials`` paired trials."""
+        if not self._gate(client_id, "evaluate a tuning"):
+            return False
+        if not 1 <= trials <= 5000 or seed < 0:
+            self._say(where, "N must be 1-5000 and the seed >= 0.", error=True)
+            return False
+        t = self._tuning
+        started = self.evaluator.start(
+            t.fuzzy,
+            t.saved,
+            trials=trials,
+            seed=seed,
+            time_limit_s=self.evaluate_time_limit_s,
+            current_label="this tuning" if t.dirty else t.baseline_label,
+            baseline_label=t.baseline_label,
+        )
+        if not started:
+            self._say(where, "An evaluation is already running.", error=True)
+            return False
+        self._say(where, "")
+        return True
+
+    # --- helpers ---------------------------------------------------------------------
+    def _gate(self, client_id: int | None, what: str) -> bool:
+        """The operator check for actions that are not session commands."""
+        if self.panel.access.is_operator(client_id):
+            return True
+        self.panel.refused.append((client_id, what))
+        del self.panel.refused[:-100]
+        client = self._client(client_id)
+        if client is not None:
+            try:
+                client.add_notification(
+                    "Refused",
+                    "This browser is view-only. Enter the operator passphrase to steer.",
+                    color="red",
+                    auto_close_seconds=5.0,
+                )
+            except Exception:
+                pass
+        return False
+
+    def _client(self, client_id: int | None) -> viser.ClientHandle | None:
+        if client_id is None:
+            return None
+        return self.server.get_clients().get(client_id)
+
+    def _resync(self, client_id: int | None) -> None:
+        ed = self._editors.get(client_id) if client_id is not None else None
+        if ed is not None:
+            ed.shown = -1
+
+    @staticmethod
+    def _say(where: Any, text: str, *, error: bool = False) -> None:
+        if where is None:
+            return
+        content = (
+            f'<span style="color:#b91c1c">⚠ {html.escape(text)}</span>'
+            if error
+            else (f'<span style="color:#166534">{html.escape(text)}</span>' if text else "")
+        )
+        try:
+            if where.content != content:
+                where.content = content
+        except Exception:  # a browser that just left
+            pass
+
+    def _var(self, name: ControllerName, variable: str) -> VariableSpec:
+        spec = self._tuning.spec(name)
+        return spec.inputs[variable] if variable in spec.inputs else spec.outputs[variable]
+
+    def _preset_options(self) -> tuple[str, ...]:
+        try:
+            names = list_presets(self.presets_dir)
+        except OSError:
+            names = []
+        return tuple(names) or (NO_PRESET,)
+
+    def _show_points(self, ve: _VarEditor, var: VariableSpec, label: str) -> None:
+        s = var.sets.get(label)
+        if s is None:
+            return
+        for i, box in enumerate(ve.points):
+            if i < len(s.points):
+                value = _round(ve.unit.show(s.points[i]), ve.unit)
+                if box.value != value:
+                    box.value = value
+                if not box.visible:
+                    box.visible = True
+            elif box.visible:
+                box.visible = False
+        ve.synced_points = (label, tuple(s.points))
+
+    # --- render thread ---------------------------------------------------------------
+    def update(self, snap: Snapshot) -> None:
+        """Refresh what changed: header, editors, viewers, markers, surfaces, scores.
+
+        Call it every render tick; it never blocks on a browser being built (that
+        frame is skipped).
+        """
+        if not self._gui_lock.acquire(blocking=False):
+            return
+        try:
+            t = self._tuning
+            if structure(t.fuzzy) != self._structure:
+                self._rebuild(t)
+            self._find_new_operators()
+            key = (t.revision, t.preset, t.dirty)
+            if key != self._header_key:
+                self._header_key = key
+                self.header.content = self._header_html(t)
+            for ed in list(self._editors.values()):
+                try:
+                    self._sync_editor(ed, t)
+                except Exception:  # a browser that just left
+                    pass
+            now = time.monotonic()
+            if now - self._last_plot >= self._plot_period:
+                self._last_plot = now
+                self._show_live(snap, t)
+            status = self.evaluator.status
+            if status.serial != self._eval_serial:
+                self._eval_serial = status.serial
+                self._show_status(status)
+        finally:
+            self._gui_lock.release()
+
+    def _find_new_operators(self) -> None:
+        """Every half second: browsers that became operators without telling us (a
+        panel without ``operator_hooks``) get their editors, built off this thread."""
+        now = time.monotonic()
+        if now - self._last_scan < 0.5:
+            return
+        self._last_scan = now
+        for cid, client in self.server.get_clients().items():
+            if cid in self._editors or cid in self._building:
+                continue
+            if self.panel.access.is_operator(cid):
+                self._building.add(cid)
+                threading.Thread(
+                    target=self._build_later,
+                    args=(client,),
+                    name="boxfish-workbench-build",
+                    daemon=True,
+                ).start()
+
+    def _build_later(self, client: viser.ClientHandle) -> None:
+        try:
+            self._on_operator(client)
+        finally:
+            self._building.discard(client.client_id)
+
+    def _rebuild(self, t: Tuning) -> None:
+        """A preset with other sets or rules: new plots and editors."""
+        self._structure = structure(t.fuzzy)
+        for k, name in enumerate(CONTROLLERS):
+            old = self._ui.pop(name)
+            old.folder.remove()  # takes the operators' editors nested in it along
+            self._ui[name] = self._build_controller(name, 10.0 + k)
+        self._plot_key.clear()
+        self._rules_key.clear()
+        self._surface_shown.clear()
+        for ed in self._editors.values():
+            ed.variables.clear()
+            ed.rules.clear()
+            for name in CONTROLLERS:
+                self._build_controller_editors(ed, name)
+            ed.shown = -1
+
+    def _sync_editor(self, ed: _Editor, t: Tuning) -> None:
+        if ed.presets_shown != self._presets_serial and ed.presets is not None:
+            ed.presets_shown = self._presets_serial
+            options = self._preset_options()
+            if tuple(ed.presets.options) != options:
+                ed.presets.options = options
+            if t.preset in options and ed.presets.value != t.preset:
+                ed.presets.value = t.preset
+        running = self.evaluator.running
+        if ed.evaluate is not None and ed.evaluate.disabled != running:
+            ed.evaluate.disabled = running
+            ed.cancel.visible = running
+        if ed.shown == t.revision:
+            return
+        ed.shown = t.revision
+        label = DEFUZZ_LABELS[t.fuzzy.defuzz]
+        if ed.defuzz is not None and ed.defuzz.value != label:
+            ed.defuzz.value = label
+        for (name, v), ve in ed.variables.items():
+            spec = t.spec(name)  # type: ignore[arg-type]
+            var = spec.inputs[v] if v in spec.inputs else spec.outputs[v]
+            self._sync_var(ve, var)
+        for name, re_ in ed.rules.items():
+            spec = t.spec(name)  # type: ignore[arg-type]
+            for handle, rule in zip(re_.rules, spec.rules, strict=False):
+                text = format_consequent(rule.then)
+                if handle.value != text:
+                    handle.value = text
+
+    def _sync_var(self, ve: _VarEditor, var: VariableSpec) -> None:
+        u = ve.unit
+        lo, hi = (float(b) for b in var.universe)
+        if ve.synced_universe != (lo, hi):
+            ve.synced_universe = (lo, hi)
+            shown_u = (_round(u.show(lo), u), _round(u.show(hi), u))
+            if tuple(ve.universe.value) != shown_u:  # not what its operator just typed
+                ve.universe.value = shown_u
+            for slider in ve.sliders.values():
+                slider.min, slider.max = u.show(lo), u.show(hi)
+        half = 0.5 * u.step + 1e-9
+        for label, slider in ve.sliders.items():
+            s = var.sets.get(label)
+            if s is None:
+                continue
+            shown = tuple(u.show(p) for p in s.points)
+            if len(slider.value) != len(shown) or any(
+                abs(a - b) > half for a, b in zip(slider.value, shown, strict=True)
+            ):
+                slider.value = shown
+        picked = str(ve.pick.value)
+        s = var.sets.get(picked)
+        if s is not None and ve.synced_points != (picked, tuple(s.points)):
+            self._show_points(ve, var, picked)
+
+    # --- live views ------------------------------------------------------------------
+    def _traces(self, snap: Snapshot, t: Tuning) -> dict[str, tuple[FuzzyTrace | None, str]]:
+        """Per controller: the trace to show and a note about it."""
+        d = snap.decision
+        got = {tr.controller: tr for tr in d.fuzzy} if d is not None else {}
+        out: dict[str, tuple[FuzzyTrace | None, str]] = {}
+        sync = got.get("sync")
+        out["sync"] = (sync, "" if sync is not None else "the box is not seen")
+        push = got.get("push")
+        if push is not None:
+            self._last_push = (push, snap.time_s)
+            out["push"] = (push, "pushing: both fish in SYN")
+        elif d is not None and d.box is not None:
+            # not pushing yet: what the pushing controller in force would do at this
+            # theta (core evaluates; nothing is sent)
+            try:
+                preview = self._controllers[1].evaluate_trace(theta=d.theta)
+                out["push"] = (preview, "preview at the current θ: the fish are not both pushing")
+            except (ConfigError, TypeError, ValueError):
+                out["push"] = (None, "")
+        else:
+            out["push"] = (None, "the box is not seen")
+        return out
+
+    def _show_live(self, snap: Snapshot, t: Tuning) -> None:
+        traces = self._traces(snap, t)
+        for name in CONTROLLERS:
+            ui = self._ui.get(name)
+            if ui is None:
+                continue
+            spec = t.spec(name)
+            trace, note = traces.get(name, (None, ""))
+            ctrl_vars = {**spec.inputs, **spec.outputs}
+            values: dict[str, float] = {}
+            if trace is not None:
+                values.update(trace.inputs)
+                values.update(trace.outputs)
+            for v, plot in ui.plots.items():
+                marker = values.get(v)
+                key = (t.revision, None if marker is None else round(marker, 5))
+                if self._plot_key.get(f"{name}.{v}") == key:
+                    continue
+                self._plot_key[f"{name}.{v}"] = key
+                var = Variable.from_spec(v, ctrl_vars[v])
+                unit = unit_of(v)
+                plot.data = membership_data(var, unit, marker)
+                lo, hi = var.universe
+                rng = (unit.show(lo), unit.show(hi))
+                scales = plot.scales or {}
+                if tuple(scales.get("x", {}).get("range", ())) != rng:
+                    plot.scales = {
+                        "x": uplot.Scale(time=False, auto=False, range=rng),
+                        "y": uplot.Scale(auto=False, range=(0.0, 1.05)),
+                    }
+            content = rules_html(name, spec, _paper(name), trace, note=note)
+            if self._rules_key.get(name) != content:
+                self._rules_key[name] = content
+                ui.rules.content = content
+            self._surface_marker(name, ui, trace)
+
+    def _surface_marker(self, name: str, ui: _ControllerUI, trace: FuzzyTrace | None) -> None:
+        """Draw the latest surface with the current inputs marked (when either changed)."""
+        got = self._surface.get(name)
+        if got is None or ui.surface is None:
+            return
+        rev, result = got
+        point = [trace.inputs.get(v) for v in result.grid] if trace is not None else []
+        if result.heatmap is not None:
+            hm = result.heatmap
+            x, y = (point[0], point[1]) if len(point) == 2 else (None, None)
+            px = hm.pixel(next(iter(hm.panels)), x, y) if x is not None and y is not None else None
+            key = (rev, px)
+            if self._surface_shown.get(name) != key:
+                self._surface_shown[name] = key
+                ui.surface.image = hm.with_marker(x, y)
+            return
+        if len(result.grid) != 1:
+            return
+        ((x_name, xs),) = result.grid.items()
+        x = point[0] if point else None
+        key = (rev, None if x is None else round(x, 4))
+        if self._surface_shown.get(name) == key:
+            return
+        self._surface_shown[name] = key
+        curves = result.values
+        unit_x = unit_of(x_name)
+        ou = unit_of(next(iter(curves))) if curves else unit_x
+        top = max((float(np.max(c)) for c in curves.values()), default=1.0)
+        xx, ys = xs, dict(curves)
+        line = np.full(xs.shape[0], np.nan)
+        if x is not None and math.isfinite(x):
+            m = min(max(x, float(xs[0])), float(xs[-1]))
+            k = int(np.searchsorted(xs, m))
+            xx = np.insert(xs, k, [m, m])
+            ys = {o: np.insert(c, k, [np.interp(m, xs, c)] * 2) for o, c in curves.items()}
+            line = np.full(xx.shape[0], np.nan)
+            line[k], line[k + 1] = 0.0, top
+        ui.surface.data = (xx * unit_x.scale, *(c * ou.scale for c in ys.values()), line * ou.scale)
+
+    def _surface_loop(self) -> None:
+        """Worker: recompute the surfaces of the latest tuning when it changes."""
+        while not self._closing.is_set():
+            self._surface_due.wait(0.5)
+            self._surface_due.clear()
+            if self._closing.is_set():
+                return
+            t = self._tuning
+            if t.revision == self._surface_rev:
+                continue
+            try:
+                for name in CONTROLLERS:
+                    self._surface[name] = (t.revision, compute_surface(t.controller(name)))
+                self._surface_rev = t.revision
+            except Exception:
+                traceback.print_exc()
+
+    # --- header and scores -------------------------------------------------------------
+    @staticmethod
+    def _header_html(t: Tuning) -> str:
+        dirty = (
+            ' · <span data-dirty="1" style="color:#c2410c;font-weight:600">● unsaved changes</span>'
+            if t.dirty
+            else ' · <span data-dirty="0" style="color:#15803d">saved</span>'
+        )
+        return (
+            '<div style="font-size:0.9em;line-height:1.4">'
+            f'<div>In force: <b data-preset="{html.escape(t.preset or "")}">'
+            f"{html.escape(t.baseline_label)}</b>{dirty}</div>"
+            f'<div style="color:#5c6c80">defuzzification: '
+            f"{html.escape(DEFUZZ_LABELS[t.fuzzy.defuzz])} · revision {t.revision}</div></div>"
+        )
+
+    def _show_status(self, s: EvalStatus) -> None:
+        self.progress.visible = s.running or 0 < s.done < s.total
+        self.progress.value = round(100.0 * s.fraction, 1)
+        self.progress.animated = s.running
+        self.results.content = self._results_html(s)
+
+    @staticmethod
+    def _results_html(s: EvalStatus) -> str:
+        c = s.comparison
+        state = ""
+        if s.running:
+            state = f"running: {s.done}/{s.total} trials · {s.wall_s:.0f} s"
+        elif s.message:
+            state = s.message
+        status = (
+            f'<div class="wbs" style="color:#5c6c80;font-size:0.82em">{html.escape(state)}</div>'
+        )
+        if c is None:
+            if not state:
+                return (
+                    '<div style="font-size:0.82em;color:#5c6c80">Evaluate runs N seeded random '
+                    "trials with the tuning in force and with the last saved preset (or the "
+                    "paper defaults) on the same seeds.</div>"
+                )
+            return status
+        return _comparison_table(c) + status
+
+
+def _comparison_table(c: Comparison) -> str:
+    def pct(f: Figures) -> str:
+        lo, hi = f.success_ci
+        return (
+            f"<b>{100 * f.success_rate:.0f}%</b> <small>({f.successes}/{f.trials}; "
+            f"{100 * lo:.0f}–{100 * hi:.0f}%)</small>"
+        )
+
+    def sec(v: float | None) -> str:
+        return "—" if v is None else f"{v:.1f} s"
+
+    def better(a: float | None, b: float | None, *, higher: bool) -> tuple[str, str]:
+        if a is None or b is None or a == b or c.same:
+            return "", ""
+        good = ' style="color:#15803d;font-weight:600"'
+        win_a = a > b if higher else a < b
+        return (good, "") if win_a else ("", good)
+
+    cur, base = c.current, c.baseline
+    s1, s2 = better(cur.success_rate, base.success_rate, higher=True)
+    t1, t2 = better(cur.median_time_s, base.median_time_s, higher=False)
+    g1, g2 = better(cur.median_sync_gap_s, base.median_sync_gap_s, higher=False)
+    last = c.first_seed + cur.trials - 1
+    paired = (
+        "the tuning in force is the baseline"
+        if c.same
+        else f"{c.only_current} won only by this tuning, {c.only_baseline} only by the baseline"
+    )
+    return (
+        '<table class="wbe" style="width:100%;font-size:0.82em;border-collapse:collapse">'
+        '<tr style="color:#5c6c80"><th></th>'
+        f'<th style="text-align:left">{html.escape(c.current_label)}</th>'
+        f'<th style="text-align:left">{html.escape(c.baseline_label)}</th></tr>'
+        f'<tr data-row="success"><td>success</td><td{s1}>{pct(cur)}</td>'
+        f"<td{s2}>{pct(base)}</td></tr>"
+        f'<tr data-row="time"><td>median time</td><td{t1}>{sec(cur.median_time_s)}</td>'
+        f"<td{t2}>{sec(base.median_time_s)}</td></tr>"
+        f'<tr data-row="gap"><td>median sync gap</td><td{g1}>{sec(cur.median_sync_gap_s)}</td>'
+        f"<td{g2}>{sec(base.median_sync_gap_s)}</td></tr></table>"
+        f'<div style="font-size:0.8em;color:#5c6c80">paired on seeds {c.first_seed}–{last}: '
+        f"{paired}</div>"
+    )
+
+
+# ------------------------------------------------------------------------- helpers
+
+
+def _paper(name: str) -> tuple[Any, ...]:
+    return paper_sync_rules() if name == "sync" else paper_push_rules()
+
+
+def _differs(old: Tuning, new: Tuning, name: ControllerName) -> bool:
+    a, b = old.fuzzy, new.fuzzy
+    return (
+        old.spec(name) != new.spec(name)
+        or a.defuzz != b.defuzz
+        or a.centroid_resolution != b.centroid_resolution
+    )
+
+
+def _round(v: float, unit: DisplayUnit) -> float:
+    """A shown value rounded well below the input step (keeps the widgets tidy)."""
+    digits = max(0, -math.floor(math.log10(unit.step))) + 3
+    return round(v, digits)
+
+
+def _typed(shown: float, current_si: float, unit: DisplayUnit) -> float:
+    """The SI value a typed number means (the current one if it is what is shown)."""
+    if shown == _round(unit.show(current_si), unit):
+        return float(current_si)
+    return unit.si(shown)
+
+
+def _from_shown(shown: float, current_si: float, unit: DisplayUnit) -> float:
+    """The SI value a widget means: the current one if the widget still shows it
+    (within half a step), so untouched breakpoints keep their exact values."""
+    if abs(shown - unit.show(current_si)) <= 0.5 * unit.step + 1e-9:
+        return float(current_si)
+    return unit.si(shown)
+
+
+def _snap(v: float, lo: float, hi: float) -> float:
+    """Values within rounding of a universe edge are the edge (shoulders stay shoulders)."""
+    tol = 1e-9 * (hi - lo)
+    if abs(v - lo) <= tol:
+        return float(lo)
+    if abs(v - hi) <= tol:
+        return float(hi)
+    return v
