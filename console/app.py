@@ -21,6 +21,7 @@ import traceback
 
 import viser
 
+from console.hwview import HardwareView
 from console.panel import Access, Panel, is_loopback
 from console.scene import TankScene
 from console.session import (
@@ -66,6 +67,8 @@ class Console:
         verbose: print viser's banner.
         preset: the fuzzy preset ``config.fuzzy`` came from (``--preset``), shown in the
             Fuzzy tab as the tuning in force.
+        config_path: the ``--config`` file; the Camera tab saves the calibration and
+            the colour thresholds into it (None: they are not saved).
 
     Raises:
         ConfigError: listening beyond loopback without a passphrase.
@@ -81,6 +84,7 @@ class Console:
         world_factory: WorldFactory = default_world_factory,
         verbose: bool = False,
         preset: str | None = None,
+        config_path: str | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -102,6 +106,9 @@ class Console:
             self.scene,
             config,
             access=Access(open_to_all=loopback, passphrase=cc.passphrase),
+        )
+        self.hwview = HardwareView(
+            self.server, self.session, self.panel, self.scene, config, config_path=config_path
         )
         self.workbench = Workbench(self.server, self.session, self.panel, config, preset=preset)
         self._stop = threading.Event()
@@ -139,6 +146,7 @@ class Console:
                 drawn = self.scene.draw(snap)
                 self.panel.update(snap)
                 self.workbench.update(snap)
+                self.hwview.update(snap)
                 if drawn:
                     self.frame_ms.append((time.perf_counter() - t0) * 1000.0)
                     del self.frame_ms[:-300]
@@ -196,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         seed=seed,
         world_factory=default_world_factory,
         preset=getattr(args, "preset", None) or None,
+        config_path=getattr(args, "config", None),
     )
     cc = config.console
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"

@@ -27,6 +27,8 @@ import html
 import math
 import threading
 import time
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -201,6 +203,10 @@ class Panel:
         self._views_lock = threading.Lock()
         self.refused: list[tuple[int | None, str]] = []
         """(client id, what) of refused commands, newest last (for tests and audits)."""
+        self.operator_hooks: list[Callable[[viser.ClientHandle], None]] = []
+        """Called with a browser's client when it becomes an operator (on connect, or on
+        the passphrase): other tabs add their operator controls (see console.hwview)."""
+        self._click_claims: dict[int, Callable[[viser.SceneClickEvent], None]] = {}
         self._build_shared()
         self._bind_scene()
         server.on_client_connect(self._on_connect)
@@ -392,10 +398,31 @@ class Panel:
             else:
                 self._build_access(view)
             self._build_view(view)
+        if operator:
+            self._operator_hooks(client)
+
+    def _operator_hooks(self, client: viser.ClientHandle) -> None:
+        for hook in list(self.operator_hooks):
+            try:
+                hook(client)
+            except Exception:  # one tab's failure must not cost the others their controls
+                traceback.print_exc()
+
+    def claim_clicks(
+        self, client_id: int, handler: Callable[[viser.SceneClickEvent], None] | None
+    ) -> None:
+        """Send one browser's scene clicks to ``handler`` instead of placing the goal
+        (None gives them back), e.g. while its operator clicks calibration corners."""
+        with self._views_lock:
+            if handler is None:
+                self._click_claims.pop(client_id, None)
+            else:
+                self._click_claims[client_id] = handler
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._views_lock:
             self._views.pop(client.client_id, None)
+            self._click_claims.pop(client.client_id, None)
         self.access.forget(client.client_id)
         self.scene.forget_client(client.client_id)
 
@@ -458,6 +485,7 @@ class Panel:
                     view.banner = None
                 with self.run_tab:
                     self._build_controls(view)
+                self._operator_hooks(client)
                 client.add_notification(
                     "Controls unlocked",
                     "You are an operator in this browser.",
@@ -618,6 +646,10 @@ class Panel:
         # visitors' browsers do not even send clicks).
         @view.client.scene.on_click()
         def _(event: viser.SceneClickEvent) -> None:
+            claim = self._click_claims.get(client_id)
+            if claim is not None:
+                claim(event)
+                return
             ox, oy, oz = event.ray_origin
             dx, dy, dz = event.ray_direction
             if abs(dz) < 1e-9:

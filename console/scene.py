@@ -446,7 +446,8 @@ class TankScene:
         sc.set_up_direction("+z")
         sc.add_frame(TANK, show_axes=False)
         water_v = np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], dtype=np.float32)
-        sc.add_mesh_simple(
+        # a handle, so the live camera image (console.hwview) can take the water's place
+        self.water = sc.add_mesh_simple(
             TANK_WATER,
             vertices=water_v,
             faces=np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32),

@@ -11,30 +11,39 @@ An error in the world, the controller or a command stops every fish
 (``world.stop_all``) and is reported in the snapshot; the thread keeps running so an
 operator can reset.
 
+A world with a camera (the tank, or the hardware-in-the-loop world) is also watched
+while idle: its newest frame is observed at the control rate without stepping the
+controller, so the console's live image and detections keep up before Start. The
+camera commands (:class:`SetHsv`, :class:`SetVisionMode`, :class:`SetCorners`,
+:class:`SaveCamera`) retune and re-calibrate it between ticks and write the settings
+in force into the config file; :class:`CameraState` in each snapshot says what the
+camera sees.
+
 Public names: the commands (:class:`Start`, :class:`Pause`, :class:`Step`,
 :class:`Reset`, :class:`SetSpeed`, :class:`SetGoal`, :class:`SetPose`,
-:class:`StopAll`, :class:`SelectWorld`, :class:`SetFuzzy`), :class:`Speed`, :class:`RunState`,
-:class:`Telemetry`, :class:`Trails`, :class:`Snapshot`, :class:`Session`,
-:func:`hardware_available`.
+:class:`StopAll`, :class:`SelectWorld`, :class:`SetFuzzy`, and the camera commands above),
+:class:`Speed`, :class:`RunState`, :class:`Telemetry`, :class:`Trails`,
+:class:`CameraState`, :class:`Snapshot`, :class:`Session`, :func:`hardware_available`.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib
 import math
 import queue
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from core.config import Config, ConfigError
+from core.config import CameraConfig, Config, ConfigError, VisionConfig
 from core.controller import box_theta
 from core.decision import Decision, Situation
 from core.geometry import Pose
@@ -42,16 +51,22 @@ from core.scenarios import resolve
 from core.world import STOP, MotionCommand, Observation, Scenario, World
 
 __all__ = [
+    "HSV_NAMES",
+    "CameraState",
     "Command",
     "Pause",
     "Reset",
     "RunState",
+    "SaveCamera",
     "SelectWorld",
     "Session",
     "SetFuzzy",
+    "SetCorners",
     "SetGoal",
+    "SetHsv",
     "SetPose",
     "SetSpeed",
+    "SetVisionMode",
     "Snapshot",
     "Speed",
     "Start",
@@ -190,8 +205,90 @@ class SetFuzzy:
     push: Any = None
 
 
+HSV_NAMES = (
+    "fish_head_hsv/0",
+    "fish_tail_hsv/0",
+    "fish_head_hsv/1",
+    "fish_tail_hsv/1",
+    "box_hsv",
+    "box_front_hsv",
+)
+"""The colour detector's HSV ranges: ``[vision]`` key, ``/fish index`` for per-fish ones."""
+
+_HSV_MAX = (179, 255, 255, 179, 255, 255)
+"""OpenCV's HSV scale: H 0-179, S and V 0-255 (low then high)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SetHsv:
+    """Set one HSV range of the colour detector (low H S V, high H S V; a low hue above
+    the high one wraps through red). Takes effect from the next frame."""
+
+    name: str
+    """One of :data:`HSV_NAMES`."""
+    hsv: tuple[int, ...]
+
+    def applied_to(self, vision: VisionConfig) -> VisionConfig:
+        """``vision`` with this range set.
+
+        Raises:
+            ConfigError: an unknown range, or values off OpenCV's HSV scale.
+        """
+        if self.name not in HSV_NAMES:
+            raise ConfigError(f"vision.{self.name}", f"not an HSV range ({', '.join(HSV_NAMES)})")
+        key, _, index = self.name.partition("/")
+        if len(self.hsv) != 6:
+            raise ConfigError(f"vision.{key}", "needs 6 values: H S V low, H S V high")
+        hsv = tuple(int(v) for v in self.hsv)
+        if any(v != w or not 0 <= v <= m for v, w, m in zip(hsv, self.hsv, _HSV_MAX)):
+            raise ConfigError(f"vision.{key}", f"H must be 0-179, S and V 0-255, got {self.hsv}")
+        if index:
+            ranges = list(getattr(vision, key))
+            ranges[int(index)] = hsv
+            return dataclasses.replace(vision, **{key: tuple(ranges)})
+        return dataclasses.replace(vision, **{key: hsv})
+
+
+@dataclass(frozen=True, slots=True)
+class SetVisionMode:
+    """Detect ArUco markers or colour marks from the next frame on."""
+
+    mode: Literal["aruco", "colour"]
+
+
+@dataclass(frozen=True, slots=True)
+class SetCorners:
+    """Re-calibrate the camera from the tank corners clicked in its image [px]
+    (lower-left, lower-right, upper-right, upper-left)."""
+
+    corners_px: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class SaveCamera:
+    """Write the camera settings in force into the config file ``path`` (atomically):
+    ``calibration`` the ``[camera] corners_px``, ``vision`` the mode and HSV ranges."""
+
+    path: str
+    calibration: bool = False
+    vision: bool = False
+
+
 Command = (
-    Start | Pause | Step | Reset | SetSpeed | SetGoal | SetPose | StopAll | SelectWorld | SetFuzzy
+    Start
+    | Pause
+    | Step
+    | Reset
+    | SetSpeed
+    | SetGoal
+    | SetPose
+    | StopAll
+    | SelectWorld
+    | SetFuzzy
+    | SetHsv
+    | SetVisionMode
+    | SetCorners
+    | SaveCamera
 )
 
 
@@ -233,6 +330,33 @@ class Trails:
     fish: tuple[np.ndarray, np.ndarray]
 
 
+@dataclass(frozen=True, slots=True)
+class CameraState:
+    """What the camera sees and the camera settings in force.
+
+    Attributes:
+        live: the world has a camera (the tank, or the hardware-in-the-loop world).
+        frame: its newest processed frame (``hw.vision.capture.Frame``: BGR image,
+            read-only), or None.
+        detections: that frame's raw detections by target (``hw.vision.detect.Detection``).
+        calibration: the image <-> tank mapping in force
+            (``hw.vision.calibration.Calibration``), or None without a camera.
+        camera: ``[camera]`` settings in force (the clicked corners among them).
+        vision: ``[vision]`` settings in force (mode and HSV ranges among them).
+        health: the tank's ``hw.tank.TankHealth``, or None.
+        note: the outcome of the latest camera command ("" before any).
+    """
+
+    live: bool
+    frame: Any
+    detections: Mapping[str, Any]
+    calibration: Any
+    camera: CameraConfig
+    vision: VisionConfig
+    health: Any = None
+    note: str = ""
+
+
 def _empty_telemetry() -> Telemetry:
     z = np.zeros(0)
     return Telemetry(z, (z, z), (z, z), z, z, (z, z))
@@ -269,6 +393,7 @@ class Snapshot:
         success_time_s: world time the goal was reached [s], or None.
         realtime_factor: measured world seconds per wall second while running.
         ticks: control ticks since reset.
+        camera: what the camera sees and the camera settings in force.
     """
 
     seq: int
@@ -293,6 +418,7 @@ class Snapshot:
     success_time_s: float | None = None
     realtime_factor: float = 0.0
     ticks: int = 0
+    camera: CameraState | None = None
 
     @property
     def running(self) -> bool:
@@ -359,6 +485,16 @@ class _Controller(Protocol):
     def reset(self) -> None: ...
 
 
+def camera_world(world: object) -> Any:
+    """The part of ``world`` with a camera (``latest_frame``, ``detections``,
+    ``calibration``, ``config``, ``set_vision``, ``set_camera``: :class:`hw.tank.TankWorld`),
+    or None: the world itself, or the tank inside a hardware-in-the-loop world."""
+    for w in (world, getattr(world, "tank", None)):
+        if w is not None and hasattr(w, "latest_frame") and hasattr(w, "set_vision"):
+            return w
+    return None
+
+
 WorldFactory = Callable[[WorldKind, Config, int], World]
 ControllerFactory = Callable[[Config], _Controller]
 
@@ -377,6 +513,21 @@ def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
     from hw.sim.world import SimWorld
 
     return SimWorld(config, seed=seed)
+
+
+def _device_error(e: BaseException) -> str:
+    """One line on why the tank could not be opened: a missing camera, port or
+    calibration says what is missing (its message names it); anything else its type."""
+    if type(e).__name__ in ("HardwareError", "ConfigError", "CalibrationError"):
+        return str(e)
+    return "".join(traceback.format_exception_only(type(e), e)).strip()
+
+
+def vision_value(vision: VisionConfig, name: str) -> tuple[int, ...]:
+    """The HSV range ``name`` (one of :data:`HSV_NAMES`) of ``vision``."""
+    key, _, index = name.partition("/")
+    value = getattr(vision, key)
+    return tuple(value[int(index)] if index else value)
 
 
 def default_controller_factory(config: Config) -> _Controller:
@@ -482,6 +633,9 @@ class Session:
         self._coasting = False
         self._coast_until = 0.0
         self._seq = 0
+        self._camera_note = ""
+        self._watched_frame = -1
+        self._watch_preview_s = 0.0
         self._rate_wall0 = 0.0
         self._rate_world0 = 0.0
         self._rtf = 0.0
@@ -557,7 +711,10 @@ class Session:
         next_due = time.monotonic()
         while not self._closing.is_set():
             active = self._active()
+            watching = not active and camera_world(self._world) is not None
             if active:
+                timeout = max(0.0, next_due - time.monotonic())
+            elif watching:
                 timeout = max(0.0, next_due - time.monotonic())
             else:
                 timeout = 0.5
@@ -577,6 +734,9 @@ class Session:
                 else:
                     next_due = now
                 changed = True
+            elif watching and not active and now >= next_due:
+                changed = self._watch() or changed
+                next_due = max(next_due + 1.0 / self.config.control.rate_hz, now - 0.25)
             elif not active:
                 next_due = time.monotonic()
             if changed:
@@ -651,7 +811,7 @@ class Session:
         except Exception as e:
             if kind != "hw":
                 raise
-            detail = "".join(traceback.format_exception_only(type(e), e)).strip()
+            detail = _device_error(e)
             self._error = f"hardware world unavailable: {detail}"
             self._message = "hardware world unavailable"
             if self._world is not None:
@@ -747,6 +907,13 @@ class Session:
             if not self._running():
                 self._preview()
             return
+        if isinstance(cmd, SetHsv | SetVisionMode | SetCorners | SaveCamera):
+            try:
+                self._apply_camera(cmd)
+            except ConfigError as e:
+                self._camera_note = f"refused: {e}"
+                raise
+            return
         if isinstance(cmd, SetSpeed):
             self._speed = cmd.speed
             self._mark_rate()
@@ -788,6 +955,91 @@ class Session:
                 self._preview()
         elif isinstance(cmd, SetPose):
             self._set_pose(cmd)
+
+    def _apply_camera(self, cmd: SetHsv | SetVisionMode | SetCorners | SaveCamera) -> None:
+        """Retune, re-calibrate or save the camera (the session's config follows, so a
+        tank opened later starts with the same settings)."""
+        cam = camera_world(self._world)
+        in_force: Config = cam.config if cam is not None else self.config
+        if isinstance(cmd, SaveCamera):
+            self._save_camera(cmd, in_force)
+            return
+        if isinstance(cmd, SetCorners):
+            camera = dataclasses.replace(
+                in_force.camera, corners_px=tuple((float(u), float(v)) for u, v in cmd.corners_px)
+            )
+            camera.validate("camera")
+            if cam is not None:
+                try:
+                    cam.set_camera(camera)
+                except (ValueError, RuntimeError) as e:  # degenerate corners
+                    raise ConfigError("camera.corners_px", str(e)) from None
+            self.config = self.config.replace(
+                camera=dataclasses.replace(self.config.camera, corners_px=camera.corners_px)
+            )
+            self._camera_note = "re-calibrated from the clicked corners"
+        else:
+            if isinstance(cmd, SetHsv):
+                vision = cmd.applied_to(in_force.vision)
+                what = f"{cmd.name} = {tuple(vision_value(vision, cmd.name))}"
+            else:
+                if cmd.mode not in ("aruco", "colour"):
+                    raise ConfigError("vision.mode", f"must be aruco or colour, got {cmd.mode!r}")
+                vision = dataclasses.replace(in_force.vision, mode=cmd.mode)
+                what = f"vision mode {cmd.mode}"
+            vision.validate("vision")
+            if cam is not None:
+                cam.set_vision(vision)
+            self.config = self.config.replace(vision=vision)
+            self._camera_note = what
+        self._message = self._camera_note
+        if not self._running():
+            self._preview()
+
+    def _save_camera(self, cmd: SaveCamera, in_force: Config) -> None:
+        from hw.vision.calibration import save_calibration, save_vision
+
+        written = []
+        try:
+            if cmd.calibration:
+                corners = in_force.camera.corners_px
+                if len(corners) < 4:
+                    raise ConfigError("camera.corners_px", "no calibration to save")
+                save_calibration(cmd.path, corners[:4])
+                written.append("[camera] corners_px")
+            if cmd.vision:
+                save_vision(cmd.path, in_force.vision)
+                written.append("[vision] mode and HSV ranges")
+        except OSError as e:
+            raise ConfigError("", f"cannot write {cmd.path}: {e}") from None
+        self._camera_note = f"saved {' and '.join(written) or 'nothing'} to {cmd.path}"
+        self._message = self._camera_note
+
+    def _watch(self) -> bool:
+        """Observe a camera world while idle (no control step); True on a new frame."""
+        world, cam = self._world, camera_world(self._world)
+        if world is None or cam is None:
+            return False
+        try:
+            obs = world.observe()
+        except Exception as e:  # a failing camera must not fill the log 10 times a second
+            note = f"camera: {e}"
+            if note != self._camera_note:
+                self._camera_note = note
+                traceback.print_exc()
+                return True
+            return False
+        frame = cam.latest_frame
+        number = frame.number if frame is not None else 0
+        if number == self._watched_frame:
+            return False
+        self._watched_frame = number
+        self._obs = obs
+        now = time.monotonic()
+        if self._controller is not None and now - self._watch_preview_s >= 0.5:
+            self._watch_preview_s = now  # what the controller would do, twice a second
+            self._decision = copy.deepcopy(self._controller).step(obs)
+        return True
 
     def _running(self) -> bool:
         return self._state is RunState.RUNNING or self._step_pending
@@ -995,6 +1247,29 @@ class Session:
             except Exception:
                 gears = None
         self._seq += 1
+        cam = camera_world(world)
+        if cam is not None:
+            in_force = cam.config
+            camera = CameraState(
+                live=True,
+                frame=cam.latest_frame,
+                detections=cam.detections,
+                calibration=cam.calibration,
+                camera=in_force.camera,
+                vision=in_force.vision,
+                health=cam.health,
+                note=self._camera_note,
+            )
+        else:
+            camera = CameraState(
+                live=False,
+                frame=None,
+                detections={},
+                calibration=None,
+                camera=self.config.camera,
+                vision=self.config.vision,
+                note=self._camera_note,
+            )
         snap = Snapshot(
             seq=self._seq,
             state=self._state,
@@ -1025,6 +1300,7 @@ class Session:
             success_time_s=self._success_time,
             realtime_factor=self._rtf if self._state is RunState.RUNNING else 0.0,
             ticks=self._ticks,
+            camera=camera,
         )
         with self._cond:
             self._latest = snap

@@ -15,13 +15,14 @@ loop hung): the radio is shared with it under a lock.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from core.config import Config
+from core.config import CameraConfig, Config, VisionConfig
 from core.world import MotionCommand, Observation, Scenario, Tracked
 from hw.gears import STOP_GEARS, to_gears
 from hw.radio import HardwareError, Radio, Watchdog
@@ -267,6 +268,46 @@ class TankWorld:
     def detections(self) -> dict[str, Detection]:
         """The newest frame's raw detections (for the console's markers)."""
         return dict(self._detections)
+
+    @property
+    def config(self) -> Config:
+        """The configuration in force (with any :meth:`set_vision`/:meth:`set_camera`)."""
+        return self._config
+
+    def set_vision(self, vision: VisionConfig) -> None:
+        """Detect with new vision settings (HSV ranges, mode, marker geometry).
+
+        The newest frame is detected again at once, for :attr:`detections` only: the
+        tracker keeps its estimates and folds in detections from the next frame on.
+        Call it from the thread that calls :meth:`observe`.
+        """
+        config = dataclasses.replace(self._config, vision=vision).validate()
+        self._detector = make_detector(config, self._calibration)
+        self._config = config
+        frame = self._frame
+        if frame is not None:
+            hints = self._tracker.hints(frame.time_s)
+            self._detections = dict(self._detector.detect(frame.image, hints).detections)
+
+    def set_camera(self, camera: CameraConfig) -> None:
+        """Re-calibrate from new ``[camera]`` settings (the clicked tank corners). The
+        tracker starts over: its estimates were in the old calibration's tank frame.
+
+        Call it from the thread that calls :meth:`observe`.
+
+        Raises:
+            HardwareError: the new settings do not make a calibration.
+        """
+        config = dataclasses.replace(self._config, camera=camera).validate()
+        try:
+            calibration = Calibration.from_config(config.camera, config.tank)
+        except CalibrationError as e:
+            raise HardwareError(str(e)) from None
+        self._calibration = calibration
+        self._detector = make_detector(config, calibration)
+        self._tracker = Tracker(config.vision, self._names)
+        self._config = config
+        self._frame = None  # the newest frame is processed again, with the new mapping
 
     def latencies_ms(self) -> list[float]:
         """Frame-to-radio latency of every acted-on frame so far [ms]."""

@@ -6,7 +6,9 @@ frame. When a camera matrix and distortion coefficients are known, lens distorti
 removed from the *points* (``cv2.undistortPoints``) before the homography; whole images
 are never undistorted, which would cost a remap per frame.
 
-The result is saved into the config file's ``[camera] corners_px``.
+The result is saved into the config file's ``[camera] corners_px``
+(:func:`save_calibration`); the colour thresholds an operator tunes in the console go
+into ``[vision]`` (:func:`save_vision`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from core.config import (
     Config,
     ConfigError,
     TankConfig,
+    VisionConfig,
     config_from_dict,
     config_to_dict,
     write_toml_atomic,
@@ -34,7 +37,9 @@ from core.config import (
 __all__ = [
     "Calibration",
     "CalibrationError",
+    "VISION_TUNING_KEYS",
     "save_calibration",
+    "save_vision",
     "tank_corners_m",
 ]
 
@@ -216,12 +221,7 @@ def save_calibration(
         ConfigError: the existing file is malformed or the corners are invalid.
     """
     p = Path(path)
-    raw: dict[str, Any] = {}
-    if p.exists():
-        try:
-            raw = tomllib.loads(p.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError("", f"{p}: not valid TOML: {e}") from None
+    raw = _read_raw(p)
     camera = dict(raw.get("camera", {}))
     camera["corners_px"] = [[float(u), float(v)] for u, v in corners_px]
     merged = {**raw, "camera": camera}
@@ -229,3 +229,55 @@ def save_calibration(
     merged["camera"] = config_to_dict(config.camera)
     write_toml_atomic(merged, p)
     return config
+
+
+VISION_TUNING_KEYS = ("mode", "fish_head_hsv", "fish_tail_hsv", "box_hsv", "box_front_hsv")
+"""The ``[vision]`` keys the console's Camera tab tunes and :func:`save_vision` writes."""
+
+
+def save_vision(
+    path: str | os.PathLike[str],
+    vision: VisionConfig,
+    *,
+    keys: Sequence[str] = VISION_TUNING_KEYS,
+    base: Config | None = None,
+) -> Config:
+    """Write ``keys`` of ``vision`` into ``[vision]`` of the config file at ``path``,
+    atomically.
+
+    Other keys of ``[vision]`` and other tables are kept as written. The merged file is
+    validated before anything is written.
+
+    Args:
+        path: config TOML to update (created if missing).
+        vision: the vision settings to take the values from.
+        keys: which ``[vision]`` keys to write (default: mode and the HSV ranges).
+        base: configuration the file overrides (default: the built-in defaults).
+
+    Returns:
+        The configuration the file now holds.
+
+    Raises:
+        ConfigError: the existing file is malformed, or a key is unknown or bad.
+    """
+    p = Path(path)
+    raw = _read_raw(p)
+    values = config_to_dict(vision)
+    table = dict(raw.get("vision", {}))
+    for k in keys:
+        if k not in values:
+            raise ConfigError(f"vision.{k}", "unknown key")
+        table[k] = values[k]
+    merged = {**raw, "vision": table}
+    config = config_from_dict(merged, base)
+    write_toml_atomic(merged, p)
+    return config
+
+
+def _read_raw(p: Path) -> dict[str, Any]:
+    if not p.exists():
+        return {}
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("", f"{p}: not valid TOML: {e}") from None

@@ -40,6 +40,7 @@ __all__ = [
     "Detector",
     "SearchHint",
     "fish_key",
+    "in_hsv_range",
     "make_detector",
     "targets",
 ]
@@ -275,9 +276,11 @@ class ArucoMarkerDetector:
 # ------------------------------------------------------------------------- colour
 
 
-def _in_range(hsv: np.ndarray, r: Sequence[int]) -> np.ndarray:
+def in_hsv_range(hsv: np.ndarray, r: Sequence[int]) -> np.ndarray:
     """``cv2.inRange`` for an (H S V low, H S V high) range; a hue range whose low end
-    exceeds its high end wraps through 0 (red)."""
+    exceeds its high end wraps through 0 (red). OpenCV's scale: H 0-179, S and V 0-255.
+
+    The detector's masks, and the console's mask preview (one implementation of both)."""
     lo = np.array(r[:3], dtype=np.uint8)
     hi = np.array(r[3:], dtype=np.uint8)
     if lo[0] <= hi[0]:
@@ -375,8 +378,8 @@ class ColourMarkerDetector:
         r_px = v.colour_blob_radius_m * self._px_per_m
         expected_area = math.pi * r_px * r_px
         min_area = 0.25 * expected_area
-        heads = _blobs(_in_range(hsv, v.fish_head_hsv[index]), off, min_area)
-        tails = _blobs(_in_range(hsv, v.fish_tail_hsv[index]), off, min_area)
+        heads = _blobs(in_hsv_range(hsv, v.fish_head_hsv[index]), off, min_area)
+        tails = _blobs(in_hsv_range(hsv, v.fish_tail_hsv[index]), off, min_area)
         if not heads or not tails:
             return None
         hp = self._cal.image_to_tank(np.array([(b.u_px, b.v_px) for b in heads]))
@@ -413,8 +416,8 @@ class ColourMarkerDetector:
         self, hsv: np.ndarray, off: tuple[int, int], pred: Pose | None
     ) -> Detection | None:
         v, b = self._vision, self._box
-        body = _in_range(hsv, v.box_hsv)
-        front = _in_range(hsv, v.box_front_hsv)
+        body = in_hsv_range(hsv, v.box_hsv)
+        front = in_hsv_range(hsv, v.box_front_hsv)
         mask = cv2.bitwise_or(body, front)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not contours:
