@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -23,6 +24,7 @@ import viser
 
 from console.hwview import HardwareView
 from console.panel import Access, Panel, is_loopback
+from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
 from console.scene import TankScene
 from console.session import (
     Session,
@@ -69,6 +71,8 @@ class Console:
             Fuzzy tab as the tuning in force.
         config_path: the ``--config`` file; the Camera tab saves the calibration and
             the colour thresholds into it (None: they are not saved).
+        replay: a recorded trial to show instead of the live run (``--replay``); the
+            live run's controls are left out then.
 
     Raises:
         ConfigError: listening beyond loopback without a passphrase.
@@ -85,6 +89,7 @@ class Console:
         verbose: bool = False,
         preset: str | None = None,
         config_path: str | None = None,
+        replay: ReplayLog | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -106,7 +111,9 @@ class Console:
             self.scene,
             config,
             access=Access(open_to_all=loopback, passphrase=cc.passphrase),
+            live_controls=replay is None,
         )
+        self.replay = ReplayControls(self.server, self.panel, config, log=replay)
         self.hwview = HardwareView(
             self.server, self.session, self.panel, self.scene, config, config_path=config_path
         )
@@ -141,10 +148,11 @@ class Console:
         next_due = time.monotonic()
         while not self._stop.is_set():
             try:
-                snap = self.session.latest
+                snap = self.replay.shown(self.session.latest)
                 t0 = time.perf_counter()
                 drawn = self.scene.draw(snap)
                 self.panel.update(snap)
+                self.replay.update()
                 self.workbench.update(snap)
                 self.hwview.update(snap)
                 if drawn:
@@ -161,6 +169,7 @@ class Console:
     def close(self) -> None:
         """Stop the fish, the session, the render loop and the server."""
         self._stop.set()
+        self.replay.close()
         self.workbench.close()
         self.session.close()
         self._render_thread.join(2.0)
@@ -186,10 +195,20 @@ def _config_from_args(args: argparse.Namespace) -> Config:
 def run(args: argparse.Namespace) -> int:
     """``boxfish console``: start the console, print its address, serve until Ctrl-C."""
     config = _config_from_args(args)
+    replay: ReplayLog | None = None
+    if getattr(args, "replay", None):
+        try:
+            replay = load_replay(args.replay)
+        except ReplayError as e:
+            print(f"boxfish console: cannot replay {e}", file=sys.stderr)
+            return 2
+        # the scene shows the tank, box and fish the trial ran with
+        config = replay.config.replace(console=config.console)
+        print(f"boxfish console: replaying {replay.summary}")
     scenario = getattr(args, "scenario", "paper") or "paper"
     seed = int(getattr(args, "seed", 0) or 0)
     resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
-    world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" else "sim"
+    world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" and replay is None else "sim"
     if world == "hw" and not hardware_available():
         print("boxfish console: hardware world unavailable (hw.tank does not import)")
     if getattr(args, "preset", None):
@@ -205,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
         world_factory=default_world_factory,
         preset=getattr(args, "preset", None) or None,
         config_path=getattr(args, "config", None),
+        replay=replay,
     )
     cc = config.console
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"

@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--passphrase", default=None, help="operator passphrase")
+    p.add_argument(
+        "--replay", metavar="FILE", help="replay a `boxfish trial --log` file, not a live world"
+    )
 
     p = sub.add_parser("emulate-fish", help="drive simulated fish from radio frames on a port")
     _common(p)

@@ -175,6 +175,8 @@ class Panel:
         config: the configuration.
         access: who may steer.
         plot_hz: how often the plots are refreshed [Hz].
+        live_controls: give operators the live run's controls (a replay-only console
+            has none).
     """
 
     def __init__(
@@ -186,8 +188,14 @@ class Panel:
         *,
         access: Access,
         plot_hz: float = 5.0,
+        live_controls: bool = True,
     ) -> None:
         self.server = server
+        self.live_controls = live_controls
+        """Operators get the live run's controls (False: a console that only replays)."""
+        self.hold: Callable[[Command, viser.ClientHandle | None], bool] | None = None
+        """While it returns True for a command, :meth:`submit` holds the command back
+        (console.replay, while a replay is shown); STOP ALL FISH is never held."""
         self.session = session
         self.scene = scene
         self.config = config
@@ -498,6 +506,8 @@ class Panel:
                 self._refuse(client, "Wrong passphrase.")
 
     def _build_controls(self, view: _ClientView) -> None:
+        if not self.live_controls:
+            return
         gui = view.client.gui
         snap = self.session.latest
         view.controls = gui.add_folder("Run control", order=10, expand_by_default=True)
@@ -678,8 +688,22 @@ class Panel:
             if client is not None:
                 self._notify_view_only(client)
             return False
+        if self.hold is not None and not isinstance(command, StopAll):
+            if self.hold(command, client):
+                return False
         self.session.submit(command)
         return True
+
+    def allow(
+        self, client_id: int | None, what: str, *, client: viser.ClientHandle | None = None
+    ) -> bool:
+        """The operator gate alone, for commands that go to another queue than the
+        session's (console.replay): whether ``client_id`` may steer; a refused browser
+        is told it is view-only."""
+        if self._allowed(client_id, what):
+            return True
+        self._notify_view_only(client)
+        return False
 
     def _allowed(self, client_id: int | None, what: str) -> bool:
         if self.access.is_operator(client_id):

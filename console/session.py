@@ -105,12 +105,13 @@ class Speed(Enum):
     X1 = "1x"
     X2 = "2x"
     X5 = "5x"
+    X10 = "10x"
     MAX = "max"
 
     @property
     def factor(self) -> float:
         """World seconds per wall second (``inf`` = as fast as possible)."""
-        return {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": math.inf}[self.value]
+        return {"1x": 1.0, "2x": 2.0, "5x": 5.0, "10x": 10.0, "max": math.inf}[self.value]
 
 
 class RunState(Enum):
@@ -513,6 +514,17 @@ def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
     from hw.sim.world import SimWorld
 
     return SimWorld(config, seed=seed)
+
+
+def _release_stop(world: object) -> None:
+    """Let the fish move again: the tank latches a stop (STOP, pause, reset) until its
+    ``resume()``, so Start and Step release it (the tank inside a hardware-in-the-loop
+    world too); the simulator does not latch."""
+    for w in (world, getattr(world, "tank", None)):
+        resume = getattr(w, "resume", None)
+        if resume is not None:
+            resume()
+            return
 
 
 def _device_error(e: BaseException) -> str:
@@ -925,6 +937,7 @@ class Session:
             if self._state is RunState.ERROR:
                 self._message = "refused: reset after an error"
                 return
+            _release_stop(world)
             self._state = RunState.RUNNING
             self._coasting = False
             self._substep = 0
@@ -942,6 +955,7 @@ class Session:
                 return
             if self._state is RunState.RUNNING:
                 self._state = RunState.PAUSED
+            _release_stop(world)
             self._coasting = False
             self._substep = 0
             self._step_pending = True

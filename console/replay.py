@@ -1,0 +1,1377 @@
+"""Replay a recorded trial in the console: ``boxfish console --replay out.jsonl``.
+
+``boxfish trial --log out.jsonl`` writes a header (scenario, seed, the whole config)
+and one JSON line per control tick: what the controller saw (the observation), a
+summary of what it decided (per fish: role, situation, command, gears) and, from the
+simulator, the true poses. The scene needs more than the summary (paths, circles,
+labels), so :func:`load_replay` rebuilds each tick's observation and re-runs a fresh
+:class:`core.controller.Controller` over the ticks in order, with the config from the
+header. The controller is deterministic (same config, same observations, same
+decisions), so the recomputed situations, roles and commands must equal the logged
+ones; each difference is kept as a :class:`Mismatch` and shown in the panel. A
+mismatch means the control code or its config changed since the recording (or a
+float differs between machines).
+
+Compute, then draw: :func:`load_replay` returns a frozen :class:`ReplayLog`, and
+:meth:`ReplayLog.snapshot` turns one tick into the :class:`~console.session.Snapshot`
+the scene and the panel already draw (poses, decision, telemetry and trails of the
+minute before it).
+
+:class:`Replayer` is the player: one thread that owns the position, play/pause and
+speed, takes the frozen commands below (:class:`ReplayOpen`, :class:`ReplayPlay`,
+:class:`ReplayPause`, :class:`ReplaySeek`, :class:`ReplayStep`, :class:`ReplaySpeed`,
+:class:`ReplayLeave`) from a queue and publishes a frozen :class:`ReplayState`.
+:class:`ReplayControls` is its GUI: the "Replay" folder in the Run tab for operators
+(callbacks only pass the panel's operator gate and enqueue), a report everyone sees,
+and :meth:`ReplayControls.shown`, which tells the render loop whether to draw the
+live session's snapshot or the replay's. While a replay is shown, the live run's
+commands are held (STOP ALL FISH and Pause always go through).
+
+A log that is missing, malformed or not a trial log raises :class:`ReplayError`, whose
+message names the file and the line. A half-written last line (a crashed run) is
+skipped and reported; the ticks before it replay.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import html
+import json
+import math
+import os
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import viser
+
+from console.panel import Panel
+from console.session import (
+    SITUATION_CODES,
+    TELEMETRY_WINDOW_S,
+    Pause,
+    RunState,
+    Snapshot,
+    Speed,
+    Telemetry,
+    Trails,
+)
+from core.config import Config, ConfigError, config_from_dict
+from core.decision import Decision, Role, Situation
+from core.geometry import Pose
+from core.world import STOP, MotionCommand, Observation, Tracked
+from hw.gears import Gears
+
+__all__ = [
+    "LOG_VERSION",
+    "REPLAY_SPEEDS",
+    "LoggedFish",
+    "LoggedTick",
+    "Mismatch",
+    "ReplayCommand",
+    "ReplayControls",
+    "ReplayError",
+    "ReplayLeave",
+    "ReplayLog",
+    "ReplayOpen",
+    "ReplayPause",
+    "ReplayPlay",
+    "ReplaySeek",
+    "ReplaySpeed",
+    "ReplayState",
+    "ReplayStep",
+    "Replayer",
+    "load_replay",
+]
+
+LOG_VERSION = 1
+"""The ``version`` of the trial logs this module reads (``hw.trial.LOG_VERSION``)."""
+REPLAY_SPEEDS = (Speed.X1, Speed.X2, Speed.X5, Speed.X10)
+"""Replay speeds offered to operators (log seconds per wall second)."""
+COMMAND_TOL = 1e-9
+"""A recomputed command equals the logged one within this [m/s, rad/s]: the log keeps
+every float exactly, so this only forgives the last bit of a different libm."""
+MAX_LOG_BYTES = 512 * 1024 * 1024
+"""Larger files are refused (a 180 s trial at 10 Hz is about 2 MB)."""
+
+
+class ReplayError(ValueError):
+    """A log that cannot be replayed; the message names the file and, where there is
+    one, the line (``out.jsonl:7: not JSON (...)``)."""
+
+
+# ----------------------------------------------------------------------- the log
+
+
+@dataclass(frozen=True, slots=True)
+class LoggedFish:
+    """What the log says one fish was told at one tick."""
+
+    role: Role
+    situation: Situation
+    command: MotionCommand
+    gears: Gears | None
+    behaviour: str
+
+
+@dataclass(frozen=True, slots=True)
+class LoggedTick:
+    """One control tick as logged.
+
+    Attributes:
+        line: its line in the file (1 = the header).
+        time_s: world time of the tick [s].
+        observation: what the controller saw, rebuilt.
+        truth: true poses ``(box, fish 0, fish 1)`` from the simulator, or None.
+        speeds: actual speed of each fish [m/s]: the simulator's, else the tracker's.
+        fish: the logged per-fish decisions, in fish-index order.
+        theta: box heading minus goal bearing [rad] as logged.
+        goal_reached: as logged.
+        note: the decision's note as logged.
+    """
+
+    line: int
+    time_s: float
+    observation: Observation
+    truth: tuple[Pose, ...] | None
+    speeds: tuple[float, float]
+    fish: tuple[LoggedFish, ...]
+    theta: float
+    goal_reached: bool
+    note: str
+
+
+@dataclass(frozen=True, slots=True)
+class Mismatch:
+    """A recomputed decision that differs from the logged one.
+
+    Attributes:
+        tick: index of the tick (0 = the first).
+        line: its line in the file.
+        time_s: its world time [s].
+        fish: the fish, or None for the whole decision.
+        what: ``"situation"``, ``"role"``, ``"command"``, ``"fish count"``,
+            ``"goal reached"`` or ``"error"`` (the controller raised).
+        logged: the logged value, as text.
+        recomputed: the recomputed value, as text.
+    """
+
+    tick: int
+    line: int
+    time_s: float
+    fish: int | None
+    what: str
+    logged: str
+    recomputed: str
+
+    def __str__(self) -> str:
+        who = f"fish {self.fish} " if self.fish is not None else ""
+        return (
+            f"tick {self.tick + 1} (line {self.line}, {self.time_s:.1f} s): {who}{self.what}: "
+            f"logged {self.logged}, recomputed {self.recomputed}"
+        )
+
+
+class _Controller(Protocol):
+    def step(self, obs: Observation) -> Decision: ...
+
+
+ControllerFactory = Callable[[Config], _Controller]
+
+
+def _default_controller(config: Config) -> _Controller:
+    from core.controller import Controller
+
+    return Controller(config)
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayLog:
+    """A trial log read back, its decisions recomputed and checked.
+
+    Attributes:
+        path: the file.
+        config: the config the trial ran with (from the header).
+        scenario: the scenario's name; ``seed`` the world's seed.
+        ticks: every complete tick, in order (at least one).
+        decisions: the recomputed decision of each tick (None where the controller
+            raised; that is a mismatch).
+        mismatches: every difference between recomputed and logged decisions.
+        result: the log's result record, or None when the run did not finish.
+        notes: what the reader skipped or could not find (an incomplete last line,
+            no result line).
+    """
+
+    path: str
+    config: Config
+    scenario: str
+    seed: int
+    ticks: tuple[LoggedTick, ...]
+    decisions: tuple[Decision | None, ...]
+    mismatches: tuple[Mismatch, ...]
+    result: Mapping[str, Any] | None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The file's name, for labels."""
+        return Path(self.path).name
+
+    @property
+    def start_s(self) -> float:
+        return self.ticks[0].time_s
+
+    @property
+    def end_s(self) -> float:
+        return self.ticks[-1].time_s
+
+    @property
+    def period_s(self) -> float:
+        """The control period the trial ran at [s]."""
+        return 1.0 / self.config.control.rate_hz
+
+    @property
+    def matches(self) -> bool:
+        """Every recomputed decision equals the logged one."""
+        return not self.mismatches
+
+    @property
+    def mismatched_ticks(self) -> int:
+        return len({m.tick for m in self.mismatches})
+
+    def mismatches_at(self, index: int) -> tuple[Mismatch, ...]:
+        return self._by_tick.get(index, ())
+
+    @cached_property
+    def _by_tick(self) -> dict[int, tuple[Mismatch, ...]]:
+        out: dict[int, list[Mismatch]] = {}
+        for m in self.mismatches:
+            out.setdefault(m.tick, []).append(m)
+        return {k: tuple(v) for k, v in out.items()}
+
+    @property
+    def check_text(self) -> str:
+        """One line on the determinism check."""
+        n = len(self.ticks)
+        if self.matches:
+            return (
+                f"recomputed decisions match the log at all {n} ticks (situations, roles, commands)"
+            )
+        return (
+            f"recomputed decisions differ from the log at {self.mismatched_ticks} of {n} "
+            f"ticks; first: {self.mismatches[0]}"
+        )
+
+    @property
+    def summary(self) -> str:
+        """One line for the command line."""
+        return (
+            f"{self.path}: {self.scenario} (seed {self.seed}), {len(self.ticks)} ticks, "
+            f"{self.start_s:.1f}-{self.end_s:.1f} s; {self.check_text}"
+        )
+
+    def index_at(self, time_s: float) -> int:
+        """The last tick at or before ``time_s`` [s] (the first tick before the log)."""
+        i = bisect.bisect_right(self._times, time_s + 1e-9) - 1
+        return min(max(i, 0), len(self.ticks) - 1)
+
+    @cached_property
+    def _times(self) -> list[float]:
+        return [t.time_s for t in self.ticks]
+
+    @cached_property
+    def _table(self) -> np.ndarray:
+        """Per tick: t, cmd speed 0/1, actual speed 0/1, theta, distance, situation 0/1,
+        then box, fish 0, fish 1 positions (read-only; snapshots hold views of it)."""
+        rows = np.full((len(self.ticks), 15), math.nan)
+        for k, tick in enumerate(self.ticks):
+            obs = tick.observation
+            row = rows[k]
+            row[0] = tick.time_s
+            for i, f in enumerate(tick.fish[:2]):
+                row[1 + i] = f.command.speed
+                row[7 + i] = float(SITUATION_CODES.get(f.situation, -1))
+            if len(tick.fish) < 2:
+                row[1 + len(tick.fish) : 3] = 0.0
+                row[7 + len(tick.fish) : 9] = -1.0
+            row[3:5] = tick.speeds
+            row[5] = tick.theta
+            if obs.box is not None:
+                b = obs.box.pose
+                row[6] = math.hypot(b.x - obs.goal[0], b.y - obs.goal[1])
+            poses: Sequence[Pose | None]
+            if tick.truth is not None:
+                poses = tick.truth
+            else:
+                poses = [obs.box.pose if obs.box is not None else None] + [
+                    f.pose if f is not None else None for f in obs.fish
+                ]
+            for j, p in enumerate(poses[:3]):
+                if p is not None:
+                    row[9 + 2 * j : 11 + 2 * j] = (p.x, p.y)
+        rows.flags.writeable = False
+        return rows
+
+    @cached_property
+    def _window_start(self) -> np.ndarray:
+        t = self._table[:, 0]
+        return np.searchsorted(t, t - TELEMETRY_WINDOW_S, side="left")
+
+    def snapshot(
+        self,
+        index: int,
+        *,
+        seq: int,
+        state: RunState,
+        speed: Speed,
+        message: str = "",
+    ) -> Snapshot:
+        """Tick ``index`` as the console draws it: the logged poses and commands, the
+        recomputed decision, and the telemetry and trails of the minute up to it."""
+        index = min(max(index, 0), len(self.ticks) - 1)
+        tick = self.ticks[index]
+        tab = self._table
+        lo = int(self._window_start[index])
+        w = tab[lo : index + 1]
+        commands = tuple(f.command for f in tick.fish) or (STOP, STOP)
+        gears = tuple(f.gears for f in tick.fish)
+        success = None
+        if index == len(self.ticks) - 1 and self.result is not None and self.result.get("success"):
+            success = float(self.result.get("time_s", tick.time_s))
+        return Snapshot(
+            seq=seq,
+            state=state,
+            speed=speed,
+            world_kind="sim",
+            scenario=f"{self.scenario} (replay)",
+            seed=self.seed,
+            time_s=tick.time_s,
+            goal=tick.observation.goal,
+            observation=tick.observation,
+            decision=self.decisions[index],
+            truth=tick.truth,
+            commands=commands,
+            gears=gears if all(g is not None for g in gears) else None,
+            actual_speed=tick.speeds,
+            telemetry=Telemetry(
+                t=w[:, 0],
+                cmd_speed=(w[:, 1], w[:, 2]),
+                act_speed=(w[:, 3], w[:, 4]),
+                theta=w[:, 5],
+                distance=w[:, 6],
+                situation=(w[:, 7], w[:, 8]),
+            ),
+            trails=Trails(box=w[:, 9:11], fish=(w[:, 11:13], w[:, 13:15])),
+            message=message,
+            success_time_s=success,
+            ticks=index,
+        )
+
+
+# ------------------------------------------------------------------ reading a log
+
+
+def _lines(path: str) -> list[bytes]:
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if p.is_dir():
+            raise ReplayError(f"{path}: a directory, not a trial log")
+        if size > MAX_LOG_BYTES:
+            raise ReplayError(
+                f"{path}: {size / 1e6:.0f} MB, larger than a trial log can be "
+                f"({MAX_LOG_BYTES / 1e6:.0f} MB)"
+            )
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise ReplayError(f"{path}: no such file") from None
+    except PermissionError:
+        raise ReplayError(f"{path}: permission denied") from None
+    except OSError as e:
+        raise ReplayError(f"{path}: cannot read it ({e.strerror or e})") from None
+    return data.splitlines()
+
+
+def _records(path: str) -> tuple[list[tuple[int, Any]], int | None]:
+    """The JSON records with their line numbers, and the number of an incomplete last
+    line that was skipped (the same rule as ``hw.trial.read_log``)."""
+    lines = _lines(path)
+    records: list[tuple[int, Any]] = []
+    skipped: int | None = None
+    for i, raw in enumerate(lines):
+        if not raw.strip():
+            continue
+        last = i == len(lines) - 1
+        try:
+            records.append((i + 1, json.loads(raw.decode("utf-8"))))
+        except UnicodeDecodeError:
+            if last:
+                skipped = i + 1
+                break
+            raise ReplayError(f"{path}:{i + 1}: not UTF-8 text") from None
+        except json.JSONDecodeError as e:
+            if last:
+                skipped = i + 1  # the run died while writing its last line
+                break
+            raise ReplayError(f"{path}:{i + 1}: not JSON ({e.msg}, column {e.colno})") from None
+    return records, skipped
+
+
+def _why(e: Exception) -> str:
+    if isinstance(e, KeyError):
+        return f"no {e.args[0]!r}"
+    return str(e) or type(e).__name__
+
+
+def _floats(value: Any, n: int, what: str) -> tuple[float, ...]:
+    if not isinstance(value, list | tuple) or len(value) < n:
+        raise ValueError(f"{what} needs {n} numbers, got {value!r:.60}")
+    out = tuple(float(v) for v in value[:n])
+    return out
+
+
+def _pose(value: Any, what: str) -> Pose:
+    return Pose(*_floats(value, 3, what))
+
+
+def _tracked(value: Any, what: str) -> Tracked | None:
+    """``[x, y, heading, confidence, vx, vy]`` as ``hw.trial`` writes it, or null."""
+    if value is None:
+        return None
+    x, y, h, conf, vx, vy = _floats(value, 6, what)
+    return Tracked(Pose(x, y, h), conf, (vx, vy))
+
+
+def _fish_record(value: Any, i: int) -> LoggedFish:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"decision fish {i} is not an object")
+    v, w = _floats(value["command"], 2, f"fish {i} command")
+    g = value.get("gears")
+    gears = Gears(*(int(x) for x in _floats(g, 3, f"fish {i} gears"))) if g is not None else None
+    return LoggedFish(
+        role=Role(value["role"]),
+        situation=Situation(value["situation"]),
+        command=MotionCommand(v, w),
+        gears=gears,
+        behaviour=str(value.get("behaviour", "")),
+    )
+
+
+def _tick(rec: Mapping[str, Any]) -> LoggedTick:
+    o = rec["obs"]
+    if not isinstance(o, Mapping):
+        raise ValueError("'obs' is not an object")
+    if not isinstance(o["fish"], list):
+        raise ValueError("obs 'fish' is not a list")
+    gx, gy = _floats(o["goal"], 2, "obs goal")
+    obs = Observation(
+        time_s=float(o["t"]),
+        frame=int(o["frame"]),
+        box=_tracked(o["box"], "obs box"),
+        fish=tuple(_tracked(f, f"obs fish {i}") for i, f in enumerate(o["fish"])),
+        goal=(gx, gy),
+    )
+    d = rec["decision"]
+    if not isinstance(d, Mapping) or not isinstance(d["fish"], list):
+        raise ValueError("'decision' has no list of fish")
+    fish = tuple(_fish_record(f, i) for i, f in enumerate(d["fish"]))
+    truth: tuple[Pose, ...] | None = None
+    speeds: list[float] = [
+        math.hypot(*f.velocity) if f is not None else math.nan for f in obs.fish[:2]
+    ]
+    tr = rec.get("truth")
+    if tr is not None:
+        truth = (_pose(tr["box"], "truth box"),) + tuple(
+            _pose(p, f"truth fish {i}") for i, p in enumerate(tr["fish"])
+        )
+        if tr.get("speed") is not None:
+            speeds = [float(s) for s in tr["speed"][:2]]
+    while len(speeds) < 2:
+        speeds.append(math.nan)
+    theta = d.get("theta")
+    return LoggedTick(
+        line=0,
+        time_s=float(rec["t"]),
+        observation=obs,
+        truth=truth,
+        speeds=(speeds[0], speeds[1]),
+        fish=fish,
+        theta=float(theta) if theta is not None else math.nan,
+        goal_reached=bool(d.get("goal_reached", False)),
+        note=str(d.get("note", "")),
+    )
+
+
+def _command_text(c: MotionCommand) -> str:
+    return f"({c.speed * 1000:.3f} mm/s, {math.degrees(c.turn_rate):+.4f} deg/s)"
+
+
+def _compare(k: int, tick: LoggedTick, d: Decision) -> list[Mismatch]:
+    out: list[Mismatch] = []
+
+    def miss(fish: int | None, what: str, logged: str, recomputed: str) -> None:
+        out.append(Mismatch(k, tick.line, tick.time_s, fish, what, logged, recomputed))
+
+    if len(d.fish) != len(tick.fish):
+        miss(None, "fish count", str(len(tick.fish)), str(len(d.fish)))
+    for i, (fd, lf) in enumerate(zip(d.fish, tick.fish)):
+        if fd.situation is not lf.situation:
+            miss(i, "situation", lf.situation.value, fd.situation.value)
+        if fd.role is not lf.role:
+            miss(i, "role", lf.role.value, fd.role.value)
+        a, b = fd.command, lf.command
+        if not (
+            math.isclose(a.speed, b.speed, rel_tol=0.0, abs_tol=COMMAND_TOL)
+            and math.isclose(a.turn_rate, b.turn_rate, rel_tol=0.0, abs_tol=COMMAND_TOL)
+        ):
+            miss(i, "command", _command_text(b), _command_text(a))
+    if d.goal_reached != tick.goal_reached:
+        miss(None, "goal reached", str(tick.goal_reached), str(d.goal_reached))
+    return out
+
+
+def load_replay(
+    path: str | os.PathLike[str],
+    *,
+    controller_factory: ControllerFactory | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReplayLog:
+    """Read a ``boxfish trial --log`` file, recompute its decisions and check them.
+
+    Args:
+        path: the log.
+        controller_factory: builds the controller that re-decides every tick from the
+            header's config; default ``core.controller.Controller`` (what
+            ``boxfish trial`` runs).
+        progress: called with ``(ticks done, ticks)`` while re-deciding.
+
+    Returns:
+        The replay, with every mismatch between logged and recomputed decisions.
+
+    Raises:
+        ReplayError: the file is missing or unreadable, a line before the last is not
+            JSON, the first line is not a trial-log header, a tick is malformed (the
+            message names the line), or there is no complete tick.
+    """
+    where = os.fspath(path)
+    records, skipped = _records(where)
+    if not records:
+        if skipped is not None:
+            raise ReplayError(f"{where}:{skipped}: not a boxfish trial log (not a JSON header)")
+        raise ReplayError(f"{where}: empty, not a boxfish trial log")
+    line0, header = records[0]
+    if not isinstance(header, Mapping) or header.get("type") != "header":
+        raise ReplayError(f"{where}:{line0}: not a boxfish trial log (no header line)")
+    version = header.get("version")
+    if version != LOG_VERSION:
+        raise ReplayError(
+            f"{where}:{line0}: log version {version!r}; this console reads version {LOG_VERSION}"
+        )
+    try:
+        config = config_from_dict(header.get("config", {}))
+        scen = header["scenario"]
+        scenario = str(scen["name"]) if isinstance(scen, Mapping) else str(scen)
+        seed = int(header.get("seed", 0))
+    except ConfigError as e:
+        raise ReplayError(f"{where}:{line0}: config: {e}") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReplayError(f"{where}:{line0}: malformed header ({_why(e)})") from None
+
+    ticks: list[LoggedTick] = []
+    result: Mapping[str, Any] | None = None
+    for line, rec in records[1:]:
+        if not isinstance(rec, Mapping):
+            raise ReplayError(f"{where}:{line}: not a log record (a JSON object)")
+        kind = rec.get("type")
+        if kind == "tick":
+            try:
+                tick = dataclasses.replace(_tick(rec), line=line)
+            except (KeyError, IndexError, TypeError, ValueError) as e:
+                raise ReplayError(f"{where}:{line}: malformed tick ({_why(e)})") from None
+            if ticks and tick.time_s < ticks[-1].time_s:
+                raise ReplayError(
+                    f"{where}:{line}: time goes back ({tick.time_s} s after {ticks[-1].time_s} s)"
+                )
+            ticks.append(tick)
+        elif kind == "result":
+            result = dict(rec)
+        elif kind == "header":
+            raise ReplayError(f"{where}:{line}: a second header (two logs in one file?)")
+        # other record types are for other readers
+    notes: list[str] = []
+    if skipped is not None:
+        notes.append(
+            f"line {skipped} is incomplete (the run stopped while writing it): "
+            f"replaying up to line {skipped - 1}"
+        )
+    if result is None:
+        notes.append("no result line: the run did not finish")
+    if not ticks:
+        last = f" (line {skipped} is incomplete)" if skipped is not None else ""
+        raise ReplayError(f"{where}: no complete tick to replay{last}")
+
+    controller = (controller_factory or _default_controller)(config)
+    decisions: list[Decision | None] = []
+    mismatches: list[Mismatch] = []
+    n = len(ticks)
+    for k, tick in enumerate(ticks):
+        try:
+            d: Decision | None = controller.step(tick.observation)
+        except Exception as e:  # a controller bug must not hide the rest of the log
+            d = None
+            mismatches.append(
+                Mismatch(k, tick.line, tick.time_s, None, "error", "a decision", _why(e))
+            )
+        decisions.append(d)
+        if d is not None:
+            mismatches.extend(_compare(k, tick, d))
+        if progress is not None and (k % 25 == 24 or k == n - 1):
+            progress(k + 1, n)
+    replay = ReplayLog(
+        path=where,
+        config=config,
+        scenario=scenario,
+        seed=seed,
+        ticks=tuple(ticks),
+        decisions=tuple(decisions),
+        mismatches=tuple(mismatches),
+        result=result,
+        notes=tuple(notes),
+    )
+    # the tables snapshots are cut from, built here rather than on the player's thread
+    _ = (replay._times, replay._window_start, replay._by_tick)
+    return replay
+
+
+# ---------------------------------------------------------------------- commands
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayOpen:
+    """Read, re-decide and show the log at ``path`` (paused at its first tick).
+
+    ``request`` lets the GUI tell the asking browser how it went."""
+
+    path: str
+    request: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayPlay:
+    """Play from the current tick (from the start when at the end)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayPause:
+    """Hold the current tick."""
+
+
+@dataclass(frozen=True, slots=True)
+class ReplaySeek:
+    """Go to the last tick at or before ``time_s`` [s] (playing goes on from there)."""
+
+    time_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayStep:
+    """Pause and move ``ticks`` ticks (negative: back)."""
+
+    ticks: int
+
+
+@dataclass(frozen=True, slots=True)
+class ReplaySpeed:
+    """Play at ``speed`` (one of :data:`REPLAY_SPEEDS`)."""
+
+    speed: Speed
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayLeave:
+    """Back to live: stop showing the replay (only when the console started live)."""
+
+
+ReplayCommand = (
+    ReplayOpen | ReplayPlay | ReplayPause | ReplaySeek | ReplayStep | ReplaySpeed | ReplayLeave
+)
+
+
+# ------------------------------------------------------------------------ player
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayState:
+    """What the player shows, frozen at one instant.
+
+    Attributes:
+        seq: publication counter.
+        log: the replay shown, or None (the live run is shown).
+        index: the tick shown.
+        playing: the ticks advance on the wall clock.
+        speed: log seconds per wall second.
+        snapshot: the tick as the console draws it (None when no replay is shown).
+        live: the console has a live run to go back to.
+        loading: what is being read, while a log is opened ("" otherwise).
+        note: the outcome of the latest command that failed or finished something.
+        answer: ``(request, ok, text)`` of the latest :class:`ReplayOpen`.
+    """
+
+    seq: int
+    log: ReplayLog | None
+    index: int = 0
+    playing: bool = False
+    speed: Speed = Speed.X1
+    snapshot: Snapshot | None = None
+    live: bool = True
+    loading: str = ""
+    note: str = ""
+    answer: tuple[int, bool, str] | None = None
+
+    @property
+    def showing(self) -> bool:
+        return self.log is not None
+
+    @property
+    def time_s(self) -> float:
+        return self.log.ticks[self.index].time_s if self.log is not None else 0.0
+
+
+class Replayer:
+    """Plays a :class:`ReplayLog` on its own thread.
+
+    Commands (:data:`ReplayCommand`) come through :meth:`submit`; the thread applies
+    them, advances the tick on the wall clock while playing and publishes a
+    :class:`ReplayState` (at most ``console.render_hz`` times a second).
+
+    Args:
+        config: the console's configuration (render rate).
+        log: the replay to show from the start, or None (show the live run).
+        live: the console has a live run (:class:`ReplayLeave` goes back to it).
+        controller_factory: re-decides opened logs (default ``core.controller.Controller``).
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        log: ReplayLog | None = None,
+        live: bool = True,
+        controller_factory: ControllerFactory | None = None,
+    ) -> None:
+        self._render_period = 1.0 / config.console.render_hz
+        self._queue: queue.SimpleQueue[ReplayCommand] = queue.SimpleQueue()
+        self._controller_factory = controller_factory
+        self._cond = threading.Condition()
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+        # --- owned by the player thread after start() ---
+        self._log = log
+        self._live = live
+        self._index = 0
+        self._playing = False
+        self._speed = Speed.X1
+        self._anchor = (0.0, 0.0)
+        """(wall clock, log time) when play last (re)started [s]."""
+        self._loading = ""
+        self._note = ""
+        self._answer: tuple[int, bool, str] | None = None
+        self._seq = 0
+        self._latest = self._state()
+
+    # --- any thread ------------------------------------------------------------------
+    @property
+    def latest(self) -> ReplayState:
+        return self._latest
+
+    def submit(self, command: ReplayCommand) -> None:
+        """Queue a command for the player thread (never blocks)."""
+        self._queue.put(command)
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="boxfish-replay", daemon=True)
+            self._thread.start()
+
+    def close(self, timeout: float = 2.0) -> None:
+        self._closing.set()
+        self._queue.put(ReplayPause())  # wake the loop
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def wait_for(
+        self, predicate: Callable[[ReplayState], bool], timeout: float = 5.0
+    ) -> ReplayState:
+        """Block until a published state satisfies ``predicate`` [s of timeout].
+
+        Raises:
+            TimeoutError: it did not happen.
+        """
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate(self._latest):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    s = self._latest
+                    raise TimeoutError(
+                        f"replay: condition not met in {timeout} s (tick {s.index}, "
+                        f"playing {s.playing}, {s.note or s.loading!r})"
+                    )
+                self._cond.wait(left)
+            return self._latest
+
+    # --- the player thread -----------------------------------------------------------
+    def _run(self) -> None:
+        while not self._closing.is_set():
+            try:
+                cmd: ReplayCommand | None = self._queue.get(timeout=self._wait_s())
+            except queue.Empty:
+                cmd = None
+            changed = False
+            while cmd is not None:
+                try:
+                    self._apply(cmd)
+                except Exception as e:  # the player must outlive any command
+                    self._note = f"replay error: {_why(e)}"
+                changed = True
+                try:
+                    cmd = self._queue.get_nowait()
+                except queue.Empty:
+                    cmd = None
+            if self._closing.is_set():
+                break
+            if self._playing:
+                changed = self._advance() or changed
+            if changed:
+                self._publish()
+
+    def _wait_s(self) -> float:
+        log = self._log
+        if not self._playing or log is None or self._index >= len(log.ticks) - 1:
+            return 0.5
+        wall0, t0 = self._anchor
+        due = wall0 + (log.ticks[self._index + 1].time_s - t0) / self._speed.factor
+        return max(due - time.monotonic(), self._render_period)
+
+    def _advance(self) -> bool:
+        log = self._log
+        if log is None:
+            self._playing = False
+            return True
+        wall0, t0 = self._anchor
+        target = t0 + (time.monotonic() - wall0) * self._speed.factor
+        last = len(log.ticks) - 1
+        index = log.index_at(target)
+        if index >= last:
+            index = last
+            self._playing = False
+        moved = index != self._index
+        self._index = index
+        return moved or not self._playing
+
+    def _reanchor(self) -> None:
+        if self._log is not None:
+            self._anchor = (time.monotonic(), self._log.ticks[self._index].time_s)
+
+    def _apply(self, cmd: ReplayCommand) -> None:
+        log = self._log
+        if isinstance(cmd, ReplayOpen):
+            self._open(cmd)
+            return
+        if isinstance(cmd, ReplayLeave):
+            if not self._live:
+                self._note = "this console replays a log; there is no live run to go back to"
+                return
+            self._log = None
+            self._playing = False
+            self._note = ""
+            return
+        if isinstance(cmd, ReplaySpeed):
+            if cmd.speed not in REPLAY_SPEEDS:
+                self._note = f"refused: replay speed {cmd.speed.value}"
+                return
+            self._speed = cmd.speed
+            self._reanchor()
+            return
+        if log is None:
+            return  # nothing shown: play, pause, seek and step have nothing to act on
+        last = len(log.ticks) - 1
+        if isinstance(cmd, ReplayPlay):
+            if self._index >= last:
+                self._index = 0
+            self._playing = True
+            self._reanchor()
+        elif isinstance(cmd, ReplayPause):
+            self._playing = False
+        elif isinstance(cmd, ReplaySeek):
+            if math.isfinite(cmd.time_s):
+                self._index = log.index_at(cmd.time_s)
+                self._reanchor()
+        elif isinstance(cmd, ReplayStep):
+            self._playing = False
+            self._index = min(max(self._index + int(cmd.ticks), 0), last)
+
+    def _open(self, cmd: ReplayOpen) -> None:
+        name = Path(cmd.path).name
+        self._loading = f"reading {name}"
+        self._publish()
+        last_shown = [0.0]
+
+        def progress(done: int, total: int) -> None:
+            now = time.monotonic()
+            if now - last_shown[0] >= 0.2 or done == total:
+                last_shown[0] = now
+                self._loading = f"re-deciding {name}: {done}/{total} ticks"
+                self._publish()
+
+        try:
+            log = load_replay(
+                cmd.path, controller_factory=self._controller_factory, progress=progress
+            )
+        except ReplayError as e:
+            self._note = f"cannot replay {e}"
+            self._answer = (cmd.request, False, self._note)
+            return
+        finally:
+            self._loading = ""
+        self._log = log
+        self._index = 0
+        self._playing = False
+        self._note = ""
+        self._answer = (cmd.request, True, f"{len(log.ticks)} ticks; {log.check_text}")
+
+    def _state(self) -> ReplayState:
+        log = self._log
+        snap = None
+        if log is not None:
+            last = len(log.ticks) - 1
+            if self._playing:
+                state = RunState.RUNNING
+            elif self._index == last and log.result is not None:
+                state = RunState.SUCCESS if log.result.get("success") else RunState.TIMEOUT
+            else:
+                state = RunState.PAUSED
+            here = log.mismatches_at(self._index)
+            message = (
+                f"replay of {log.name} · tick {self._index + 1}/{last + 1} · "
+                f"{self._speed.value} · {'playing' if self._playing else 'paused'}"
+            )
+            if here:
+                who = f" of fish {here[0].fish}" if here[0].fish is not None else ""
+                message += f" · differs from the log: {here[0].what}{who}"
+            snap = log.snapshot(
+                self._index, seq=self._seq, state=state, speed=self._speed, message=message
+            )
+        return ReplayState(
+            seq=self._seq,
+            log=log,
+            index=self._index,
+            playing=self._playing,
+            speed=self._speed,
+            snapshot=snap,
+            live=self._live,
+            loading=self._loading,
+            note=self._note,
+            answer=self._answer,
+        )
+
+    def _publish(self) -> None:
+        self._seq += 1
+        state = self._state()
+        with self._cond:
+            self._latest = state
+            self._cond.notify_all()
+
+
+# --------------------------------------------------------------------------- GUI
+
+
+def _refuse(client: viser.ClientHandle | None, message: str) -> None:
+    """A red notice in one browser (as the panel refuses)."""
+    if client is None:
+        return
+    try:
+        client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
+    except Exception:  # the browser may be gone already
+        pass
+
+
+@dataclass
+class _Operator:
+    """The client-scoped replay widgets of one operator's browser."""
+
+    client: viser.ClientHandle
+    folder: Any = None
+    play: Any = None
+    pause: Any = None
+    speed: Any = None
+    slider: Any = None
+    back: Any = None
+    forward: Any = None
+    live: Any = None
+    path: Any = None
+    open: Any = None
+    shown: tuple[Any, ...] = ()
+    """The widgets that exist only while a replay is shown."""
+    last_key: Any = None
+    last_log: ReplayLog | None = None
+    last_slider_s: float = 0.0
+    seek_wall: float = 0.0
+    """When this browser last moved the slider (its own drags win for a moment)."""
+
+
+class ReplayControls:
+    """The console's replay: the player, its GUI and the render loop's switch.
+
+    Args:
+        server: the viser server.
+        panel: the control panel (Run tab, operator gate, live-command hold; opening a
+            replay pauses the live run through it).
+        config: the console's configuration.
+        log: a replay to show from the start (``--replay``): the console has no live
+            run then. None: start live; operators open logs by path.
+        controller_factory: re-decides logs opened later.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        panel: Panel,
+        config: Config,
+        *,
+        log: ReplayLog | None = None,
+        controller_factory: ControllerFactory | None = None,
+    ) -> None:
+        self.server = server
+        self.panel = panel
+        self.config = config
+        self.live = log is None
+        self.replayer = Replayer(
+            config, log=log, live=self.live, controller_factory=controller_factory
+        )
+        self._ops: dict[int, _Operator] = {}
+        self._ops_lock = threading.Lock()
+        self._requests: dict[int, viser.ClientHandle] = {}
+        self._request_n = 0
+        self._held_notified: dict[int, float] = {}
+        # render-thread state
+        self._out_seq = 0
+        self._switched = False
+        self._last_src: Snapshot | None = None
+        self._last_out: Snapshot | None = None
+        self._report_key: Any = None
+        self._last_widgets = 0.0
+        self._answered = 0
+
+        with panel.run_tab:
+            self.report = server.gui.add_html("", order=45, visible=False)
+        panel.hold = self._hold
+        hooks = getattr(panel, "operator_hooks", None)
+        if isinstance(hooks, list):
+            hooks.append(self._on_operator)
+        else:  # a panel without promotion hooks: operators on connect only
+            server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self.replayer.start()
+
+    def close(self) -> None:
+        self.replayer.close()
+
+    def operator(self, client_id: int) -> _Operator | None:
+        """The replay widgets of one operator's browser (for tests)."""
+        with self._ops_lock:
+            return self._ops.get(client_id)
+
+    # --- the render loop's switch ------------------------------------------------------
+    def shown(self, live: Snapshot) -> Snapshot:
+        """The snapshot to draw: the replay's while one is shown, else ``live``.
+
+        The scene and the panel skip a snapshot whose ``seq`` they have drawn, and the
+        two sources count separately; from the first switch on, every snapshot shown
+        is renumbered from one counter that only goes up. Render thread only.
+        """
+        st = self.replayer.latest
+        src = st.snapshot if st.snapshot is not None else live
+        if not self._switched:
+            if src is live:
+                return live
+            self._switched = True
+            self._out_seq = live.seq
+        if src is not self._last_src or self._last_out is None:
+            self._last_src = src
+            self._out_seq += 1
+            self._last_out = dataclasses.replace(src, seq=self._out_seq)
+        return self._last_out
+
+    # --- live commands while a replay is shown ------------------------------------
+    def _hold(self, command: Any, client: viser.ClientHandle | None) -> bool:
+        """Panel hook: hold the live run's commands while a replay is shown or opened
+        (the panel never asks about STOP ALL FISH; Pause is let through)."""
+        st = self.replayer.latest
+        if not (st.showing or st.loading) or isinstance(command, Pause):
+            return False
+        if client is not None:
+            now = time.monotonic()
+            # drags send many commands a second: one notification per few seconds
+            if now - self._held_notified.get(client.client_id, 0.0) > 3.0:
+                self._held_notified[client.client_id] = now
+                why = (
+                    "A replay is showing: press “Back to live” to steer the run."
+                    if self.live
+                    else "This console replays a log: there is no live run to steer."
+                )
+                _refuse(client, why)
+        return True
+
+    # --- operator widgets --------------------------------------------------------------
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.panel.access.is_operator(client.client_id):
+            self._on_operator(client)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._ops_lock:
+            self._ops.pop(client.client_id, None)
+        self._held_notified.pop(client.client_id, None)
+
+    def _send(self, event: viser.GuiEvent, command: ReplayCommand, what: str) -> bool:
+        """The panel's operator gate, then the player's queue."""
+        if not self.panel.allow(event.client_id, what, client=event.client):
+            return False
+        self.replayer.submit(command)
+        return True
+
+    def _on_operator(self, client: viser.ClientHandle) -> None:
+        gui = client.gui
+        st = self.replayer.latest
+        op = _Operator(client=client)
+        log = st.log
+        t0, t1, dt = self._range(log)
+        with self.panel.run_tab:
+            op.folder = gui.add_folder("Replay", order=20, expand_by_default=True)
+        with op.folder:
+            op.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, color="green", order=20.1)
+            op.pause = gui.add_button("Pause replay", icon=viser.Icon.PLAYER_PAUSE, order=20.2)
+            op.speed = gui.add_dropdown(
+                "Replay speed",
+                tuple(s.value for s in REPLAY_SPEEDS),
+                initial_value=st.speed.value,
+                order=20.3,
+            )
+            op.slider = gui.add_slider(
+                "Time [s]", min=t0, max=t1, step=dt, initial_value=st.time_s or t0, order=20.4
+            )
+            op.back = gui.add_button("Back one tick", icon=viser.Icon.PLAYER_TRACK_PREV, order=20.5)
+            op.forward = gui.add_button(
+                "Forward one tick", icon=viser.Icon.PLAYER_TRACK_NEXT, order=20.6
+            )
+            op.live = gui.add_button(
+                "Back to live",
+                icon=viser.Icon.ARROW_BACK_UP,
+                hint="Stop showing the replay; the live run's controls work again",
+                visible=self.live,
+                order=20.7,
+            )
+            op.path = gui.add_text(
+                "Log file",
+                log.path if log is not None else "",
+                hint="A boxfish trial --log file on the console's machine",
+                order=20.8,
+            )
+            op.open = gui.add_button(
+                "Open replay",
+                icon=viser.Icon.FOLDER_OPEN,
+                hint="Pauses the live run and shows the log",
+                order=20.9,
+            )
+        op.shown = (op.play, op.pause, op.speed, op.slider, op.back, op.forward, op.live)
+        op.last_log = log
+
+        op.play.on_click(lambda e: self._send(e, ReplayPlay(), "play the replay"))
+        op.pause.on_click(lambda e: self._send(e, ReplayPause(), "pause the replay"))
+        op.back.on_click(lambda e: self._send(e, ReplayStep(-1), "step the replay"))
+        op.forward.on_click(lambda e: self._send(e, ReplayStep(1), "step the replay"))
+        op.live.on_click(lambda e: self._send(e, ReplayLeave(), "go back to live"))
+
+        @op.speed.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:  # set from the server (a sync): not an operator's
+                return
+            try:
+                speed = Speed(event.target.value)
+            except ValueError:
+                _refuse(event.client, f"Unknown replay speed {event.target.value!r}.")
+                return
+            self._send(event, ReplaySpeed(speed), "set the replay speed")
+
+        @op.slider.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            try:
+                t = float(event.target.value)
+            except (TypeError, ValueError):
+                return
+            op.seek_wall = time.monotonic()
+            self._send(event, ReplaySeek(t), "scrub the replay")
+
+        @op.open.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            path = str(op.path.value).strip()
+            if not path:
+                _refuse(event.client, "Give the path of a log (boxfish trial --log FILE).")
+                return
+            if not self.panel.allow(event.client_id, "open a replay", client=event.client):
+                return
+            # the live run must not go on unseen while the replay is shown
+            self.panel.submit(event.client_id, Pause(), client=event.client)
+            with self._ops_lock:
+                self._request_n += 1
+                request = self._request_n
+                self._requests[request] = event.client
+            self.replayer.submit(ReplayOpen(path, request))
+
+        with self._ops_lock:
+            self._ops[client.client_id] = op
+        self._sync_operator(op, st, force=True)
+
+    @staticmethod
+    def _range(log: ReplayLog | None) -> tuple[float, float, float]:
+        if log is None:
+            return (0.0, 1.0, 0.1)
+        dt = log.period_s
+        return (log.start_s, max(log.end_s, log.start_s + dt), dt)
+
+    def _sync_operator(self, op: _Operator, st: ReplayState, *, force: bool = False) -> None:
+        key = (st.log is not None, st.playing, st.speed, st.log)
+        if force or key != op.last_key:
+            op.last_key = key
+            for h in op.shown:
+                h.visible = st.showing and (h is not op.live or self.live)
+            op.play.disabled = st.playing
+            op.pause.disabled = not st.playing
+            if op.speed.value != st.speed.value:
+                op.speed.value = st.speed.value
+        if st.log is not None and st.log is not op.last_log:
+            op.last_log = st.log
+            t0, t1, dt = self._range(st.log)
+            op.slider.step = dt
+            op.slider.min = t0
+            op.slider.max = t1
+            op.path.value = st.log.path
+        if st.log is not None and time.monotonic() - op.seek_wall > 0.6:
+            t = st.time_s
+            if force or abs(t - op.last_slider_s) > 1e-6:
+                op.last_slider_s = t
+                op.slider.value = t
+
+    # --- render thread -----------------------------------------------------------------
+    def update(self) -> None:
+        """Refresh the report (everyone) and each operator's widgets; answer opens.
+        Call it every render tick."""
+        st = self.replayer.latest
+        self._update_report(st)
+        if st.answer is not None and st.answer[0] > self._answered:
+            request, ok, text = st.answer
+            self._answered = request
+            with self._ops_lock:
+                client = self._requests.pop(request, None)
+            if client is not None:
+                try:
+                    if ok:
+                        client.add_notification(
+                            "Replay", text, color="green", auto_close_seconds=6.0
+                        )
+                    else:
+                        _refuse(client, text)
+                except Exception:  # the browser may be gone
+                    pass
+        now = time.monotonic()
+        if now - self._last_widgets < 0.1:  # widgets follow the replay at 10 Hz
+            return
+        self._last_widgets = now
+        with self._ops_lock:
+            ops = list(self._ops.values())
+        for op in ops:
+            try:
+                self._sync_operator(op, st)
+            except Exception:  # a browser that just left
+                pass
+
+    def _update_report(self, st: ReplayState) -> None:
+        key = (st.log, st.index, st.playing, st.speed, st.loading, st.note)
+        if key == self._report_key:
+            return
+        self._report_key = key
+        visible = st.showing or bool(st.loading) or bool(st.note)
+        if visible:
+            self.report.content = self.report_html(st)
+        if self.report.visible != visible:
+            self.report.visible = visible
+
+    def report_html(self, st: ReplayState) -> str:
+        """The replay report: the file, where the replay is, and the determinism check."""
+        parts = [
+            "<style>.bfr div{margin-top:2px}.bfr .sub{color:#5c6c80;font-size:0.85em}</style>"
+            '<div class="bfr" style="font-size:0.9em;line-height:1.35;padding:4px 6px;'
+            'border:1px solid #cbd5e1;border-radius:4px">'
+        ]
+        log = st.log
+        if log is not None:
+            n = len(log.ticks)
+            parts.append(
+                f"<div><b>Replay</b> {html.escape(log.name)} · {html.escape(log.scenario)} "
+                f"(seed {log.seed}) · tick {st.index + 1}/{n} · "
+                f"{st.time_s:.1f} of {log.start_s:.1f}–{log.end_s:.1f} s · {st.speed.value} · "
+                f"{'playing' if st.playing else 'paused'}</div>"
+            )
+            colour = "#15803d" if log.matches else "#b91c1c"
+            parts.append(
+                f'<div style="color:{colour}">{"✓" if log.matches else "✗"} '
+                f"{html.escape(log.check_text)}</div>"
+            )
+            if not log.matches:
+                here = log.mismatches_at(st.index)
+                items = "".join(
+                    f"<li>{html.escape(str(m))}</li>" for m in (here or log.mismatches[:4])
+                )
+                which = "at this tick" if here else "the first ones"
+                more = len(log.mismatches) - (len(here) if here else min(4, len(log.mismatches)))
+                tail = f"<li>… and {more} more</li>" if more > 0 and not here else ""
+                parts.append(
+                    f'<div class="sub">Differences {which}:<ul style="margin:0;'
+                    f'padding-left:16px">{items}{tail}</ul></div>'
+                )
+            if log.result is not None:
+                r = log.result
+                outcome = "success" if r.get("success") else "no success"
+                parts.append(
+                    f'<div class="sub">Logged result: {outcome} at '
+                    f"{float(r.get('time_s', 0.0)):.1f} s</div>"
+                )
+            notes = list(log.notes)
+            c = self.config
+            if (log.config.tank, log.config.box, log.config.fish) != (c.tank, c.box, c.fish):
+                notes.append(
+                    "the trial's tank, box or fish sizes differ from this console's: "
+                    "the scene draws them at this console's sizes"
+                )
+            for note in notes:
+                parts.append(f'<div class="sub">{html.escape(note)}</div>')
+        if st.loading:
+            parts.append(f"<div>{html.escape(st.loading)}…</div>")
+        if st.note:
+            parts.append(
+                '<div style="padding:2px 4px;background:#fee2e2;color:#991b1b;'
+                f'border-radius:3px">{html.escape(st.note)}</div>'
+            )
+        parts.append("</div>")
+        return "".join(parts)

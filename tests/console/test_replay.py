@@ -1,0 +1,465 @@
+"""Replay of a recorded trial: reading and checking the log, the player, and the console
+in headless Chromium (``boxfish console --replay``, and opening a log in a live console).
+
+One short paper trial is recorded per module with ``hw.trial.run_trial(log_path=...)``;
+the truncated and malformed logs are cut from it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import SCENE_READY_JS, VIEWPORT, make_console, new_client, wait_until
+
+from console import scene as S
+from console.app import Console
+from console.cli import main
+from console.replay import (
+    Replayer,
+    ReplayError,
+    ReplayLeave,
+    ReplayLog,
+    ReplayPause,
+    ReplayPlay,
+    ReplaySeek,
+    ReplaySpeed,
+    ReplayStep,
+    _records,  # the reader, checked against hw.trial.read_log
+    load_replay,
+)
+from console.session import SITUATION_CODES, Reset, RunState, Speed
+from core.config import Config
+from core.scenarios import paper
+from hw.trial import read_log, run_trial
+
+TRIAL_S = 8.0
+"""Simulated seconds recorded: 80 ticks at 10 Hz."""
+BOX_JS = "() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()"
+LABEL_JS = "(n) => window.__viserSceneTree.getState()[n].message.props.text"
+
+
+# ------------------------------------------------------------------------- logs
+
+
+@pytest.fixture(scope="module")
+def log_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("replay") / "paper.jsonl"
+    run_trial(Config.default(), paper(), seed=0, time_limit_s=TRIAL_S, log_path=path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def log(log_path: Path) -> ReplayLog:
+    return load_replay(log_path)
+
+
+@pytest.fixture(scope="module")
+def raw(log_path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in log_path.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def truncated_path(log_path: Path) -> Path:
+    """The log of a run that crashed while writing a tick: no result line, the last
+    tick cut in the middle."""
+    lines = log_path.read_text().splitlines()
+    assert json.loads(lines[-1])["type"] == "result"
+    cut = lines[:-1]
+    cut[-1] = cut[-1][: len(cut[-1]) // 2]
+    path = log_path.with_name("crashed.jsonl")
+    path.write_text("\n".join(cut))  # no newline after the half line, as a crash leaves it
+    return path
+
+
+@pytest.fixture(scope="module")
+def bad_path(log_path: Path) -> Path:
+    """Line 3 is not JSON."""
+    lines = log_path.read_text().splitlines()
+    lines[2] = lines[2][:1] + "@@" + lines[2][1:]
+    path = log_path.with_name("bad.jsonl")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_the_reader_agrees_with_hw_trial_read_log(log_path: Path, truncated_path: Path) -> None:
+    for path in (log_path, truncated_path):
+        records, skipped = _records(str(path))
+        trial_log = read_log(path)
+        assert records[0][1] == trial_log.header
+        ticks = [r for _, r in records if r.get("type") == "tick"]
+        assert tuple(ticks) == trial_log.ticks
+        results = [r for _, r in records if r.get("type") == "result"]
+        assert (results[-1] if results else None) == trial_log.result
+        assert [line for line, _ in records] == list(range(1, len(records) + 1))
+        assert skipped == (None if path == log_path else len(records) + 1)
+
+
+def test_observations_are_rebuilt_and_the_recomputed_decisions_match(
+    log: ReplayLog, raw: list[dict[str, Any]]
+) -> None:
+    ticks = [r for r in raw if r["type"] == "tick"]
+    assert len(log.ticks) == len(ticks) == round(TRIAL_S * 10)
+    assert log.matches and log.mismatches == ()
+    assert log.notes == ()  # a finished run: nothing skipped, a result line
+    assert log.result is not None and log.result["time_s"] == pytest.approx(TRIAL_S)
+    for k, (tick, rec, d) in enumerate(zip(log.ticks, ticks, log.decisions, strict=True)):
+        assert tick.line == k + 2  # the header is line 1
+        obs = tick.observation
+        assert obs.time_s == rec["obs"]["t"] and list(obs.goal) == rec["obs"]["goal"]
+        assert obs.box is not None
+        assert [obs.box.pose.x, obs.box.pose.y, obs.box.pose.heading] == rec["obs"]["box"][:3]
+        for f, fr in zip(obs.fish, rec["obs"]["fish"], strict=True):
+            assert f is not None and [f.pose.x, f.pose.y, f.pose.heading] == fr[:3]
+        assert tick.truth is not None and tick.truth[0].xy == tuple(rec["truth"]["box"][:2])
+        # the recomputed decision is the logged one, exactly
+        assert d is not None
+        for fd, lf in zip(d.fish, rec["decision"]["fish"], strict=True):
+            assert fd.situation.value == lf["situation"] and fd.role.value == lf["role"]
+            assert [fd.command.speed, fd.command.turn_rate] == lf["command"]
+    # ... and carries what the log does not: the geometry the scene draws
+    assert any(f.path is not None for d in log.decisions if d is not None for f in d.fish)
+    assert all(d is not None and d.sides is not None for d in log.decisions)
+
+
+def test_a_decision_that_differs_from_the_log_is_reported(log_path: Path, tmp_path: Path) -> None:
+    lines = log_path.read_text().splitlines()
+    rec = json.loads(lines[11])  # line 12: tick 11
+    fish0 = rec["decision"]["fish"][0]
+    real = fish0["situation"]
+    fish0["situation"] = "NFAD" if real != "NFAD" else "FP"
+    fish0["command"][0] += 0.01
+    lines[11] = json.dumps(rec)
+    path = tmp_path / "edited.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    log = load_replay(path)
+    assert not log.matches
+    # the controller re-decides from the observations, so only that tick differs
+    assert {m.tick for m in log.mismatches} == {10}
+    assert {(m.fish, m.what) for m in log.mismatches} == {(0, "situation"), (0, "command")}
+    sit = next(m for m in log.mismatches if m.what == "situation")
+    assert (sit.line, sit.logged, sit.recomputed) == (12, fish0["situation"], real)
+    assert "1 of 80 ticks" in log.check_text and "line 12" in log.check_text
+
+
+def test_a_truncated_log_replays_up_to_its_last_complete_line(
+    log: ReplayLog, truncated_path: Path
+) -> None:
+    cut = load_replay(truncated_path)
+    n = len(cut.ticks)
+    assert n == len(log.ticks) - 1
+    assert cut.ticks[-1].line == n + 1
+    assert cut.result is None and cut.matches
+    assert any(f"line {n + 2} is incomplete" in note for note in cut.notes)
+    assert any("did not finish" in note for note in cut.notes)
+    snap = cut.snapshot(n - 1, seq=1, state=RunState.PAUSED, speed=Speed.X1)
+    assert snap.box_pose == log.ticks[n - 1].truth[0]  # type: ignore[index]
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_malformed_logs_are_refused_naming_the_file_and_line(
+    log_path: Path, bad_path: Path, tmp_path: Path
+) -> None:
+    lines = log_path.read_text().splitlines()
+    tick = json.loads(lines[3])
+    del tick["obs"]
+    no_obs = _write(tmp_path, "no_obs.jsonl", "\n".join([*lines[:3], json.dumps(tick), *lines[4:]]))
+    tick = json.loads(lines[3])
+    tick["decision"]["fish"][1]["situation"] = "SWIM"
+    bad_sit = _write(tmp_path, "bad_sit.jsonl", "\n".join([*lines[:3], json.dumps(tick)]) + "\n")
+    cases: list[tuple[Path, str]] = [
+        (tmp_path / "missing.jsonl", "missing.jsonl: no such file"),
+        (bad_path, "bad.jsonl:3: not JSON"),
+        (no_obs, "no_obs.jsonl:4: malformed tick (no 'obs')"),
+        (bad_sit, "bad_sit.jsonl:4: malformed tick ('SWIM' is not a valid Situation)"),
+        (_write(tmp_path, "empty.jsonl", ""), "empty.jsonl: empty"),
+        (_write(tmp_path, "plot.jsonl", '{"type": "tick"}\n{}\n'), "plot.jsonl:1: not a boxfish"),
+        (_write(tmp_path, "header.jsonl", lines[0] + "\n"), "header.jsonl: no complete tick"),
+        (tmp_path, f"{tmp_path.name}: a directory"),
+    ]
+    for path, message in cases:
+        with pytest.raises(ReplayError) as e:
+            load_replay(path)
+        assert message in str(e.value), (path, str(e.value))
+        assert str(e.value).startswith(str(path))
+
+
+def test_the_command_line_prints_the_message_not_a_traceback(
+    bad_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for path, message in ((bad_path, ":3: not JSON"), (tmp_path / "nope.jsonl", "no such file")):
+        assert main(["console", "--replay", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert f"boxfish console: cannot replay {path}" in err and message in err
+        assert "Traceback" not in err
+
+
+def test_snapshots_replay_the_telemetry_and_trails(log: ReplayLog) -> None:
+    k = 45
+    snap = log.snapshot(k, seq=7, state=RunState.PAUSED, speed=Speed.X2)
+    tick = log.ticks[k]
+    assert snap.time_s == tick.time_s and snap.ticks == k and snap.speed is Speed.X2
+    assert snap.decision is log.decisions[k]
+    assert snap.truth == tick.truth and snap.box_pose == tick.truth[0]  # type: ignore[index]
+    assert snap.commands == tuple(f.command for f in tick.fish)
+    tel = snap.telemetry
+    assert len(tel) == k + 1 and tel.t[-1] == tick.time_s  # the minute up to the tick
+    assert tel.cmd_speed[0][-1] == tick.fish[0].command.speed
+    assert tel.situation[1][-1] == SITUATION_CODES[tick.fish[1].situation]
+    assert tel.act_speed[0][-1] == tick.speeds[0]
+    assert not tel.t.flags.writeable  # views of the log's table, nobody writes to them
+    box = np.array([t.truth[0].xy for t in log.ticks[: k + 1]])  # type: ignore[index]
+    np.testing.assert_array_equal(snap.trails.box, box)
+    fish1 = np.array([t.truth[2].xy for t in log.ticks[: k + 1]])  # type: ignore[index]
+    np.testing.assert_array_equal(snap.trails.fish[1], fish1)
+
+
+def test_the_player_plays_steps_seeks_and_stops_at_the_end(log: ReplayLog) -> None:
+    player = Replayer(Config.default(), log=log, live=False)
+    player.start()
+    try:
+        assert player.latest.index == 0 and not player.latest.playing
+        player.submit(ReplaySpeed(Speed.X10))
+        player.submit(ReplayPlay())
+        w0 = time.monotonic()
+        st = player.wait_for(lambda s: s.time_s >= 2.0, timeout=5.0)
+        rate = st.time_s / (time.monotonic() - w0)
+        assert st.playing and st.snapshot is not None and st.snapshot.state is RunState.RUNNING
+        assert 5.0 < rate < 13.0, rate  # about 10 log seconds per wall second
+        st = player.wait_for(lambda s: not s.playing, timeout=5.0)  # the end stops it
+        assert st.index == len(log.ticks) - 1
+        assert st.snapshot is not None and st.snapshot.state is RunState.TIMEOUT  # its result
+        player.submit(ReplaySeek(3.05))
+        st = player.wait_for(lambda s: s.index == 30)
+        assert st.time_s == pytest.approx(3.0)
+        player.submit(ReplayStep(-1))
+        player.wait_for(lambda s: s.index == 29)
+        player.submit(ReplayStep(-100))
+        player.wait_for(lambda s: s.index == 0)
+        player.submit(ReplaySpeed(Speed.MAX))  # not a replay speed
+        st = player.wait_for(lambda s: "refused" in s.note)
+        assert st.speed is Speed.X10
+        player.submit(ReplayLeave())  # a replay-only console has no live run
+        st = player.wait_for(lambda s: "no live run" in s.note)
+        assert st.showing
+        player.submit(ReplayPause())
+    finally:
+        player.close()
+
+
+# ------------------------------------------------------------------------ browser
+
+
+def open_page(browser: Any, url: str, contexts: list[Any]) -> Callable[[], Any]:
+    def opener() -> Any:
+        ctx = browser.new_context(viewport=VIEWPORT)
+        contexts.append(ctx)
+        page = ctx.new_page()
+        page.goto(url)
+        page.wait_for_function(SCENE_READY_JS, timeout=15000)
+        return page
+
+    return opener
+
+
+@pytest.fixture(scope="module")
+def contexts() -> Iterator[list[Any]]:
+    opened: list[Any] = []
+    yield opened
+    for ctx in opened:
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def replaying(log: ReplayLog) -> Iterator[Console]:
+    """``boxfish console --replay``: a console that only replays."""
+    c = make_console(replay=log)
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def replay_page(replaying: Console, browser: Any, contexts: list[Any]) -> tuple[Any, Any]:
+    page, client = new_client(replaying, open_page(browser, replaying.url, contexts))
+    page.get_by_role("button", name="Play", exact=True).wait_for(timeout=10000)
+    return page, client
+
+
+@pytest.fixture
+def paused(replaying: Console) -> Console:
+    replaying.replay.replayer.submit(ReplayPause())
+    replaying.replay.replayer.submit(ReplaySpeed(Speed.X1))
+    replaying.replay.replayer.wait_for(lambda s: not s.playing and s.speed is Speed.X1)
+    return replaying
+
+
+def click(page: Any, name: str) -> None:
+    page.get_by_role("button", name=name, exact=True).click()
+
+
+def slider_input(page: Any, replaying: Console, client: Any) -> Any:
+    """The number box beside the replay's time slider in this browser."""
+    op = replaying.replay.operator(client.client_id)
+    assert op is not None
+    uuid = op.slider._impl.uuid  # noqa: SLF001
+    return page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input:not([type=hidden])")
+
+
+def box_in_page(page: Any) -> tuple[float, float]:
+    x, y, _z = page.evaluate(BOX_JS)
+    return (x, y)
+
+
+@pytest.mark.browser
+def test_the_replay_console_has_no_live_controls_and_reports_the_check(
+    replay_page: tuple[Any, Any], paused: Console, log: ReplayLog
+) -> None:
+    page, _client = replay_page
+    assert page.get_by_role("button", name="Start", exact=True).count() == 0
+    assert page.get_by_role("button", name="Back to live", exact=True).count() == 0
+    n = len(log.ticks)
+    page.get_by_text(f"recomputed decisions match the log at all {n} ticks").first.wait_for(
+        timeout=10000
+    )
+    page.get_by_text("Logged result: no success at 8.0 s").first.wait_for(timeout=10000)
+
+
+@pytest.mark.browser
+def test_scrubbing_shows_the_logged_box_pose_at_that_time(
+    replay_page: tuple[Any, Any], paused: Console, log: ReplayLog
+) -> None:
+    page, client = replay_page
+    for t, k in ((5.3, 53), (1.2, 12)):
+        box = slider_input(page, paused, client)
+        box.fill(str(t))
+        box.press("Enter")
+        st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=5.0)
+        assert st.time_s == pytest.approx(t)
+        logged = log.ticks[k].truth[0]  # type: ignore[index]
+        wait_until(lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3)
+        # the fish's labels carry the recomputed decision, equal to the logged one
+        for i, f in enumerate(log.ticks[k].fish):
+            want = f"Fish {i} · {f.role.value} · {f.situation.value}"
+            wait_until(lambda i=i, want=want: page.evaluate(LABEL_JS, S.LABELS[i]) == want)
+        page.get_by_text(f"tick {k + 1}/{len(log.ticks)}").first.wait_for(timeout=10000)
+
+
+@pytest.mark.browser
+def test_play_advances_time_and_pause_holds_it(
+    replay_page: tuple[Any, Any], paused: Console
+) -> None:
+    page, _client = replay_page
+    player = paused.replay.replayer
+    player.submit(ReplaySeek(0.0))
+    player.wait_for(lambda s: s.index == 0)
+    box0 = box_in_page(page)
+    click(page, "Play")
+    st = player.wait_for(lambda s: s.playing and s.time_s >= 1.0, timeout=5.0)
+    page.get_by_text("RUNNING").first.wait_for(timeout=10000)
+    wait_until(lambda: math.dist(box_in_page(page), box0) > 1e-3, timeout=5.0)
+    click(page, "Pause replay")
+    st = player.wait_for(lambda s: not s.playing, timeout=5.0)
+    time.sleep(0.5)
+    assert player.latest.index == st.index
+    page.get_by_text("PAUSED").first.wait_for(timeout=10000)
+    # one tick forward and back, from the page
+    click(page, "Forward one tick")
+    player.wait_for(lambda s: s.index == st.index + 1, timeout=5.0)
+    click(page, "Back one tick")
+    click(page, "Back one tick")
+    player.wait_for(lambda s: s.index == st.index - 1, timeout=5.0)
+    # the speed from the page's own dropdown
+    op = paused.replay.operator(_client.client_id)
+    assert op is not None
+    page.locator(f"[id='{op.speed._impl.uuid}']").click()  # noqa: SLF001
+    page.get_by_role("option", name="10x").click()
+    player.wait_for(lambda s: s.speed is Speed.X10, timeout=5.0)
+
+
+@pytest.mark.browser
+def test_visitors_watch_the_replay_without_its_controls(
+    log: ReplayLog, browser: Any, contexts: list[Any]
+) -> None:
+    c = make_console(host="127.0.0.2", passphrase="fish-42", replay=log)
+    try:
+        page, _client = new_client(c, open_page(browser, c.url, contexts))
+        page.get_by_text("recomputed decisions match").first.wait_for(timeout=10000)
+        page.get_by_text("Operator access").first.wait_for(timeout=10000)
+        assert page.get_by_role("button", name="Play", exact=True).count() == 0
+        assert page.get_by_role("button", name="Open replay", exact=True).count() == 0
+    finally:
+        c.close()
+
+
+@pytest.fixture(scope="module")
+def live() -> Iterator[Console]:
+    c = make_console()
+    yield c
+    c.close()
+
+
+@pytest.mark.browser
+def test_a_live_console_opens_a_crashed_log_and_goes_back_to_live(
+    live: Console,
+    truncated_path: Path,
+    bad_path: Path,
+    log: ReplayLog,
+    browser: Any,
+    contexts: list[Any],
+) -> None:
+    live.session.submit(Reset("paper", 0))
+    live.session.wait_for(lambda s: s.state is RunState.READY and s.decision is not None)
+    page, client = new_client(live, open_page(browser, live.url, contexts))
+    op = live.replay.operator(client.client_id)
+    assert op is not None
+    # viser's text input is not tied to its <label>; find it through the label's row
+    field = page.locator("label:text-is('Log file')").locator("xpath=ancestor::div[2]")
+    field = field.locator("input")
+    # a malformed file: the message names the file and the line, in that browser
+    field.fill(str(bad_path))
+    click(page, "Open replay")
+    page.get_by_text(f"cannot replay {bad_path}:3: not JSON").first.wait_for(timeout=10000)
+    assert not live.replay.replayer.latest.showing
+    assert page.get_by_role("button", name="Play", exact=True).is_hidden()
+    # the crashed run's log replays up to its last complete line
+    field.fill(str(truncated_path))
+    click(page, "Open replay")
+    st = live.replay.replayer.wait_for(lambda s: s.showing, timeout=10.0)
+    assert st.log is not None and len(st.log.ticks) == len(log.ticks) - 1
+    page.get_by_text("is incomplete (the run stopped while writing it)").first.wait_for(
+        timeout=10000
+    )
+    page.get_by_text("paper (replay)").first.wait_for(timeout=10000)
+    slider = page.get_by_role("slider")  # its range follows the log opened
+    wait_until(lambda: slider.get_attribute("aria-valuemax") == f"{st.log.ticks[-1].time_s:g}")
+    live.replay.replayer.submit(ReplaySeek(99.0))  # past the end: its last tick
+    last = live.replay.replayer.wait_for(lambda s: s.index == len(log.ticks) - 2)
+    logged = last.log.ticks[-1].truth[0]  # type: ignore[union-attr, index]
+    wait_until(lambda: math.dist(box_in_page(page), logged.xy) < 2e-3)
+    # while the replay shows, the live run's commands are held
+    click(page, "Start")
+    page.get_by_text("A replay is showing").first.wait_for(timeout=10000)
+    time.sleep(0.3)
+    assert live.session.latest.state is RunState.READY
+    # back to live: the live scene and controls again
+    click(page, "Back to live")
+    live.replay.replayer.wait_for(lambda s: not s.showing, timeout=5.0)
+    box0 = live.session.latest.box_pose
+    assert box0 is not None
+    wait_until(lambda: math.dist(box_in_page(page), box0.xy) < 2e-3)
+    page.get_by_text("paper (seed 0)").first.wait_for(timeout=10000)
+    assert page.get_by_role("button", name="Play", exact=True).is_hidden()
+    click(page, "Start")
+    live.session.wait_for(lambda s: s.running, timeout=5.0)
+    live.session.submit(Reset("paper", 0))
