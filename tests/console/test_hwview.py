@@ -535,3 +535,42 @@ def _mask_src(page: Any) -> str | None:
                      .filter(e => e.src.startsWith('blob:'));
                    return i.length === 1 ? i[0].src : null; }"""
     )
+
+
+# ------------------------------------------------------ the hardware-in-the-loop world
+
+
+def test_start_releases_the_tanks_latched_stop_in_the_hil_world() -> None:
+    """The tank latches every stop (reset, pause, STOP) until resumed: the console's
+    Start must release it, or the fish never move on the tank."""
+    from console.session import Session, Start, StopAll
+    from hw.hil import HilWorld
+    from hw.sim.world import SimWorld
+
+    def factory(kind: str, cfg: Config, seed: int) -> Any:
+        return HilWorld(cfg, seed=seed, mode="colour") if kind == "hw" else SimWorld(cfg)
+
+    session = Session(Config.default(), world="hw", world_factory=factory)
+    session.start()
+    try:
+        snap = session.wait_for(lambda s: s.camera is not None and s.camera.frame is not None, 30)
+        assert snap.world_kind == "hw" and snap.camera is not None and snap.camera.live
+        assert set(snap.camera.detections) == {"box", "fish0", "fish1"}
+        world = session._world  # noqa: SLF001 (the HIL world, to see what the fish got)
+        assert isinstance(world, HilWorld)
+        assert world.tank.status == "reset"  # the reset's stop, latched
+        start = [f.pose for f in world.truth().fish]
+        for _ in range(2):  # and again after an operator's STOP
+            session.submit(Start())
+            ticks = session.latest.ticks
+            session.wait_for(lambda s, n=ticks: s.ticks >= n + 10, 30)
+            assert world.tank.status == ""
+            assert any(g.speed_gear > 0 for g in world.emulator.stats.gears)
+            session.submit(StopAll("STOP pressed"))
+            session.wait_for(lambda s: s.state is RunState.STOPPED, 10)
+            assert world.tank.status == "STOP pressed"
+            assert all(g.speed_gear == 0 for g in world.emulator.stats.gears)
+        moved = [math.dist(a.xy, f.pose.xy) for a, f in zip(start, world.truth().fish)]
+        assert min(moved) > 0.05, moved
+    finally:
+        session.close()
