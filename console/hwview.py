@@ -352,7 +352,7 @@ class HardwareView:
                 detection_label(target, 0.0),
                 position=(0.0, 0.0, _Z_MARK_LABEL),
                 anchor="bottom-center",
-                font_screen_scale=0.85,
+                font_screen_scale=0.7,
                 visible=False,
             )
 
