@@ -231,12 +231,12 @@ def test_the_player_plays_steps_seeks_and_stops_at_the_end(log: ReplayLog) -> No
     try:
         assert player.latest.index == 0 and not player.latest.playing
         player.submit(ReplaySpeed(Speed.X10))
+        w0 = time.monotonic()  # before the player can anchor its clock
         player.submit(ReplayPlay())
-        w0 = time.monotonic()
         st = player.wait_for(lambda s: s.time_s >= 2.0, timeout=5.0)
         rate = st.time_s / (time.monotonic() - w0)
         assert st.playing and st.snapshot is not None and st.snapshot.state is RunState.RUNNING
-        assert 5.0 < rate < 13.0, rate  # about 10 log seconds per wall second
+        assert 2.0 < rate <= 10.0 + 1e-6, rate  # 10 log seconds per wall second at most
         st = player.wait_for(lambda s: not s.playing, timeout=5.0)  # the end stops it
         assert st.index == len(log.ticks) - 1
         assert st.snapshot is not None and st.snapshot.state is RunState.TIMEOUT  # its result
@@ -428,12 +428,14 @@ def test_a_live_console_opens_a_crashed_log_and_goes_back_to_live(
     field = field.locator("input")
     # a malformed file: the message names the file and the line, in that browser
     field.fill(str(bad_path))
+    wait_until(lambda: op.path.value == str(bad_path))  # the typed path reached the server
     click(page, "Open replay")
     page.get_by_text(f"cannot replay {bad_path}:3: not JSON").first.wait_for(timeout=10000)
     assert not live.replay.replayer.latest.showing
     assert page.get_by_role("button", name="Play", exact=True).is_hidden()
     # the crashed run's log replays up to its last complete line
     field.fill(str(truncated_path))
+    wait_until(lambda: op.path.value == str(truncated_path))
     click(page, "Open replay")
     st = live.replay.replayer.wait_for(lambda s: s.showing, timeout=10.0)
     assert st.log is not None and len(st.log.ticks) == len(log.ticks) - 1
