@@ -731,10 +731,7 @@ class HardwareView:
 
     def _gate(self, client_id: int | None, what: str, client: viser.ClientHandle | None) -> bool:
         """The panel's operator check, for actions that are not (yet) a command."""
-        if self.panel._allowed(client_id, what):  # noqa: SLF001
-            return True
-        self.panel._notify_view_only(client)  # noqa: SLF001
-        return False
+        return self.panel.allow(client_id, what, client=client)
 
     def _clear_calibration(self, op: _Operator) -> None:
         for node in op.corner_nodes:

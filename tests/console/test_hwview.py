@@ -346,20 +346,21 @@ def test_an_hsv_slider_changes_the_mask_preview_and_the_detection_in_force(
 
 
 @pytest.mark.browser
-def test_clicking_four_corners_saves_a_calibration_that_loads(
-    console: Console, page_client: tuple[Any, Any], lab: Lab
-) -> None:
-    page, client = page_client
+def click_corners(console: Console, page: Any, client: Any) -> None:
+    """Calibrate in the page: press Calibrate, click the tank's true corners on the raw
+    frame shown, Save."""
     op = console.hwview.operator(client.client_id)
     assert op is not None
     goal0 = console.session.latest.goal
+    page.get_by_role("tab", name="Camera").click()
     page.get_by_role("button", name="Calibrate: click the tank corners").click()
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")))
-    wait_until(lambda: op.frame is not None)
+    wait_until(lambda: op.frame is not None, timeout=5.0)
+    frame = op.frame
+    assert frame is not None
     page.get_by_text("lower-left (tank origin)").first.wait_for(timeout=5000)
-    assert op.frame is not None
     tank = console.config.tank
-    h, w = op.frame.shape[:2]
+    h, w = frame.shape[:2]
     k = min((tank.length_m + 0.3) / w, (tank.width_m + 0.3) / h)
     for i, (u, v) in enumerate(TRUE_CORNERS):
         x = 0.5 * tank.length_m + (u - 0.5 * w) * k
@@ -370,6 +371,16 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     assert console.session.latest.goal == goal0  # the clicks did not move the goal
     page.get_by_role("button", name="Save calibration").click()
 
+
+@pytest.mark.browser
+def test_clicking_four_corners_saves_a_calibration_that_loads(
+    console: Console, page_client: tuple[Any, Any], lab: Lab, pty: tuple[Any, str]
+) -> None:
+    page, client = page_client
+    op = console.hwview.operator(client.client_id)
+    assert op is not None
+    click_corners(console, page, client)
+
     # the file now holds the clicked corners, and loads
     def saved() -> Any:
         cfg = load_config(lab.path)
@@ -379,8 +390,8 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     cfg = wait_until(saved, timeout=5.0)
     for got, want in zip(cfg.camera.corners_px, TRUE_CORNERS, strict=True):
         assert math.dist(got, want) < 3.0  # a page pixel is ~2.7 image pixels here
-    assert cfg.vision.mode == "colour" and cfg.radio.port == load_config(lab.path).radio.port
-    assert cfg.camera.source == str(lab.video)  # the rest of [camera] kept
+    assert cfg.vision.mode == "colour" and cfg.radio.port == pty[1]  # other tables kept
+    assert cfg.camera.source == str(lab.video)  # and the rest of [camera]
     new = Calibration.from_config(cfg.camera, cfg.tank)
     err = new.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank))
     assert err < 0.01
@@ -395,8 +406,51 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     assert cal.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank)) < 0.01
     assert "saved [camera] corners_px" in snap.camera.note  # type: ignore[union-attr]
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")) is None)
-    # clicks place the goal again
     assert op.frame is None
+    assert client.client_id not in console.panel._click_claims  # noqa: SLF001 (goal clicks back)
+
+
+@pytest.mark.browser
+def test_an_uncalibrated_lab_calibrates_in_the_console_then_opens_the_tank(
+    lab: Lab, context: Any, tmp_path: Path
+) -> None:
+    """The first day: no corners yet, so the tank cannot open; the operator calibrates on
+    a frame grabbed from the camera, then picks the hardware world."""
+    master, slave = open_pty()
+    drain = _Drain(master)
+    path = tmp_path / "new-lab.toml"
+    text = lab.path.read_text().replace(load_config(lab.path).radio.port, slave)
+    write_toml_atomic(
+        {**__import__("tomllib").loads(text), "camera": {"source": str(lab.video)}}, path
+    )
+    config = load_config(path)
+    config = config.replace(console=dataclasses.replace(config.console, port=free_port()))
+    c = Console(config, world="hw", config_path=str(path))
+    try:
+        snap = c.session.wait_for(lambda s: s.decision is not None and bool(s.error), 20.0)
+        assert snap.world_kind == "sim" and "corners_px is not set" in (snap.error or "")
+        page, client = open_page(c, context)
+        page.get_by_text("Hardware unavailable").first.wait_for(timeout=5000)
+        click_corners(c, page, client)
+        cfg = wait_until(lambda: load_config(path).camera.corners_px and load_config(path), 5.0)
+        assert all(math.dist(a, b) < 3.0 for a, b in zip(cfg.camera.corners_px, TRUE_CORNERS))
+        # now the tank opens, from the World dropdown, with the new calibration
+        view = c.panel.view_of(client.client_id)
+        assert view is not None
+        page.get_by_role("tab", name="Run").click()
+        page.locator(f"[id='{view.world._impl.uuid}']").click()  # noqa: SLF001
+        page.get_by_role("option", name="Hardware (tank)").click()
+        snap = c.session.wait_for(
+            lambda s: s.world_kind == "hw" and s.camera is not None
+            and len(s.camera.detections) == 3,
+            timeout=20.0,
+        )  # fmt: skip
+        assert snap.camera is not None and snap.camera.camera.corners_px == cfg.camera.corners_px
+        wait_until(lambda: c.hwview.update_ms, timeout=5.0)
+    finally:
+        c.close()
+        drain.close()
+        master.close()
 
 
 @pytest.mark.browser
