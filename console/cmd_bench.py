@@ -45,6 +45,10 @@ def bench(config: Config, repeat: int = 2000) -> dict:
     ctrl = Controller(config)
     step_med, step_p99 = _median_us(lambda: ctrl.step(obs), repeat)
 
+    # a cold step: a fresh controller each call, so both assignments are planned in
+    # full (all four fish-point pairs) — the cost of the first tick of a trial
+    cold_med, _ = _median_us(lambda: Controller(config).step(obs), max(100, repeat // 4))
+
     # the control step over varied random layouts (one observation each, cycled)
     rng = np.random.default_rng(7)
     layouts = [scenario_observation(random_scenario(rng, config)) for _ in range(50)]
@@ -81,6 +85,7 @@ def bench(config: Config, repeat: int = 2000) -> dict:
     out = {
         "control_step_us": round(step_med, 2),
         "control_step_p99_us": round(step_p99, 2),
+        "control_step_cold_us": round(cold_med, 2),
         "control_step_random_layouts_us": round(varied_med, 2),
         "control_step_random_layouts_p99_us": round(varied_p99, 2),
         "sync_fuzzy_us": round(sync_med, 3),

@@ -23,7 +23,7 @@ from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, 
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
 from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path
-from core.regions import attack_side, in_region, task_regions
+from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
@@ -138,18 +138,16 @@ class Controller:
             self._state = st
             return self._stopped(obs, None, "waiting for the camera to see the box and both fish")
         fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
-        flipped = self._choose_end(obs.box.pose, fish, goal, st.flipped)
+        flipped, regions = self._choose_end(obs.box.pose, fish, goal, st.flipped)
         if flipped != st.flipped:
             # the other end: new attacking points, so the old paths no longer apply
             st = dataclasses.replace(st, flipped=flipped, tracks=(None, None))
-        seen = obs.box.pose
-        box = Pose(seen.x, seen.y, wrap_angle(seen.heading + math.pi)) if flipped else seen
+        box = regions.box
         theta = box_theta(box, goal)
         reached = st.goal_reached or (
             math.hypot(box.x - goal[0], box.y - goal[1]) <= cfg.cca.goal_radius_m
         )
 
-        regions = task_regions(box, cfg)
         rc = cfg.comfortable_radius
         obstacles: tuple[Obstacles, Obstacles] = (
             obstacles_for(fish[0], (fish[1],), box, cfg),
@@ -182,44 +180,57 @@ class Controller:
                 )
             return approach[key]
 
-        # W of eq. (3) for every (fish, point): the rest of the path being followed (or
-        # the fresh plan) + C when it is obstructed; straight distance once in FAD
+        # W of eq. (3) for a (fish, point): the rest of the path being followed (or the
+        # fresh plan) + C when it is obstructed; straight distance once in FAD
         costs: dict[tuple[int, Role], float] = {}
-        for i in (0, 1):
-            for role in (Role.LEFT, Role.RIGHT):
+
+        def cost(i: int, role: Role) -> float:
+            key = (i, role)
+            if key not in costs:
                 side = regions.side(role)
-                if fadm[(i, role)]:
-                    costs[(i, role)] = fish[i].distance_to(side.point.x, side.point.y)
+                if fadm[key]:
+                    costs[key] = fish[i].distance_to(side.point.x, side.point.y)
                 elif in_region(fish[i], side, cfg):
                     pl = plan(i, role)
-                    costs[(i, role)] = pl.length + (cfg.cca.C if pl.obstructed else 0.0)
+                    costs[key] = pl.length + (cfg.cca.C if pl.obstructed else 0.0)
                 else:
                     c, _ = niar(i, role)
                     assert c.path is not None
                     obstructed = c.situation is Situation.NFP
-                    costs[(i, role)] = c.path.length + (cfg.cca.C if obstructed else 0.0)
-        best = best_assignment(costs, cfg.cca.k)
+                    costs[key] = c.path.length + (cfg.cca.C if obstructed else 0.0)
+            return costs[key]
+
+        k = cfg.cca.k
         current = st.assignment
         role_changes = st.role_changes
         if current is None:
-            chosen = best
+            for i in (0, 1):
+                for role in (Role.LEFT, Role.RIGHT):
+                    cost(i, role)
+            chosen = best_assignment(costs, k)
         else:
-            wl = costs[(current.left, Role.LEFT)]
-            wr = costs[(current.right, Role.RIGHT)]
-            now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, cfg.cca.k))
+            wl = cost(current.left, Role.LEFT)
+            wr = cost(current.right, Role.RIGHT)
+            now = Assignment(current.left, current.right, wl, wr, eq3(wl, wr, k))
             # a fish at its point with a feasible direction is engaged: swapping would
             # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
             # favour two long approaches over one short and one long)
             pushing = fadm[(now.left, Role.LEFT)] or fadm[(now.right, Role.RIGHT)]
-            if (
-                best.left != now.left
-                and not pushing
-                and best.cost < now.cost - cfg.cca.role_margin_m
-            ):
-                chosen = best
-                role_changes += 1
-            else:
-                chosen = now
+            chosen = now
+            if not pushing:
+                # the swap can only win if even its lower bound (a path is never
+                # shorter than the straight line, |WL - WR| >= 0) beats the margin
+                lp, rp = regions.left.point, regions.right.point
+                bound = k * (
+                    fish[now.right].distance_to(lp.x, lp.y) + fish[now.left].distance_to(rp.x, rp.y)
+                )
+                if bound < now.cost - cfg.cca.role_margin_m:
+                    swl = cost(now.right, Role.LEFT)
+                    swr = cost(now.left, Role.RIGHT)
+                    swapped = Assignment(now.right, now.left, swl, swr, eq3(swl, swr, k))
+                    if swapped.cost < now.cost - cfg.cca.role_margin_m:
+                        chosen = swapped
+                        role_changes += 1
         roles = (chosen.role_of(0), chosen.role_of(1))
 
         fad = (fadm[(0, roles[0])], fadm[(1, roles[1])])
@@ -330,26 +341,27 @@ class Controller:
 
     def _choose_end(
         self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], flipped: bool
-    ) -> bool:
-        """Which end of the box to push from (see ``CCAConfig.push_either_end``).
+    ) -> tuple[bool, TaskRegions]:
+        """Which end of the box to push from (see ``CCAConfig.push_either_end``), and
+        the task regions of the box pushed from that end.
 
         Kept while either fish is engaged (in FAD at a point of the current end);
         otherwise the end whose heading points nearer the goal, by a margin.
         """
         cfg = self.config
         if not cfg.cca.push_either_end:
-            return False
-        current = Pose(seen.x, seen.y, seen.heading + (math.pi if flipped else 0.0))
+            return False, task_regions(seen, cfg)
+        heading = wrap_angle(seen.heading + math.pi) if flipped else seen.heading
+        current = Pose(seen.x, seen.y, heading)
         regions = task_regions(current, cfg)
         for f in fish:
             if in_fad(f, regions.left, current, cfg) or in_fad(f, regions.right, current, cfg):
-                return flipped
-        other = Pose(seen.x, seen.y, current.heading + math.pi)
-        if self._end_score(other, goal) < self._end_score(current, goal) - math.radians(
-            cfg.cca.end_switch_margin_deg
-        ):
-            return not flipped
-        return flipped
+                return flipped, regions
+        other = task_regions(Pose(seen.x, seen.y, wrap_angle(heading + math.pi)), cfg)
+        margin = math.radians(cfg.cca.end_switch_margin_deg)
+        if self._end_score(other, goal) < self._end_score(regions, goal) - margin:
+            return not flipped, other
+        return flipped, regions
 
     def _cornered(self, fish: Pose) -> bool:
         """Whether a comfortable circle of the fish would cross a wall (margin included)."""
@@ -367,11 +379,12 @@ class Controller:
         m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
         return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
 
-    def _end_score(self, box: Pose, goal: tuple[float, float]) -> float:
-        """How good pushing along ``box.heading`` is [rad]: |theta|, plus pi/2 when there
-        is no room behind the rear face for a fish to turn onto its attacking point
-        (two comfortable radii to the wall)."""
+    def _end_score(self, regions: TaskRegions, goal: tuple[float, float]) -> float:
+        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
+        when there is no room behind the rear face for a fish to turn onto its
+        attacking point (two comfortable radii to the wall)."""
         cfg = self.config
+        box = regions.box
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius
@@ -379,7 +392,7 @@ class Controller:
         # a fish arrives along one of a point's forbidden circles: an end where some
         # point has neither circle inside the tank cannot be reached
         t, m = cfg.tank, cfg.tank.wall_margin_m
-        for side in (attack_side(box, Role.LEFT, cfg), attack_side(box, Role.RIGHT, cfg)):
+        for side in (regions.left, regions.right):
             if not any(
                 m <= c.cx - c.radius
                 and c.cx + c.radius <= t.length_m - m
