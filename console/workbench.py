@@ -566,6 +566,7 @@ class Workbench:
         self._last_scan = 0.0
         self._ui: dict[str, _ControllerUI] = {}
         self._structure = structure(config.fuzzy)
+        self._structure_rev = self._tuning.revision
         self._presets_serial = 0
         self._closing = threading.Event()
         # render-thread state
@@ -574,7 +575,6 @@ class Workbench:
         self._plot_key: dict[str, Any] = {}
         self._rules_key: dict[str, str] = {}
         self._eval_serial = -1
-        self._last_push: tuple[FuzzyTrace, float] | None = None
         self._surface: dict[str, Any] = {}
         self._surface_rev = -1
         self._surface_shown: dict[str, Any] = {}
@@ -585,7 +585,8 @@ class Workbench:
         hooks = getattr(panel, "operator_hooks", None)
         if isinstance(hooks, list):
             hooks.append(self._on_operator)
-        else:  # a panel without promotion hooks: operators on connect only
+        else:  # a panel without promotion hooks: operators on connect, and the render
+            # loop looks for browsers unlocked since (see _find_new_operators)
             server.on_client_connect(self._on_connect)
         server.on_client_connect(self._on_any_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -1144,7 +1145,7 @@ class Workbench:
             trials=trials,
             seed=seed,
             time_limit_s=self.evaluate_time_limit_s,
-            current_label="this tuning" if t.dirty else t.baseline_label,
+            current_label=f"this tuning (rev. {t.revision})" if t.dirty else t.baseline_label,
             baseline_label=t.baseline_label,
         )
         if not started:
@@ -1235,8 +1236,10 @@ class Workbench:
             return
         try:
             t = self._tuning
-            if structure(t.fuzzy) != self._structure:
-                self._rebuild(t)
+            if t.revision != self._structure_rev:
+                self._structure_rev = t.revision
+                if structure(t.fuzzy) != self._structure:
+                    self._rebuild(t)
             self._find_new_operators()
             key = (t.revision, t.preset, t.dirty)
             if key != self._header_key:
@@ -1364,7 +1367,6 @@ class Workbench:
         out["sync"] = (sync, "" if sync is not None else "the box is not seen")
         push = got.get("push")
         if push is not None:
-            self._last_push = (push, snap.time_s)
             out["push"] = (push, "pushing: both fish in SYN")
         elif d is not None and d.box is not None:
             # not pushing yet: what the pushing controller in force would do at this
@@ -1474,7 +1476,7 @@ class Workbench:
     @staticmethod
     def _header_html(t: Tuning) -> str:
         dirty = (
-            ' · <span data-dirty="1" style="color:#c2410c;font-weight:600">● unsaved changes</span>'
+            ' <span data-dirty="1" style="color:#c2410c;font-weight:600">+ unsaved changes ●</span>'
             if t.dirty
             else ' · <span data-dirty="0" style="color:#15803d">saved</span>'
         )
@@ -1549,7 +1551,7 @@ def _comparison_table(c: Comparison) -> str:
         f'<th style="text-align:left">{html.escape(c.baseline_label)}</th></tr>'
         f'<tr data-row="success"><td>success</td><td{s1}>{pct(cur)}</td>'
         f"<td{s2}>{pct(base)}</td></tr>"
-        f'<tr data-row="time"><td>median time</td><td{t1}>{sec(cur.median_time_s)}</td>'
+        f'<tr data-row="time"><td>median time to goal</td><td{t1}>{sec(cur.median_time_s)}</td>'
         f"<td{t2}>{sec(base.median_time_s)}</td></tr>"
         f'<tr data-row="gap"><td>median sync gap</td><td{g1}>{sec(cur.median_sync_gap_s)}</td>'
         f"<td{g2}>{sec(base.median_sync_gap_s)}</td></tr></table>"

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import make_console
+from conftest import free_port, make_console
 
 from console.app import Console
 from console.session import Reset, RunState
@@ -315,6 +315,33 @@ def test_an_out_of_range_preset_names_the_set(bench: Console, tmp_path: Path) ->
     assert "fuzzy.sync.inputs.WL.sets.M.points" in Where.content
     assert "outside the universe" in Where.content
     assert wb.tuning is before
+
+
+def test_console_preset_starts_with_the_preset_in_force(tmp_path: Path) -> None:
+    """``boxfish console --preset NAME``: the command line's path, then the console."""
+    from console.app import _config_from_args
+    from console.cli import build_parser
+    from core.presets import apply_preset
+
+    tuned = PAPER.with_point("push", "VR", "F", 1, 0.12).with_defuzz("centroid")
+    save_preset(tuned.fuzzy, "lab-1", tmp_path)
+    args = build_parser().parse_args(["console", "--preset", "lab-1"])
+    args.port = free_port()
+    assert args.preset == "lab-1"
+    config = _config_from_args(args)
+    config = config.replace(console=dataclasses.replace(config.console, presets_dir=str(tmp_path)))
+    config = apply_preset(config, args.preset)  # as console.app.run does
+    c = Console(config, preset=args.preset)
+    try:
+        t = c.workbench.tuning
+        assert t.preset == "lab-1" and not t.dirty and t.fuzzy == tuned.fuzzy
+        ctrl = c.session.wait_for(lambda s: s.decision is not None, 20.0) and c.session._controller  # noqa: SLF001
+        assert ctrl.push.spec == tuned.spec("push") and ctrl.sync.defuzz == "centroid"
+        assert (
+            "lab-1" in c.workbench.header.content and 'data-dirty="0"' in c.workbench.header.content
+        )
+    finally:
+        c.close()
 
 
 def test_a_visitor_cannot_change_the_tuning() -> None:

@@ -107,8 +107,8 @@ def _pick(page: Any, dropdown: Any, option: str) -> None:
 
 def _text_input(page: Any, label: str) -> Any:
     # viser's text input is not tied to its <label>; find it through the label's row
-    return page.locator(f"label:text-is('{label}')").locator("xpath=ancestor::div[2]").locator(
-        "input"
+    return (
+        page.locator(f"label:text-is('{label}')").locator("xpath=ancestor::div[2]").locator("input")
     )
 
 
@@ -333,7 +333,7 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     assert status.error is None and not status.running and status.done == status.total == 8
     c = status.comparison
     assert c is not None and c.first_seed == 0 and c.current.trials == c.baseline.trials == 4
-    assert c.current_label == "this tuning" and c.baseline_label == "paper defaults"
+    assert c.current_label.startswith("this tuning") and c.baseline_label == "paper defaults"
     assert speed == pytest.approx(1.0, abs=0.25)  # the live view kept its pace
     page.locator("table.wbe tr[data-row='success']").first.wait_for(timeout=5000)
     page.get_by_text("paired on seeds 0–3").first.wait_for(timeout=5000)
@@ -389,8 +389,10 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
         # the same message from the operator's page does change it (not a vacuous check)
         operator.evaluate(send, [ve.sliders["M"]._impl.uuid, [0.3, 1.3, 1.8]])  # noqa: SLF001
         wait_until(
-            lambda: shared.workbench.tuning.spec("sync").inputs["WL"].sets["M"].points
-            == (0.3, 1.3, 1.8)
+            lambda: (
+                shared.workbench.tuning.spec("sync").inputs["WL"].sets["M"].points
+                == (0.3, 1.3, 1.8)
+            )
         )
         del vclient
     finally:
