@@ -45,9 +45,16 @@ def bench(config: Config, repeat: int = 2000) -> dict:
     ctrl = Controller(config)
     step_med, step_p99 = _median_us(lambda: ctrl.step(obs), repeat)
 
-    # a cold step: a fresh controller each call, so both assignments are planned in
-    # full (all four fish-point pairs) — the cost of the first tick of a trial
-    cold_med, _ = _median_us(lambda: Controller(config).step(obs), max(100, repeat // 4))
+    # a cold step: the controller forgets its roles and paths before each call, so both
+    # assignments are planned in full (all four fish-point pairs), as on a trial's
+    # first tick
+    cold = Controller(config)
+
+    def cold_step() -> None:
+        cold.reset()
+        cold.step(obs)
+
+    cold_med, _ = _median_us(cold_step, repeat)
 
     # the control step over varied random layouts (one observation each, cycled)
     rng = np.random.default_rng(7)
