@@ -562,8 +562,6 @@ class Workbench:
         """Guards the GUI structure (editors being built, rebuilds)."""
         self._editors: dict[int, _Editor] = {}
         self._visitor_notes: dict[int, Any] = {}
-        self._building: set[int] = set()
-        self._last_scan = 0.0
         self._ui: dict[str, _ControllerUI] = {}
         self._structure = structure(config.fuzzy)
         self._structure_rev = self._tuning.revision
@@ -582,12 +580,7 @@ class Workbench:
         self._controllers = self._tuning.controllers()
 
         self._build_shared()
-        hooks = getattr(panel, "operator_hooks", None)
-        if isinstance(hooks, list):
-            hooks.append(self._on_operator)
-        else:  # a panel without promotion hooks: operators on connect, and the render
-            # loop looks for browsers unlocked since (see _find_new_operators)
-            server.on_client_connect(self._on_connect)
+        panel.operator_hooks.append(self._on_operator)  # on connect and on unlocking
         server.on_client_connect(self._on_any_connect)
         server.on_client_disconnect(self._on_disconnect)
         self._surface_thread = threading.Thread(
@@ -741,10 +734,6 @@ class Workbench:
                     order=1.5,
                 )
             self._visitor_notes[client.client_id] = note
-
-    def _on_connect(self, client: viser.ClientHandle) -> None:
-        if self.panel.access.is_operator(client.client_id):
-            self._on_operator(client)
 
     def _on_operator(self, client: viser.ClientHandle) -> None:
         """Build the editors in a browser that is (or just became) an operator's."""
@@ -1157,22 +1146,7 @@ class Workbench:
     # --- helpers ---------------------------------------------------------------------
     def _gate(self, client_id: int | None, what: str) -> bool:
         """The operator check for actions that are not session commands."""
-        if self.panel.access.is_operator(client_id):
-            return True
-        self.panel.refused.append((client_id, what))
-        del self.panel.refused[:-100]
-        client = self._client(client_id)
-        if client is not None:
-            try:
-                client.add_notification(
-                    "Refused",
-                    "This browser is view-only. Enter the operator passphrase to steer.",
-                    color="red",
-                    auto_close_seconds=5.0,
-                )
-            except Exception:
-                pass
-        return False
+        return self.panel.allow(client_id, what, client=self._client(client_id))
 
     def _client(self, client_id: int | None) -> viser.ClientHandle | None:
         if client_id is None:
@@ -1240,7 +1214,6 @@ class Workbench:
                 self._structure_rev = t.revision
                 if structure(t.fuzzy) != self._structure:
                     self._rebuild(t)
-            self._find_new_operators()
             key = (t.revision, t.preset, t.dirty)
             if key != self._header_key:
                 self._header_key = key
@@ -1260,31 +1233,6 @@ class Workbench:
                 self._show_status(status)
         finally:
             self._gui_lock.release()
-
-    def _find_new_operators(self) -> None:
-        """Every half second: browsers that became operators without telling us (a
-        panel without ``operator_hooks``) get their editors, built off this thread."""
-        now = time.monotonic()
-        if now - self._last_scan < 0.5:
-            return
-        self._last_scan = now
-        for cid, client in self.server.get_clients().items():
-            if cid in self._editors or cid in self._building:
-                continue
-            if self.panel.access.is_operator(cid):
-                self._building.add(cid)
-                threading.Thread(
-                    target=self._build_later,
-                    args=(client,),
-                    name="boxfish-workbench-build",
-                    daemon=True,
-                ).start()
-
-    def _build_later(self, client: viser.ClientHandle) -> None:
-        try:
-            self._on_operator(client)
-        finally:
-            self._building.discard(client.client_id)
 
     def _rebuild(self, t: Tuning) -> None:
         """A preset with other sets or rules: new plots and editors."""

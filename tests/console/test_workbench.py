@@ -386,9 +386,12 @@ class _FakeBatch:
     def __init__(self) -> None:
         self.calls: list[tuple[str, int, int]] = []
         self.lock = threading.Lock()
+        self.go = threading.Event()
+        """Trials wait for this (so a test can look at a running evaluation)."""
 
     def __call__(self, config: Any, trials: int, seed: int, workers: int, progress: Any,
                  time_limit_s: float | None) -> Any:  # fmt: skip
+        self.go.wait(10.0)
         tag = config.fuzzy.defuzz
         with self.lock:
             self.calls.append((tag, seed, trials))
@@ -415,7 +418,8 @@ def test_evaluator_pairs_the_seeds_caches_the_baseline_and_reports_progress() ->
     assert ev.start(
         current, baseline, trials=10, seed=3, current_label="now", baseline_label="paper"
     )
-    assert not ev.start(current, baseline, trials=10)  # one at a time
+    assert ev.running and not ev.start(current, baseline, trials=10)  # one at a time
+    batch.go.set()
     s = ev.wait(10.0)
     assert not s.running and s.done == s.total == 20 and s.error is None
     c = s.comparison
