@@ -344,6 +344,59 @@ def test_console_preset_starts_with_the_preset_in_force(tmp_path: Path) -> None:
         c.close()
 
 
+def test_a_preset_with_other_sets_rebuilds_the_plots(bench: Console, tmp_path: Path) -> None:
+    """Five theta sets instead of seven: new plots, rule table and curves."""
+    from core.config import ControllerSpec, RuleSpec, SetSpec, VariableSpec
+
+    pi = math.pi
+    theta = VariableSpec(
+        (-pi, pi),
+        {
+            "NB": SetSpec("trapezoid", (-pi, -pi, -0.8, -0.3)),
+            "NS": SetSpec("triangle", (-0.8, -0.3, 0.0)),
+            "Z": SetSpec("triangle", (-0.3, 0.0, 0.3)),
+            "PS": SetSpec("triangle", (0.0, 0.3, 0.8)),
+            "PB": SetSpec("trapezoid", (0.3, 0.8, pi, pi)),
+        },
+    )
+    then = {"NB": ("S", "F"), "NS": ("S", "M"), "Z": ("M", "M"), "PS": ("M", "S"),
+            "PB": ("F", "S")}  # fmt: skip
+    paper = FuzzyConfig()
+    push = ControllerSpec(
+        inputs={"theta": theta},
+        outputs=paper.push.outputs,
+        rules=tuple(RuleSpec({"theta": k}, {"VL": a, "VR": b}) for k, (a, b) in then.items()),
+    )
+    save_preset(dataclasses.replace(paper, push=push), "five", tmp_path)
+    wb = bench.workbench
+    assert wb.load(_operator(bench), "five")
+    wait_for(lambda: len(wb._ui["push"].plots["theta"].series) == 7)  # noqa: SLF001
+    plot = wb._ui["push"].plots["theta"]  # noqa: SLF001
+    assert [s["label"] for s in plot.series[1:-1]] == list(theta.sets)
+    ui = wb._ui["push"]  # noqa: SLF001
+    wait_for(lambda: ui.rules.content.count('class="wbr') == 5)
+    _in_force(bench)
+    assert bench.session._controller.push.spec == push  # noqa: SLF001
+    # and the paper's rules do not apply to these sets
+    where = _Where()
+    assert not wb.change(_operator(bench), lambda t: t.with_paper_rules("push"), where=where)
+    assert "antecedents are not the paper" in where.content
+
+
+class _Where:
+    content = ""
+
+
+def wait_for(pred: Any, timeout: float = 5.0) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = pred()
+        if got:
+            return got
+        time.sleep(0.02)
+    raise AssertionError("condition not met")
+
+
 def test_a_visitor_cannot_change_the_tuning() -> None:
     c = make_console(host="127.0.0.2", passphrase="pass-1")
     try:
@@ -450,6 +503,18 @@ def test_evaluator_pairs_the_seeds_caches_the_baseline_and_reports_progress() ->
     s = ev.wait(10.0)
     assert s.comparison is not None and s.comparison.same and s.total == 6
     assert s.comparison.current == s.comparison.baseline
+
+
+def test_cancel_stops_after_the_chunk_under_way() -> None:
+    batch = _FakeBatch()
+    ev = Evaluator(Config.default(), workers=2, chunk=4, batch=batch)
+    assert ev.start(FuzzyConfig(defuzz="centroid"), FuzzyConfig(), trials=20, seed=0)
+    ev.cancel()
+    batch.go.set()
+    s = ev.wait(10.0)
+    assert not s.running and "cancelled" in s.message
+    assert len(batch.calls) == 1 and s.done == 4  # the chunk under way finished
+    assert s.comparison is None or s.comparison.current.trials <= 4
 
 
 def test_comparison_needs_the_same_seeds() -> None:
