@@ -704,13 +704,15 @@ class Workbench:
         x = np.linspace(lo, hi, 3)
         zeros = np.zeros(3)
         ou = unit_of(outs[0]) if outs else xu
+        top = max((ou.show(spec.outputs[o].universe[1]) for o in outs), default=1.0)
         return self.server.gui.add_uplot(
             data=(x * xu.scale, *([zeros] * len(outs)), np.full(3, np.nan)),
             series=tuple(series),
             title=f"{', '.join(outs)} [{ou.label}] against {x_name} [{xu.label}]",
             scales={
                 "x": uplot.Scale(time=False, auto=False, range=(xu.show(lo), xu.show(hi))),
-                "y": uplot.Scale(auto=True),
+                # a fixed range: uPlot's auto-range does not skip the marker's NaNs
+                "y": uplot.Scale(auto=False, range=(0.0, 1.05 * top)),
             },
             legend=uplot.Legend(show=True, live=False),
             height=160,
@@ -884,7 +886,7 @@ class Workbench:
             first = var.sets[labels[0]]
             points = []
             for i, letter in enumerate("abcd"):
-                value = unit.show(first.points[i]) if i < len(first.points) else 0.0
+                value = _round(unit.show(first.points[i]), unit) if i < len(first.points) else 0.0
                 points.append(
                     gui.add_number(
                         f"{letter} [{unit.label}]",
@@ -1402,6 +1404,15 @@ class Workbench:
             line = np.full(xx.shape[0], np.nan)
             line[k], line[k + 1] = 0.0, top
         ui.surface.data = (xx * unit_x.scale, *(c * ou.scale for c in ys.values()), line * ou.scale)
+        spec = self._tuning.spec(name)  # type: ignore[arg-type]
+        hi = max((ou.show(v.universe[1]) for v in spec.outputs.values()), default=1.0)
+        rng = (unit_x.show(float(xs[0])), unit_x.show(float(xs[-1])))
+        scales = {
+            "x": uplot.Scale(time=False, auto=False, range=rng),
+            "y": uplot.Scale(auto=False, range=(0.0, 1.05 * hi)),
+        }
+        if ui.surface.scales != scales:  # a universe changed
+            ui.surface.scales = scales
 
     def _surface_loop(self) -> None:
         """Worker: recompute the surfaces of the latest tuning when it changes."""
@@ -1525,8 +1536,8 @@ def _differs(old: Tuning, new: Tuning, name: ControllerName) -> bool:
 
 
 def _round(v: float, unit: DisplayUnit) -> float:
-    """A shown value rounded well below the input step (keeps the widgets tidy)."""
-    digits = max(0, -math.floor(math.log10(unit.step))) + 3
+    """A shown value rounded below the input step (keeps the widgets tidy)."""
+    digits = max(0, -math.floor(math.log10(unit.step))) + 2
     return round(v, digits)
 
 

@@ -398,3 +398,23 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
     finally:
         ctx.close()
         shared.close()
+
+
+def test_the_surfaces_are_drawn(fresh: tuple[Console, Any, Any, Any]) -> None:
+    """The heat map image arrives and the theta curves show both outputs."""
+    _console, page, _client, _editor = fresh
+    img = page.locator("img[src^='blob:'], img[src^='data:']").last
+    img.wait_for(timeout=5000)
+    wait_until(lambda: page.evaluate("(e) => e.naturalWidth", img.element_handle()) > 300)
+    page.get_by_text("Pushing: theta → VL, VR").first.click()
+    title = "VL, VR [mm/s] against theta"
+    page.locator(".u-title", has_text=title).first.wait_for(timeout=5000)
+
+    def coloured(rgb: tuple[int, int, int]) -> int:
+        px = _plot_pixels(page, title).reshape(-1, 3)
+        return int((np.abs(px - np.array(rgb)).sum(axis=1) < 60).sum())
+
+    from console.scene import PALETTE
+
+    wait_until(lambda: coloured(PALETTE.left) > 150 and coloured(PALETTE.right) > 150, timeout=5.0)
+    page.get_by_text("Pushing: theta → VL, VR").first.click()  # fold it again
