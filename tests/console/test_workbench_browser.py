@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SCENE_READY_JS, VIEWPORT, make_console, new_client, wait_until
+from conftest import VIEWPORT, make_console, wait_until
 
 from console.app import Console
 from console.session import Pause, Reset, RunState, SetSpeed, Snapshot, Speed, Start
@@ -36,18 +36,22 @@ def console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Console]:
     c.close()
 
 
+def open_panel(console: Console, ctx: Any) -> tuple[Any, Any]:
+    """A page on ``console`` and the server's handle of its client, once its panel is
+    up (none of these tests needs the 3-D scene, which takes longer in software GL)."""
+    before = set(console.server.get_clients())
+    page = ctx.new_page()
+    page.goto(console.url)
+    page.get_by_role("tab", name="Fuzzy").wait_for(timeout=15000)
+    cid = wait_until(lambda: set(console.server.get_clients()) - before, timeout=15.0)
+    return page, console.server.get_clients()[next(iter(cid))]
+
+
 @pytest.fixture(scope="module")
 def operator(console: Console, browser: Any) -> Iterator[tuple[Any, Any, Any]]:
     """The operator's page on the Fuzzy tab, its client and its workbench controls."""
     ctx = browser.new_context(viewport=VIEWPORT)
-
-    def open_page() -> Any:
-        page = ctx.new_page()
-        page.goto(console.url)
-        page.wait_for_function(SCENE_READY_JS, timeout=15000)
-        return page
-
-    page, client = new_client(console, open_page)
+    page, client = open_panel(console, ctx)
     editor = wait_until(lambda: console.workbench.editor_of(client.client_id), timeout=10.0)
     wait_until(lambda: len(editor.rules) == 2, timeout=10.0)
     page.get_by_role("tab", name="Fuzzy").click()
@@ -349,15 +353,8 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
     shared = make_console(host="127.0.0.2", passphrase=PASSPHRASE)
     ctx = browser.new_context(viewport=VIEWPORT)
     try:
-
-        def open_page() -> Any:
-            page = ctx.new_page()
-            page.goto(shared.url)
-            page.wait_for_function(SCENE_READY_JS, timeout=15000)
-            return page
-
-        visitor, vclient = new_client(shared, open_page)
-        operator, oclient = new_client(shared, open_page)
+        visitor, vclient = open_panel(shared, ctx)
+        operator, oclient = open_panel(shared, ctx)
         for page in (visitor, operator):
             page.get_by_role("tab", name="Fuzzy").click()
             page.get_by_text("View-only").first.wait_for(timeout=5000)
