@@ -203,15 +203,6 @@ class Tuning:
     def baseline_label(self) -> str:
         return f"preset “{self.preset}”" if self.preset else "paper defaults"
 
-    @property
-    def source(self) -> str:
-        """What is in force, in words."""
-        if not self.dirty:
-            return self.baseline_label
-        if self.preset is None and self.fuzzy == FuzzyConfig():
-            return "paper defaults"
-        return f"{self.baseline_label} + unsaved changes"
-
     def spec(self, name: ControllerName) -> ControllerSpec:
         return getattr(self.fuzzy, name)
 

@@ -81,7 +81,16 @@ from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable, surface
 from core.presets import list_presets, load_preset, save_preset
 
-__all__ = ["Heatmap", "Workbench", "colormap", "membership_data", "render_heatmap", "rules_html"]
+__all__ = [
+    "Heatmap",
+    "Surface",
+    "Workbench",
+    "colormap",
+    "compute_surface",
+    "membership_data",
+    "render_heatmap",
+    "rules_html",
+]
 
 PLOT_HZ = 4.0
 """Rule viewer and input markers refresh rate [Hz]."""
