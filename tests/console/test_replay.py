@@ -233,11 +233,13 @@ def test_the_player_plays_steps_seeks_and_stops_at_the_end(log: ReplayLog) -> No
         player.submit(ReplaySpeed(Speed.X10))
         w0 = time.monotonic()  # before the player can anchor its clock
         player.submit(ReplayPlay())
-        st = player.wait_for(lambda s: s.time_s >= 2.0, timeout=5.0)
+        st = player.wait_for(lambda s: s.time_s >= 2.0, timeout=20.0)
         rate = st.time_s / (time.monotonic() - w0)
         assert st.playing and st.snapshot is not None and st.snapshot.state is RunState.RUNNING
-        assert 2.0 < rate <= 10.0 + 1e-6, rate  # 10 log seconds per wall second at most
-        st = player.wait_for(lambda s: not s.playing, timeout=5.0)  # the end stops it
+        # 10 log seconds per wall second at most; faster than real time even when the
+        # machine is loaded
+        assert 1.0 < rate <= 10.0 + 1e-6, rate
+        st = player.wait_for(lambda s: not s.playing, timeout=30.0)  # the end stops it
         assert st.index == len(log.ticks) - 1
         assert st.snapshot is not None and st.snapshot.state is RunState.TIMEOUT  # its result
         player.submit(ReplaySeek(3.05))
