@@ -53,6 +53,7 @@ class ConfigError(ValueError):
     def __init__(self, key: str, message: str) -> None:
         super().__init__(f"{key}: {message}" if key else message)
         self.key = key
+        self.message = message
 
 
 # ------------------------------------------------------------------- physical world
@@ -836,7 +837,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> Config:
     try:
         return config_from_dict(data)
     except ConfigError as e:
-        raise ConfigError(e.key, f"{e} (in {p})") from None
+        raise ConfigError(e.key, f"{e.message} (in {p})") from None
 
 
 def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:

@@ -68,7 +68,7 @@ def load_preset(
         fuzzy = _build(FuzzyConfig, data["fuzzy"], "fuzzy", FuzzyConfig())
         fuzzy.validate("fuzzy")
     except ConfigError as e:
-        raise ConfigError(e.key, f"{e} (in preset {p})") from None
+        raise ConfigError(e.key, f"{e.message} (in preset {p})") from None
     return fuzzy
 
 
