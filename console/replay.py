@@ -37,7 +37,6 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import html
-import json
 import math
 import os
 import queue
@@ -68,6 +67,7 @@ from core.decision import Decision, Role, Situation
 from core.geometry import Pose
 from core.world import STOP, MotionCommand, Observation, Tracked
 from hw.gears import Gears
+from hw.trial import parse_log_lines
 
 __all__ = [
     "LOG_VERSION",
@@ -401,27 +401,11 @@ def _lines(path: str) -> list[bytes]:
 
 def _records(path: str) -> tuple[list[tuple[int, Any]], int | None]:
     """The JSON records with their line numbers, and the number of an incomplete last
-    line that was skipped (the same rule as ``hw.trial.read_log``)."""
-    lines = _lines(path)
-    records: list[tuple[int, Any]] = []
-    skipped: int | None = None
-    for i, raw in enumerate(lines):
-        if not raw.strip():
-            continue
-        last = i == len(lines) - 1
-        try:
-            records.append((i + 1, json.loads(raw.decode("utf-8"))))
-        except UnicodeDecodeError:
-            if last:
-                skipped = i + 1
-                break
-            raise ReplayError(f"{path}:{i + 1}: not UTF-8 text") from None
-        except json.JSONDecodeError as e:
-            if last:
-                skipped = i + 1  # the run died while writing its last line
-                break
-            raise ReplayError(f"{path}:{i + 1}: not JSON ({e.msg}, column {e.colno})") from None
-    return records, skipped
+    line that was skipped (``hw.trial.parse_log_lines``: the one rule for logs)."""
+    try:
+        return parse_log_lines(_lines(path), path)
+    except ValueError as e:
+        raise ReplayError(str(e)) from None
 
 
 def _why(e: Exception) -> str:

@@ -372,23 +372,42 @@ class TrialLog:
         return _make_trace(cfg, times, boxes, fish, (float(goal[0]), float(goal[1])))
 
 
+def parse_log_lines(
+    lines: Sequence[bytes | str], where: str | os.PathLike[str]
+) -> tuple[list[tuple[int, dict[str, Any]]], int | None]:
+    """The JSON records of a ``--log`` file with their line numbers, and the number of
+    an incomplete last line that was skipped (a crashed run dies mid-line).
+
+    Raises:
+        ValueError: a line before the last is not UTF-8 or not JSON, naming file:line.
+    """
+    records: list[tuple[int, dict[str, Any]]] = []
+    for i, raw in enumerate(lines):
+        if not raw.strip():
+            continue
+        last = i == len(lines) - 1
+        try:
+            text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+            records.append((i + 1, json.loads(text)))
+        except UnicodeDecodeError:
+            if last:
+                return records, i + 1
+            raise ValueError(f"{where}:{i + 1}: not UTF-8 text") from None
+        except json.JSONDecodeError as e:
+            if last:
+                return records, i + 1  # the run died while writing its last line
+            raise ValueError(f"{where}:{i + 1}: not JSON ({e.msg}, column {e.colno})") from None
+    return records, None
+
+
 def read_log(path: str | os.PathLike[str]) -> TrialLog:
     """Read a ``--log`` file. A truncated last line (a crashed run) is ignored.
 
     Raises:
         ValueError: the file has no header or a line before the last is not JSON.
     """
-    lines = Path(path).read_text(encoding="utf-8").splitlines()
-    records: list[dict[str, Any]] = []
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            if i == len(lines) - 1:
-                break  # the run died while writing its last line
-            raise ValueError(f"{path}:{i + 1}: not JSON: {e}") from None
+    numbered, _skipped = parse_log_lines(Path(path).read_bytes().splitlines(), path)
+    records = [r for _, r in numbered]
     if not records or records[0].get("type") != "header":
         raise ValueError(f"{path}: not a boxfish trial log (no header line)")
     ticks = tuple(r for r in records if r.get("type") == "tick")
