@@ -49,6 +49,8 @@ from core.decision import Decision, Situation
 from core.geometry import Pose
 from core.scenarios import resolve
 from core.world import STOP, MotionCommand, Observation, Scenario, World
+from hw.gears import to_gears
+from hw.trial import world_truth
 
 __all__ = [
     "HSV_NAMES",
@@ -503,14 +505,10 @@ ControllerFactory = Callable[[Config], _Controller]
 def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
     """The simulator, or the tank when ``kind == "hw"`` and ``hw.tank`` exists."""
     if kind == "hw":
-        try:
-            tank = importlib.import_module("hw.tank")
-        except Exception as e:
-            raise RuntimeError("hardware world unavailable") from e
-        make = getattr(tank, "TankWorld", None) or getattr(tank, "make_world", None)
-        if make is None:
-            raise RuntimeError("hardware world unavailable (hw.tank has no TankWorld)")
-        return make(config)
+        # imported here: the simulator alone need not load the camera stack
+        from hw.tank import TankWorld
+
+        return TankWorld(config)
     from hw.sim.world import SimWorld
 
     return SimWorld(config, seed=seed)
@@ -548,44 +546,16 @@ def default_controller_factory(config: Config) -> _Controller:
     return Controller(config)
 
 
-def _gears_function() -> Callable[..., Any] | None:
-    try:
-        return importlib.import_module("hw.gears").to_gears
-    except Exception:
-        return None
-
-
 def _truth(world: World) -> tuple[Pose, ...] | None:
     """True poses ``(box, fish0, fish1)`` when the world can tell (the simulator)."""
-    fn = getattr(world, "truth", None)
-    if fn is None:
-        return None
-    t = fn()
-    box = getattr(t, "box", None)
-    fish = getattr(t, "fish", None)
-    if box is None or fish is None:
-        return None
-    box_pose = getattr(box, "pose", box)
-    return (box_pose, *(getattr(f, "pose", f) for f in fish))
+    t = world_truth(world)
+    return None if t is None else (t[0], *t[1])
 
 
 def _truth_speeds(world: World) -> tuple[float, ...] | None:
-    fn = getattr(world, "truth", None)
-    if fn is None:
-        return None
-    fish = getattr(fn(), "fish", None)
-    if fish is None:
-        return None
-    out: list[float] = []
-    for f in fish:
-        speed = getattr(f, "speed", None)
-        if speed is None:
-            vel = getattr(f, "velocity", None)
-            if vel is None:
-                return None
-            speed = math.hypot(vel[0], vel[1])
-        out.append(float(speed))
-    return tuple(out)
+    """True forward speeds of the fish when the world can tell [m/s]."""
+    t = world_truth(world)
+    return None if t is None else t[2]
 
 
 # ------------------------------------------------------------------------ session
@@ -621,7 +591,6 @@ class Session:
         self._cond = threading.Condition()
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
-        self._to_gears = _gears_function()
         self._hw_available = hardware_available()
 
         # --- everything below is owned by the session thread after start() ---
@@ -1254,12 +1223,8 @@ class Session:
                 speeds = self._actual_speeds(obs, world)
             except Exception:
                 traceback.print_exc()
-        gears: tuple[Any, ...] | None = None
-        if self._to_gears is not None:
-            try:
-                gears = tuple(self._to_gears(c, self.config.fish) for c in self._commands)
-            except Exception:
-                gears = None
+        # the one gear mapping, as the radio would send these commands
+        gears: tuple[Any, ...] | None = tuple(to_gears(c, self.config.fish) for c in self._commands)
         self._seq += 1
         cam = camera_world(world)
         if cam is not None:

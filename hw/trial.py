@@ -438,7 +438,9 @@ def _make_trace(
     )
 
 
-def _truth(world: World) -> tuple[Pose, tuple[Pose, ...], tuple[float, ...] | None] | None:
+def world_truth(world: object) -> tuple[Pose, tuple[Pose, ...], tuple[float, ...]] | None:
+    """The true box pose, fish poses and fish forward speeds [m/s] of a world that
+    knows them (the simulator and the HIL world: ``truth()``); None for the tank."""
     fn = getattr(world, "truth", None)
     if fn is None:
         return None
@@ -503,7 +505,7 @@ def run_trial(
         first_in_region = [None] * len(obs.fish)
         while True:
             t = world.time_s
-            truth = _truth(world)
+            truth = world_truth(world)
             if truth is not None:
                 box: Pose | None = truth[0]
                 fish_poses: tuple[Pose, ...] | None = truth[1]
