@@ -6,8 +6,9 @@ cheaper by ``role_margin_m``; each fish's situation (the decision tree); the fuz
 synchronisation of the approach speeds and, when both fish push, the fuzzy pushing
 controller; each situation's behaviour turned into a motion command.
 
-The controller keeps only what the method needs between ticks (the current roles and
-whether the goal was reached). It has no clock: time comes with the observation.
+Between ticks the controller keeps only what the method needs: the roles, the path
+each fish is following, which end of the box is pushed, and whether the goal was
+reached. It has no clock: time comes with the observation.
 """
 
 from __future__ import annotations
@@ -136,7 +137,7 @@ class Controller:
 
         if obs.box is None or len(obs.fish) != 2 or any(f is None for f in obs.fish):
             self._state = st
-            return self._stopped(obs, None, "waiting for the camera to see the box and both fish")
+            return self._stopped(obs, "waiting for the camera to see the box and both fish")
         fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
         flipped, regions = self._choose_end(obs.box.pose, fish, goal, st.flipped)
         if flipped != st.flipped:
@@ -308,16 +309,7 @@ class Controller:
         if reached:
             # Goal reached: every fish stops; the geometry is still shown.
             decisions = [
-                FishDecision(
-                    d.index,
-                    d.role,
-                    d.situation,
-                    None,
-                    d.comfortable,
-                    d.cost,
-                    STOP,
-                    "stop: goal reached",
-                )
+                dataclasses.replace(d, path=None, command=STOP, behaviour="stop: goal reached")
                 for d in decisions
             ]
             note = "goal reached"
@@ -452,14 +444,8 @@ class Controller:
         c = Classification(Situation.NFP, path, fresh, False, False)
         return c, _Track(side.role, path, 0.0, side.point, False)
 
-    def _stopped(
-        self,
-        obs: Observation,
-        box: Pose | None,
-        note: str,
-        *,
-        theta: float = 0.0,
-    ) -> Decision:
+    def _stopped(self, obs: Observation, note: str) -> Decision:
+        """Every fish stopped: the box or a fish is not seen, so nothing can be planned."""
         cfg = self.config
         rc = cfg.comfortable_radius
         a = self._state.assignment
@@ -482,17 +468,16 @@ class Controller:
                     behaviour="stop: " + note,
                 )
             )
-        regions = task_regions(box, cfg) if box is not None else None
         return Decision(
             time_s=obs.time_s,
             goal=obs.goal,
-            box=box,
-            sides=(regions.left, regions.right) if regions is not None else None,
+            box=None,
+            sides=None,
             fish=tuple(fds),
             WL=a.WL if a else 0.0,
             WR=a.WR if a else 0.0,
             assignment_cost=a.cost if a else 0.0,
-            theta=theta,
+            theta=0.0,
             fuzzy=(),
             goal_reached=False,
             note=note,

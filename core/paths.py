@@ -27,6 +27,7 @@ from core.geometry import (
     Turn,
     ccw_sweep,
     comfortable_circle,
+    point_segment_distance,
     segment_bounds,
     segment_distance,
 )
@@ -373,13 +374,12 @@ def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Pl
         p = build_path(fish, side, radius, word)
         if i == 0:
             semi = p
-        if clear is None or feasible is None:
-            c_ok, f_ok = clearance(p, obs)
-            if c_ok and clear is None:
-                clear = p
-            if f_ok:
-                feasible = p
-                break
+        c_ok, f_ok = clearance(p, obs)
+        if c_ok and clear is None:
+            clear = p
+        if f_ok:
+            feasible = p
+            break
     return Plan(fish, side, radius, tuple(words), feasible, semi, clear)
 
 
@@ -388,8 +388,6 @@ def nearest_obstacle(
 ) -> tuple[float, tuple[float, float]]:
     """Distance [m] from the fish's head to the nearest obstacle surface, and that
     surface point. Walls count (the tank edge itself, not the margin)."""
-    from core.geometry import point_segment_distance
-
     best = math.inf
     best_pt = (fish.x, fish.y)
     # box (its real outline)

@@ -8,6 +8,7 @@ reaches exactly one leaf.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from core.config import Config
@@ -40,7 +41,7 @@ def classify_with(
     side: AttackSide,
     other_fad: bool,
     box: Pose,
-    plan_fn,
+    plan_fn: Callable[[], Plan],
     config: Config,
 ) -> Classification:
     """The decision tree with the other fish's FAD status and a planner given.
