@@ -49,6 +49,7 @@ from core.fuzzy import (
     FuzzyController,
     replace_consequent,
     replace_set,
+    replace_universe,
     validate_spec,
 )
 
@@ -276,7 +277,7 @@ class Tuning:
             ConfigError: lo >= hi, or a set would fall outside the universe, or a gap.
         """
         spec = self.spec(name)
-        var = _variable(spec, name, variable)
+        _variable(spec, name, variable)  # names an unknown variable
         key = f"fuzzy.{name}"
         lo, hi = float(lo), float(hi)
         if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -289,25 +290,7 @@ class Tuning:
                 f"{_vkey(spec, name, variable)}.universe",
                 f"variable {variable!r}: universe needs lo < hi, got ({lo:g}, {hi:g})",
             )
-        old_lo, old_hi = (float(v) for v in var.universe)
-
-        def follow(p: float) -> float:
-            return lo if p == old_lo else hi if p == old_hi else float(p)
-
-        # No sequence of single replace_* steps gets there when widening an input (the
-        # wider universe leaves a gap until the shoulder moves, and the shoulder cannot
-        # move outside the old universe), so the variable is rebuilt whole here and
-        # core validates the result.
-        moved = VariableSpec(
-            (lo, hi),
-            {
-                lab: SetSpec(s.shape, tuple(follow(p) for p in s.points))
-                for lab, s in var.sets.items()
-            },
-        )
-        table = "inputs" if variable in spec.inputs else "outputs"
-        out = dataclasses.replace(spec, **{table: {**getattr(spec, table), variable: moved}})
-        validate_spec(out, key)
+        out = replace_universe(spec, variable, (lo, hi), key=key, follow_edges=True)
         return self._with(**{name: out})
 
     def with_consequent(self, name: ControllerName, rule: int, then: Mapping[str, str]) -> Tuning:

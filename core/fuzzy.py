@@ -750,9 +750,18 @@ def replace_set(
 
 
 def replace_universe(
-    spec: ControllerSpec, variable: str, universe: tuple[float, float], *, key: str = ""
+    spec: ControllerSpec,
+    variable: str,
+    universe: tuple[float, float],
+    *,
+    key: str = "",
+    follow_edges: bool = False,
 ) -> ControllerSpec:
     """A new, validated spec with the universe of ``variable`` set to (lo, hi).
+
+    With ``follow_edges`` the breakpoints on the old universe's edges move to the new
+    edges (a shoulder stays a shoulder, so widening an input's universe leaves no
+    gap); the other breakpoints stay where they are.
 
     Raises:
         ConfigError: unknown variable, bad universe, or a set falls outside it (names
@@ -761,8 +770,19 @@ def replace_universe(
     role = _role_of(spec, variable, key)
     table: dict[str, VariableSpec] = getattr(spec, role)
     lo, hi = universe
+    old = table[variable]
+    sets = dict(old.sets)
+    if follow_edges:
+        old_lo, old_hi = old.universe
+
+        def follow(p: float) -> float:
+            return lo if p == old_lo else hi if p == old_hi else p
+
+        sets = {
+            label: SetSpec(s.shape, tuple(follow(p) for p in s.points)) for label, s in sets.items()
+        }
     new_table = dict(table)
-    new_table[variable] = VariableSpec((lo, hi), dict(table[variable].sets))
+    new_table[variable] = VariableSpec((lo, hi), sets)
     out = dataclasses.replace(spec, **{role: new_table})
     validate_spec(out, key)
     return out

@@ -596,3 +596,13 @@ def test_construction_is_cheap_and_accessors():
     assert len(c.rules) == 9 and c.rules[4].then == {"VL": "F", "VR": "F"}
     with pytest.raises(KeyError, match="'theta'"):
         c.variable("theta")
+
+
+def test_replace_universe_can_carry_the_shoulders_along():
+    # widening an input is refused as above, unless the edge breakpoints follow
+    wide = replace_universe(SYNC, "WR", (0.0, 4.0), follow_edges=True)
+    assert wide.inputs["WR"].universe == (0.0, 4.0)
+    assert wide.inputs["WR"].sets["L"].points == (0.9, 1.8, 4.0, 4.0)
+    assert wide.inputs["WR"].sets["S"].points == SYNC.inputs["WR"].sets["S"].points
+    assert wide.inputs["WR"].sets["M"] == SYNC.inputs["WR"].sets["M"]
+    assert SYNC.inputs["WR"].universe == (0.0, 3.0)  # the old spec is untouched
