@@ -1249,8 +1249,9 @@ class Workbench:
         """A preset with other sets or rules: new plots and editors."""
         self._structure = structure(t.fuzzy)
         for k, name in enumerate(CONTROLLERS):
-            old = self._ui.pop(name)
-            old.folder.remove()  # takes the operators' editors nested in it along
+            # replaced in place, never popped: readers on other threads always find
+            # a controller's UI (the old one until the new one is in)
+            self._ui[name].folder.remove()  # takes the operators' editors along
             self._ui[name] = self._build_controller(name, 10.0 + k)
         self._plot_key.clear()
         self._rules_key.clear()
