@@ -10,12 +10,13 @@ its head to its tail) and of the tank walls (with a margin).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from core.config import Config
-from core.decision import AttackSide
+from core.decision import AttackSide, Role
 from core.geometry import (
     LEFT,
     RIGHT,
@@ -30,6 +31,7 @@ from core.geometry import (
     point_segment_distance,
     segment_bounds,
     segment_distance,
+    wrap_angle,
 )
 from core.regions import box_corners, in_box
 
@@ -46,6 +48,8 @@ __all__ = [
     "obstacles_for",
     "truncate",
     "nearest_obstacle",
+    "via_path",
+    "via_poses",
 ]
 
 _KINDS: tuple[tuple[Turn, Turn, str], ...] = (
@@ -173,6 +177,10 @@ class Obstacles:
     it moves, so where it is now says little about the far part of the path."""
     box_bounds: tuple[float, float, float, float]
     """Axis-aligned bounds of the grown box [m]."""
+    first_bounds: tuple[float, float, float, float] | None = None
+    """Bounds of a path's first segment (the turn on the fish's own circle): the tank
+    less the fish's half width, without the margin, so a fish close to a wall may turn
+    away from it along a circle that grazes the margin [m]. None = ``bounds``."""
 
 
 def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config) -> Obstacles:
@@ -196,6 +204,12 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         max(t.length_m - wm, fish.x),
         max(t.width_m - wm, fish.y),
     )
+    first_bounds = (
+        min(half_w, fish.x),
+        min(half_w, fish.y),
+        max(t.length_m - half_w, fish.x),
+        max(t.width_m - half_w, fish.y),
+    )
     corners = tuple(box_corners(box, config, inflate))
     xs = [c[0] for c in corners]
     ys = [c[1] for c in corners]
@@ -211,6 +225,7 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         bounds=bounds,
         trim_end=config.attack_region_radius,
         box_bounds=(min(xs), min(ys), max(xs), max(ys)),
+        first_bounds=first_bounds,
     )
 
 
@@ -266,11 +281,14 @@ def _loose_bounds(seg: Segment) -> tuple[float, float, float, float]:
 def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
     """``(clear, free)``: whether ``path`` keeps clear of the walls and the box, and
     whether it is also clear of the other fish (the paper's free path)."""
-    xmin, ymin, xmax, ymax = obs.bounds
     segs = path.segments
     # a whole circle's box is a cheap, conservative bound of its arc; the exact arc
     # bounds are computed only where the cheap one is not enough
-    for seg in segs:
+    for n, seg in enumerate(segs):
+        if n == 0 and obs.first_bounds is not None:
+            xmin, ymin, xmax, ymax = obs.first_bounds
+        else:
+            xmin, ymin, xmax, ymax = obs.bounds
         x0, y0, x1, y1 = _loose_bounds(seg)
         if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
             x0, y0, x1, y1 = segment_bounds(seg)
@@ -361,10 +379,19 @@ class Plan:
         return p.length if p is not None else math.inf
 
 
-def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Plan:
+def plan_path(
+    fish: Pose,
+    side: AttackSide,
+    obs: Obstacles,
+    radius: float,
+    vias: Sequence[Pose] = (),
+) -> Plan:
     """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
 
     Paths are built and tested for freedom shortest first, so usually only one is.
+    When every one meets the box or a wall and ``vias`` are given, the shortest free
+    chain of two semi-feasible paths through one of the via poses (see
+    :func:`via_path`) is the feasible path.
     """
     words = word_lengths(fish, side, radius)
     semi: Path | None = None
@@ -380,7 +407,88 @@ def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Pl
         if f_ok:
             feasible = p
             break
+    if clear is None and vias:
+        # every direct path meets the box or a wall (not just the other fish, which
+        # moves on): go round
+        feasible = via_path(fish, side, obs, radius, vias)
     return Plan(fish, side, radius, tuple(words), feasible, semi, clear)
+
+
+def _as_target(pose: Pose, radius: float) -> AttackSide:
+    """A pose as the target of a semi-feasible path (its two circles)."""
+    circles = (comfortable_circle(pose, radius, LEFT), comfortable_circle(pose, radius, RIGHT))
+    return AttackSide(role=Role.LEFT, point=pose, region_radius=0.0, forbidden=circles)
+
+
+def via_path(
+    fish: Pose, side: AttackSide, obs: Obstacles, radius: float, vias: Sequence[Pose]
+) -> Path | None:
+    """The shortest free chain fish -> via -> attacking point of two semi-feasible paths.
+
+    Where the box (or a wall, or the other fish) stands in the way of every direct
+    path, the fish goes round it: first to a via pose beside the box, then on to the
+    point. Candidates are ordered by their exact lengths (numbers only) and built
+    and tested shortest first; each leg is built and tested once.
+    """
+    first_obs = dataclasses.replace(obs, trim_end=0.0, formation=0.0)
+    # the second leg starts at the via, not at the fish: no wall allowance there
+    second_obs = dataclasses.replace(obs, first_bounds=None)
+    combos: list[tuple[float, int, Word, Word]] = []
+    for k, via in enumerate(vias):
+        w2s = word_lengths(via, side, radius)
+        if not w2s:
+            continue
+        for w1 in word_lengths(fish, _as_target(via, radius), radius):
+            for w2 in w2s:
+                combos.append((w1.length + w2.length, k, w1, w2))
+    combos.sort(key=lambda c: c[0])
+    legs: dict[tuple[int, int, str], Path | None] = {}
+
+    def leg(n: int, k: int, word: Word) -> Path | None:
+        key = (n, k, word.kind)
+        if key not in legs:
+            via = vias[k]
+            if n == 1:
+                p = build_path(fish, _as_target(via, radius), radius, word)
+                free = clearance(p, first_obs)[1]
+            else:
+                p = build_path(via, side, radius, word)
+                free = clearance(p, second_obs)[1]
+            legs[key] = p if free else None
+        return legs[key]
+
+    for _total, k, w1, w2 in combos[:_VIA_TRIES]:
+        p2 = leg(2, k, w2)
+        if p2 is None:
+            continue
+        p1 = leg(1, k, w1)
+        if p1 is None:
+            continue
+        return Path(p1.segments + p2.segments, fish, side.point, f"{w1.kind}+{w2.kind}")
+    return None
+
+
+_VIA_TRIES = 48
+"""At most this many via chains are tested per plan (shortest first)."""
+
+
+def via_poses(box: Pose, config: Config) -> tuple[Pose, ...]:
+    """Via poses on a ring round the box: every 45 deg at the box's half-diagonal plus
+    a comfortable radius from its centre, heading round the box either way, kept
+    inside the tank's margins."""
+    rc = config.comfortable_radius
+    r = 0.5 * math.hypot(config.box.length_m, config.box.width_m) + rc
+    t = config.tank
+    m = t.wall_margin_m + rc
+    out: list[Pose] = []
+    for j in range(8):
+        a = box.heading + j * math.pi / 4.0
+        x, y = box.x + r * math.cos(a), box.y + r * math.sin(a)
+        if not (m <= x <= t.length_m - m and m <= y <= t.width_m - m):
+            continue
+        out.append(Pose(x, y, wrap_angle(a + math.pi / 2.0)))
+        out.append(Pose(x, y, wrap_angle(a - math.pi / 2.0)))
+    return tuple(out)
 
 
 def nearest_obstacle(
