@@ -53,10 +53,11 @@ def _path(ax, p: Path, **kw) -> None:
     ax.plot([q[0] for q in pts], [q[1] for q in pts], **kw)
 
 
-def _box(ax, box: Pose, config: Config, **kw) -> None:
+def _box(ax, box: Pose, config: Config, size: tuple[float, float] | None = None, **kw) -> None:
     from matplotlib import patches
 
-    cs = rectangle_corners(box, config.box.length_m, config.box.width_m)
+    length, width = size if size is not None else (config.box.length_m, config.box.width_m)
+    cs = rectangle_corners(box, length, width)
     ax.add_patch(patches.Polygon(cs, closed=True, **kw))
 
 
@@ -80,7 +81,15 @@ def plot_decision(
     ax.add_patch(CirclePatch(g, config.cca.goal_radius_m, color="#1f77b4", alpha=0.25))
     ax.plot([g[0]], [g[1]], "*", color="#1f77b4", ms=14, label="goal")
     if decision.box is not None:
-        _box(ax, decision.box, config, facecolor="#c8a165", edgecolor="#6b4f2a", lw=1.5)
+        _box(
+            ax,
+            decision.box,
+            config,
+            decision.box_size,
+            facecolor="#c8a165",
+            edgecolor="#6b4f2a",
+            lw=1.5,
+        )
         b = decision.box
         ax.arrow(
             b.x,

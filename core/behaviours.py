@@ -24,6 +24,8 @@ __all__ = [
     "limit",
     "pursuit_curvature",
     "push",
+    "run_in",
+    "lined_up",
     "wait",
 ]
 
@@ -72,6 +74,29 @@ def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionC
     return limit(speed, speed * kappa, config)
 
 
+def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> MotionCommand:
+    """B_FP's last stretch, lined up behind the attacking point: pure pursuit of a point
+    on the line through the attacking point along the box heading, a look-ahead in
+    front of the head (and at least at the point), so the fish homes on where the
+    point is now even while the box drifts."""
+    along, _lateral = side.point.to_local(fish.x, fish.y)
+    u = min(along + config.control.lookahead_m, 0.0)
+    u = max(u, along + 0.5 * config.control.lookahead_m)
+    target = side.point.to_world(u, 0.0)
+    return limit(speed, speed * pursuit_curvature(fish, target), config)
+
+
+def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: float) -> bool:
+    """Whether the head is within ``depth`` behind the attacking point, ``width`` of
+    its line and ``angle`` [rad] of the box heading."""
+    along, lateral = side.point.to_local(fish.x, fish.y)
+    return (
+        -depth <= along <= 0.0
+        and abs(lateral) <= width
+        and abs(wrap_angle(fish.heading - side.point.heading)) <= angle
+    )
+
+
 def push(fish: Pose, side: AttackSide, box: Pose, speed: float, config: Config) -> MotionCommand:
     """B_SYN: push at ``speed`` while turning the head toward the box heading and back
     onto the attacking point's line."""
@@ -98,9 +123,24 @@ def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Confi
     return limit(speed, speed * pursuit_curvature(fish, target), config)
 
 
-def wait() -> MotionCommand:
-    """B_NSYN: stop and wait for the other fish (the fish glides on)."""
-    return STOP
+def wait(
+    fish: Pose | None = None, side: AttackSide | None = None, config: Config | None = None
+) -> MotionCommand:
+    """B_NSYN: stop and wait for the other fish (the fish glides on).
+
+    Given the fish, its attacking point and ``control.hold_gain``, it holds station
+    instead: a head that has fallen behind the face (the box drifts) creeps back to
+    it at ``hold_gain`` per metre of lag, so the fish is still in place when the other
+    one arrives.
+    """
+    if fish is None or side is None or config is None or config.control.hold_gain <= 0.0:
+        return STOP
+    along, _lateral = side.point.to_local(fish.x, fish.y)
+    lag = -along - 0.01
+    if lag <= 0.0:
+        return STOP
+    speed = min(config.control.hold_gain * lag, config.control.nfad_speed_m_s)
+    return run_in(fish, side, speed, config)
 
 
 def avoid(

@@ -199,6 +199,10 @@ class CCAConfig:
     it a little beyond."""
     feasible_angle_deg: float = 45.0
     """FAD: fish heading within this of the box heading (criterion 2)."""
+    via_paths: bool = True
+    """When no semi-feasible path is free, go round: the shortest free chain of two
+    semi-feasible paths through a via pose on a ring round the box is the feasible path
+    (the paper then follows the blocked path and avoids obstacles as they come)."""
     obstacle_near_m: float = 0.30
     """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
     obstacle_margin_m: float = 0.05
@@ -218,13 +222,20 @@ class CCAConfig:
     """Penalty of an obstructed planned path in eq. (3) [m]."""
     role_margin_m: float = 0.3
     """A new assignment replaces the current one only when cheaper by this [m]."""
+    role_lock_m: float = 0.8
+    """Roles are kept while either fish is within this straight distance of its
+    attacking point [m]: swapping there sends a fish that is nearly in place round the
+    box again (eq. 3's obstruction penalty C jumps whenever the partner, arriving beside
+    it, blocks a path). 0 = roles locked only once a fish is in FAD."""
     goal_radius_m: float = 0.15
-    push_either_end: bool = True
-    """The box is a rectangle, so "its heading" may be taken along its long axis either
-    way: push from the end that points the box nearer the goal (|theta| <= 90 deg),
-    chosen while no fish is engaged. False: always push along the observed heading."""
-    end_switch_margin_deg: float = 20.0
-    """The other end is taken only when it points nearer the goal by this much [deg]."""
+    push_faces: int = 4
+    """Which faces of the box may be pushed: 1 = the rear face only (the paper: always
+    along the observed heading); 2 = either end (the box is a rectangle, so its heading
+    may be taken along its long axis either way, |theta| <= 90 deg); 4 = any face, so
+    the pushing direction is within 45 deg of the goal bearing. The face is chosen while
+    no fish is engaged."""
+    face_switch_margin_deg: float = 20.0
+    """Another face is taken only when it points nearer the goal by this much [deg]."""
 
     @property
     def feasible_angle(self) -> float:
@@ -245,8 +256,11 @@ class CCAConfig:
         _positive(key, "k", self.k)
         _positive(key, "C", self.C)
         _nonneg(key, "role_margin_m", self.role_margin_m)
+        _nonneg(key, "role_lock_m", self.role_lock_m)
         _positive(key, "goal_radius_m", self.goal_radius_m)
-        _nonneg(key, "end_switch_margin_deg", self.end_switch_margin_deg)
+        if self.push_faces not in (1, 2, 4):
+            raise ConfigError(f"{key}.push_faces", "must be 1, 2 or 4")
+        _nonneg(key, "face_switch_margin_deg", self.face_switch_margin_deg)
 
 
 @dataclass(frozen=True)
@@ -431,8 +445,15 @@ class ControlConfig:
     a slight overshoot of a tangent point into a full loop)."""
     replan_heading_deg: float = 35.0
     """... or its heading differs from the path's by more than this [deg]..."""
-    replan_target_m: float = 0.03
+    replan_target_m: float = 0.08
     """... or its attacking point has moved by more than this [m] (the box moved)."""
+    hold_gain: float = 1.0
+    """B_NSYN: a waiting fish whose head has fallen behind the face (the box drifts)
+    creeps back at this speed per metre of lag [1/s]; 0 = it just stops."""
+    run_in_m: float = 0.3
+    """B_FP: a fish lined up within this of the attacking point (behind it, within
+    10 cm of its line and 45 deg of the box heading) homes on the point where it is
+    now instead of following the planned path to where it was [m]; 0 = off."""
     curve_speed_factor: float = 0.8
     """On an arc the speed is capped at this fraction of what the sharpest turn can
     follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
@@ -445,6 +466,8 @@ class ControlConfig:
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
         _positive(key, "push_speed_scale", self.push_speed_scale)
         _nonneg(key, "contact_gain", self.contact_gain)
+        _nonneg(key, "run_in_m", self.run_in_m)
+        _nonneg(key, "hold_gain", self.hold_gain)
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)
         _positive(key, "replan_target_m", self.replan_target_m)
@@ -483,7 +506,7 @@ class SimConfig:
     """Peak push of a swimming fish's wake on bodies near it [N]."""
     wave_range_m: float = 0.35
     disturbance: bool = True
-    ou_sigma_n: float = 0.01
+    ou_sigma_n: float = 0.003
     ou_tau_s: float = 2.0
     # camera
     camera_hz: float = 25.0

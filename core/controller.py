@@ -23,7 +23,7 @@ from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
-from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path
+from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path, via_poses
 from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
@@ -57,6 +57,10 @@ def _ray_to_walls(x: float, y: float, heading: float, length: float, width: floa
     return max(t, 0.0)
 
 
+_WALL_BLOCK_M = 0.04
+"""A push is blocked when a front corner of the box is this close to a wall along it [m]."""
+
+
 @dataclass(frozen=True, slots=True)
 class _State:
     assignment: Assignment | None = None
@@ -65,8 +69,9 @@ class _State:
     role_changes: int = 0
     tracks: tuple[_Track | None, _Track | None] = (None, None)
     """The path each fish is following, kept between ticks."""
-    flipped: bool = False
-    """Pushing from the box's other end (``cca.push_either_end``)."""
+    face: int = 0
+    """The face pushed, in quarter turns counter-clockwise from the rear face
+    (``cca.push_faces``): the pushing heading is the observed heading + face * 90 deg."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +97,15 @@ class Controller:
 
     def __init__(self, config: Config) -> None:
         self.config = config
+        # the box seen from a long side: the same rectangle with its axes swapped, so
+        # every region and obstacle test works unchanged for any face
+        b = config.box
+        side_box = dataclasses.replace(b, length_m=b.width_m, width_m=b.length_m)
+        side_cca = dataclasses.replace(
+            config.cca,
+            attack_region_factor=config.cca.attack_region_factor * b.length_m / b.width_m,
+        )
+        self._face_configs = (config, dataclasses.replace(config, box=side_box, cca=side_cca))
         self._sync: FuzzyController = sync_controller(config)
         self._push: FuzzyController = push_controller(config)
         self._state = _State()
@@ -129,7 +143,6 @@ class Controller:
     # --- the step ------------------------------------------------------------------
     def step(self, obs: Observation) -> Decision:
         """Decide one tick from one observation."""
-        cfg = self.config
         st = self._state
         goal = obs.goal
         if st.goal is None or math.hypot(goal[0] - st.goal[0], goal[1] - st.goal[1]) > 1e-3:
@@ -139,10 +152,11 @@ class Controller:
             self._state = st
             return self._stopped(obs, "waiting for the camera to see the box and both fish")
         fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
-        flipped, regions = self._choose_end(obs.box.pose, fish, goal, st.flipped)
-        if flipped != st.flipped:
-            # the other end: new attacking points, so the old paths no longer apply
-            st = dataclasses.replace(st, flipped=flipped, tracks=(None, None))
+        face, regions = self._choose_face(obs.box.pose, fish, goal, st.face)
+        if face != st.face:
+            # another face: new attacking points, so the old paths no longer apply
+            st = dataclasses.replace(st, face=face, tracks=(None, None))
+        cfg = self._face_configs[face % 2]
         box = regions.box
         theta = box_theta(box, goal)
         reached = st.goal_reached or (
@@ -155,11 +169,12 @@ class Controller:
             obstacles_for(fish[1], (fish[0],), box, cfg),
         )
         plans: dict[tuple[int, Role], Plan] = {}
+        vias = via_poses(box, cfg) if cfg.cca.via_paths else ()
 
         def plan(i: int, role: Role) -> Plan:
             key = (i, role)
             if key not in plans:
-                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc)
+                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc, vias)
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -216,12 +231,18 @@ class Controller:
             # a fish at its point with a feasible direction is engaged: swapping would
             # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
             # favour two long approaches over one short and one long)
-            pushing = fadm[(now.left, Role.LEFT)] or fadm[(now.right, Role.RIGHT)]
+            lp, rp = regions.left.point, regions.right.point
+            lock = cfg.cca.role_lock_m
+            pushing = (
+                fadm[(now.left, Role.LEFT)]
+                or fadm[(now.right, Role.RIGHT)]
+                or fish[now.left].distance_to(lp.x, lp.y) < lock
+                or fish[now.right].distance_to(rp.x, rp.y) < lock
+            )
             chosen = now
             if not pushing:
                 # the swap can only win if even its lower bound (a path is never
                 # shorter than the straight line, |WL - WR| >= 0) beats the margin
-                lp, rp = regions.left.point, regions.right.point
                 bound = k * (
                     fish[now.right].distance_to(lp.x, lp.y) + fish[now.left].distance_to(rp.x, rp.y)
                 )
@@ -269,7 +290,7 @@ class Controller:
                 cmd = behaviours.push(fish[i], side, box, v, cfg)
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
-                cmd = behaviours.wait()
+                cmd = behaviours.wait(fish[i], side, cfg)
                 what = "wait for the other fish"
             elif c.situation is Situation.NFAD:
                 cmd = behaviours.leave_region(fish[i], side, box, cfg)
@@ -279,6 +300,11 @@ class Controller:
                 v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
                 cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
+                if c.situation is Situation.FP and behaviours.lined_up(
+                    fish[i], side, cfg.control.run_in_m, 0.1, math.radians(45.0)
+                ):
+                    cmd = behaviours.run_in(fish[i], side, v, cfg)
+                    what = "run in to the attacking point"
                 if c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
                     if c.plan is not None and c.plan.clear is None and self._cornered(fish[i]):
@@ -313,9 +339,7 @@ class Controller:
                 for d in decisions
             ]
             note = "goal reached"
-        self._state = _State(
-            chosen, reached, goal, role_changes, (tracks[0], tracks[1]), st.flipped
-        )
+        self._state = _State(chosen, reached, goal, role_changes, (tracks[0], tracks[1]), st.face)
         return Decision(
             time_s=obs.time_s,
             goal=goal,
@@ -329,31 +353,53 @@ class Controller:
             fuzzy=tuple(traces),
             goal_reached=reached,
             note=note,
+            box_size=(cfg.box.length_m, cfg.box.width_m),
         )
 
-    def _choose_end(
-        self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], flipped: bool
-    ) -> tuple[bool, TaskRegions]:
-        """Which end of the box to push from (see ``CCAConfig.push_either_end``), and
-        the task regions of the box pushed from that end.
+    def _choose_face(
+        self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], face: int
+    ) -> tuple[int, TaskRegions]:
+        """Which face of the box to push (see ``CCAConfig.push_faces``), and the task
+        regions of the box pushed from that face.
 
-        Kept while either fish is engaged (in FAD at a point of the current end);
-        otherwise the end whose heading points nearer the goal, by a margin.
+        Kept while either fish is engaged (in FAD at a point of the current face);
+        otherwise the face whose pushing heading points nearer the goal, by a margin.
         """
-        cfg = self.config
-        if not cfg.cca.push_either_end:
-            return False, task_regions(seen, cfg)
-        heading = wrap_angle(seen.heading + math.pi) if flipped else seen.heading
-        current = Pose(seen.x, seen.y, heading)
-        regions = task_regions(current, cfg)
-        for f in fish:
-            if in_fad(f, regions.left, current, cfg) or in_fad(f, regions.right, current, cfg):
-                return flipped, regions
-        other = task_regions(Pose(seen.x, seen.y, wrap_angle(heading + math.pi)), cfg)
-        margin = math.radians(cfg.cca.end_switch_margin_deg)
-        if self._end_score(other, goal) < self._end_score(regions, goal) - margin:
-            return not flipped, other
-        return flipped, regions
+        faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[self.config.cca.push_faces]
+        if face not in faces:
+            face = 0
+
+        def regions_of(f: int) -> TaskRegions:
+            pose = Pose(seen.x, seen.y, wrap_angle(seen.heading + f * math.pi / 2.0))
+            return task_regions(pose, self._face_configs[f % 2])
+
+        current = regions_of(face)
+        if len(faces) == 1:
+            return face, current
+        cfg = self._face_configs[face % 2]
+        margin = math.radians(self.config.cca.face_switch_margin_deg)
+        lock = self.config.cca.role_lock_m
+        engaged = any(
+            in_fad(f, side, current.box, cfg) or f.distance_to(side.point.x, side.point.y) < lock
+            for f in fish
+            for side in (current.left, current.right)
+        )
+        if engaged and self._blocked(current.box, cfg):
+            engaged = False  # the box is at a wall: pushing on gets nowhere
+        # an engaged fish is not sent to another face unless the box has turned so far
+        # off the goal that the other face is better by twice the margin
+        best, best_regions = face, current
+        best_score = (
+            self._face_score(current, face, goal, True) - (2.0 if engaged else 1.0) * margin
+        )
+        for f in faces:
+            if f == face:
+                continue
+            r = regions_of(f)
+            score = self._face_score(r, f, goal, False)
+            if score < best_score:
+                best, best_regions, best_score = f, r, score
+        return best, best_regions
 
     def _cornered(self, fish: Pose) -> bool:
         """Whether a comfortable circle of the fish would cross a wall (margin included)."""
@@ -371,19 +417,38 @@ class Controller:
         m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
         return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
 
-    def _end_score(self, regions: TaskRegions, goal: tuple[float, float]) -> float:
+    def _blocked(self, box: Pose, cfg: Config, gap: float = 0.0) -> bool:
+        """Whether pushing along ``box.heading`` would drive the box into a wall: a front
+        corner is within a few centimetres (``gap``, default ``_WALL_BLOCK_M``) of it
+        along the push."""
+        gap = gap or _WALL_BLOCK_M
+        hl, hw = cfg.box.length_m / 2.0, cfg.box.width_m / 2.0
+        t = cfg.tank
+        for v in (hw, -hw):
+            x, y = box.to_world(hl, v)
+            if _ray_to_walls(x, y, box.heading, t.length_m, t.width_m) < gap:
+                return True
+        return False
+
+    def _face_score(
+        self, regions: TaskRegions, face: int, goal: tuple[float, float], current: bool
+    ) -> float:
         """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
-        when there is no room behind the rear face for a fish to turn onto its
-        attacking point (two comfortable radii to the wall)."""
-        cfg = self.config
+        when there is no room behind the pushed face for a fish to turn onto its
+        attacking point (two comfortable radii to the wall), plus pi when the push
+        would drive the box into a wall. The tests are looser for the ``current`` face,
+        so a box jittering at a threshold does not flip the face back and forth."""
+        cfg = self._face_configs[face % 2]
         box = regions.box
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
-        needed = 2.0 * cfg.comfortable_radius
+        needed = 2.0 * cfg.comfortable_radius * (0.9 if current else 1.0)
         score = abs(box_theta(box, goal)) + (math.pi / 2.0 if room < needed else 0.0)
+        if self._blocked(box, cfg, _WALL_BLOCK_M if current else 2.0 * _WALL_BLOCK_M):
+            score += math.pi
         # a fish arrives along one of a point's forbidden circles: an end where some
         # point has neither circle inside the tank cannot be reached
-        t, m = cfg.tank, cfg.tank.wall_margin_m
+        t, m = cfg.tank, (0.0 if current else cfg.tank.wall_margin_m)
         for side in (regions.left, regions.right):
             if not any(
                 m <= c.cx - c.radius

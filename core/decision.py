@@ -103,6 +103,9 @@ class Decision:
     goal_reached: bool
     note: str = ""
     """Why the fish are stopped, when they are (lost box, goal reached...)."""
+    box_size: tuple[float, float] | None = None
+    """The box's (length along ``box.heading``, width across) [m]: swapped from the
+    config's when a long side is pushed; None = as configured."""
 
     @property
     def commands(self) -> tuple[MotionCommand, ...]:

@@ -114,8 +114,10 @@ class TrialResult:
         success: the true box centre came within the goal radius.
         time_s: simulated time at success, or at the time limit [s].
         final_distance_m: box centre to goal at the end [m].
-        final_heading_error_deg: box heading minus the bearing from the box to the goal
-            at the end, wrapped, signed (positive: the box points left of the goal) [deg].
+        final_heading_error_deg: the pushing heading (the box heading turned to the face
+            the controller pushed last, see ``cca.push_faces``) minus the bearing from the
+            box to the goal at the end, wrapped, signed (positive: the box points left of
+            the goal) [deg].
         sync_gap_s: difference between the two fish's first arrivals in their attacking
             regions with a feasible direction (SYN or NSYN) [s]; None if one never did.
         box_path_m: length of the box centre's path [m].
@@ -496,6 +498,8 @@ def run_trial(
     path = 0.0
     start: Pose | None = None
     last: Pose | None = None
+    face_offset = 0.0
+    """The pushed face's heading minus the box's own, from the last decision [rad]."""
     success = False
     wall0 = time.perf_counter()
     try:
@@ -534,6 +538,11 @@ def run_trial(
                 break
             decision = controller.step(obs)
             world.act(decision.commands)
+            if decision.box is not None and obs.box is not None:
+                quarter = math.pi / 2.0
+                face_offset = quarter * round(
+                    wrap_angle(decision.box.heading - obs.box.pose.heading) / quarter
+                )
             roles = tuple(f.role.value for f in decision.fish)
             if roles_before is not None and roles != roles_before:
                 role_changes += 1
@@ -554,7 +563,7 @@ def run_trial(
         if last is not None:
             dist = math.hypot(last.x - goal[0], last.y - goal[1])
             bearing = math.atan2(goal[1] - last.y, goal[0] - last.x)
-            heading_err = math.degrees(wrap_angle(last.heading - bearing))
+            heading_err = math.degrees(wrap_angle(last.heading + face_offset - bearing))
         else:
             dist, heading_err = math.inf, 0.0
         straight = (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 from pathlib import Path
 
@@ -36,8 +37,14 @@ def test_paper_decision() -> None:
         target = d.sides[0] if f.role is Role.LEFT else d.sides[1]
         assert f.path.end.xy == pytest.approx(target.point.xy)
         assert f.command.speed > 0
-    # theta: box heading 90 deg, goal bearing atan2(0.8, -1.6) = 153.4 deg
-    assert math.degrees(d.theta) == pytest.approx(90 - math.degrees(math.atan2(0.8, -1.6)))
+    # theta: box heading 90 deg, goal bearing atan2(0.8, -1.6) = 153.4 deg; pushed from
+    # its right long side (push_faces = 4) the pushing heading is 180 deg
+    bearing = math.degrees(math.atan2(0.8, -1.6))
+    assert math.degrees(d.theta) == pytest.approx(180 - bearing)
+    assert d.box_size == (CFG.box.width_m, CFG.box.length_m)
+    rear = dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, push_faces=1))
+    d1 = Controller(rear).step(obs(s.box, s.fish, s.goal))
+    assert math.degrees(d1.theta) == pytest.approx(90 - bearing)
     assert d.fuzzy and d.fuzzy[0].controller == "sync"
     assert len(d.fuzzy[0].firing) == 9
 
@@ -108,7 +115,8 @@ def test_commands_respect_the_fish(f0: Pose, f1: Pose, bx: float, by: float, bh:
     assert -math.pi < d.theta <= math.pi
     assert d.box is not None
     assert d.theta == pytest.approx(box_theta(d.box, (0.3, 0.3)))
-    assert abs(wrap_angle(d.box.heading - bh)) in (pytest.approx(0.0), pytest.approx(math.pi))
+    quarter = wrap_angle(d.box.heading - bh) / (math.pi / 2.0)
+    assert quarter == pytest.approx(round(quarter), abs=1e-9)  # one of the four faces
 
 
 def test_box_pushed_from_the_end_facing_the_goal_unless_configured() -> None:
@@ -119,7 +127,7 @@ def test_box_pushed_from_the_end_facing_the_goal_unless_configured() -> None:
     d = Controller(CFG).step(obs(box, far, goal=(0.4, 1.0)))
     assert d.box is not None and d.box.heading == pytest.approx(math.pi)
     assert d.theta == pytest.approx(0.0)
-    fixed = dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, push_either_end=False))
+    fixed = dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, push_faces=1))
     d = Controller(fixed).step(obs(box, far, goal=(0.4, 1.0)))
     assert d.box is not None and d.box.heading == pytest.approx(0.0)
     assert abs(d.theta) == pytest.approx(math.pi)

@@ -1,0 +1,221 @@
+"""What the controller adds to the paper for random layouts: any face of the box, paths
+round the box through via poses, roles and faces kept near the box, a waiting fish
+holding station, a lined-up fish homing on the point, turning away from a wall."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from core import behaviours
+from core.config import Config
+from core.controller import Controller
+from core.decision import Role
+from core.geometry import Arc, Line, Pose, wrap_angle
+from core.paths import clearance, obstacles_for, plan_path, via_path, via_poses
+from core.regions import attack_side, task_regions
+from core.world import Observation, Tracked
+
+CFG = Config.default()
+
+
+def obs(box: Pose, fish: tuple[Pose, Pose], goal, t: float = 0.0) -> Observation:
+    return Observation(t, 0, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), goal)
+
+
+def _with(**cca) -> Config:
+    return dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, **cca))
+
+
+FAR = (Pose(0.4, 0.3, 0.0), Pose(0.4, 1.9, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("goal", "heading_deg", "size"),
+    [
+        ((2.9, 1.1), 0.0, (CFG.box.length_m, CFG.box.width_m)),  # ahead: the rear face
+        ((1.6, 2.0), 90.0, (CFG.box.width_m, CFG.box.length_m)),  # to its left: a side
+        ((1.6, 0.2), -90.0, (CFG.box.width_m, CFG.box.length_m)),  # to its right
+        ((0.3, 1.1), 180.0, (CFG.box.length_m, CFG.box.width_m)),  # behind: the front
+    ],
+)
+def test_the_face_pointing_at_the_goal_is_pushed(goal, heading_deg, size) -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    d = Controller(CFG).step(obs(box, FAR, goal))
+    assert d.box is not None
+    assert math.degrees(wrap_angle(d.box.heading)) == pytest.approx(heading_deg)
+    assert d.box_size == pytest.approx(size)
+    assert abs(d.theta) < math.radians(1.0)
+    # the attacking points lie on that face: half the box's extent behind the centre
+    assert d.sides is not None
+    for s in d.sides:
+        along, _ = d.box.to_local(s.point.x, s.point.y)
+        assert along == pytest.approx(-size[0] / 2.0)
+
+
+def test_two_faces_means_either_end() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    d = Controller(_with(push_faces=2)).step(obs(box, FAR, (1.6, 2.0)))
+    assert d.box is not None and abs(wrap_angle(d.box.heading)) in (
+        pytest.approx(0.0),
+        pytest.approx(math.pi),
+    )
+
+
+def test_bad_face_count_is_refused() -> None:
+    from core.config import ConfigError
+
+    with pytest.raises(ConfigError, match="cca.push_faces"):
+        _with(push_faces=3).validate()
+
+
+def _engaged(box: Pose, cfg: Config = CFG) -> tuple[Pose, Pose]:
+    r = task_regions(box, cfg)
+    return tuple(Pose(*s.point.to_world(-0.02, 0.0), s.point.heading) for s in (r.left, r.right))  # type: ignore[return-value]
+
+
+def test_the_face_is_kept_while_engaged_until_far_off_the_goal() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    c = Controller(CFG)
+    fish = _engaged(box)
+    # goal 50 deg to the left: another face is better by 40, but the fish are pushing
+    g50 = (1.6 + 1.2 * math.cos(math.radians(50)), 1.1 + 1.2 * math.sin(math.radians(50)))
+    d = c.step(obs(box, fish, g50))
+    assert d.box is not None and d.box.heading == pytest.approx(0.0)
+    # 70 deg off: better by more than twice the margin (40 deg): the face changes
+    g70 = (1.6 + 1.0 * math.cos(math.radians(70)), 1.1 + 1.0 * math.sin(math.radians(70)))
+    d = c.step(obs(box, fish, g70, t=0.1))
+    assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
+
+
+def test_a_box_at_a_wall_is_not_pushed_into_it() -> None:
+    t = CFG.tank
+    box = Pose(t.length_m - CFG.box.length_m / 2 - 0.01, 1.1, 0.0)  # nose at the wall
+    goal = (t.length_m - 0.3, 1.9)  # ahead and to the left: the rear face would be best
+    d = Controller(CFG).step(obs(box, _engaged(box), goal))
+    assert d.box is not None
+    assert abs(wrap_angle(d.box.heading)) > math.radians(45.0)
+
+
+def test_role_lock_near_the_box() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    r = task_regions(box, CFG)
+    goal = (2.9, 1.1)
+    # fish 0 near the left point (inside the lock, not in FAD), fish 1 far off
+    near = Pose(*r.left.point.to_world(-0.4, 0.0), 0.0)
+    c = Controller(CFG)
+    d = c.step(obs(box, (near, Pose(0.3, 0.3, 0.0)), goal))
+    assert d.fish[0].role is Role.LEFT
+    # fish 1 jumps next to the right point: a swap could be cheaper, but fish 0 is close
+    d = c.step(obs(box, (near, Pose(*r.right.point.to_world(-0.3, 0.0), 0.0)), goal, t=0.1))
+    assert d.fish[0].role is Role.LEFT
+
+
+def _joined(path) -> bool:
+    end = path.start.xy
+    for seg in path.segments:
+        start = seg.start if isinstance(seg, Line) else seg.pose_at(0.0).xy
+        if math.hypot(start[0] - end[0], start[1] - end[1]) > 1e-6:
+            return False
+        end = seg.end if isinstance(seg, Line) else seg.pose_at(seg.length).xy
+    return math.hypot(end[0] - path.end.x, end[1] - path.end.y) < 1e-6
+
+
+def test_via_path_goes_round_the_box() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, CFG)
+    fish = Pose(2.1, 1.15, math.pi)  # in front of the box, facing it
+    o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
+    rc = CFG.comfortable_radius
+    direct = plan_path(fish, side, o, rc)
+    assert direct.clear is None  # every direct path meets the box
+    plan = plan_path(fish, side, o, rc, via_poses(box, CFG))
+    p = plan.feasible
+    assert p is not None and "+" in p.kind
+    assert clearance(p, o) == (True, True)
+    assert _joined(p)
+    assert p.end.xy == pytest.approx(side.point.xy)
+    assert wrap_angle(p.pose_at(p.length).heading - box.heading) == pytest.approx(0.0, abs=1e-9)
+    assert p.length == pytest.approx(sum(s.length for s in p.segments))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.floats(0.8, 2.4),
+    st.floats(0.8, 1.4),
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.45, 0.9),
+    st.floats(-math.pi, math.pi),
+)
+def test_via_paths_are_free_joined_and_end_at_the_point(bx, by, bh, a, r, fh) -> None:
+    box = Pose(bx, by, bh)
+    fish = Pose(bx + r * math.cos(a), by + r * math.sin(a), fh)
+    side = attack_side(box, Role.RIGHT, CFG)
+    o = obstacles_for(fish, (Pose(0.1, 0.1, 0.0),), box, CFG)
+    p = via_path(fish, side, o, CFG.comfortable_radius, via_poses(box, CFG))
+    if p is not None:
+        assert clearance(p, o)[1]
+        assert _joined(p)
+        assert all(isinstance(s, Arc | Line) for s in p.segments)
+
+
+def test_via_poses_ring_the_box_inside_the_tank() -> None:
+    box = Pose(1.6, 1.1, 0.3)
+    vias = via_poses(box, CFG)
+    assert len(vias) == 16
+    r = 0.5 * math.hypot(CFG.box.length_m, CFG.box.width_m) + CFG.comfortable_radius
+    for v in vias:
+        assert math.hypot(v.x - box.x, v.y - box.y) == pytest.approx(r)
+        radial = math.atan2(v.y - box.y, v.x - box.x)
+        assert abs(wrap_angle(v.heading - radial)) == pytest.approx(math.pi / 2)
+    near_wall = via_poses(Pose(0.7, 0.7, 0.0), CFG)
+    m = CFG.tank.wall_margin_m + CFG.comfortable_radius
+    assert 0 < len(near_wall) < 16
+    assert all(v.x >= m and v.y >= m for v in near_wall)
+
+
+def test_a_waiting_fish_holds_station_at_a_drifting_box() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, CFG)
+    at_face = Pose(*side.point.to_world(-0.005, 0.0), 0.0)
+    assert behaviours.wait(at_face, side, CFG).speed == 0.0
+    behind = Pose(*side.point.to_world(-0.05, 0.0), 0.0)
+    cmd = behaviours.wait(behind, side, CFG)
+    assert cmd.speed == pytest.approx(CFG.control.hold_gain * 0.04)
+    far = Pose(*side.point.to_world(-0.5, 0.0), 0.0)
+    assert behaviours.wait(far, side, CFG).speed == pytest.approx(CFG.control.nfad_speed_m_s)
+    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, hold_gain=0.0))
+    assert behaviours.wait(behind, side, off).speed == 0.0
+    assert behaviours.wait().speed == 0.0
+
+
+def test_run_in_homes_on_the_line_through_the_point() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, CFG)
+    left_of_line = Pose(*side.point.to_world(-0.2, 0.05), 0.0)
+    right_of_line = Pose(*side.point.to_world(-0.2, -0.05), 0.0)
+    assert behaviours.run_in(left_of_line, side, 0.1, CFG).turn_rate < 0.0
+    assert behaviours.run_in(right_of_line, side, 0.1, CFG).turn_rate > 0.0
+    on_line = Pose(*side.point.to_world(-0.2, 0.0), 0.0)
+    assert behaviours.run_in(on_line, side, 0.1, CFG).turn_rate == pytest.approx(0.0, abs=1e-9)
+    assert behaviours.lined_up(on_line, side, 0.3, 0.1, math.radians(45))
+    assert not behaviours.lined_up(Pose(*side.point.to_world(0.05, 0.0), 0.0), side, 0.3, 0.1, 1.0)
+    assert not behaviours.lined_up(Pose(on_line.x, on_line.y, math.pi), side, 0.3, 0.1, 1.0)
+
+
+def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
+    t = CFG.tank
+    # 3 cm from the right wall (inside the margin), heading 10 deg into it, northward
+    fish = Pose(t.length_m - 0.03, 0.6, math.radians(80.0))
+    box = Pose(1.6, 1.1, math.pi)  # rear face towards the fish's side of the tank
+    side = attack_side(box, Role.LEFT, CFG)
+    o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
+    plan = plan_path(fish, side, o, CFG.comfortable_radius)
+    assert plan.clear is not None and plan.clear.kind.startswith("L")
+    # but a path that swings further into the wall than the fish already is is refused
+    assert all(p.kind.startswith("L") for p in plan.paths if clearance(p, o)[0])
