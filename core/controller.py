@@ -23,7 +23,15 @@ from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
-from core.paths import Obstacles, Plan, is_free, obstacles_for, plan_path, via_poses
+from core.paths import (
+    Obstacles,
+    Plan,
+    is_free,
+    obstacles_for,
+    plan_path,
+    via_poses,
+    word_lengths,
+)
 from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
@@ -169,12 +177,14 @@ class Controller:
             obstacles_for(fish[1], (fish[0],), box, cfg),
         )
         plans: dict[tuple[int, Role], Plan] = {}
-        vias = via_poses(box, cfg) if cfg.cca.via_paths else ()
+        vias: list[tuple[Pose, ...]] = []  # built on the first plan that needs them
 
         def plan(i: int, role: Role) -> Plan:
             key = (i, role)
             if key not in plans:
-                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc, vias)
+                if not vias:
+                    vias.append(via_poses(box, cfg) if cfg.cca.via_paths else ())
+                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc, vias[0])
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -241,11 +251,12 @@ class Controller:
             )
             chosen = now
             if not pushing:
-                # the swap can only win if even its lower bound (a path is never
-                # shorter than the straight line, |WL - WR| >= 0) beats the margin
-                bound = k * (
-                    fish[now.right].distance_to(lp.x, lp.y) + fish[now.left].distance_to(rp.x, rp.y)
-                )
+                # plan the swap only if its estimate from the shortest words (numbers
+                # only: a planned path is rarely shorter than its shortest word, and C
+                # only adds) could beat the margin
+                swl_est = word_lengths(fish[now.right], regions.left, rc)[0].length
+                swr_est = word_lengths(fish[now.left], regions.right, rc)[0].length
+                bound = eq3(swl_est, swr_est, k)
                 if bound < now.cost - cfg.cca.role_margin_m:
                     swl = cost(now.right, Role.LEFT)
                     swr = cost(now.left, Role.RIGHT)
@@ -362,8 +373,10 @@ class Controller:
         """Which face of the box to push (see ``CCAConfig.push_faces``), and the task
         regions of the box pushed from that face.
 
-        Kept while either fish is engaged (in FAD at a point of the current face);
-        otherwise the face whose pushing heading points nearer the goal, by a margin.
+        Another face is taken when its score (:meth:`_face_score`) beats the current
+        one's by ``cca.face_switch_margin_deg`` — by twice that while a fish is engaged
+        (in FAD at a point of the current face, or within ``cca.role_lock_m`` of one),
+        unless the box is at a wall ahead.
         """
         faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[self.config.cca.push_faces]
         if face not in faces:
@@ -392,8 +405,14 @@ class Controller:
         best_score = (
             self._face_score(current, face, goal, True) - (2.0 if engaged else 1.0) * margin
         )
+        bearing = math.atan2(goal[1] - seen.y, goal[0] - seen.x)
         for f in faces:
             if f == face:
+                continue
+            # |theta| is a lower bound of the score (the penalties only add): build the
+            # face's regions only when it could win
+            heading = seen.heading + f * math.pi / 2.0
+            if abs(wrap_angle(heading - bearing)) >= best_score:
                 continue
             r = regions_of(f)
             score = self._face_score(r, f, goal, False)
