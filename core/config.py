@@ -507,7 +507,11 @@ class SimConfig:
     wave_range_m: float = 0.35
     disturbance: bool = True
     ou_sigma_n: float = 0.003
+    """Strength of the residual current: a seeded Ornstein-Uhlenbeck force on the box
+    and each fish, and a turning push on the box [N]. At 0.003 N a free box drifts a
+    median 8 cm and turns 7 deg a minute; at 0.01 N, 24 cm and 22 deg."""
     ou_tau_s: float = 2.0
+    """Correlation time of the residual current [s]."""
     # camera
     camera_hz: float = 25.0
     camera_latency_frames: int = 1

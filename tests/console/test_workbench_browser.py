@@ -275,12 +275,21 @@ def test_the_rule_viewer_follows_the_running_trial(fresh: tuple[Console, Any, An
     stop = threading.Event()
 
     def record() -> None:
+        # woken by every published snapshot (polling could miss one when the session
+        # publishes two in quick succession on a loaded machine)
+        last = None
         while not stop.is_set():
-            tr = _sync(console.session.latest)
+            try:
+                snap = console.session.wait_for(
+                    lambda s, seen_last=last: s is not seen_last, timeout=0.2
+                )
+            except TimeoutError:
+                continue
+            last = snap
+            tr = _sync(snap)
             if tr is not None:
                 seen.add(tuple(f"{w:.4f}" for w in tr.firing))
                 inputs.append(tr.inputs["WL"])
-            time.sleep(0.005)
 
     recorder = threading.Thread(target=record, daemon=True)
     recorder.start()

@@ -278,3 +278,9 @@ def test_paper_scenario_succeeds() -> None:
     r = run_trial(CFG, paper(), seed=0)
     assert r.success, r.to_json()
     assert r.final_distance_m <= CFG.cca.goal_radius_m
+    assert r.time_s <= 60.0, r.to_json()
+    # both fish push (SYN) for most of the push, and the heading error is measured along
+    # the face that was pushed (the paper layout is pushed from a long side)
+    counts = r.situation_counts
+    assert counts["SYN"] > counts["NSYN"] + counts["NFAD"], counts
+    assert abs(r.final_heading_error_deg) < 30.0, r.to_json()
