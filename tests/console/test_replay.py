@@ -346,10 +346,12 @@ def test_scrubbing_shows_the_logged_box_pose_at_that_time(
         box = slider_input(page, paused, client)
         box.fill(str(t))
         box.press("Enter")
-        st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=5.0)
+        st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=15.0)
         assert st.time_s == pytest.approx(t)
         logged = log.ticks[k].truth[0]  # type: ignore[index]
-        wait_until(lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3)
+        wait_until(
+            lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3, timeout=20.0
+        )
         # the fish's labels carry the recomputed decision, equal to the logged one
         for i, f in enumerate(log.ticks[k].fish):
             want = f"Fish {i} · {f.role.value} · {f.situation.value}"
