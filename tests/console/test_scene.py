@@ -15,7 +15,7 @@ from console.scene import TankScene, fish_outline, label_text, sample_path, top_
 from console.session import Session, Snapshot
 from core.config import Config
 from core.decision import Role
-from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, csc_path
+from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, csc_path, wrap_angle
 
 CONFIG = Config.default()
 
@@ -55,8 +55,20 @@ def node_names(server: viser.ViserServer) -> set[str]:
 def test_every_named_node_exists(server: viser.ViserServer, tank: TankScene) -> None:
     names = node_names(server)
     required = {
-        S.TANK, S.TANK_WATER, S.TANK_WALLS, S.TANK_GRID, S.GOAL, S.GOAL_RADIUS, S.BOX,
-        S.BOX_HEADING, *S.FISH, *S.FISH_HEAD, *S.LABELS, S.LABEL_BOX, *S.TRAILS, S.TRAIL_BOX,
+        S.TANK,
+        S.TANK_WATER,
+        S.TANK_WALLS,
+        S.TANK_GRID,
+        S.GOAL,
+        S.GOAL_RADIUS,
+        S.BOX,
+        S.BOX_HEADING,
+        *S.FISH,
+        *S.FISH_HEAD,
+        *S.LABELS,
+        S.LABEL_BOX,
+        *S.TRAILS,
+        S.TRAIL_BOX,
     }
     for layer_nodes in S.LAYERS.values():
         required.update(layer_nodes)
@@ -104,6 +116,13 @@ def test_draw_places_bodies_and_overlays_from_the_snapshot(
             np.testing.assert_allclose(h.position[:2], (u, v), atol=1e-5)
             assert h.scale == pytest.approx(c.radius)
     assert "to goal" in tank._label_box.text  # noqa: SLF001
+    # the box's arrow shows the pushing heading (the paper layout: the box's right long
+    # side is pushed, a quarter turn from its own heading)
+    assert d.box is not None
+    w, _x, _y, z = tank.box_heading.wxyz
+    pushed = wrap_angle(d.box.heading - box.heading)
+    assert abs(pushed) == pytest.approx(math.pi / 2, abs=0.05)
+    assert wrap_angle(2 * math.atan2(z, w) - pushed) == pytest.approx(0.0, abs=0.05)
 
 
 def test_sample_path_keeps_its_ends_and_length() -> None:
