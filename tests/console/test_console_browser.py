@@ -46,8 +46,12 @@ def fresh(console: Console) -> Console:
     console.session.submit(SetSpeed(Speed.X1))
     console.session.submit(Reset("paper", 0))
     console.session.wait_for(
-        lambda s: s.state is RunState.READY and s.time_s == 0.0 and s.decision is not None
-        and s.goal == paper().goal,
+        lambda s: (
+            s.state is RunState.READY
+            and s.time_s == 0.0
+            and s.decision is not None
+            and s.goal == paper().goal
+        ),
         timeout=5.0,
     )
     return console
@@ -178,8 +182,10 @@ def test_page_renders_the_tank_and_both_fish(
     # not blank: the canvas has many colours
     canvas = page.locator("canvas[data-engine]").bounding_box()
     assert canvas is not None
-    region = img[int(canvas["y"]) : int(canvas["y"] + canvas["height"]),
-                 int(canvas["x"]) : int(canvas["x"] + canvas["width"])]
+    region = img[
+        int(canvas["y"]) : int(canvas["y"] + canvas["height"]),
+        int(canvas["x"]) : int(canvas["x"] + canvas["width"]),
+    ]
     assert len(np.unique(region.reshape(-1, 3), axis=0)) > 50
     # the fish are where the snapshot says, in their colours
     f0, f1 = snap.fish_poses
@@ -196,10 +202,12 @@ def test_page_renders_the_tank_and_both_fish(
     outside = pixel_near(img, world_to_page(page, client, -0.08, 1.1), 2)
     assert not any(is_water(p) for p in outside)
     assert all(p.min() > 200 for p in outside)
-    # the box (slate) covers its centre
+    # the box (slate) covers its middle, beside the white arrow of the pushing heading
     box = snap.box_pose
     assert box is not None
-    centre = pixel_near(img, world_to_page(page, client, box.x - 0.1, box.y, 0.03), 1)
+    push = snap.decision.box.heading if snap.decision and snap.decision.box else box.heading
+    px, py = box.x - 0.08 * math.sin(push), box.y + 0.08 * math.cos(push)
+    centre = pixel_near(img, world_to_page(page, client, px, py, 0.03), 1)
     assert all(abs(int(p[0]) - 91) < 30 and int(p[2]) > int(p[0]) for p in centre), centre
     # the labels (drawn in WebGL) carry role and situation
     d = snap.decision
@@ -223,23 +231,28 @@ def test_start_makes_time_advance_and_the_box_move(fresh: Console, main: tuple[A
     fresh.session.wait_for(lambda s: s.speed is Speed.MAX, timeout=5.0)
     click_button(page, "Start")
     snap = fresh.session.wait_for(
-        lambda s: s.time_s > 20.0 and s.box_pose is not None
-        and math.hypot(s.box_pose.x - box0.x, s.box_pose.y - box0.y) > 0.05,
+        lambda s: (
+            s.time_s > 20.0
+            and s.box_pose is not None
+            and math.hypot(s.box_pose.x - box0.x, s.box_pose.y - box0.y) > 0.05
+        ),
         timeout=30.0,
     )
     assert snap.state in (RunState.RUNNING, RunState.SUCCESS)
     # and the browser shows it: the /box node has moved
     moved = page.evaluate("() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()")
     wait_until(
-        lambda: math.hypot(
-            *np.subtract(
-                page.evaluate(
-                    "() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()"
-                )[:2],
-                box0.xy,
+        lambda: (
+            math.hypot(
+                *np.subtract(
+                    page.evaluate(
+                        "() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()"
+                    )[:2],
+                    box0.xy,
+                )
             )
-        )
-        > 0.04,
+            > 0.04
+        ),
         timeout=5.0,
     )
     assert moved is not None
@@ -442,8 +455,10 @@ def test_dragging_the_box_while_paused_places_it_in_the_simulator(
     time.sleep(0.2)
     page.mouse.up()
     snap = fresh.session.wait_for(
-        lambda s: s.box_pose is not None
-        and math.hypot(s.box_pose.x - target[0], s.box_pose.y - target[1]) < 0.05,
+        lambda s: (
+            s.box_pose is not None
+            and math.hypot(s.box_pose.x - target[0], s.box_pose.y - target[1]) < 0.05
+        ),
         timeout=5.0,
     )
     assert snap.truth is not None  # the simulator's box itself moved, heading kept
