@@ -264,19 +264,30 @@ def test_dragging_the_goal_moves_the_controllers_goal(
     fresh: Console, main: tuple[Any, Any]
 ) -> None:
     page, client = main
-    g0 = fresh.session.latest.goal
-    start = world_to_page(page, client, g0[0], g0[1], 0.006)
     target = (1.2, 1.5)
-    end = world_to_page(page, client, *target, 0.006)
-    page.mouse.move(*start)
-    page.mouse.down()
-    page.mouse.move((start[0] + end[0]) / 2, (start[1] + end[1]) / 2, steps=8)
-    page.mouse.move(*end, steps=8)
-    time.sleep(0.2)
-    page.mouse.up()
-    snap = fresh.session.wait_for(
-        lambda s: math.hypot(s.goal[0] - target[0], s.goal[1] - target[1]) < 0.06, timeout=5.0
-    )
+
+    def drag() -> None:
+        g0 = fresh.session.latest.goal
+        start = world_to_page(page, client, g0[0], g0[1], 0.006)
+        end = world_to_page(page, client, *target, 0.006)
+        page.mouse.move(*start)
+        page.mouse.down()
+        page.mouse.move((start[0] + end[0]) / 2, (start[1] + end[1]) / 2, steps=8)
+        page.mouse.move(*end, steps=8)
+        time.sleep(0.2)
+        page.mouse.up()
+
+    def moved(s) -> bool:
+        return math.hypot(s.goal[0] - target[0], s.goal[1] - target[1]) < 0.06
+
+    drag()
+    try:
+        snap = fresh.session.wait_for(moved, timeout=10.0)
+    except TimeoutError:
+        # under heavy load the page has once missed the pointer-down of a gesture (a
+        # clean-clone run with the other worker busy): the operator would drag again
+        drag()
+        snap = fresh.session.wait_for(moved, timeout=10.0)
     # the controller plans for the new goal at once (a preview while not running) ...
     assert snap.decision is not None
     assert math.hypot(snap.decision.goal[0] - target[0], snap.decision.goal[1] - target[1]) < 0.06
