@@ -167,9 +167,7 @@ def _grab_frame(source: str, timeout_s: float = 5.0) -> Frame:
     if frame is None:
         from hw.radio import HardwareError
 
-        raise HardwareError(
-            f"camera source {source!r} opened but gave no frame in {timeout_s:g} s"
-        )
+        raise HardwareError(f"camera source {source!r} opened but gave no frame in {timeout_s:g} s")
     return frame
 
 

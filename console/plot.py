@@ -85,7 +85,7 @@ def plot_decision(
             ax,
             decision.box,
             config,
-            decision.box_size,
+            decision.box_size(config.box),
             facecolor="#c8a165",
             edgecolor="#6b4f2a",
             lw=1.5,

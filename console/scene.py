@@ -50,7 +50,7 @@ from viser import _messages as _viser_messages
 from console.session import Snapshot
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, Role, Situation
-from core.geometry import Arc, Circle, Line, Path, Pose, wrap_angle
+from core.geometry import Arc, Circle, Line, Path, Pose
 
 __all__ = [
     "BOX",
@@ -433,7 +433,6 @@ class TankScene:
         self._last_trail_time = 0.0
         self._props: dict[tuple[int, str], Any] = {}
         self._fitted_aspect: dict[int, float] = {}
-        self._box_seen_heading: float | None = None
         self._build()
 
     # --- static scene and handles --------------------------------------------------
@@ -795,7 +794,6 @@ class TankScene:
         gx, gy = snap.goal
         self._set(self.goal, "position", (gx, gy, _Z_REGION - 0.004))
         box = snap.box_pose
-        self._box_seen_heading = box.heading if box is not None else None
         if box is not None:
             self._set_near(self.box, "position", (box.x, box.y, _Z_BOX), _POSE_TOL_M)
             self._set_near(self.box, "wxyz", _yaw(box.heading), _YAW_TOL)
@@ -810,11 +808,9 @@ class TankScene:
     def _draw_decision(self, d: Decision | None) -> None:
         pal = self.palette
         # the arrow shows the pushing heading: the box's own, turned to the face pushed
-        # (cca.push_faces), in quarter turns relative to the box
-        seen = self._box_seen_heading
-        if d is not None and d.box is not None and seen is not None:
-            quarter = round(wrap_angle(d.box.heading - seen) / (math.pi / 2.0)) % 4
-            self._set(self.box_heading, "wxyz", _yaw(quarter * math.pi / 2.0))
+        # (cca.push_faces)
+        if d is not None and d.box is not None:
+            self._set(self.box_heading, "wxyz", _yaw(d.face * math.pi / 2.0))
         sides = {s.role: s for s in (d.sides or ())} if d is not None else {}
         for role in (Role.LEFT, Role.RIGHT):
             s: AttackSide | None = sides.get(role)

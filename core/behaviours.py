@@ -82,8 +82,7 @@ def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> Motion
     along, _lateral = side.point.to_local(fish.x, fish.y)
     u = min(along + config.control.lookahead_m, 0.0)
     u = max(u, along + 0.5 * config.control.lookahead_m)
-    target = side.point.to_world(u, 0.0)
-    return limit(speed, speed * pursuit_curvature(fish, target), config)
+    return head_to(fish, side.point.to_world(u, 0.0), speed, config)
 
 
 def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: float) -> bool:

@@ -200,9 +200,10 @@ class CCAConfig:
     feasible_angle_deg: float = 45.0
     """FAD: fish heading within this of the box heading (criterion 2)."""
     via_paths: bool = True
-    """When no semi-feasible path is free, go round: the shortest free chain of two
-    semi-feasible paths through a via pose on a ring round the box is the feasible path
-    (the paper then follows the blocked path and avoids obstacles as they come)."""
+    """When every semi-feasible path meets the box or a wall, go round: the shortest free
+    chain of two semi-feasible paths through a via pose on a ring round the box is the
+    feasible path (the paper follows the blocked path and avoids obstacles as they
+    come)."""
     obstacle_near_m: float = 0.30
     """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
     obstacle_margin_m: float = 0.05
@@ -232,10 +233,11 @@ class CCAConfig:
     """Which faces of the box may be pushed: 1 = the rear face only (the paper: always
     along the observed heading); 2 = either end (the box is a rectangle, so its heading
     may be taken along its long axis either way, |theta| <= 90 deg); 4 = any face, so
-    the pushing direction is within 45 deg of the goal bearing. The face is chosen while
-    no fish is engaged."""
+    the pushing direction is within 45 deg of the goal bearing."""
     face_switch_margin_deg: float = 20.0
-    """Another face is taken only when it points nearer the goal by this much [deg]."""
+    """Another face is taken only when it scores better by this much [deg] (|theta|
+    plus penalties for no room behind it or a wall ahead), by twice this while a fish
+    is engaged (in FAD, or within ``role_lock_m`` of its point)."""
 
     @property
     def feasible_angle(self) -> float:

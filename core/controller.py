@@ -7,7 +7,7 @@ synchronisation of the approach speeds and, when both fish push, the fuzzy pushi
 controller; each situation's behaviour turned into a motion command.
 
 Between ticks the controller keeps only what the method needs: the roles, the path
-each fish is following, which end of the box is pushed, and whether the goal was
+each fish is following, which face of the box is pushed, and whether the goal was
 reached. It has no clock: time comes with the observation.
 """
 
@@ -114,6 +114,7 @@ class Controller:
             attack_region_factor=config.cca.attack_region_factor * b.length_m / b.width_m,
         )
         self._face_configs = (config, dataclasses.replace(config, box=side_box, cca=side_cca))
+        self._faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[config.cca.push_faces]
         self._sync: FuzzyController = sync_controller(config)
         self._push: FuzzyController = push_controller(config)
         self._state = _State()
@@ -241,13 +242,8 @@ class Controller:
             # a fish at its point with a feasible direction is engaged: swapping would
             # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
             # favour two long approaches over one short and one long)
-            lp, rp = regions.left.point, regions.right.point
-            lock = cfg.cca.role_lock_m
-            pushing = (
-                fadm[(now.left, Role.LEFT)]
-                or fadm[(now.right, Role.RIGHT)]
-                or fish[now.left].distance_to(lp.x, lp.y) < lock
-                or fish[now.right].distance_to(rp.x, rp.y) < lock
+            pushing = self._engaged(fish[now.left], regions.left, box, cfg) or self._engaged(
+                fish[now.right], regions.right, box, cfg
             )
             chosen = now
             if not pushing:
@@ -364,7 +360,7 @@ class Controller:
             fuzzy=tuple(traces),
             goal_reached=reached,
             note=note,
-            box_size=(cfg.box.length_m, cfg.box.width_m),
+            face=face,
         )
 
     def _choose_face(
@@ -378,7 +374,7 @@ class Controller:
         (in FAD at a point of the current face, or within ``cca.role_lock_m`` of one),
         unless the box is at a wall ahead.
         """
-        faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[self.config.cca.push_faces]
+        faces = self._faces
         if face not in faces:
             face = 0
 
@@ -391,9 +387,8 @@ class Controller:
             return face, current
         cfg = self._face_configs[face % 2]
         margin = math.radians(self.config.cca.face_switch_margin_deg)
-        lock = self.config.cca.role_lock_m
         engaged = any(
-            in_fad(f, side, current.box, cfg) or f.distance_to(side.point.x, side.point.y) < lock
+            self._engaged(f, side, current.box, cfg)
             for f in fish
             for side in (current.left, current.right)
         )
@@ -420,6 +415,13 @@ class Controller:
                 best, best_regions, best_score = f, r, score
         return best, best_regions
 
+    @staticmethod
+    def _engaged(fish: Pose, side: AttackSide, box: Pose, cfg: Config) -> bool:
+        """A fish in FAD at ``side``'s point, or within ``cca.role_lock_m`` of it: its
+        role and the face it is arriving at are kept."""
+        p = side.point
+        return fish.distance_to(p.x, p.y) < cfg.cca.role_lock_m or in_fad(fish, side, box, cfg)
+
     def _cornered(self, fish: Pose) -> bool:
         """Whether a comfortable circle of the fish would cross a wall (margin included)."""
         cfg = self.config
@@ -436,11 +438,10 @@ class Controller:
         m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
         return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
 
-    def _blocked(self, box: Pose, cfg: Config, gap: float = 0.0) -> bool:
+    @staticmethod
+    def _blocked(box: Pose, cfg: Config, gap: float = _WALL_BLOCK_M) -> bool:
         """Whether pushing along ``box.heading`` would drive the box into a wall: a front
-        corner is within a few centimetres (``gap``, default ``_WALL_BLOCK_M``) of it
-        along the push."""
-        gap = gap or _WALL_BLOCK_M
+        corner is within ``gap`` [m] of it along the push."""
         hl, hw = cfg.box.length_m / 2.0, cfg.box.width_m / 2.0
         t = cfg.tank
         for v in (hw, -hw):

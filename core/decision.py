@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING
 
 from core.geometry import Circle, Path, Pose
 from core.world import MotionCommand
+
+if TYPE_CHECKING:
+    from core.config import BoxConfig
 
 __all__ = [
     "AttackSide",
@@ -103,9 +107,14 @@ class Decision:
     goal_reached: bool
     note: str = ""
     """Why the fish are stopped, when they are (lost box, goal reached...)."""
-    box_size: tuple[float, float] | None = None
-    """The box's (length along ``box.heading``, width across) [m]: swapped from the
-    config's when a long side is pushed; None = as configured."""
+    face: int = 0
+    """The face pushed, in quarter turns counter-clockwise: ``box.heading`` is the
+    observed box heading + face * 90 deg (``cca.push_faces``)."""
+
+    def box_size(self, box: BoxConfig) -> tuple[float, float]:
+        """The box's (length along ``box.heading``, width across) [m]: the configured
+        size, swapped when a long side is pushed."""
+        return (box.width_m, box.length_m) if self.face % 2 else (box.length_m, box.width_m)
 
     @property
     def commands(self) -> tuple[MotionCommand, ...]:

@@ -171,10 +171,10 @@ class Obstacles:
     bounds: tuple[float, float, float, float]
     trim_end: float
     fish_horizon: float
-    formation: float
-    """The last this-many metres of a path are not tested against the other fish [m]."""
     """Only the first this-many metres of a path are tested against the other fish [m]:
     it moves, so where it is now says little about the far part of the path."""
+    formation: float
+    """The last this-many metres of a path are not tested against the other fish [m]."""
     box_bounds: tuple[float, float, float, float]
     """Axis-aligned bounds of the grown box [m]."""
     first_bounds: tuple[float, float, float, float] | None = None

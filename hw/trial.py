@@ -538,11 +538,8 @@ def run_trial(
                 break
             decision = controller.step(obs)
             world.act(decision.commands)
-            if decision.box is not None and obs.box is not None:
-                quarter = math.pi / 2.0
-                face_offset = quarter * round(
-                    wrap_angle(decision.box.heading - obs.box.pose.heading) / quarter
-                )
+            if decision.box is not None:
+                face_offset = decision.face * math.pi / 2.0
             roles = tuple(f.role.value for f in decision.fish)
             if roles_before is not None and roles != roles_before:
                 role_changes += 1

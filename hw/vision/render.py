@@ -160,9 +160,7 @@ class TankRenderer:
         bank = []
         for _ in range(n):
             z = np.rint(self._rng.normal(0.0, sigma, size=(h, w, 3))).astype(np.int16)
-            bank.append(
-                (np.clip(z, 0, 255).astype(np.uint8), np.clip(-z, 0, 255).astype(np.uint8))
-            )
+            bank.append((np.clip(z, 0, 255).astype(np.uint8), np.clip(-z, 0, 255).astype(np.uint8)))
         return bank
 
     # -------------------------------------------------------------------- objects

@@ -41,7 +41,7 @@ def test_paper_decision() -> None:
     # its right long side (push_faces = 4) the pushing heading is 180 deg
     bearing = math.degrees(math.atan2(0.8, -1.6))
     assert math.degrees(d.theta) == pytest.approx(180 - bearing)
-    assert d.box_size == (CFG.box.width_m, CFG.box.length_m)
+    assert d.face == 1 and d.box_size(CFG.box) == (CFG.box.width_m, CFG.box.length_m)
     rear = dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, push_faces=1))
     d1 = Controller(rear).step(obs(s.box, s.fish, s.goal))
     assert math.degrees(d1.theta) == pytest.approx(90 - bearing)

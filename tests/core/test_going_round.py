@@ -48,7 +48,8 @@ def test_the_face_pointing_at_the_goal_is_pushed(goal, heading_deg, size) -> Non
     d = Controller(CFG).step(obs(box, FAR, goal))
     assert d.box is not None
     assert math.degrees(wrap_angle(d.box.heading)) == pytest.approx(heading_deg)
-    assert d.box_size == pytest.approx(size)
+    assert d.box_size(CFG.box) == pytest.approx(size)
+    assert wrap_angle(d.box.heading - box.heading - d.face * math.pi / 2) == pytest.approx(0.0)
     assert abs(d.theta) < math.radians(1.0)
     # the attacking points lie on that face: half the box's extent behind the centre
     assert d.sides is not None

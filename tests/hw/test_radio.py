@@ -16,9 +16,7 @@ from hw.gears import STOP_GEARS, Gears
 from hw.radio import DefaultCodec, HardwareError, Radio, RadioFrame, Watchdog
 
 CODEC = DefaultCodec()
-ALL_GEARS = [
-    Gears(s, d, m) for s, d, m in itertools.product(range(16), range(15), range(2))
-]
+ALL_GEARS = [Gears(s, d, m) for s, d, m in itertools.product(range(16), range(15), range(2))]
 
 
 def _read_all(fd: int) -> bytes:
@@ -54,8 +52,7 @@ def test_frame_layout_is_the_issue_6_frame() -> None:
 def test_codec_round_trip_over_every_field_value() -> None:
     # every fish id (0-255) x every gear combination; seq walks through 0-255 and wraps
     frames = [
-        (fid, g, i % 256)
-        for i, (fid, g) in enumerate(itertools.product(range(256), ALL_GEARS))
+        (fid, g, i % 256) for i, (fid, g) in enumerate(itertools.product(range(256), ALL_GEARS))
     ]
     stream = b"".join(CODEC.encode(f, g, q) for f, g, q in frames)
     dec = CODEC.decoder()
