@@ -64,7 +64,7 @@ from core.config import Config
 from core.decision import Role
 from core.geometry import Pose
 
-__all__ = ["Access", "Panel", "is_loopback"]
+__all__ = ["Access", "Panel", "is_loopback", "refuse"]
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 
@@ -163,6 +163,16 @@ class _ClientView:
     last_goal: tuple[float, float] | None = None
     last_world: tuple[str, str | None] | None = None
     drags: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+
+def refuse(client: viser.ClientHandle | None, message: str) -> None:
+    """A red "Refused" notice in one browser (nothing when it is gone or unknown)."""
+    if client is None:
+        return
+    try:
+        client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
+    except Exception:  # the browser may be gone already
+        pass
 
 
 class Panel:
@@ -720,12 +730,7 @@ class Panel:
 
     @staticmethod
     def _refuse(client: viser.ClientHandle | None, message: str) -> None:
-        if client is None:
-            return
-        try:
-            client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
-        except Exception:  # the browser may be gone already
-            pass
+        refuse(client, message)
 
     # --- updates (render thread) -----------------------------------------------------
     def update(self, snap: Snapshot) -> None:

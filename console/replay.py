@@ -51,7 +51,7 @@ from typing import Any, Protocol
 import numpy as np
 import viser
 
-from console.panel import Panel
+from console.panel import Panel, refuse
 from console.session import (
     SITUATION_CODES,
     TELEMETRY_WINDOW_S,
@@ -977,16 +977,6 @@ class Replayer:
 # --------------------------------------------------------------------------- GUI
 
 
-def _refuse(client: viser.ClientHandle | None, message: str) -> None:
-    """A red notice in one browser (as the panel refuses)."""
-    if client is None:
-        return
-    try:
-        client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
-    except Exception:  # the browser may be gone already
-        pass
-
-
 @dataclass
 class _Operator:
     """The client-scoped replay widgets of one operator's browser."""
@@ -1111,7 +1101,7 @@ class ReplayControls:
                     if self.live
                     else "This console replays a log: there is no live run to steer."
                 )
-                _refuse(client, why)
+                refuse(client, why)
         return True
 
     # --- operator widgets --------------------------------------------------------------
@@ -1190,7 +1180,7 @@ class ReplayControls:
             try:
                 speed = Speed(event.target.value)
             except ValueError:
-                _refuse(event.client, f"Unknown replay speed {event.target.value!r}.")
+                refuse(event.client, f"Unknown replay speed {event.target.value!r}.")
                 return
             self._send(event, ReplaySpeed(speed), "set the replay speed")
 
@@ -1211,7 +1201,7 @@ class ReplayControls:
                 return
             path = str(op.path.value).strip()
             if not path:
-                _refuse(event.client, "Give the path of a log (boxfish trial --log FILE).")
+                refuse(event.client, "Give the path of a log (boxfish trial --log FILE).")
                 return
             if not self.panel.allow(event.client_id, "open a replay", client=event.client):
                 return
@@ -1275,7 +1265,7 @@ class ReplayControls:
                             "Replay", text, color="green", auto_close_seconds=6.0
                         )
                     else:
-                        _refuse(client, text)
+                        refuse(client, text)
                 except Exception:  # the browser may be gone
                     pass
         now = time.monotonic()
