@@ -66,7 +66,9 @@ def _ray_to_walls(x: float, y: float, heading: float, length: float, width: floa
 
 
 _WALL_BLOCK_M = 0.04
-"""A push is blocked when a front corner of the box is this close to a wall along it [m]."""
+"""A push is blocked when a front corner of the box is this close to a wall [m] ..."""
+_WALL_BLOCK_ANGLE = math.radians(45.0)
+"""... and the push points into that wall within this angle of its normal [rad]."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -441,12 +443,20 @@ class Controller:
     @staticmethod
     def _blocked(box: Pose, cfg: Config, gap: float = _WALL_BLOCK_M) -> bool:
         """Whether pushing along ``box.heading`` would drive the box into a wall: a front
-        corner is within ``gap`` [m] of it along the push."""
+        corner is within ``gap`` [m] of a wall and the push points into that wall within
+        ``_WALL_BLOCK_ANGLE`` of its normal. A push more nearly along the wall slides the
+        box along it, so it is not blocked: a corner-distance test along the push alone
+        flipped with 3 deg of heading noise for a box lying against a wall and made the
+        face flip with it (up to 125 face changes in one trial)."""
         hl, hw = cfg.box.length_m / 2.0, cfg.box.width_m / 2.0
         t = cfg.tank
+        c, s = math.cos(box.heading), math.sin(box.heading)
+        into = math.cos(_WALL_BLOCK_ANGLE)
         for v in (hw, -hw):
             x, y = box.to_world(hl, v)
-            if _ray_to_walls(x, y, box.heading, t.length_m, t.width_m) < gap:
+            if (c > into and t.length_m - x < gap) or (-c > into and x < gap):
+                return True
+            if (s > into and t.width_m - y < gap) or (-s > into and y < gap):
                 return True
         return False
 

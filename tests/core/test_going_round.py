@@ -102,6 +102,23 @@ def test_a_box_at_a_wall_is_not_pushed_into_it() -> None:
     assert abs(wrap_angle(d.box.heading)) > math.radians(45.0)
 
 
+@pytest.mark.parametrize(
+    ("push_deg", "blocked"),
+    [(0.0, True), (40.0, True), (50.0, False), (80.0, False), (90.0, False), (180.0, False)],
+)
+def test_a_push_along_a_wall_slides_the_box(push_deg: float, blocked: bool) -> None:
+    # the box's front corners touch the right wall: a push within 45 deg of the wall's
+    # normal drives it into the wall, one more nearly along the wall slides it along
+    t = CFG.tank
+    h = math.radians(push_deg)
+    hl, hw = CFG.box.length_m / 2, CFG.box.width_m / 2
+    reach = max(hl * math.cos(h) + s * hw * math.sin(h) for s in (1.0, -1.0))
+    box = Pose(t.length_m - reach - 0.01, 1.1, h)
+    assert Controller._blocked(box, CFG) is blocked
+    # a box in open water is never blocked
+    assert not Controller._blocked(Pose(1.6, 1.1, h), CFG)
+
+
 def test_role_lock_near_the_box() -> None:
     box = Pose(1.6, 1.1, 0.0)
     r = task_regions(box, CFG)
