@@ -397,7 +397,7 @@ def _push_speed_variable() -> VariableSpec:
     return VariableSpec(
         (0.0, 0.16),
         {
-            "S": _tri(0.0, 0.045, 0.08),
+            "S": _tri(0.0, 0.01, 0.05),
             "M": _tri(0.045, 0.08, 0.115),
             "F": _trap(0.08, 0.115, 0.16, 0.16),
         },

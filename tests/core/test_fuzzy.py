@@ -36,7 +36,7 @@ SPEED_RANGE = 0.20  # width of the default VL/VR universe [m/s]
 # Peaks of the default sets, worked out from core/config.py by hand.
 COST_PEAK = {"S": 0.15, "M": 0.9, "L": 2.4}  # S = mid of flat top [0, 0.3], L of [1.8, 3]
 SPEED_PEAK = {"S": 0.03, "M": 0.08, "F": 0.165}  # F = mid of flat top [0.13, 0.2]
-PUSH_SPEED_PEAK = {"S": 0.045, "M": 0.08, "F": 0.1375}  # F = mid of flat top [0.115, 0.16]
+PUSH_SPEED_PEAK = {"S": 0.01, "M": 0.08, "F": 0.1375}  # F = mid of flat top [0.115, 0.16]
 THETA_PEAK = {
     "NB": (-PI - 0.9) / 2,
     "NM": -0.5,
@@ -168,11 +168,11 @@ def test_eq4_by_hand_sync(sync_ca):
 
 def test_eq4_by_hand_push(push_ca):
     # theta = 0.1 rad: Z = (0.15-0.1)/0.15 = 1/3, PS = 0.1/0.2 = 0.5, others 0
-    # PS -> (M, S), Z -> (M, M) with the push speeds S = 0.045, M = 0.08:
-    # VL = 0.08, VR = (0.5*0.045 + (1/3)*0.08) / (5/6) = 0.059
+    # PS -> (M, S), Z -> (M, M) with the push speeds S = 0.01, M = 0.08:
+    # VL = 0.08, VR = (0.5*0.01 + (1/3)*0.08) / (5/6) = 0.038
     trace = push_ca.evaluate_trace(theta=0.1)
     assert trace.firing == pytest.approx([0, 0, 0.5, 1 / 3, 0, 0, 0], abs=1e-12)
-    assert trace.outputs == pytest.approx({"VL": 0.08, "VR": 0.059}, abs=1e-12)
+    assert trace.outputs == pytest.approx({"VL": 0.08, "VR": 0.038}, abs=1e-12)
 
 
 def test_trace_is_a_fuzzy_trace(sync_ca, push_c):
@@ -322,8 +322,8 @@ def test_edges_of_universes(sync_ca, sync_c, push_ca):
     assert sync_ca.evaluate(WL=0.0, WR=0.0) == pytest.approx({"VL": 0.08, "VR": 0.08})  # SS
     assert sync_ca.evaluate(WL=3.0, WR=3.0) == pytest.approx({"VL": 0.165, "VR": 0.165})  # LL
     assert sync_ca.evaluate(WL=3.0, WR=0.0) == pytest.approx({"VL": 0.165, "VR": 0.03})  # LS
-    assert push_ca.evaluate(theta=PI) == pytest.approx({"VL": 0.1375, "VR": 0.045})  # PB
-    assert push_ca.evaluate(theta=-PI) == pytest.approx({"VL": 0.045, "VR": 0.1375})  # NB
+    assert push_ca.evaluate(theta=PI) == pytest.approx({"VL": 0.1375, "VR": 0.01})  # PB
+    assert push_ca.evaluate(theta=-PI) == pytest.approx({"VL": 0.01, "VR": 0.1375})  # NB
     assert push_ca.evaluate(theta=1e6) == push_ca.evaluate(theta=PI)
     assert push_ca.evaluate(theta=-math.inf) == push_ca.evaluate(theta=-PI)
     assert sync_c.evaluate(WL=-5.0, WR=1e9) == sync_c.evaluate(WL=0.0, WR=3.0)
