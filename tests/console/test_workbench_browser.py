@@ -330,7 +330,7 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
 ) -> None:
     console, page, client, editor = fresh
     wb = console.workbench
-    assert wb.change(client.client_id, lambda t: t.with_point("push", "VL", "S", 1, 0.055))
+    assert wb.change(client.client_id, lambda t: t.with_point("push", "VL", "S", 1, 0.03))
     console.session.submit(Start())
     console.session.wait_for(lambda s: s.running and s.ticks > 2)
     _by_id(page, editor.trials).fill("4")
