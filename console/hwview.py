@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 import viser
 
-from console.panel import Panel
+from console.panel import Panel, refuse
 from console.scene import TankScene
 from console.session import (
     HSV_NAMES,
@@ -543,7 +543,7 @@ class HardwareView:
             if cam is not None:
                 cmd.applied_to(cam.vision)  # refuse bad values in this browser at once
         except ConfigError as e:
-            self.panel._refuse(client, str(e))  # noqa: SLF001
+            refuse(client, str(e))
             return False
         return self.panel.submit(client_id, cmd, client=client)
 
@@ -551,7 +551,7 @@ class HardwareView:
         self, client_id: int | None, mode: str, *, client: viser.ClientHandle | None = None
     ) -> bool:
         if mode not in ("aruco", "colour"):
-            self.panel._refuse(client, f"Unknown vision mode {mode!r}.")  # noqa: SLF001
+            refuse(client, f"Unknown vision mode {mode!r}.")
             return False
         return self.panel.submit(client_id, SetVisionMode(mode), client=client)  # type: ignore[arg-type]
 
@@ -560,7 +560,7 @@ class HardwareView:
     ) -> bool:
         """Ask the session to write the mode and HSV ranges in force into the config file."""
         if self.config_path is None:
-            self.panel._refuse(client, "No config file: start the console with --config FILE.")  # noqa: SLF001
+            refuse(client, "No config file: start the console with --config FILE.")
             return False
         cmd = SaveCamera(self.config_path, vision=True)
         return self.panel.submit(client_id, cmd, client=client)
@@ -581,7 +581,7 @@ class HardwareView:
         if frame is None and cam is not None and not cam.live:
             frame = self._grab(cam.camera.source, op.client)
         if frame is None:
-            self.panel._refuse(op.client, "No camera frame to calibrate on.")  # noqa: SLF001
+            refuse(op.client, "No camera frame to calibrate on.")
             return False
         h, w = frame.shape[:2]
         t = self.config.tank
@@ -615,7 +615,7 @@ class HardwareView:
             with Capture(source) as cap:
                 frame = cap.wait_for(1, 3.0)
         except HardwareError as e:
-            self.panel._refuse(client, str(e))  # noqa: SLF001
+            refuse(client, str(e))
             return None
         return None if frame is None else np.asarray(frame.image)
 
@@ -705,12 +705,12 @@ class HardwareView:
         if len(corners) != 4:
             if not self._gate(client_id, "save a calibration", client):
                 return False
-            self.panel._refuse(client, "Click all four corners first.")  # noqa: SLF001
+            refuse(client, "Click all four corners first.")
             return False
         try:
             cal = Calibration.from_points(np.array(corners), tank_corners_m(self.config.tank))
         except CalibrationError as e:
-            self.panel._refuse(client, f"Not a calibration: {e}. Undo and click again.")  # noqa: SLF001
+            refuse(client, f"Not a calibration: {e}. Undo and click again.")
             return False
         if not self.panel.submit(client_id, SetCorners(corners), client=client):
             return False

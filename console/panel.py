@@ -367,10 +367,10 @@ class Panel:
                 self._notify_view_only(event.client)
                 return
             if snap.world_kind != "sim":
-                self._refuse(event.client, f"The {name} can only be moved in the simulator.")
+                refuse(event.client, f"The {name} can only be moved in the simulator.")
                 return
             if snap.running:
-                self._refuse(event.client, f"Pause the run before moving the {name}.")
+                refuse(event.client, f"Pause the run before moving the {name}.")
                 return
         if view is None or not self.access.is_operator(event.client_id):
             return
@@ -511,9 +511,9 @@ class Panel:
                     color="green",
                 )
             elif result == "locked":
-                self._refuse(client, "Too many wrong attempts; wait 30 s.")
+                refuse(client, "Too many wrong attempts; wait 30 s.")
             else:
-                self._refuse(client, "Wrong passphrase.")
+                refuse(client, "Wrong passphrase.")
 
     def _build_controls(self, view: _ClientView) -> None:
         if not self.live_controls:
@@ -607,7 +607,7 @@ class Panel:
             try:
                 speed = Speed(event.target.value)
             except ValueError:
-                self._refuse(event.client, f"Unknown speed {event.target.value!r}.")
+                refuse(event.client, f"Unknown speed {event.target.value!r}.")
                 return
             view.last_speed = speed
             self.submit(event.client_id, SetSpeed(speed), client=event.client)
@@ -619,14 +619,14 @@ class Panel:
             try:
                 x, y = (float(v) for v in event.target.value)
             except (TypeError, ValueError):
-                self._refuse(event.client, "The goal needs two numbers [m].")
+                refuse(event.client, "The goal needs two numbers [m].")
                 return
             if not (math.isfinite(x) and math.isfinite(y)):
-                self._refuse(event.client, "The goal needs two finite numbers [m].")
+                refuse(event.client, "The goal needs two finite numbers [m].")
                 return
             t = self.config.tank
             if not (0.0 <= x <= t.length_m and 0.0 <= y <= t.width_m):
-                self._refuse(
+                refuse(
                     event.client,
                     f"The goal must lie in the tank (0-{t.length_m} m, 0-{t.width_m} m); clamped.",
                 )
@@ -638,15 +638,15 @@ class Panel:
                 return
             scenario = str(view.scenario.value)
             if scenario not in SCENARIOS:
-                self._refuse(event.client, f"Unknown scenario {scenario!r}.")
+                refuse(event.client, f"Unknown scenario {scenario!r}.")
                 return
             try:
                 seed = int(view.seed.value)
             except (TypeError, ValueError):
-                self._refuse(event.client, "The seed must be a whole number.")
+                refuse(event.client, "The seed must be a whole number.")
                 return
             if not 0 <= seed <= MAX_SEED:
-                self._refuse(event.client, f"The seed must be in 0-{MAX_SEED}.")
+                refuse(event.client, f"The seed must be in 0-{MAX_SEED}.")
                 return
             self.submit(event.client_id, Reset(scenario, seed), client=event.client)
 
@@ -657,7 +657,7 @@ class Panel:
             value = str(event.target.value)
             kind = "sim" if value == WORLD_LABELS["sim"] else "hw"
             if kind == "hw" and not self.session.latest.hw_available:
-                self._refuse(event.client, "Hardware world unavailable: staying on the simulator.")
+                refuse(event.client, "Hardware world unavailable: staying on the simulator.")
                 event.target.value = WORLD_LABELS["sim"]
                 return
             self.submit(event.client_id, SelectWorld(kind), client=event.client)
@@ -724,13 +724,7 @@ class Panel:
 
     def _notify_view_only(self, client: viser.ClientHandle | None) -> None:
         if client is not None:
-            self._refuse(
-                client, "This browser is view-only. Enter the operator passphrase to steer."
-            )
-
-    @staticmethod
-    def _refuse(client: viser.ClientHandle | None, message: str) -> None:
-        refuse(client, message)
+            refuse(client, "This browser is view-only. Enter the operator passphrase to steer.")
 
     # --- updates (render thread) -----------------------------------------------------
     def update(self, snap: Snapshot) -> None:

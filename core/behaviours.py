@@ -122,17 +122,14 @@ def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Confi
     return limit(speed, speed * pursuit_curvature(fish, target), config)
 
 
-def wait(
-    fish: Pose | None = None, side: AttackSide | None = None, config: Config | None = None
-) -> MotionCommand:
-    """B_NSYN: stop and wait for the other fish (the fish glides on).
+def wait(fish: Pose, side: AttackSide, config: Config) -> MotionCommand:
+    """B_NSYN: wait for the other fish, holding station.
 
-    Given the fish, its attacking point and ``control.hold_gain``, it holds station
-    instead: a head that has fallen behind the face (the box drifts) creeps back to
-    it at ``hold_gain`` per metre of lag, so the fish is still in place when the other
-    one arrives.
+    A head that has fallen behind the face (the box drifts) creeps back to it at
+    ``control.hold_gain`` per metre of lag, so the fish is still in place when the
+    other one arrives; otherwise (or with ``hold_gain`` 0) it stops and glides on.
     """
-    if fish is None or side is None or config is None or config.control.hold_gain <= 0.0:
+    if config.control.hold_gain <= 0.0:
         return STOP
     along, _lateral = side.point.to_local(fish.x, fish.y)
     lag = -along - 0.01

@@ -454,7 +454,7 @@ class ControlConfig:
     creeps back at this speed per metre of lag [1/s]; 0 = it just stops."""
     run_in_m: float = 0.3
     """B_FP: a fish lined up within this of the attacking point (behind it, within
-    10 cm of its line and 45 deg of the box heading) homes on the point where it is
+    10 cm of its line and the FAD angle of the box heading) homes on the point where it is
     now instead of following the planned path to where it was [m]; 0 = off."""
     curve_speed_factor: float = 0.8
     """On an arc the speed is capped at this fraction of what the sharpest turn can

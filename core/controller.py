@@ -65,6 +65,9 @@ def _ray_to_walls(x: float, y: float, heading: float, length: float, width: floa
     return max(t, 0.0)
 
 
+_RUN_IN_WIDTH_M = 0.1
+"""B_FP runs in (``control.run_in_m``) when the head is within this of the point's line [m]."""
+
 _WALL_BLOCK_M = 0.04
 """A push is blocked when a front corner of the box is this close to a wall [m] ..."""
 _WALL_BLOCK_ANGLE = math.radians(45.0)
@@ -310,7 +313,7 @@ class Controller:
                 cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 if c.situation is Situation.FP and behaviours.lined_up(
-                    fish[i], side, cfg.control.run_in_m, 0.1, math.radians(45.0)
+                    fish[i], side, cfg.control.run_in_m, _RUN_IN_WIDTH_M, cfg.cca.feasible_angle
                 ):
                     cmd = behaviours.run_in(fish[i], side, v, cfg)
                     what = "run in to the attacking point"
@@ -402,7 +405,7 @@ class Controller:
         best_score = (
             self._face_score(current, face, goal, True) - (2.0 if engaged else 1.0) * margin
         )
-        bearing = math.atan2(goal[1] - seen.y, goal[0] - seen.x)
+        bearing = goal_bearing(seen, goal)
         for f in faces:
             if f == face:
                 continue

@@ -32,8 +32,9 @@ from typing import IO, Any, Protocol
 import numpy as np
 
 from core.config import Config, config_to_dict
+from core.controller import box_theta
 from core.decision import Decision, Situation
-from core.geometry import Pose, rectangle_corners, wrap_angle
+from core.geometry import Pose, rectangle_corners
 from core.scenarios import resolve
 from core.world import Observation, Scenario, Tracked, World
 from hw.gears import to_gears
@@ -559,8 +560,8 @@ def run_trial(
         goal = obs.goal
         if last is not None:
             dist = math.hypot(last.x - goal[0], last.y - goal[1])
-            bearing = math.atan2(goal[1] - last.y, goal[0] - last.x)
-            heading_err = math.degrees(wrap_angle(last.heading + face_offset - bearing))
+            pushed = Pose(last.x, last.y, last.heading + face_offset)
+            heading_err = math.degrees(box_theta(pushed, goal))
         else:
             dist, heading_err = math.inf, 0.0
         straight = (

@@ -209,7 +209,6 @@ def test_a_waiting_fish_holds_station_at_a_drifting_box() -> None:
     assert behaviours.wait(far, side, CFG).speed == pytest.approx(CFG.control.nfad_speed_m_s)
     off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, hold_gain=0.0))
     assert behaviours.wait(behind, side, off).speed == 0.0
-    assert behaviours.wait().speed == 0.0
 
 
 def test_run_in_homes_on_the_line_through_the_point() -> None:
