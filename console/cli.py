@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", metavar="JSONL")
     p.add_argument("--time-limit", type=float, default=None, help="simulated seconds")
     p.add_argument("--hil", action="store_true", help="hardware in the loop: camera + radio")
+    p.add_argument(
+        "--diagnose", action="store_true", help="also count where the time went (hw.diagnose)"
+    )
 
     p = sub.add_parser("batch", help="run many random trials in parallel and aggregate")
     _common(p)
@@ -70,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--json", action="store_true")
+    p.add_argument(
+        "--diagnose",
+        action="store_true",
+        help="also count where the time went, successes vs failures (hw.diagnose)",
+    )
 
     p = sub.add_parser("console", help="start the operator console (browser)")
     _common(p)

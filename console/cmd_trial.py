@@ -39,7 +39,11 @@ def run_trial(args: argparse.Namespace) -> int:
     config = _config(args)
     scenario = resolve(args.scenario, config, args.seed)
     extra: dict = {}
+    diagnose = bool(getattr(args, "diagnose", False))
     if getattr(args, "hil", False):
+        if diagnose:
+            print("boxfish: --diagnose runs on the simulator only, not with --hil", file=sys.stderr)
+            return 2
         # the whole chain: rendered camera -> vision -> controller -> radio -> pty ->
         # fish emulator -> simulator
         from hw.hil import run_hil_trial
@@ -62,6 +66,7 @@ def run_trial(args: argparse.Namespace) -> int:
             time_limit_s=args.time_limit,
             log_path=args.log,
             record_trace=bool(args.plot),
+            diagnose=diagnose,
         )
     if args.plot:
         plot_trial(result, args.plot)
@@ -87,6 +92,8 @@ def run_trial(args: argparse.Namespace) -> int:
             print(f"  plot: {args.plot}")
         if args.log:
             print(f"  log: {args.log}")
+        if r.diagnostics is not None:
+            print(_trial_report(r.diagnostics))
         if extra:
             lat = extra["frame_to_radio_ms"]
             print(
@@ -95,6 +102,22 @@ def run_trial(args: argparse.Namespace) -> int:
                 f"malformed frames {extra['malformed_frames']}"
             )
     return 0 if result.success else 1
+
+
+def _trial_report(d: dict) -> str:
+    """One trial's diagnostics (``hw.diagnose``) for humans."""
+    ends = ", ".join(f"{k} {v}" for k, v in d["syn_ends"].items() if v) or "none"
+    motion = ", ".join(f"{k} {v:.2f}" for k, v in d["box_motion_m"].items())
+    growth = ", ".join(f"{k} {v:.2f}" for k, v in d["path_growth_m"].items())
+    first = "never" if d["first_syn_s"] is None else f"at {d['first_syn_s']:.1f} s"
+    return (
+        f"  diagnose: first SYN {first}, {d['syn_episodes']} SYN episodes "
+        f"({d['syn_s']:.1f} s), broken by: {ends}\n"
+        f"    box moved [m]: {motion}\n"
+        f"    path growth [m]: {growth}\n"
+        f"    closest to the goal {d['closest_m']:.3f} m at {d['closest_at_s']:.1f} s; "
+        f"box {d['final_wall_gap_m']:.3f} m from a wall at the end"
+    )
 
 
 class _Progress:
@@ -136,9 +159,14 @@ def run_batch(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         progress=_Progress(sys.stderr),
+        diagnose=bool(getattr(args, "diagnose", False)),
     )
+    diag = result.diagnostics(config.cca.goal_radius_m)
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        out = result.to_json()
+        if diag is not None:
+            out["diagnostics"] = diag
+        print(json.dumps(out, indent=2))
         return 0
     lo, hi = result.success_ci
     print(f"{result.trials} random trials from seed {result.seed}")
@@ -154,4 +182,8 @@ def run_batch(args: argparse.Namespace) -> int:
     if failed:
         print("  failed: " + ", ".join(f"seed {r.seed}" for r in failed))
     print(f"  wall time {result.wall_time_s:.1f} s")
+    if diag is not None:
+        from hw.diagnose import format_report
+
+        print(format_report(diag))
     return 0

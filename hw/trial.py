@@ -129,6 +129,8 @@ class TrialResult:
             tell).
         realtime_factor: simulated seconds per wall-clock second (not compared).
         trace: the poses for :func:`plot_trial` (not part of the JSON, not compared).
+        diagnostics: :meth:`hw.diagnose.Diagnostics.result` when the trial ran with
+            ``diagnose=True`` (then the JSON's ``diagnostics`` key), else None.
     """
 
     scenario: str
@@ -145,10 +147,12 @@ class TrialResult:
     wall_contacts: int
     realtime_factor: float = field(default=0.0, compare=False)
     trace: TrialTrace | None = field(default=None, compare=False, repr=False)
+    diagnostics: dict[str, Any] | None = field(default=None, compare=False, repr=False)
 
     def to_json(self) -> dict[str, Any]:
-        """The metrics as a JSON-ready dict (exactly the documented keys)."""
-        return {
+        """The metrics as a JSON-ready dict (exactly the documented keys; ``diagnostics``
+        only when there are some)."""
+        out = {
             "scenario": self.scenario,
             "seed": self.seed,
             "success": self.success,
@@ -163,6 +167,9 @@ class TrialResult:
             "wall_contacts": self.wall_contacts,
             "realtime_factor": self.realtime_factor,
         }
+        if self.diagnostics is not None:
+            out["diagnostics"] = self.diagnostics
+        return out
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -219,6 +226,18 @@ class BatchResult:
             p90_time_s=float(np.percentile(times, 90.0)) if times else None,
             results=tuple(results),
             wall_time_s=wall_time_s,
+        )
+
+    def diagnostics(self, goal_radius_m: float) -> dict[str, Any] | None:
+        """:func:`hw.diagnose.aggregate` of the trials' diagnostics (None unless every
+        trial ran with ``diagnose=True``)."""
+        if not self.results or any(r.diagnostics is None for r in self.results):
+            return None
+        from hw.diagnose import aggregate
+
+        return aggregate(
+            ((r.success, r.diagnostics) for r in self.results if r.diagnostics is not None),
+            goal_radius_m,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -461,6 +480,7 @@ def run_trial(
     log_path: str | os.PathLike[str] | None = None,
     controller_factory: ControllerFactory | None = None,
     record_trace: bool = True,
+    diagnose: bool = False,
 ) -> TrialResult:
     """Run one trial in simulated time as fast as the machine allows.
 
@@ -474,6 +494,8 @@ def run_trial(
         log_path: write every tick as a JSON line here (see :func:`read_log`).
         controller_factory: builds the controller; default ``core.controller.Controller``.
         record_trace: keep the poses for :func:`plot_trial` in ``result.trace``.
+        diagnose: count where the time went (:class:`hw.diagnose.Diagnostics`) into
+            ``result.diagnostics``.
 
     Returns:
         The trial's metrics.
@@ -488,6 +510,11 @@ def run_trial(
     controller = (controller_factory or _default_controller)(config)
     log = _LogWriter(log_path, config) if log_path is not None else None
     radius = config.cca.goal_radius_m
+    diag = None
+    if diagnose:
+        from hw.diagnose import Diagnostics
+
+        diag = Diagnostics(config)
 
     counts = dict.fromkeys(SITUATIONS, 0)
     first_in_region: list[float | None] = []
@@ -539,6 +566,8 @@ def run_trial(
                 break
             decision = controller.step(obs)
             world.act(decision.commands)
+            if diag is not None:
+                diag.tick(t, obs, decision, box, fish_poses)
             if decision.box is not None:
                 face_offset = decision.face * math.pi / 2.0
             roles = tuple(f.role.value for f in decision.fish)
@@ -590,6 +619,7 @@ def run_trial(
             wall_contacts=int(getattr(world, "wall_contacts", 0)),
             realtime_factor=t_end / elapsed if elapsed > 0.0 else math.inf,
             trace=_make_trace(config, times, boxes, fish_trace, obs.goal) if record_trace else None,
+            diagnostics=diag.result() if diag is not None else None,
         )
         if log is not None:
             log.write({"type": "result", **result.to_json()})
@@ -609,6 +639,7 @@ def _batch_trial(
     seed: int,
     time_limit_s: float | None,
     controller_factory: ControllerFactory | None,
+    diagnose: bool = False,
 ) -> TrialResult:
     """One batch trial (module level so worker processes can run it)."""
     scenario = resolve("random", config, seed)
@@ -619,6 +650,7 @@ def _batch_trial(
         time_limit_s=time_limit_s,
         controller_factory=controller_factory,
         record_trace=False,
+        diagnose=diagnose,
     )
 
 
@@ -631,6 +663,7 @@ def run_batch(
     *,
     time_limit_s: float | None = None,
     controller_factory: ControllerFactory | None = None,
+    diagnose: bool = False,
 ) -> BatchResult:
     """Run ``trials`` random trials, in parallel processes, and aggregate them.
 
@@ -646,6 +679,7 @@ def run_batch(
         progress: called after each finished trial with ``(done, total, result)``.
         time_limit_s: per-trial simulated time limit [s]; default from config.
         controller_factory: as in :func:`run_trial`; must be picklable.
+        diagnose: as in :func:`run_trial` (each result's ``diagnostics``).
 
     Raises:
         ValueError: ``trials`` < 1.
@@ -658,14 +692,14 @@ def run_batch(
     n_workers = (os.cpu_count() or 1) if workers is None else workers
     if n_workers <= 1:
         for i, s in enumerate(seeds):
-            r = _batch_trial(config, s, time_limit_s, controller_factory)
+            r = _batch_trial(config, s, time_limit_s, controller_factory, diagnose)
             results[i] = r
             if progress is not None:
                 progress(i + 1, trials, r)
     else:
         with ProcessPoolExecutor(max_workers=min(n_workers, trials)) as pool:
             pending: dict[Future[TrialResult], int] = {
-                pool.submit(_batch_trial, config, s, time_limit_s, controller_factory): i
+                pool.submit(_batch_trial, config, s, time_limit_s, controller_factory, diagnose): i
                 for i, s in enumerate(seeds)
             }
             done = 0

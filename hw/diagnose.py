@@ -1,0 +1,289 @@
+"""Where a trial's time went: counters for ``boxfish trial/batch --diagnose``.
+
+A :class:`Diagnostics` watches every tick of :func:`hw.trial.run_trial` (the
+observation, the decision and, from the simulator, the true poses) and counts what a
+developer otherwise finds with per-tick traces:
+
+- **SYN episodes** (both fish pushing) and how each one *ended*: the fish that left
+  fell behind the face, slid sideways off its point, turned past the feasible angle,
+  ran ahead of the face, or the controller switched faces; an episode ending at the
+  goal is not a break.
+- **Box motion** [m] while both fish push (``SYN``), while a fish touches the box
+  otherwise (``touching``: a head, middle or tail point within half a fish width plus
+  ``_TOUCH_M`` of the box) and with nobody touching it (``free``: wakes, disturbance,
+  glide).
+- **Path growth** [m]: how much longer the path a fish follows became from one tick to
+  the next than what it had left, by cause (``face switch``, ``role swap``, ``left
+  region`` after SYN/NSYN/NFAD, ``replanned`` otherwise). A fish that follows its path
+  adds nothing, so this is the approach distance the trial wasted.
+- **Closest approach** of the box centre to the goal and the final gap between the
+  box and the nearest wall: a failed trial whose box passed within twice the goal
+  radius is a near miss.
+
+Only :mod:`core` geometry is used; nothing here changes the trial.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+from core.config import Config
+from core.decision import Decision, Situation
+from core.geometry import Pose, rectangle_corners
+from core.regions import in_box
+from core.world import Observation
+
+__all__ = ["Diagnostics", "aggregate", "format_report", "SYN_ENDS", "GROWTH_CAUSES"]
+
+SYN_ENDS = ("fell behind", "slid sideways", "turned away", "ahead of face", "face switch")
+"""How a SYN episode can end other than at the goal (the leaving fish's offset from its
+attacking point, or another face)."""
+GROWTH_CAUSES = ("face switch", "role swap", "left region", "replanned")
+"""Why the path a fish follows grew."""
+BOX_MOTION = ("SYN", "touching", "free")
+
+_TOUCH_M = 0.01
+"""A fish point this much beyond half a fish width from the box touches it [m]."""
+_GROWTH_MIN_M = 0.05
+"""Path growth below this per tick is tracking noise, not a new path [m]."""
+_IAR = (Situation.SYN, Situation.NSYN, Situation.NFAD)
+_FP = (Situation.FP, Situation.NFP)
+
+
+class Diagnostics:
+    """Counters over one trial; feed it every tick with :meth:`tick`.
+
+    Args:
+        config: the configuration of the trial.
+    """
+
+    def __init__(self, config: Config) -> None:
+        self._cfg = config
+        self._prev: Decision | None = None
+        self._prev_box: Pose | None = None
+        self._prev_fish: tuple[Pose, ...] | None = None
+        self._syn_start: float | None = None
+        self.first_syn_s: float | None = None
+        self.syn_episodes = 0
+        self.syn_s = 0.0
+        self.syn_ends: dict[str, int] = dict.fromkeys(SYN_ENDS, 0)
+        self.box_motion_m: dict[str, float] = dict.fromkeys(BOX_MOTION, 0.0)
+        self.path_growth_m: dict[str, float] = dict.fromkeys(GROWTH_CAUSES, 0.0)
+        self.closest_m = math.inf
+        self.closest_at_s = 0.0
+        self.final_wall_gap_m = math.inf
+        self._dt = 1.0 / config.control.rate_hz
+
+    # ----------------------------------------------------------------- per tick
+    def tick(
+        self,
+        t: float,
+        obs: Observation,
+        decision: Decision,
+        box: Pose | None,
+        fish: Sequence[Pose] | None,
+    ) -> None:
+        """Count one tick: ``box``/``fish`` are the poses to judge by (true ones from
+        the simulator, else the camera's; None when not seen)."""
+        prev = self._prev
+        both_syn = len(decision.fish) == 2 and all(
+            f.situation is Situation.SYN for f in decision.fish
+        )
+        if box is not None:
+            goal = decision.goal
+            d = math.hypot(box.x - goal[0], box.y - goal[1])
+            if d < self.closest_m:
+                self.closest_m, self.closest_at_s = d, t
+            self.final_wall_gap_m = self._wall_gap(box)
+            if self._prev_box is not None:
+                moved = math.hypot(box.x - self._prev_box.x, box.y - self._prev_box.y)
+                self.box_motion_m[self._motion_kind(prev, box, fish)] += moved
+        if both_syn:
+            self.syn_s += self._dt
+            if self._syn_start is None:
+                self._syn_start = t
+                self.syn_episodes += 1
+                if self.first_syn_s is None:
+                    self.first_syn_s = t
+        elif self._syn_start is not None:
+            self._syn_start = None
+            if not decision.goal_reached:
+                self.syn_ends[self._why_syn_ended(prev, decision, fish)] += 1
+        if prev is not None and fish is not None and self._prev_fish is not None:
+            self._count_growth(prev, decision, fish)
+        self._prev = decision
+        self._prev_box = box
+        self._prev_fish = tuple(fish) if fish is not None else None
+
+    def _motion_kind(self, prev: Decision | None, box: Pose, fish: Sequence[Pose] | None) -> str:
+        """How the box moved over the last tick: by the decision in force then."""
+        if prev is not None and len(prev.fish) == 2:
+            if all(f.situation is Situation.SYN for f in prev.fish):
+                return "SYN"
+        if fish is not None and any(self._touching(f, box) for f in fish):
+            return "touching"
+        return "free"
+
+    def _touching(self, fish: Pose, box: Pose) -> bool:
+        f = self._cfg.fish
+        grow = 0.5 * f.width_m + _TOUCH_M
+        return any(
+            in_box(*fish.to_world(-u * f.length_m, 0.0), box, self._cfg, inflate=grow)
+            for u in (0.0, 0.5, 1.0)
+        )
+
+    def _why_syn_ended(
+        self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None
+    ) -> str:
+        if prev is None or now.face != prev.face or now.sides is None or fish is None:
+            return "face switch"
+        cfg = self._cfg
+        # the fish that left: the one no longer in FAD (else the first)
+        leaving = next(
+            (f for f in now.fish if f.situation not in (Situation.SYN, Situation.NSYN)),
+            now.fish[0],
+        )
+        side = now.sides[0] if leaving.role.value == "Left" else now.sides[1]
+        head = fish[leaving.index]
+        along, lateral = side.point.to_local(head.x, head.y)
+        turn = abs(math.remainder(head.heading - side.point.heading, math.tau))
+        if turn > cfg.cca.feasible_angle:
+            return "turned away"
+        if along > cfg.cca.face_tolerance_m:
+            return "ahead of face"
+        return "slid sideways" if abs(lateral) > abs(along) else "fell behind"
+
+    def _count_growth(self, prev: Decision, now: Decision, fish: Sequence[Pose]) -> None:
+        before = self._prev_fish
+        assert before is not None
+        for p, n in zip(prev.fish, now.fish, strict=False):
+            if n.situation not in _FP or n.path is None:
+                continue
+            i = n.index
+            swum = math.hypot(fish[i].x - before[i].x, fish[i].y - before[i].y)
+            had = p.path.length if p.path is not None else 0.0
+            grow = n.path.length - max(had - swum, 0.0)
+            if grow <= _GROWTH_MIN_M:
+                continue
+            if now.face != prev.face:
+                cause = "face switch"
+            elif n.role is not p.role:
+                cause = "role swap"
+            elif p.situation in _IAR:
+                cause = "left region"
+            else:
+                cause = "replanned"
+            self.path_growth_m[cause] += grow
+
+    def _wall_gap(self, box: Pose) -> float:
+        """The box corner nearest a wall: its distance to that wall [m]."""
+        t = self._cfg.tank
+        corners = rectangle_corners(box, self._cfg.box.length_m, self._cfg.box.width_m)
+        return min(min(x, y, t.length_m - x, t.width_m - y) for x, y in corners)
+
+    # ----------------------------------------------------------------- results
+    def result(self) -> dict[str, Any]:
+        """The counters as a JSON-ready dict."""
+        return {
+            "first_syn_s": self.first_syn_s,
+            "syn_episodes": self.syn_episodes,
+            "syn_s": round(self.syn_s, 3),
+            "syn_ends": dict(self.syn_ends),
+            "box_motion_m": {k: round(v, 4) for k, v in self.box_motion_m.items()},
+            "path_growth_m": {k: round(v, 4) for k, v in self.path_growth_m.items()},
+            "closest_m": None if math.isinf(self.closest_m) else round(self.closest_m, 4),
+            "closest_at_s": round(self.closest_at_s, 3),
+            "final_wall_gap_m": (
+                None if math.isinf(self.final_wall_gap_m) else round(self.final_wall_gap_m, 4)
+            ),
+        }
+
+
+# ------------------------------------------------------------------- many trials
+
+
+def _median(xs: Iterable[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None]
+    return float(statistics.median(vals)) if vals else None
+
+
+def _mean(xs: Iterable[float]) -> float | None:
+    vals = list(xs)
+    return float(statistics.fmean(vals)) if vals else None
+
+
+def aggregate(
+    trials: Iterable[tuple[bool, Mapping[str, Any]]], goal_radius_m: float
+) -> dict[str, Any]:
+    """Successful and failed trials side by side: medians of the times and box motion,
+    means of the per-trial counts; for failures also how many never reached SYN and
+    how many were near misses (the box passed within twice ``goal_radius_m``).
+
+    Args:
+        trials: ``(success, Diagnostics.result())`` per trial.
+        goal_radius_m: the success radius [m].
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = {"success": [], "failure": []}
+    for ok, d in trials:
+        groups["success" if ok else "failure"].append(d)
+    out: dict[str, Any] = {}
+    for name, ds in groups.items():
+        g: dict[str, Any] = {"trials": len(ds)}
+        if ds:
+            g["first_syn_s_median"] = _median(d["first_syn_s"] for d in ds)
+            g["never_syn"] = sum(1 for d in ds if d["first_syn_s"] is None)
+            g["syn_s_median"] = _median(d["syn_s"] for d in ds)
+            g["syn_episodes_mean"] = _mean(d["syn_episodes"] for d in ds)
+            g["syn_ends_mean"] = {k: _mean(d["syn_ends"][k] for d in ds) for k in SYN_ENDS}
+            g["box_motion_m_median"] = {
+                k: _median(d["box_motion_m"][k] for d in ds) for k in BOX_MOTION
+            }
+            g["path_growth_m_mean"] = {
+                k: _mean(d["path_growth_m"][k] for d in ds) for k in GROWTH_CAUSES
+            }
+            if name == "failure":
+                g["near_misses"] = sum(
+                    1
+                    for d in ds
+                    if d["closest_m"] is not None and d["closest_m"] < 2.0 * goal_radius_m
+                )
+        out[name] = g
+    return out
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def format_report(agg: Mapping[str, Any]) -> str:
+    """The :func:`aggregate` dict as a table for humans: successes | failures."""
+    s, f = agg["success"], agg["failure"]
+    head = ("", f"success ({s['trials']})", f"failure ({f['trials']})")
+    rows: list[tuple[str, str, str]] = [head]
+
+    def row(label: str, key: str, sub: str | None = None, spec: str = ".2f") -> None:
+        def get(g: Mapping[str, Any]) -> str:
+            if g["trials"] == 0 or key not in g:
+                return "-"
+            v = g[key] if sub is None else g[key][sub]
+            return _fmt(v, spec)
+
+        rows.append((label, get(s), get(f)))
+
+    row("first SYN [s], median", "first_syn_s_median", spec=".1f")
+    row("never in SYN [trials]", "never_syn", spec="d")
+    row("time in SYN [s], median", "syn_s_median", spec=".1f")
+    row("SYN episodes, mean", "syn_episodes_mean")
+    for k in SYN_ENDS:
+        row(f"  ended: {k}, mean", "syn_ends_mean", k)
+    for k in BOX_MOTION:
+        row(f"box moved, {k} [m], median", "box_motion_m_median", k)
+    for k in GROWTH_CAUSES:
+        row(f"path growth, {k} [m], mean", "path_growth_m_mean", k)
+    row("near misses [trials]", "near_misses", spec="d")
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    return "\n".join(f"{a:<{w0}}  {b:>{w1}}  {c:>12}" for a, b, c in rows)
