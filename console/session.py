@@ -218,9 +218,6 @@ HSV_NAMES = (
 )
 """The colour detector's HSV ranges: ``[vision]`` key, ``/fish index`` for per-fish ones."""
 
-_HSV_MAX = (179, 255, 255, 179, 255, 255)
-"""OpenCV's HSV scale: H 0-179, S and V 0-255 (low then high)."""
-
 
 @dataclass(frozen=True, slots=True)
 class SetHsv:
@@ -242,14 +239,20 @@ class SetHsv:
         key, _, index = self.name.partition("/")
         if len(self.hsv) != 6:
             raise ConfigError(f"vision.{key}", "needs 6 values: H S V low, H S V high")
-        hsv = tuple(int(v) for v in self.hsv)
-        if any(v != w or not 0 <= v <= m for v, w, m in zip(hsv, self.hsv, _HSV_MAX)):
-            raise ConfigError(f"vision.{key}", f"H must be 0-179, S and V 0-255, got {self.hsv}")
+        # a whole number sent as 10.0 is 10; anything else is left for the schema to refuse
+        try:
+            hsv = tuple(int(v) if float(v).is_integer() else v for v in self.hsv)
+        except (TypeError, ValueError, OverflowError):
+            msg = f"HSV values must be numbers, got {self.hsv}"
+            raise ConfigError(f"vision.{key}", msg) from None
         if index:
             ranges = list(getattr(vision, key))
             ranges[int(index)] = hsv
-            return dataclasses.replace(vision, **{key: tuple(ranges)})
-        return dataclasses.replace(vision, **{key: hsv})
+            new = dataclasses.replace(vision, **{key: tuple(ranges)})
+        else:
+            new = dataclasses.replace(vision, **{key: hsv})
+        new.validate("vision")  # the one HSV check (core.config)
+        return new
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,7 @@ import tempfile
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -628,9 +628,26 @@ class VisionConfig:
             ranges = getattr(self, name)
             if len(ranges) != 2 or any(len(r) != 6 for r in ranges):
                 raise ConfigError(f"{key}.{name}", "needs one 6-value HSV range per fish")
+            for i, r in enumerate(ranges):
+                _check_hsv(f"{key}.{name}[{i}]", r)
         for name in ("box_hsv", "box_front_hsv"):
             if len(getattr(self, name)) != 6:
                 raise ConfigError(f"{key}.{name}", "needs 6 values: H S V low, H S V high")
+            _check_hsv(f"{key}.{name}", getattr(self, name))
+
+
+def _check_hsv(key: str, r: Sequence[int]) -> None:
+    """An (H S V low, H S V high) range on OpenCV's scale: whole numbers, H 0-179, S and
+    V 0-255, S and V low <= high (a hue range may wrap through 0: low > high is red)."""
+    if any(isinstance(v, bool) or not isinstance(v, int) for v in r):
+        raise ConfigError(key, f"HSV values must be whole numbers, got {list(r)}")
+    for j, (v, top) in enumerate(zip(r, (179, 255, 255, 179, 255, 255), strict=True)):
+        if not 0 <= v <= top:
+            part = ("H", "S", "V")[j % 3] + (" low" if j < 3 else " high")
+            raise ConfigError(key, f"{part} must be in 0-{top} (OpenCV's scale), got {v}")
+    for j, part in ((1, "S"), (2, "V")):
+        if r[j] > r[j + 3]:
+            raise ConfigError(key, f"{part} low {r[j]} is above {part} high {r[j + 3]}")
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,13 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
         ({"sim": {"drop_probability": 1.5}}, "sim.drop_probability"),
         ({"cca": {"feasible_angle_deg": 200}}, "cca.feasible_angle_deg"),
         ({"fish": {"sharp_turn_factor": True}}, "fish.sharp_turn_factor"),
+        # HSV ranges on OpenCV's scale: H 0-179, S/V 0-255, S/V low <= high
+        ({"vision": {"box_hsv": [40, 80, 60, 300, 255, 255]}}, "vision.box_hsv"),
+        ({"vision": {"box_front_hsv": [40, 200, 60, 85, 100, 255]}}, "vision.box_front_hsv"),
+        (
+            {"vision": {"fish_head_hsv": [[0, 120, 80, 10, 255, 255], [0, 0, 0, 9, 256, 0]]}},
+            "vision.fish_head_hsv[1]",
+        ),
     ],
 )
 def test_bad_values_name_the_key(data: dict, key: str) -> None:
@@ -63,6 +70,11 @@ def test_bad_values_name_the_key(data: dict, key: str) -> None:
         config_from_dict(data)
     assert e.value.key.startswith(key)
     assert key in str(e.value)
+
+
+def test_an_hsv_hue_range_may_wrap_through_red() -> None:
+    red = [[170, 120, 80, 10, 255, 255], [170, 120, 80, 10, 255, 255]]
+    assert config_from_dict({"vision": {"fish_head_hsv": red}}).vision.fish_head_hsv[0][0] == 170
 
 
 def test_bad_fuzzy_set_names_variable_and_set() -> None:
