@@ -585,7 +585,10 @@ class Evaluator:
 
     def wait(self, timeout: float | None = None) -> EvalStatus:
         """Block until the evaluation under way ends [s of timeout]."""
-        t = self._thread
+        # start() publishes running=True and starts the thread under the lock: a caller
+        # that saw it running must not get the thread before it has started
+        with self._lock:
+            t = self._thread
         if t is not None:
             t.join(timeout)
         return self._status
