@@ -353,7 +353,11 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
     assert op is not None
     goal0 = console.session.latest.goal
     page.get_by_role("tab", name="Camera").click()
-    page.get_by_role("button", name="Calibrate: click the tank corners").click()
+    # the button sits below the fold of the panel, whose status lines and mask preview
+    # re-flow with every frame: under load a pointer click kept landing on the panel
+    # (CI: "<div ... mantine-Paper-root> intercepts pointer events" for 30 s), so the
+    # click event goes to the button itself
+    page.get_by_role("button", name="Calibrate: click the tank corners").dispatch_event("click")
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")))
     wait_until(lambda: op.frame is not None, timeout=5.0)
     frame = op.frame
@@ -369,7 +373,7 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
         wait_until(lambda i=i: len(op.corners) == i + 1, timeout=5.0)
     page.get_by_text("All four corners set").first.wait_for(timeout=5000)
     assert console.session.latest.goal == goal0  # the clicks did not move the goal
-    page.get_by_role("button", name="Save calibration").click()
+    page.get_by_role("button", name="Save calibration").dispatch_event("click")
 
 
 @pytest.mark.browser
