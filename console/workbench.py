@@ -1073,8 +1073,9 @@ class Workbench:
                     return False
             elif not self._gate(client_id, "change the fuzzy tuning"):
                 return False
-            self._tuning = new
+            # controllers first: whoever sees the new tuning also gets its controllers
             self._controllers = (sync or self._controllers[0], push or self._controllers[1])
+            self._tuning = new
         self._say(where, "")
         self._surface_due.set()
         return True

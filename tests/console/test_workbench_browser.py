@@ -177,6 +177,7 @@ def test_moving_a_breakpoint_changes_the_plot_and_the_next_tick(
     box.fill("1.05")
     wait_until(lambda: wb.tuning.spec("sync").inputs["WL"].sets["M"].points == (0.3, 1.05, 1.8))
     newer = wb.controllers[0]
+    assert newer.spec.inputs["WL"].sets["M"].points == (0.3, 1.05, 1.8)
     trace = _next_tick_trace(console, console.session.latest.ticks)
     assert trace.outputs == newer.evaluate(**trace.inputs)
     assert 0.3 < trace.inputs["WL"] < 1.8  # where M matters: the old sets answer otherwise
