@@ -306,6 +306,18 @@ def test_goal_typed_in_the_panel_is_clamped_on_the_server(
     assert view is not None
     # the page's vector input for the goal: type an x far outside the tank
     x_input = page.locator(f"[id='{view.goal._impl.uuid}']")  # noqa: SLF001 (the x field)
+    # the page sends both fields: first let it show the goal of the reset (a goal moved
+    # by an earlier test lingered in the y field of a CI clone's page: y 1.496)
+    y_input = x_input.locator("xpath=following::input[1]")
+    goal = paper().goal
+    wait_until(lambda: view.goal.value == pytest.approx(goal), timeout=5.0)
+    wait_until(
+        lambda: (
+            float(x_input.input_value()) == pytest.approx(goal[0], abs=1e-3)
+            and float(y_input.input_value()) == pytest.approx(goal[1], abs=1e-3)
+        ),
+        timeout=5.0,
+    )
     x_input.fill("9")
     x_input.press("Enter")
     m = fresh.config.console.goal_margin_m
