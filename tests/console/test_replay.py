@@ -425,7 +425,9 @@ def test_a_live_console_opens_a_crashed_log_and_goes_back_to_live(
     live.session.submit(Reset("paper", 0))
     live.session.wait_for(lambda s: s.state is RunState.READY and s.decision is not None)
     page, client = new_client(live, open_page(browser, live.url, contexts))
-    op = live.replay.operator(client.client_id)
+    # the client's replay controls are built on its connect callback, which a loaded
+    # machine may not have run yet when the page is up (a CI clone: None)
+    op = wait_until(lambda: live.replay.operator(client.client_id), timeout=5.0)
     assert op is not None
     # viser's text input is not tied to its <label>; find it through the label's row
     field = page.locator("label:text-is('Log file')").locator("xpath=ancestor::div[2]")
