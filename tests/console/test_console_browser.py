@@ -296,6 +296,16 @@ def test_dragging_the_goal_moves_the_controllers_goal(
     ticked = fresh.session.wait_for(lambda s: s.ticks >= 1, timeout=5.0)
     assert ticked.decision is not None and ticked.decision.goal == pytest.approx(snap.goal)
     assert ticked.observation is not None and ticked.observation.goal == pytest.approx(snap.goal)
+    # let the gesture's last drag events land before the next test resets the goal
+    last = [fresh.session.latest.goal, time.monotonic()]
+
+    def settled() -> bool:
+        g = fresh.session.latest.goal
+        if g != last[0]:
+            last[:] = [g, time.monotonic()]
+        return time.monotonic() - last[1] > 0.5
+
+    wait_until(settled, timeout=5.0)
 
 
 def test_goal_typed_in_the_panel_is_clamped_on_the_server(
@@ -306,25 +316,23 @@ def test_goal_typed_in_the_panel_is_clamped_on_the_server(
     assert view is not None
     # the page's vector input for the goal: type an x far outside the tank
     x_input = page.locator(f"[id='{view.goal._impl.uuid}']")  # noqa: SLF001 (the x field)
-    # the page sends both fields: first let it show the goal of the reset (a goal moved
-    # by an earlier test lingered in the y field of a CI clone's page: y 1.496)
+    # the page sends both fields, so y stays what the page shows: wait until it shows the
+    # session's goal (late drag events of an earlier test can move it after the reset)
     y_input = x_input.locator("xpath=following::input[1]")
-    goal = paper().goal
-    wait_until(lambda: view.goal.value == pytest.approx(goal), timeout=5.0)
-    wait_until(
-        lambda: (
-            float(x_input.input_value()) == pytest.approx(goal[0], abs=1e-3)
-            and float(y_input.input_value()) == pytest.approx(goal[1], abs=1e-3)
-        ),
-        timeout=5.0,
-    )
+
+    def shown() -> tuple[float, float] | None:
+        g = fresh.session.latest.goal
+        xy = (float(x_input.input_value()), float(y_input.input_value()))
+        return g if xy == pytest.approx(g, abs=1e-3) else None
+
+    goal = wait_until(shown, timeout=5.0)
     x_input.fill("9")
     x_input.press("Enter")
     m = fresh.config.console.goal_margin_m
     snap = fresh.session.wait_for(
         lambda s: s.goal[0] == pytest.approx(fresh.config.tank.length_m - m), timeout=5.0
     )
-    assert snap.goal[1] == pytest.approx(paper().goal[1])
+    assert snap.goal[1] == pytest.approx(goal[1], abs=1e-3)
     page.get_by_text("clamped").first.wait_for(timeout=5000)  # refused-as-given, in that browser
 
 
