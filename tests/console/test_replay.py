@@ -346,7 +346,15 @@ def test_scrubbing_shows_the_logged_box_pose_at_that_time(
         box = slider_input(page, paused, client)
         box.fill(str(t))
         box.press("Enter")
-        st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=15.0)
+        try:
+            st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=7.5)
+        except TimeoutError:
+            # a loaded CI clone once never got there in 15 s (tick 53 only at the end):
+            # like an operator, type the time again
+            box = slider_input(page, paused, client)
+            box.fill(str(t))
+            box.press("Enter")
+            st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=15.0)
         assert st.time_s == pytest.approx(t)
         logged = log.ticks[k].truth[0]  # type: ignore[index]
         wait_until(
