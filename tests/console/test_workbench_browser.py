@@ -7,7 +7,6 @@ tests (each puts the paper defaults back), and a console beyond loopback for vis
 from __future__ import annotations
 
 import io
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -277,27 +276,19 @@ def test_the_rule_viewer_follows_the_running_trial(fresh: tuple[Console, Any, An
     console, page, _client, _editor = fresh
     seen: set[tuple[str, ...]] = set()
     inputs: list[float] = []
-    stop = threading.Event()
+    session = console.session
+    publish = session._publish  # noqa: SLF001
 
     def record() -> None:
-        # woken by every published snapshot (polling could miss one when the session
-        # publishes two in quick succession on a loaded machine)
-        last = None
-        while not stop.is_set():
-            try:
-                snap = console.session.wait_for(
-                    lambda s, seen_last=last: s is not seen_last, timeout=0.2
-                )
-            except TimeoutError:
-                continue
-            last = snap
-            tr = _sync(snap)
-            if tr is not None:
-                seen.add(tuple(f"{w:.4f}" for w in tr.firing))
-                inputs.append(tr.inputs["WL"])
+        # every published snapshot, on the session thread (a recorder thread woken by
+        # the publishes missed one that the page then showed, on a loaded CI clone)
+        publish()
+        tr = _sync(session.latest)
+        if tr is not None:
+            seen.add(tuple(f"{w:.4f}" for w in tr.firing))
+            inputs.append(tr.inputs["WL"])
 
-    recorder = threading.Thread(target=record, daemon=True)
-    recorder.start()
+    session._publish = record  # type: ignore[method-assign]  # noqa: SLF001
     console.session.submit(SetSpeed(Speed.X2))
     console.session.submit(Start())
     rows = "table.wbt[data-controller='sync'] tr.wbr"
@@ -314,8 +305,7 @@ def test_the_rule_viewer_follows_the_running_trial(fresh: tuple[Console, Any, An
             shown.append(tuple(f for f, _ in got))
             time.sleep(0.4)
     finally:
-        stop.set()
-        recorder.join(1.0)
+        del session._publish  # noqa: SLF001 (the class's method again)
         console.session.submit(Pause())
     distinct = set(shown)
     print(f"rule viewer: {len(distinct)} distinct readings out of {len(shown)}")
