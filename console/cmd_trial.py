@@ -93,7 +93,9 @@ def run_trial(args: argparse.Namespace) -> int:
         if args.log:
             print(f"  log: {args.log}")
         if r.diagnostics is not None:
-            print(_trial_report(r.diagnostics))
+            from hw.diagnose import format_trial
+
+            print(format_trial(r.diagnostics))
         if extra:
             lat = extra["frame_to_radio_ms"]
             print(
@@ -102,22 +104,6 @@ def run_trial(args: argparse.Namespace) -> int:
                 f"malformed frames {extra['malformed_frames']}"
             )
     return 0 if result.success else 1
-
-
-def _trial_report(d: dict) -> str:
-    """One trial's diagnostics (``hw.diagnose``) for humans."""
-    ends = ", ".join(f"{k} {v}" for k, v in d["syn_ends"].items() if v) or "none"
-    motion = ", ".join(f"{k} {v:.2f}" for k, v in d["box_motion_m"].items())
-    growth = ", ".join(f"{k} {v:.2f}" for k, v in d["path_growth_m"].items())
-    first = "never" if d["first_syn_s"] is None else f"at {d['first_syn_s']:.1f} s"
-    return (
-        f"  diagnose: first SYN {first}, {d['syn_episodes']} SYN episodes "
-        f"({d['syn_s']:.1f} s), broken by: {ends}\n"
-        f"    box moved [m]: {motion}\n"
-        f"    path growth [m]: {growth}\n"
-        f"    closest to the goal {d['closest_m']:.3f} m at {d['closest_at_s']:.1f} s; "
-        f"box {d['final_wall_gap_m']:.3f} m from a wall at the end"
-    )
 
 
 class _Progress:

@@ -31,12 +31,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from core.config import Config
-from core.decision import Decision, Situation
-from core.geometry import Pose, rectangle_corners
+from core.decision import Decision, Role, Situation
+from core.geometry import Pose, rectangle_corners, wrap_angle
 from core.regions import in_box
 from core.world import Observation
 
-__all__ = ["Diagnostics", "aggregate", "format_report", "SYN_ENDS", "GROWTH_CAUSES"]
+__all__ = ["Diagnostics", "aggregate", "format_report", "format_trial", "SYN_ENDS", "GROWTH_CAUSES"]
 
 SYN_ENDS = ("fell behind", "slid sideways", "turned away", "ahead of face", "face switch")
 """How a SYN episode can end other than at the goal (the leaving fish's offset from its
@@ -51,6 +51,11 @@ _GROWTH_MIN_M = 0.05
 """Path growth below this per tick is tracking noise, not a new path [m]."""
 _IAR = (Situation.SYN, Situation.NSYN, Situation.NFAD)
 _FP = (Situation.FP, Situation.NFP)
+
+
+def _both_syn(d: Decision) -> bool:
+    """Both fish pushing (criteria 1-3 hold for each)."""
+    return len(d.fish) == 2 and all(f.situation is Situation.SYN for f in d.fish)
 
 
 class Diagnostics:
@@ -89,9 +94,7 @@ class Diagnostics:
         """Count one tick: ``box``/``fish`` are the poses to judge by (true ones from
         the simulator, else the camera's; None when not seen)."""
         prev = self._prev
-        both_syn = len(decision.fish) == 2 and all(
-            f.situation is Situation.SYN for f in decision.fish
-        )
+        both_syn = _both_syn(decision)
         if box is not None:
             goal = decision.goal
             d = math.hypot(box.x - goal[0], box.y - goal[1])
@@ -120,9 +123,8 @@ class Diagnostics:
 
     def _motion_kind(self, prev: Decision | None, box: Pose, fish: Sequence[Pose] | None) -> str:
         """How the box moved over the last tick: by the decision in force then."""
-        if prev is not None and len(prev.fish) == 2:
-            if all(f.situation is Situation.SYN for f in prev.fish):
-                return "SYN"
+        if prev is not None and _both_syn(prev):
+            return "SYN"
         if fish is not None and any(self._touching(f, box) for f in fish):
             return "touching"
         return "free"
@@ -146,10 +148,10 @@ class Diagnostics:
             (f for f in now.fish if f.situation not in (Situation.SYN, Situation.NSYN)),
             now.fish[0],
         )
-        side = now.sides[0] if leaving.role.value == "Left" else now.sides[1]
+        side = now.sides[0] if leaving.role is Role.LEFT else now.sides[1]
         head = fish[leaving.index]
         along, lateral = side.point.to_local(head.x, head.y)
-        turn = abs(math.remainder(head.heading - side.point.heading, math.tau))
+        turn = abs(wrap_angle(head.heading - side.point.heading))
         if turn > cfg.cca.feasible_angle:
             return "turned away"
         if along > cfg.cca.face_tolerance_m:
@@ -252,6 +254,22 @@ def aggregate(
                 )
         out[name] = g
     return out
+
+
+def format_trial(d: Mapping[str, Any]) -> str:
+    """One trial's :meth:`Diagnostics.result` for humans (indented under a trial)."""
+    ends = ", ".join(f"{k} {v}" for k, v in d["syn_ends"].items() if v) or "none"
+    motion = ", ".join(f"{k} {v:.2f}" for k, v in d["box_motion_m"].items())
+    growth = ", ".join(f"{k} {v:.2f}" for k, v in d["path_growth_m"].items())
+    first = "never" if d["first_syn_s"] is None else f"at {d['first_syn_s']:.1f} s"
+    return (
+        f"  diagnose: first SYN {first}, {d['syn_episodes']} SYN episodes "
+        f"({d['syn_s']:.1f} s), broken by: {ends}\n"
+        f"    box moved [m]: {motion}\n"
+        f"    path growth [m]: {growth}\n"
+        f"    closest to the goal {d['closest_m']:.3f} m at {d['closest_at_s']:.1f} s; "
+        f"box {d['final_wall_gap_m']:.3f} m from a wall at the end"
+    )
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
