@@ -16,6 +16,13 @@ developer otherwise finds with per-tick traces:
   the next than what it had left, by cause (``face switch``, ``role swap``, ``left
   region`` after SYN/NSYN/NFAD, ``replanned`` otherwise). A fish that follows its path
   adds nothing, so this is the approach distance the trial wasted.
+- **Waits** (``NSYN``: a fish at its point waiting for the other) and how each one
+  ended: ``both pushing`` (the other fish arrived) or, a lost wait, the waiting fish
+  turned past the feasible angle, slid sideways, fell behind or ran ahead of the face,
+  or the controller switched faces.
+- **Close approach** [s]: time both fish were approaching (FP/NFP) with their heads
+  within ``_CLOSE_M`` of each other: two fish that swim the same loops side by side
+  block each other's paths.
 - **Closest approach** of the box centre to the goal and the final gap between the
   box and the nearest wall: a failed trial whose box passed within twice the goal
   radius is a near miss.
@@ -36,11 +43,22 @@ from core.geometry import Pose, rectangle_corners, wrap_angle
 from core.regions import in_box
 from core.world import Observation
 
-__all__ = ["Diagnostics", "aggregate", "format_report", "format_trial", "SYN_ENDS", "GROWTH_CAUSES"]
+__all__ = [
+    "Diagnostics",
+    "aggregate",
+    "format_report",
+    "format_trial",
+    "SYN_ENDS",
+    "WAIT_ENDS",
+    "GROWTH_CAUSES",
+]
 
 SYN_ENDS = ("fell behind", "slid sideways", "turned away", "ahead of face", "face switch")
 """How a SYN episode can end other than at the goal (the leaving fish's offset from its
 attacking point, or another face)."""
+WAIT_ENDS = ("both pushing", *SYN_ENDS)
+"""How a wait (NSYN) can end other than at the goal: the other fish arrived, or the
+waiting fish lost its place (as :data:`SYN_ENDS`)."""
 GROWTH_CAUSES = ("face switch", "role swap", "left region", "replanned")
 """Why the path a fish follows grew."""
 BOX_MOTION = ("SYN", "touching", "free")
@@ -49,8 +67,15 @@ _TOUCH_M = 0.01
 """A fish point this much beyond half a fish width from the box touches it [m]."""
 _GROWTH_MIN_M = 0.05
 """Path growth below this per tick is tracking noise, not a new path [m]."""
+_CLOSE_M = 0.15
+"""Two approaching fish whose heads are this close swim side by side [m]."""
 _IAR = (Situation.SYN, Situation.NSYN, Situation.NFAD)
 _FP = (Situation.FP, Situation.NFP)
+
+
+def _situation(d: Decision, index: int) -> Situation | None:
+    """The situation of fish ``index`` in ``d`` (None if it has no decision)."""
+    return next((f.situation for f in d.fish if f.index == index), None)
 
 
 def _both_syn(d: Decision) -> bool:
@@ -77,6 +102,9 @@ class Diagnostics:
         self.syn_ends: dict[str, int] = dict.fromkeys(SYN_ENDS, 0)
         self.box_motion_m: dict[str, float] = dict.fromkeys(BOX_MOTION, 0.0)
         self.path_growth_m: dict[str, float] = dict.fromkeys(GROWTH_CAUSES, 0.0)
+        self.waits = 0
+        self.wait_ends: dict[str, int] = dict.fromkeys(WAIT_ENDS, 0)
+        self.approach_close_s = 0.0
         self.closest_m = math.inf
         self.closest_at_s = 0.0
         self.final_wall_gap_m = math.inf
@@ -115,6 +143,20 @@ class Diagnostics:
             self._syn_start = None
             if not decision.goal_reached:
                 self.syn_ends[self._why_syn_ended(prev, decision, fish)] += 1
+        for f in decision.fish:
+            was = prev is not None and _situation(prev, f.index) is Situation.NSYN
+            if f.situation is Situation.NSYN and not was:
+                self.waits += 1
+            elif was and f.situation is not Situation.NSYN and not decision.goal_reached:
+                self.wait_ends[self._why_wait_ended(prev, decision, fish, f.index)] += 1
+        if (
+            fish is not None
+            and len(fish) == 2
+            and len(decision.fish) == 2
+            and all(f.situation in _FP for f in decision.fish)
+            and math.hypot(fish[0].x - fish[1].x, fish[0].y - fish[1].y) < _CLOSE_M
+        ):
+            self.approach_close_s += self._dt
         if prev is not None and fish is not None and self._prev_fish is not None:
             self._count_growth(prev, decision, fish)
         self._prev = decision
@@ -140,14 +182,29 @@ class Diagnostics:
     def _why_syn_ended(
         self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None
     ) -> str:
-        if prev is None or now.face != prev.face or now.sides is None or fish is None:
-            return "face switch"
-        cfg = self._cfg
         # the fish that left: the one no longer in FAD (else the first)
         leaving = next(
             (f for f in now.fish if f.situation not in (Situation.SYN, Situation.NSYN)),
             now.fish[0],
         )
+        return self._why_left(prev, now, fish, leaving.index)
+
+    def _why_wait_ended(
+        self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None, index: int
+    ) -> str:
+        if _situation(now, index) is Situation.SYN:
+            return "both pushing"
+        return self._why_left(prev, now, fish, index)
+
+    def _why_left(
+        self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None, index: int
+    ) -> str:
+        """Why fish ``index`` left its attacking region (one of :data:`SYN_ENDS`): by
+        where its head is now relative to its attacking point."""
+        if prev is None or now.face != prev.face or now.sides is None or fish is None:
+            return "face switch"
+        cfg = self._cfg
+        leaving = next(f for f in now.fish if f.index == index)
         side = now.sides[0] if leaving.role is Role.LEFT else now.sides[1]
         head = fish[leaving.index]
         along, lateral = side.point.to_local(head.x, head.y)
@@ -196,6 +253,9 @@ class Diagnostics:
             "syn_ends": dict(self.syn_ends),
             "box_motion_m": {k: round(v, 4) for k, v in self.box_motion_m.items()},
             "path_growth_m": {k: round(v, 4) for k, v in self.path_growth_m.items()},
+            "waits": self.waits,
+            "wait_ends": dict(self.wait_ends),
+            "approach_close_s": round(self.approach_close_s, 3),
             "closest_m": None if math.isinf(self.closest_m) else round(self.closest_m, 4),
             "closest_at_s": round(self.closest_at_s, 3),
             "final_wall_gap_m": (
@@ -246,6 +306,9 @@ def aggregate(
             g["path_growth_m_mean"] = {
                 k: _mean(d["path_growth_m"][k] for d in ds) for k in GROWTH_CAUSES
             }
+            g["waits_mean"] = _mean(d["waits"] for d in ds)
+            g["wait_ends_mean"] = {k: _mean(d["wait_ends"][k] for d in ds) for k in WAIT_ENDS}
+            g["approach_close_s_mean"] = _mean(d["approach_close_s"] for d in ds)
             if name == "failure":
                 g["near_misses"] = sum(
                     1
@@ -262,9 +325,12 @@ def format_trial(d: Mapping[str, Any]) -> str:
     motion = ", ".join(f"{k} {v:.2f}" for k, v in d["box_motion_m"].items())
     growth = ", ".join(f"{k} {v:.2f}" for k, v in d["path_growth_m"].items())
     first = "never" if d["first_syn_s"] is None else f"at {d['first_syn_s']:.1f} s"
+    waits = ", ".join(f"{k} {v}" for k, v in d["wait_ends"].items() if v) or "none"
     return (
         f"  diagnose: first SYN {first}, {d['syn_episodes']} SYN episodes "
         f"({d['syn_s']:.1f} s), broken by: {ends}\n"
+        f"    {d['waits']} waits (NSYN), ended by: {waits}; both fish approaching "
+        f"within {_CLOSE_M:.2f} m of each other for {d['approach_close_s']:.1f} s\n"
         f"    box moved [m]: {motion}\n"
         f"    path growth [m]: {growth}\n"
         f"    closest to the goal {d['closest_m']:.3f} m at {d['closest_at_s']:.1f} s; "
@@ -297,6 +363,10 @@ def format_report(agg: Mapping[str, Any]) -> str:
     row("SYN episodes, mean", "syn_episodes_mean")
     for k in SYN_ENDS:
         row(f"  ended: {k}, mean", "syn_ends_mean", k)
+    row("NSYN waits, mean", "waits_mean")
+    for k in WAIT_ENDS:
+        row(f"  ended: {k}, mean", "wait_ends_mean", k)
+    row(f"approaching within {_CLOSE_M:.2f} m [s], mean", "approach_close_s_mean", spec=".1f")
     for k in BOX_MOTION:
         row(f"box moved, {k} [m], median", "box_motion_m_median", k)
     for k in GROWTH_CAUSES:

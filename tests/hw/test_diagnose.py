@@ -15,7 +15,14 @@ from core.geometry import Path as GPath
 from core.regions import attack_side
 from core.scenarios import paper
 from core.world import MotionCommand, Observation
-from hw.diagnose import GROWTH_CAUSES, SYN_ENDS, Diagnostics, aggregate, format_report
+from hw.diagnose import (
+    GROWTH_CAUSES,
+    SYN_ENDS,
+    WAIT_ENDS,
+    Diagnostics,
+    aggregate,
+    format_report,
+)
 from hw.trial import run_batch, run_trial
 
 CFG = Config.default()
@@ -118,6 +125,51 @@ def test_a_syn_episode_ending_at_the_goal_or_on_another_face() -> None:
     assert d.result()["syn_ends"]["face switch"] == 1
 
 
+@pytest.mark.parametrize(
+    ("then", "offset", "end"),
+    [
+        (Situation.SYN, (0.0, 0.0, 0.0), "both pushing"),
+        (Situation.NFP, (-0.12, 0.0, 0.0), "fell behind"),
+        (Situation.NFAD, (0.0, 0.0, 1.2), "turned away"),
+        (Situation.NFP, (-0.02, 0.11, 0.0), "slid sideways"),
+    ],
+)
+def test_a_wait_ends_with_both_pushing_or_a_lost_place(
+    then: Situation, offset: tuple[float, float, float], end: str
+) -> None:
+    d = Diagnostics(CFG)
+    left, right = at_points()
+    waiting = (Situation.NSYN, Situation.FP)
+    d.tick(0.0, OBS, decision((Situation.FP, Situation.FP)), BOX, (left, right))
+    d.tick(0.1, OBS, decision(waiting), BOX, (left, right))
+    d.tick(0.2, OBS, decision(waiting), BOX, (left, right))
+    du, dv, dh = offset
+    x, y = left.to_world(du, dv)
+    moved = Pose(x, y, left.heading + dh)
+    other = Situation.SYN if then is Situation.SYN else Situation.FP
+    d.tick(0.3, OBS, decision((then, other)), BOX, (moved, right))
+    r = d.result()
+    assert r["waits"] == 1
+    assert r["wait_ends"] == {k: int(k == end) for k in WAIT_ENDS}
+    # a wait cut short by the goal is not a lost one
+    g = Diagnostics(CFG)
+    g.tick(0.0, OBS, decision(waiting), BOX, (left, right))
+    g.tick(0.1, OBS, decision((Situation.FP, Situation.FP), goal_reached=True), BOX, None)
+    assert g.result()["waits"] == 1 and sum(g.result()["wait_ends"].values()) == 0
+
+
+def test_close_approach_counts_only_two_approaching_fish_side_by_side() -> None:
+    d = Diagnostics(CFG)
+    fp = (Situation.FP, Situation.NFP)
+    near = (Pose(0.5, 0.5, 0.0), Pose(0.5, 0.6, 0.0))  # 0.10 m apart
+    apart = (Pose(0.5, 0.5, 0.0), Pose(0.5, 0.7, 0.0))  # 0.20 m apart
+    for k in range(3):
+        d.tick(0.1 * k, OBS, decision(fp), BOX, near)
+    d.tick(0.3, OBS, decision(fp), BOX, apart)
+    d.tick(0.4, OBS, decision((Situation.NSYN, Situation.FP)), BOX, near)
+    assert d.result()["approach_close_s"] == pytest.approx(0.3)
+
+
 def test_box_motion_is_split_by_who_moves_it() -> None:
     d = Diagnostics(CFG)
     far = (Pose(0.3, 0.3, 0.0), Pose(0.3, 1.9, 0.0))
@@ -184,6 +236,7 @@ def test_aggregate_splits_successes_and_failures() -> None:
     assert agg["failure"]["near_misses"] == 1  # 0.2 < 2 x 0.15
     text = format_report(agg)
     assert "success (1)" in text and "failure (2)" in text and "near misses" in text
+    assert "NSYN waits" in text and "ended: both pushing" in text and "approaching within" in text
     empty = aggregate([(True, diag(10.0, 0.1))], 0.15)
     assert empty["failure"] == {"trials": 0}
     assert "failure (0)" in format_report(empty)
@@ -195,6 +248,8 @@ def test_paper_trial_diagnostics() -> None:
     d = r.diagnostics
     assert d["first_syn_s"] is not None and d["first_syn_s"] < r.time_s
     assert d["syn_s"] > 10.0 and sum(d["syn_ends"].values()) == 0
+    # every wait ended with the other fish arriving
+    assert d["waits"] >= 1 and d["wait_ends"]["both pushing"] == d["waits"]
     # the fish push the box most of its way
     m = d["box_motion_m"]
     assert m["SYN"] > m["touching"] + m["free"]
