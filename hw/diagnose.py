@@ -38,7 +38,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from core.config import Config
-from core.decision import Decision, Role, Situation
+from core.decision import Decision, FishDecision, Role, Situation
 from core.geometry import Pose, rectangle_corners, wrap_angle
 from core.regions import in_box
 from core.world import Observation
@@ -148,7 +148,8 @@ class Diagnostics:
             if f.situation is Situation.NSYN and not was:
                 self.waits += 1
             elif was and f.situation is not Situation.NSYN and not decision.goal_reached:
-                self.wait_ends[self._why_wait_ended(prev, decision, fish, f.index)] += 1
+                end = "both pushing" if f.situation is Situation.SYN else None
+                self.wait_ends[end or self._why_left(prev, decision, fish, f)] += 1
         if (
             fish is not None
             and len(fish) == 2
@@ -187,24 +188,20 @@ class Diagnostics:
             (f for f in now.fish if f.situation not in (Situation.SYN, Situation.NSYN)),
             now.fish[0],
         )
-        return self._why_left(prev, now, fish, leaving.index)
-
-    def _why_wait_ended(
-        self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None, index: int
-    ) -> str:
-        if _situation(now, index) is Situation.SYN:
-            return "both pushing"
-        return self._why_left(prev, now, fish, index)
+        return self._why_left(prev, now, fish, leaving)
 
     def _why_left(
-        self, prev: Decision | None, now: Decision, fish: Sequence[Pose] | None, index: int
+        self,
+        prev: Decision | None,
+        now: Decision,
+        fish: Sequence[Pose] | None,
+        leaving: FishDecision,
     ) -> str:
-        """Why fish ``index`` left its attacking region (one of :data:`SYN_ENDS`): by
-        where its head is now relative to its attacking point."""
+        """Why the ``leaving`` fish left its attacking region (one of
+        :data:`SYN_ENDS`): by where its head is now relative to its attacking point."""
         if prev is None or now.face != prev.face or now.sides is None or fish is None:
             return "face switch"
         cfg = self._cfg
-        leaving = next(f for f in now.fish if f.index == index)
         side = now.sides[0] if leaving.role is Role.LEFT else now.sides[1]
         head = fish[leaving.index]
         along, lateral = side.point.to_local(head.x, head.y)

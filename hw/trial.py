@@ -231,14 +231,12 @@ class BatchResult:
     def diagnostics(self, goal_radius_m: float) -> dict[str, Any] | None:
         """:func:`hw.diagnose.aggregate` of the trials' diagnostics (None unless every
         trial ran with ``diagnose=True``)."""
-        if not self.results or any(r.diagnostics is None for r in self.results):
+        pairs = [(r.success, r.diagnostics) for r in self.results if r.diagnostics is not None]
+        if not pairs or len(pairs) < len(self.results):
             return None
         from hw.diagnose import aggregate
 
-        return aggregate(
-            ((r.success, r.diagnostics) for r in self.results if r.diagnostics is not None),
-            goal_radius_m,
-        )
+        return aggregate(pairs, goal_radius_m)
 
     def to_json(self) -> dict[str, Any]:
         """Aggregate and per-trial metrics as a JSON-ready dict."""
