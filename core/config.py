@@ -238,6 +238,16 @@ class CCAConfig:
     """Another face is taken only when it scores better by this much [deg] (|theta|
     plus penalties for no room behind it or a wall ahead), by twice this while a fish
     is engaged (in FAD, or within ``role_lock_m`` of its point)."""
+    box_turn_curvature_per_m: float = 1.0
+    """How sharply two pushers turn the box [1/m]: in the simulator the box turns on a
+    radius of about 1 m whatever the push controller asks (about 4.5 deg/s at 0.08 m/s).
+    The face score compares the curvature of the arc from the box to the goal,
+    2 sin|theta| / d, with this."""
+    reach_penalty: float = 0.5
+    """Face score penalty [rad] per 1/m by which that arc is sharper than
+    ``box_turn_curvature_per_m``, so near the goal a face that the box cannot be turned
+    to the goal from in time gives way to one it can; 0 = off (|theta| alone, as the
+    paper steers)."""
 
     @property
     def feasible_angle(self) -> float:
@@ -263,6 +273,8 @@ class CCAConfig:
         if self.push_faces not in (1, 2, 4):
             raise ConfigError(f"{key}.push_faces", "must be 1, 2 or 4")
         _nonneg(key, "face_switch_margin_deg", self.face_switch_margin_deg)
+        _positive(key, "box_turn_curvature_per_m", self.box_turn_curvature_per_m)
+        _nonneg(key, "reach_penalty", self.reach_penalty)
 
 
 @dataclass(frozen=True)
@@ -456,6 +468,12 @@ class ControlConfig:
     """B_FP: a fish lined up within this of the attacking point (behind it, within
     10 cm of its line and the FAD angle of the box heading) homes on the point where it is
     now instead of following the planned path to where it was [m]; 0 = off."""
+    run_in_blocked_m: float = 0.2
+    """B_NFP runs in the same way when lined up within this of the point [m]; 0 = off.
+    That close, no comfortable-circle path can take out a few centimetres of offset or
+    a few degrees of heading: every one is a loop of about 1.8 m that meets the box, so
+    the tree says NFP and the fish would swim away from a point it was about to reach
+    (32 of 239 arrivals on seeds 0-79 did)."""
     curve_speed_factor: float = 0.8
     """On an arc the speed is capped at this fraction of what the sharpest turn can
     follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
@@ -469,6 +487,7 @@ class ControlConfig:
         _positive(key, "push_speed_scale", self.push_speed_scale)
         _nonneg(key, "contact_gain", self.contact_gain)
         _nonneg(key, "run_in_m", self.run_in_m)
+        _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
         _nonneg(key, "hold_gain", self.hold_gain)
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)

@@ -37,7 +37,7 @@ from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
 from core.world import STOP, MotionCommand, Observation
 
-__all__ = ["Controller", "goal_bearing", "box_theta"]
+__all__ = ["Controller", "goal_bearing", "box_theta", "reach_penalty"]
 
 
 def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
@@ -48,6 +48,23 @@ def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
 def box_theta(box: Pose, goal: tuple[float, float]) -> float:
     """theta of Section III-D-2: box heading minus goal bearing, wrapped [rad]."""
     return wrap_angle(box.heading - goal_bearing(box, goal))
+
+
+def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float:
+    """The face-score penalty [rad] for a goal the pushed box cannot be turned to in time.
+
+    The arc that leaves the box along its heading and ends at the goal has curvature
+    2 sin|theta| / d (d the distance to the goal); two pushers turn the box on about
+    ``cca.box_turn_curvature_per_m``. Every 1/m the arc is sharper than that costs
+    ``cca.reach_penalty``: a box pushed on from there passes beside the goal and, the
+    face being kept while the fish are engaged, on into whatever lies beyond.
+    """
+    cca = config.cca
+    if cca.reach_penalty <= 0.0:
+        return 0.0
+    th = min(abs(box_theta(box, goal)), math.pi / 2.0)
+    d = max(math.hypot(goal[0] - box.x, goal[1] - box.y), _REACH_MIN_M)
+    return cca.reach_penalty * max(0.0, 2.0 * math.sin(th) / d - cca.box_turn_curvature_per_m)
 
 
 def _ray_to_walls(x: float, y: float, heading: float, length: float, width: float) -> float:
@@ -66,7 +83,12 @@ def _ray_to_walls(x: float, y: float, heading: float, length: float, width: floa
 
 
 _RUN_IN_WIDTH_M = 0.1
-"""B_FP runs in (``control.run_in_m``) when the head is within this of the point's line [m]."""
+"""B_FP and B_NFP run in (``control.run_in_m``, ``control.run_in_blocked_m``) when the
+head is within this of the point's line [m]."""
+
+_REACH_MIN_M = 0.3
+"""The arc to the goal is judged at no less than this distance [m]: nearer, the box is
+about to reach the goal radius and 2 sin|theta| / d would swamp every face."""
 
 _WALL_BLOCK_M = 0.04
 """A push is blocked when a front corner of the box is this close to a wall [m] ..."""
@@ -312,12 +334,20 @@ class Controller:
                 v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
                 cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
-                if c.situation is Situation.FP and behaviours.lined_up(
-                    fish[i], side, cfg.control.run_in_m, _RUN_IN_WIDTH_M, cfg.cca.feasible_angle
-                ):
+                # lined up behind the point: home on it (B_FP's last stretch; in NFP
+                # too when that close, where every planned path is a loop round the box)
+                depth = (
+                    cfg.control.run_in_m
+                    if c.situation is Situation.FP
+                    else cfg.control.run_in_blocked_m
+                )
+                running_in = depth > 0.0 and behaviours.lined_up(
+                    fish[i], side, depth, _RUN_IN_WIDTH_M, cfg.cca.feasible_angle
+                )
+                if running_in:
                     cmd = behaviours.run_in(fish[i], side, v, cfg)
                     what = "run in to the attacking point"
-                if c.situation is Situation.NFP:
+                elif c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
                     if c.plan is not None and c.plan.clear is None and self._cornered(fish[i]):
                         # every path meets a wall and the fish is at one: it cannot
@@ -466,9 +496,10 @@ class Controller:
     def _face_score(
         self, regions: TaskRegions, face: int, goal: tuple[float, float], current: bool
     ) -> float:
-        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
-        when there is no room behind the pushed face for a fish to turn onto its
-        attacking point (two comfortable radii to the wall), plus pi when the push
+        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus
+        :func:`reach_penalty` when the box could not be turned to the goal in time,
+        plus pi/2 when there is no room behind the pushed face for a fish to turn onto
+        its attacking point (two comfortable radii to the wall), plus pi when the push
         would drive the box into a wall. The tests are looser for the ``current`` face,
         so a box jittering at a threshold does not flip the face back and forth."""
         cfg = self._face_configs[face % 2]
@@ -476,7 +507,9 @@ class Controller:
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius * (0.9 if current else 1.0)
-        score = abs(box_theta(box, goal)) + (math.pi / 2.0 if room < needed else 0.0)
+        score = abs(box_theta(box, goal)) + reach_penalty(box, goal, cfg)
+        if room < needed:
+            score += math.pi / 2.0
         if self._blocked(box, cfg, _WALL_BLOCK_M if current else 2.0 * _WALL_BLOCK_M):
             score += math.pi
         # a fish arrives along one of a point's forbidden circles: an end where some

@@ -13,10 +13,10 @@ from hypothesis import strategies as st
 
 from core import behaviours
 from core.config import Config
-from core.controller import Controller
-from core.decision import Role
+from core.controller import Controller, reach_penalty
+from core.decision import Role, Situation
 from core.geometry import Arc, Line, Pose, wrap_angle
-from core.paths import clearance, obstacles_for, plan_path, via_path, via_poses
+from core.paths import clearance, obstacles_for, plan_path, via_path, via_poses, word_lengths
 from core.regions import attack_side, task_regions
 from core.world import Observation, Tracked
 
@@ -236,3 +236,81 @@ def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
     assert plan.clear is not None and plan.clear.kind.startswith("L")
     # but a path that swings further into the wall than the fish already is is refused
     assert all(p.kind.startswith("L") for p in plan.paths if clearance(p, o)[0])
+
+
+def test_a_fish_close_behind_its_point_runs_in_when_every_path_is_a_loop() -> None:
+    # 11 cm behind the left point, on its line, 15 deg off the box heading: no arc of a
+    # comfortable circle takes that out in 11 cm, so every semi-feasible path is a loop
+    # of about 1.8 m round the box and the tree says NFP
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, CFG)
+    fish = Pose(*side.point.to_world(-0.11, 0.0), math.radians(-15.0))
+    assert min(w.length for w in word_lengths(fish, side, CFG.comfortable_radius)) > 1.7
+    o = obs(box, (fish, FAR[1]), (2.9, 1.1))
+    d = Controller(CFG).step(o)
+    f = d.fish[0]
+    assert f.role is Role.LEFT and f.situation is Situation.NFP
+    assert f.behaviour == "run in to the attacking point"
+    # it swims on and turns back towards the box heading (left)
+    assert f.command.speed > 0.0 and f.command.turn_rate > 0.0
+    # with the blocked run-in off it swims the loop
+    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, run_in_blocked_m=0.0))
+    f_off = Controller(off).step(o).fish[0]
+    assert f_off.situation is Situation.NFP and f_off.behaviour.startswith("follow")
+    # farther back than run_in_blocked_m it is not lined up for the blocked run-in
+    far_back = Pose(*side.point.to_world(-0.25, 0.0), math.radians(-15.0))
+    a = CFG.cca.feasible_angle
+    assert not behaviours.lined_up(far_back, side, CFG.control.run_in_blocked_m, 0.1, a)
+    assert behaviours.lined_up(far_back, side, CFG.control.run_in_m, 0.1, a)
+
+
+def test_reach_penalty_hand_solved() -> None:
+    box = Pose(0.0, 0.0, 0.0)
+    k, p = CFG.cca.box_turn_curvature_per_m, CFG.cca.reach_penalty
+    # goal 60 deg to the left, 0.6 m away: the arc to it has curvature 2 sin 60 / 0.6
+    g = (0.6 * math.cos(math.radians(60)), 0.6 * math.sin(math.radians(60)))
+    want = p * (2.0 * math.sin(math.radians(60)) / 0.6 - k)
+    assert reach_penalty(box, g, CFG) == pytest.approx(want)
+    assert reach_penalty(box, (0.6 * math.cos(-1.0472), 0.6 * math.sin(-1.0472)), CFG) == (
+        pytest.approx(want, rel=1e-4)
+    )
+    # straight ahead, or far enough for the box's own turning: nothing
+    assert reach_penalty(box, (0.8, 0.0), CFG) == 0.0
+    assert reach_penalty(box, (2.0 * math.cos(0.5), 2.0 * math.sin(0.5)), CFG) == 0.0
+    # behind the box counts as 90 deg; nearer than 0.3 m as 0.3 m
+    assert reach_penalty(box, (-0.6, 0.0001), CFG) == pytest.approx(p * (2.0 / 0.6 - k), rel=1e-3)
+    assert reach_penalty(box, (0.0, 0.1), CFG) == pytest.approx(p * (2.0 / 0.3 - k))
+    off = _with(reach_penalty=0.0)
+    assert reach_penalty(box, g, off) == 0.0
+
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.floats(-math.pi, math.pi),
+    st.floats(0.05, 3.0),
+    st.floats(0.05, 3.0),
+)
+def test_reach_penalty_grows_as_the_goal_comes_nearer(bearing: float, d1: float, d2: float) -> None:
+    box = Pose(1.0, 1.0, 0.3)
+    near, far = sorted((d1, d2))
+
+    def at(d: float) -> tuple[float, float]:
+        a = box.heading + bearing
+        return (box.x + d * math.cos(a), box.y + d * math.sin(a))
+
+    p_near, p_far = reach_penalty(box, at(near), CFG), reach_penalty(box, at(far), CFG)
+    assert p_far >= 0.0
+    assert p_near >= p_far - 1e-12
+
+
+def test_near_the_goal_an_engaged_face_gives_way_to_one_the_box_can_turn_to_in_time() -> None:
+    # goal 55 deg off the pushing heading, 0.5 m away: the box, turning on ~1 m, would
+    # pass beside it. |theta| alone keeps the face (55 < 35 + 2 x 20 margin while the
+    # fish push); with the reach penalty the side face takes over.
+    box = Pose(1.6, 1.1, 0.0)
+    fish = _engaged(box)
+    g = (1.6 + 0.5 * math.cos(math.radians(55)), 1.1 + 0.5 * math.sin(math.radians(55)))
+    d = Controller(_with(reach_penalty=0.0)).step(obs(box, fish, g))
+    assert d.box is not None and d.box.heading == pytest.approx(0.0)
+    d = Controller(CFG).step(obs(box, fish, g))
+    assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)

@@ -247,7 +247,8 @@ def test_paper_trial_diagnostics() -> None:
     assert r.success and r.diagnostics is not None
     d = r.diagnostics
     assert d["first_syn_s"] is not None and d["first_syn_s"] < r.time_s
-    assert d["syn_s"] > 10.0 and sum(d["syn_ends"].values()) == 0
+    # at most one short break (a head sliding off the face as the box turns)
+    assert d["syn_s"] > 10.0 and sum(d["syn_ends"].values()) <= 1
     # every wait ended with the other fish arriving
     assert d["waits"] >= 1 and d["wait_ends"]["both pushing"] == d["waits"]
     # the fish push the box most of its way
