@@ -75,10 +75,10 @@ def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionC
 
 
 def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> MotionCommand:
-    """B_FP's last stretch, lined up behind the attacking point: pure pursuit of a point
-    on the line through the attacking point along the box heading, a look-ahead in
-    front of the head (and at least at the point), so the fish homes on where the
-    point is now even while the box drifts."""
+    """B_FP's last stretch (and B_NFP's, that close), lined up behind the attacking
+    point: pure pursuit of a point on the line through the attacking point along the
+    box heading, a look-ahead in front of the head (and at least at the point), so the
+    fish homes on where the point is now even while the box drifts."""
     along, _lateral = side.point.to_local(fish.x, fish.y)
     u = min(along + config.control.lookahead_m, 0.0)
     u = max(u, along + 0.5 * config.control.lookahead_m)

@@ -236,7 +236,8 @@ class CCAConfig:
     the pushing direction is within 45 deg of the goal bearing."""
     face_switch_margin_deg: float = 20.0
     """Another face is taken only when it scores better by this much [deg] (|theta|
-    plus penalties for no room behind it or a wall ahead), by twice this while a fish
+    plus penalties for a goal out of reach (``reach_penalty``), no room behind it or a
+    wall ahead), by twice this while a fish
     is engaged (in FAD, or within ``role_lock_m`` of its point)."""
     box_turn_curvature_per_m: float = 1.0
     """How sharply two pushers turn the box [1/m]: in the simulator the box turns on a

@@ -22,7 +22,7 @@ from core import behaviours
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
-from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
+from core.geometry import LEFT, RIGHT, Line, Path, Pose, comfortable_circle, wrap_angle
 from core.paths import (
     Obstacles,
     Plan,
@@ -319,6 +319,7 @@ class Controller:
             c = cls[i]
             out_key = "VL" if role is Role.LEFT else "VR"
             cmd: MotionCommand
+            shown = c.path  # the path the decision reports (drawn, logged)
             if c.situation is Situation.SYN:
                 v = (push_out or sync.outputs)[out_key] * cfg.control.push_speed_scale
                 cmd = behaviours.push(fish[i], side, box, v, cfg)
@@ -347,6 +348,10 @@ class Controller:
                 if running_in:
                     cmd = behaviours.run_in(fish[i], side, v, cfg)
                     what = "run in to the attacking point"
+                    # what it swims now is the line to the point, not the planned path
+                    # (in NFP a loop round the box it does not take)
+                    p = side.point
+                    shown = Path((Line(fish[i].xy, p.xy),), fish[i], p, "run-in")
                 elif c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
                     if c.plan is not None and c.plan.clear is None and self._cornered(fish[i]):
@@ -363,7 +368,7 @@ class Controller:
                     index=i,
                     role=role,
                     situation=c.situation,
-                    path=c.path,
+                    path=shown,
                     comfortable=(
                         comfortable_circle(fish[i], rc, LEFT),
                         comfortable_circle(fish[i], rc, RIGHT),

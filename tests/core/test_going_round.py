@@ -253,6 +253,10 @@ def test_a_fish_close_behind_its_point_runs_in_when_every_path_is_a_loop() -> No
     assert f.behaviour == "run in to the attacking point"
     # it swims on and turns back towards the box heading (left)
     assert f.command.speed > 0.0 and f.command.turn_rate > 0.0
+    # and the decision shows the line it swims, not the loop it does not take
+    assert f.path is not None and f.path.kind == "run-in"
+    assert f.path.length == pytest.approx(0.11, abs=1e-6)
+    assert f.path.end == side.point
     # with the blocked run-in off it swims the loop
     off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, run_in_blocked_m=0.0))
     f_off = Controller(off).step(o).fish[0]
