@@ -57,7 +57,9 @@ def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float
     2 sin|theta| / d (d the distance to the goal); two pushers turn the box on about
     ``cca.box_turn_curvature_per_m``. Every 1/m the arc is sharper than that costs
     ``cca.reach_penalty``: a box pushed on from there passes beside the goal and, the
-    face being kept while the fish are engaged, on into whatever lies beyond.
+    face being kept while the fish are engaged, on into whatever lies beyond. (The
+    curvature is :func:`core.behaviours.pursuit_curvature`'s, but with theta capped at
+    90 deg, so a goal behind the box counts as the sharpest turn, and d floored.)
     """
     cca = config.cca
     if cca.reach_penalty <= 0.0:
