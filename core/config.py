@@ -461,7 +461,16 @@ class ControlConfig:
     replan_heading_deg: float = 35.0
     """... or its heading differs from the path's by more than this [deg]..."""
     replan_target_m: float = 0.08
-    """... or its attacking point has moved by more than this [m] (the box moved)."""
+    """... or its attacking point has moved by more than this [m] (the box moved), or
+    turned by more than 10 deg."""
+    keep_factor: float = 2.0
+    """Path hysteresis by eq. (3)'s obstruction cost C: a fish that has strayed up to
+    this many times the three tolerances above from its path (and its point), or whose
+    path now meets the other fish, keeps the rest of it while every fresh plan costs
+    more than the rest + ``cca.C`` (a plan's cost: its length, + C when obstructed).
+    A plan from where a fish is can be a loop metres long when the path it strayed
+    from is a few decimetres: on seeds 0-39, 189 such jumps, 1.8 m each on average.
+    0 = off: the fish replans as soon as a tolerance is exceeded or its path is blocked."""
     hold_gain: float = 1.0
     """B_NSYN: a waiting fish whose head has fallen behind the face (the box drifts)
     creeps back at this speed per metre of lag [1/s]; 0 = it just stops."""
@@ -493,6 +502,9 @@ class ControlConfig:
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)
         _positive(key, "replan_target_m", self.replan_target_m)
+        _nonneg(key, "keep_factor", self.keep_factor)
+        if 0.0 < self.keep_factor < 1.0:
+            raise ConfigError(f"{key}.keep_factor", "must be 0 (off) or >= 1")
         if not 0.0 < self.curve_speed_factor <= 1.0:
             raise ConfigError(f"{key}.curve_speed_factor", "must be in (0, 1]")
 

@@ -92,6 +92,10 @@ _REACH_MIN_M = 0.3
 """The arc to the goal is judged at no less than this distance [m]: nearer, the box is
 about to reach the goal radius and 2 sin|theta| / d would swamp every face."""
 
+_REPLAN_TURN = math.radians(10.0)
+"""A fish replans when its attacking point has turned by more than this [rad] (the box
+turned; ``control.keep_factor`` times this with the path hysteresis)."""
+
 _WALL_BLOCK_M = 0.04
 """A push is blocked when a front corner of the box is this close to a wall [m] ..."""
 _WALL_BLOCK_ANGLE = math.radians(45.0)
@@ -543,37 +547,40 @@ class Controller:
     ) -> tuple[Classification, _Track]:
         """Criterion 4 and B_FP/B_NFP's path, with the path kept between ticks.
 
-        The fish keeps the path it follows while it stays near it, its attacking point
-        has not moved and (for a feasible path) the rest of it is still free; otherwise
-        it takes this tick's plan (shortest feasible, else shortest semi-feasible). The
+        The fish keeps the path it follows while it stays near it (``control.replan_*``)
+        and (for a feasible path) the rest of it is still free; otherwise it takes this
+        tick's plan (shortest feasible, else shortest semi-feasible). With
+        ``control.keep_factor`` it also keeps the rest, while no fresh plan costs less
+        than the rest + C, when it has strayed up to that factor times the tolerances
+        or when the rest (clear of walls and box) now meets the other fish. The
         situation is FP whenever a feasible path exists: the kept one or a fresh one.
         """
         cc = self.config.control
-        keep: Path | None = None
-        s_new = 0.0
-        if track is not None and track.role is side.role:
-            moved = math.hypot(side.point.x - track.target.x, side.point.y - track.target.y)
-            turned = abs(wrap_angle(side.point.heading - track.target.heading))
-            if moved <= cc.replan_target_m and turned <= math.radians(10.0):
-                s_new, dist = track.path.project(fish.x, fish.y, track.s - 0.02, track.s + 0.5)
-                tangent = track.path.pose_at(s_new).heading
-                herr = abs(wrap_angle(fish.heading - tangent))
-                if (
-                    dist <= cc.replan_distance_m
-                    and herr <= math.radians(cc.replan_heading_deg)
-                    and s_new < track.path.length - 1e-3
-                ):
-                    keep = track.path
-        if keep is not None and track is not None:
-            rest = keep.remaining(s_new)
-            if track.free and is_free(rest, obs):
+        c_obj = self.config.cca.C
+        near = self._near_track(fish, side, track)
+        if near is not None and track is not None:
+            s_new, strict = near
+            rest = track.path.remaining(s_new)
+            if strict and track.free and is_free(rest, obs):
                 c = Classification(Situation.FP, rest, None, False, False)
-                return c, _Track(side.role, keep, s_new, track.target, True)
+                return c, _Track(side.role, track.path, s_new, track.target, True)
             fresh = plan()
-            if not track.free and fresh.feasible is None:
-                c = Classification(Situation.NFP, rest, fresh, False, False)
-                return c, _Track(side.role, keep, s_new, track.target, False)
-        fresh = plan()
+            # eq. (3)'s cost of the fresh plan against the rest, obstructed (+ C)
+            best = fresh.path
+            obstructed = fresh.feasible is None
+            cost = math.inf if best is None else best.length + (c_obj if obstructed else 0.0)
+            dearer = cc.keep_factor > 0.0 and cost > rest.length + c_obj
+            if strict or dearer:
+                if track.free and is_free(rest, obs):
+                    c = Classification(Situation.FP, rest, fresh, False, False)
+                    return c, _Track(side.role, track.path, s_new, track.target, True)
+                if (not track.free and obstructed) or (
+                    dearer and is_free(rest, obs, other_fish=False)
+                ):
+                    c = Classification(Situation.NFP, rest, fresh, False, False)
+                    return c, _Track(side.role, track.path, s_new, track.target, False)
+        else:
+            fresh = plan()
         if fresh.feasible is not None:
             c = Classification(Situation.FP, fresh.feasible, fresh, False, False)
             return c, _Track(side.role, fresh.feasible, 0.0, side.point, True)
@@ -581,6 +588,36 @@ class Controller:
         assert path is not None  # two semi-feasible paths always exist
         c = Classification(Situation.NFP, path, fresh, False, False)
         return c, _Track(side.role, path, 0.0, side.point, False)
+
+    def _near_track(
+        self, fish: Pose, side: AttackSide, track: _Track | None
+    ) -> tuple[float, bool] | None:
+        """Where the fish is along the path it follows (arc length), and whether it is
+        within the replan tolerances (``strict``) or only within ``keep_factor`` times
+        them; None when it is farther off, at the path's end, or the path was planned
+        to another role's point."""
+        if track is None or track.role is not side.role:
+            return None
+        cc = self.config.control
+        f = max(cc.keep_factor, 1.0)
+        moved = math.hypot(side.point.x - track.target.x, side.point.y - track.target.y)
+        turned = abs(wrap_angle(side.point.heading - track.target.heading))
+        if moved > f * cc.replan_target_m or turned > f * _REPLAN_TURN:
+            return None
+        s_new, dist = track.path.project(fish.x, fish.y, track.s - 0.02, track.s + 0.5)
+        if s_new >= track.path.length - 1e-3:
+            return None
+        herr = abs(wrap_angle(fish.heading - track.path.pose_at(s_new).heading))
+        limit = math.radians(cc.replan_heading_deg)
+        if dist > f * cc.replan_distance_m or herr > f * limit:
+            return None
+        strict = (
+            moved <= cc.replan_target_m
+            and turned <= _REPLAN_TURN
+            and dist <= cc.replan_distance_m
+            and herr <= limit
+        )
+        return s_new, strict
 
     def _stopped(self, obs: Observation, note: str) -> Decision:
         """Every fish stopped: the box or a fish is not seen, so nothing can be planned."""

@@ -13,10 +13,18 @@ from hypothesis import strategies as st
 
 from core import behaviours
 from core.config import Config
-from core.controller import Controller, reach_penalty
+from core.controller import Controller, _Track, reach_penalty
 from core.decision import Role, Situation
 from core.geometry import Arc, Line, Pose, wrap_angle
-from core.paths import clearance, obstacles_for, plan_path, via_path, via_poses, word_lengths
+from core.paths import (
+    clearance,
+    is_free,
+    obstacles_for,
+    plan_path,
+    via_path,
+    via_poses,
+    word_lengths,
+)
 from core.regions import attack_side, task_regions
 from core.world import Observation, Tracked
 
@@ -318,3 +326,70 @@ def test_near_the_goal_an_engaged_face_gives_way_to_one_the_box_can_turn_to_in_t
     assert d.box is not None and d.box.heading == pytest.approx(0.0)
     d = Controller(CFG).step(obs(box, fish, g))
     assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
+
+
+def test_a_fish_that_strays_from_a_short_path_keeps_it_rather_than_loop() -> None:
+    # a fish on the last half metre of its path turns 50 deg off it (more than
+    # control.replan_heading_deg, less than keep_factor times it): from there every fresh
+    # plan is a loop of about 2 m, so it keeps the rest of the path it was on
+    box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
+    side = attack_side(box, Role.RIGHT, CFG)
+    start = Pose(*side.point.to_world(-0.7, 0.45), math.radians(-60.0))
+
+    def run(cfg: Config):
+        c = Controller(cfg)
+        first = c.step(obs(box, (start, FAR[1]), goal)).fish[0]
+        assert first.role is Role.RIGHT and first.situation is Situation.FP
+        path = first.path
+        assert path is not None and path.length < 1.0
+        on = path.pose_at(0.3)
+        c.step(obs(box, (on, FAR[1]), goal, 0.1))
+        q = path.pose_at(path.length - 0.4)
+        strayed = Pose(q.x, q.y, q.heading + math.radians(50.0))
+        return c.step(obs(box, (strayed, FAR[1]), goal, 0.2)).fish[0], strayed
+
+    kept, strayed = run(CFG)
+    fresh = plan_path(
+        strayed, side, obstacles_for(strayed, (FAR[1],), box, CFG), CFG.comfortable_radius
+    )
+    assert fresh.path is not None and fresh.path.length > 1.9  # what replanning gives
+    assert kept.situation is Situation.FP
+    assert kept.path is not None and kept.path.length == pytest.approx(0.4, abs=0.03)
+    assert kept.path.end == side.point
+    # with the hysteresis off, the fish replans the loop
+    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, keep_factor=0.0))
+    replanned, _ = run(off)
+    assert replanned.path is not None and replanned.path.length > 1.9
+
+
+def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_more() -> None:
+    # the other fish lies across the rest of a short free path: the rest, obstructed,
+    # costs its length + C (eq. 3); a fresh free path longer than that is not taken,
+    # a shorter one is
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.RIGHT, CFG)
+    start = Pose(*side.point.to_world(-0.7, 0.45), math.radians(-60.0))
+    alone = obstacles_for(start, (FAR[1],), box, CFG)
+    path = plan_path(start, side, alone, CFG.comfortable_radius).feasible
+    assert path is not None and path.length < 1.0
+    on = path.pose_at(0.3)
+    q = path.pose_at(0.4)
+    other = Pose(*q.to_world(0.0, -0.1), q.heading - math.pi / 2.0)
+    blocked = obstacles_for(on, (other,), box, CFG)
+    rest = path.remaining(0.3)
+    assert not is_free(rest, blocked) and is_free(rest, blocked, other_fish=False)
+    track = _Track(Role.RIGHT, path, 0.3, side.point, True)
+    planned = plan_path(on, side, blocked, CFG.comfortable_radius)
+    by_length = sorted(planned.paths, key=lambda p: p.length)
+    long_free = dataclasses.replace(planned, feasible=by_length[-1])
+    short_free = dataclasses.replace(planned, feasible=by_length[0])
+    assert by_length[-1].length > rest.length + CFG.cca.C > by_length[0].length
+
+    c, kept = Controller(CFG)._follow(on, side, lambda: long_free, track, blocked)
+    assert c.situation is Situation.NFP and c.path is not None
+    assert c.path.length == pytest.approx(rest.length) and kept.path is path
+    c, _ = Controller(CFG)._follow(on, side, lambda: short_free, track, blocked)
+    assert c.situation is Situation.FP and c.path is by_length[0]
+    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, keep_factor=0.0))
+    c, _ = Controller(off)._follow(on, side, lambda: long_free, track, blocked)
+    assert c.situation is Situation.FP and c.path is by_length[-1]
