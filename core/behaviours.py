@@ -20,6 +20,7 @@ __all__ = [
     "avoid",
     "follow_path",
     "head_to",
+    "head_to_head",
     "leave_region",
     "limit",
     "pursuit_curvature",
@@ -83,6 +84,15 @@ def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> Motion
     u = min(along + config.control.lookahead_m, 0.0)
     u = max(u, along + 0.5 * config.control.lookahead_m)
     return head_to(fish, side.point.to_world(u, 0.0), speed, config)
+
+
+def head_to_head(fish: Pose, other: Pose, distance: float) -> bool:
+    """Whether ``other``'s head is within ``distance`` [m] of this fish's head and ahead
+    of it (in front of the line through the head across the heading)."""
+    dx, dy = other.x - fish.x, other.y - fish.y
+    if dx * dx + dy * dy >= distance * distance:
+        return False
+    return dx * math.cos(fish.heading) + dy * math.sin(fish.heading) > 0.0
 
 
 def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: float) -> bool:

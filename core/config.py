@@ -487,6 +487,12 @@ class ControlConfig:
     curve_speed_factor: float = 0.8
     """On an arc the speed is capped at this fraction of what the sharpest turn can
     follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
+    give_way_m: float = 0.06
+    """An approaching fish whose head is within this of the other fish's head, the other
+    ahead of it, stops (gives way) if it has the longer way to go (eq. 3's W; any
+    approaching fish gives way to one in its attacking region), until they part [m];
+    0 = off. Nose to nose and both swimming, two fish turn about their touching heads
+    as one and stay locked: on seeds 0-199, four trials had such a lock of 50-158 s."""
 
     def validate(self, key: str) -> None:
         _positive(key, "rate_hz", self.rate_hz)
@@ -498,6 +504,7 @@ class ControlConfig:
         _nonneg(key, "contact_gain", self.contact_gain)
         _nonneg(key, "run_in_m", self.run_in_m)
         _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
+        _nonneg(key, "give_way_m", self.give_way_m)
         _nonneg(key, "hold_gain", self.hold_gain)
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)

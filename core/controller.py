@@ -369,6 +369,9 @@ class Controller:
                         what = "make room: head behind the box"
                     cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg, toward=ahead)
                     what += " avoiding obstacles"
+                if self._gives_way(i, fish, cls, roles, costs):
+                    cmd = STOP
+                    what = "give way: head to head with the other fish"
             decisions.append(
                 FishDecision(
                     index=i,
@@ -408,6 +411,26 @@ class Controller:
             note=note,
             face=face,
         )
+
+    def _gives_way(
+        self,
+        i: int,
+        fish: tuple[Pose, Pose],
+        cls: list[Classification],
+        roles: tuple[Role, Role],
+        costs: dict[tuple[int, Role], float],
+    ) -> bool:
+        """Whether approaching fish ``i`` stops for the other one (``control.give_way_m``):
+        their heads touch, the other ahead, and fish ``i`` has the longer way to go (the
+        other is in its attacking region, or has the smaller W; fish 1 on a tie)."""
+        gap = self.config.control.give_way_m
+        j = 1 - i
+        if gap <= 0.0 or not behaviours.head_to_head(fish[i], fish[j], gap):
+            return False
+        if cls[j].in_region:
+            return True
+        mine, theirs = costs.get((i, roles[i]), 0.0), costs.get((j, roles[j]), 0.0)
+        return mine > theirs or (mine == theirs and i == 1)
 
     def _choose_face(
         self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], face: int

@@ -393,3 +393,47 @@ def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_m
     off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, keep_factor=0.0))
     c, _ = Controller(off)._follow(on, side, lambda: long_free, track, blocked)
     assert c.situation is Situation.FP and c.path is by_length[-1]
+
+
+def test_head_to_head_is_the_other_head_close_and_ahead() -> None:
+    me = Pose(1.0, 1.0, 0.0)
+    assert behaviours.head_to_head(me, Pose(1.03, 1.01, math.pi), 0.06)
+    assert not behaviours.head_to_head(me, Pose(0.97, 1.0, 0.0), 0.06)  # behind
+    assert not behaviours.head_to_head(me, Pose(1.07, 1.0, math.pi), 0.06)  # too far
+    assert not behaviours.head_to_head(me, Pose(1.03, 1.0, math.pi), 0.0)
+
+
+def test_nose_to_nose_the_fish_with_the_longer_way_gives_way() -> None:
+    # two approaching fish meet nose to nose well behind the box: pushing on, they
+    # would turn about their touching heads together and stay locked
+    box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
+    a = Pose(0.8, 0.6, 0.0)
+    b = Pose(0.83, 0.6, math.pi)
+    d = Controller(CFG).step(obs(box, (a, b), goal))
+    assert all(f.situation in (Situation.FP, Situation.NFP) for f in d.fish)
+    longer = max((0, 1), key=lambda i: d.fish[i].cost)
+    assert d.fish[longer].cost > d.fish[1 - longer].cost
+    assert d.fish[longer].behaviour.startswith("give way")
+    assert d.fish[longer].command.speed == 0.0
+    assert not d.fish[1 - longer].behaviour.startswith("give way")
+    assert d.fish[1 - longer].command.speed > 0.0
+    # switched off, both swim on
+    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, give_way_m=0.0))
+    d_off = Controller(off).step(obs(box, (a, b), goal))
+    assert all(f.command.speed > 0.0 for f in d_off.fish)
+
+
+def test_an_approaching_fish_gives_way_to_one_at_its_point() -> None:
+    box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
+    side = attack_side(box, Role.LEFT, CFG)
+    waiting = Pose(*side.point.to_world(-0.02, 0.0), 0.0)  # in FAD at the left point
+    c = Controller(CFG)
+    first = c.step(obs(box, (waiting, FAR[0]), goal))
+    assert first.fish[0].role is Role.LEFT and first.fish[0].situation is Situation.NSYN
+    # the other fish (going for the right point) comes from the left, nose to its head
+    comer = Pose(*side.point.to_world(-0.02, 0.045), -math.pi / 2.0)
+    d = c.step(obs(box, (waiting, comer), goal, 0.1))
+    assert d.fish[0].situation is Situation.NSYN
+    assert d.fish[1].role is Role.RIGHT
+    assert d.fish[1].situation in (Situation.FP, Situation.NFP)
+    assert d.fish[1].behaviour.startswith("give way") and d.fish[1].command.speed == 0.0
