@@ -183,8 +183,20 @@ def test_moving_a_breakpoint_changes_the_plot_and_the_next_tick(
     assert newer.spec.inputs["WL"].sets["M"].points == (0.3, 1.05, 1.8)
     trace = _next_tick_trace(console, console.session.latest.ticks)
     assert trace.outputs == newer.evaluate(**trace.inputs)
-    assert 0.3 < trace.inputs["WL"] < 1.8  # where M matters: the old sets answer otherwise
-    assert new.evaluate(**trace.inputs) != trace.outputs
+    # every tick from then on answers as the new sets do; at least one where the old
+    # sets answer otherwise (M's peak moved, but where another set is the smaller
+    # membership of a rule, min() hides it: WL 1.32, WR 0.66 gives the same speeds)
+    told = False
+    for _ in range(60):
+        assert trace.outputs == newer.evaluate(**trace.inputs)
+        if new.evaluate(**trace.inputs) != trace.outputs:
+            told = True
+            break
+        seen = console.session.latest.ticks
+        snap = console.session.wait_for(lambda s, n=seen: s.ticks > n and _sync(s) is not None)
+        trace = _sync(snap)
+        assert trace is not None
+    assert told, "no tick in 60 where the old and the new sets differ"
     time.sleep(1.0)
     snap = console.session.latest
     speed = (snap.time_s - t0) / (time.monotonic() - w0)
