@@ -429,7 +429,8 @@ class Controller:
             return False
         if cls[j].in_region:
             return True
-        mine, theirs = costs.get((i, roles[i]), 0.0), costs.get((j, roles[j]), 0.0)
+        # W of both chosen roles is always known (eq. 3 chose them)
+        mine, theirs = costs[(i, roles[i])], costs[(j, roles[j])]
         return mine > theirs or (mine == theirs and i == 1)
 
     def _choose_face(
