@@ -89,10 +89,10 @@ def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> Motion
 def head_to_head(fish: Pose, other: Pose, distance: float) -> bool:
     """Whether ``other``'s head is within ``distance`` [m] of this fish's head and ahead
     of it (in front of the line through the head across the heading)."""
-    dx, dy = other.x - fish.x, other.y - fish.y
-    if dx * dx + dy * dy >= distance * distance:
+    if fish.distance_to(other.x, other.y) >= distance:
         return False
-    return dx * math.cos(fish.heading) + dy * math.sin(fish.heading) > 0.0
+    along, _lateral = fish.to_local(other.x, other.y)
+    return along > 0.0
 
 
 def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: float) -> bool:

@@ -65,7 +65,7 @@ def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float
     if cca.reach_penalty <= 0.0:
         return 0.0
     th = min(abs(box_theta(box, goal)), math.pi / 2.0)
-    d = max(math.hypot(goal[0] - box.x, goal[1] - box.y), _REACH_MIN_M)
+    d = max(box.distance_to(*goal), _REACH_MIN_M)
     return cca.reach_penalty * max(0.0, 2.0 * math.sin(th) / d - cca.box_turn_curvature_per_m)
 
 
@@ -624,7 +624,7 @@ class Controller:
             return None
         cc = self.config.control
         f = max(cc.keep_factor, 1.0)
-        moved = math.hypot(side.point.x - track.target.x, side.point.y - track.target.y)
+        moved = side.point.distance_to(track.target.x, track.target.y)
         turned = abs(wrap_angle(side.point.heading - track.target.heading))
         if moved > f * cc.replan_target_m or turned > f * _REPLAN_TURN:
             return None

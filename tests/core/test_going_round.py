@@ -39,6 +39,10 @@ def _with(**cca) -> Config:
     return dataclasses.replace(CFG, cca=dataclasses.replace(CFG.cca, **cca))
 
 
+def _control(**control) -> Config:
+    return dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, **control))
+
+
 FAR = (Pose(0.4, 0.3, 0.0), Pose(0.4, 1.9, 0.0))
 
 
@@ -215,7 +219,7 @@ def test_a_waiting_fish_holds_station_at_a_drifting_box() -> None:
     assert cmd.speed == pytest.approx(CFG.control.hold_gain * 0.04)
     far = Pose(*side.point.to_world(-0.5, 0.0), 0.0)
     assert behaviours.wait(far, side, CFG).speed == pytest.approx(CFG.control.nfad_speed_m_s)
-    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, hold_gain=0.0))
+    off = _control(hold_gain=0.0)
     assert behaviours.wait(behind, side, off).speed == 0.0
 
 
@@ -266,7 +270,7 @@ def test_a_fish_close_behind_its_point_runs_in_when_every_path_is_a_loop() -> No
     assert f.path.length == pytest.approx(0.11, abs=1e-6)
     assert f.path.end == side.point
     # with the blocked run-in off it swims the loop
-    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, run_in_blocked_m=0.0))
+    off = _control(run_in_blocked_m=0.0)
     f_off = Controller(off).step(o).fish[0]
     assert f_off.situation is Situation.NFP and f_off.behaviour.startswith("follow")
     # farther back than run_in_blocked_m it is not lined up for the blocked run-in
@@ -328,13 +332,19 @@ def test_near_the_goal_an_engaged_face_gives_way_to_one_the_box_can_turn_to_in_t
     assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
 
 
+def _short_way_to_the_right_point(box: Pose):
+    """The right point of ``box`` and a pose 0.7 m behind and 0.45 m to the left of it,
+    60 deg to the right: its feasible path there is an LSL of about 0.85 m."""
+    side = attack_side(box, Role.RIGHT, CFG)
+    return side, Pose(*side.point.to_world(-0.7, 0.45), math.radians(-60.0))
+
+
 def test_a_fish_that_strays_from_a_short_path_keeps_it_rather_than_loop() -> None:
     # a fish on the last half metre of its path turns 50 deg off it (more than
     # control.replan_heading_deg, less than keep_factor times it): from there every fresh
     # plan is a loop of about 2 m, so it keeps the rest of the path it was on
     box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
-    side = attack_side(box, Role.RIGHT, CFG)
-    start = Pose(*side.point.to_world(-0.7, 0.45), math.radians(-60.0))
+    side, start = _short_way_to_the_right_point(box)
 
     def run(cfg: Config):
         c = Controller(cfg)
@@ -357,7 +367,7 @@ def test_a_fish_that_strays_from_a_short_path_keeps_it_rather_than_loop() -> Non
     assert kept.path is not None and kept.path.length == pytest.approx(0.4, abs=0.03)
     assert kept.path.end == side.point
     # with the hysteresis off, the fish replans the loop
-    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, keep_factor=0.0))
+    off = _control(keep_factor=0.0)
     replanned, _ = run(off)
     assert replanned.path is not None and replanned.path.length > 1.9
 
@@ -367,8 +377,7 @@ def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_m
     # costs its length + C (eq. 3); a fresh free path longer than that is not taken,
     # a shorter one is
     box = Pose(1.6, 1.1, 0.0)
-    side = attack_side(box, Role.RIGHT, CFG)
-    start = Pose(*side.point.to_world(-0.7, 0.45), math.radians(-60.0))
+    side, start = _short_way_to_the_right_point(box)
     alone = obstacles_for(start, (FAR[1],), box, CFG)
     path = plan_path(start, side, alone, CFG.comfortable_radius).feasible
     assert path is not None and path.length < 1.0
@@ -390,7 +399,7 @@ def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_m
     assert c.path.length == pytest.approx(rest.length) and kept.path is path
     c, _ = Controller(CFG)._follow(on, side, lambda: short_free, track, blocked)
     assert c.situation is Situation.FP and c.path is by_length[0]
-    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, keep_factor=0.0))
+    off = _control(keep_factor=0.0)
     c, _ = Controller(off)._follow(on, side, lambda: long_free, track, blocked)
     assert c.situation is Situation.FP and c.path is by_length[-1]
 
@@ -418,7 +427,7 @@ def test_nose_to_nose_the_fish_with_the_longer_way_gives_way() -> None:
     assert not d.fish[1 - longer].behaviour.startswith("give way")
     assert d.fish[1 - longer].command.speed > 0.0
     # switched off, both swim on
-    off = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, give_way_m=0.0))
+    off = _control(give_way_m=0.0)
     d_off = Controller(off).step(obs(box, (a, b), goal))
     assert all(f.command.speed > 0.0 for f in d_off.fish)
 
