@@ -31,13 +31,17 @@ __all__ = [
 ]
 
 
-def limit(speed: float, turn_rate: float, config: Config) -> MotionCommand:
-    """Clamp a wish to what the fish can do: 0 <= speed <= max, |omega| <= v / r_min."""
+def limit(speed: float, turn_rate: float, config: Config, swimming: float = 0.0) -> MotionCommand:
+    """Clamp a wish to what the fish can do: 0 <= speed <= max, |omega| <= v / r_min,
+    with v the larger of the commanded speed and ``swimming`` (the speed the fish is
+    seen to swim [m/s]: a fish gliding down from a faster gear turns as tightly as its
+    speed allows)."""
     f = config.fish
     v = min(max(speed, 0.0), f.max_speed_m_s)
     if not math.isfinite(v):
         v = 0.0
-    w_cap = min(v / f.min_turn_radius_m, f.max_turn_rate_rad_s)
+    moving = min(max(v, swimming), f.max_speed_m_s) if math.isfinite(swimming) else v
+    w_cap = min(moving / f.min_turn_radius_m, f.max_turn_rate_rad_s)
     w = max(-w_cap, min(w_cap, turn_rate)) if math.isfinite(turn_rate) else 0.0
     return MotionCommand(v, w)
 
@@ -52,12 +56,17 @@ def pursuit_curvature(fish: Pose, target: tuple[float, float]) -> float:
     return 2.0 * math.sin(alpha) / d
 
 
-def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionCommand:
+def follow_path(
+    fish: Pose, path: Path, speed: float, config: Config, swimming: float = 0.0
+) -> MotionCommand:
     """B_FP: track ``path`` by pure pursuit at ``speed`` [m/s].
 
     The path is replanned from the current pose every tick, so the look-ahead point is
     measured from its start; past the path's end the point continues along the final
-    heading (the box heading), so the fish arrives aligned.
+    heading (the box heading), so the fish arrives aligned. The turn rate is the
+    pursuit curvature times the speed the fish swims at: the larger of ``speed`` and
+    ``swimming`` (the speed seen [m/s]), so a fish still gliding from a faster gear
+    into an arc turns onto the arc instead of outside it.
     """
     ld = config.control.lookahead_m
     if path.length >= ld:
@@ -72,7 +81,8 @@ def follow_path(fish: Pose, path: Path, speed: float, config: Config) -> MotionC
     if k_path > 1e-9:
         v_curve = config.control.curve_speed_factor * config.fish.max_turn_rate_rad_s / k_path
         speed = min(speed, max(v_curve, config.control.approach_speed_min_m_s))
-    return limit(speed, speed * kappa, config)
+    moving = max(speed, swimming)
+    return limit(speed, moving * kappa, config, moving)
 
 
 def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> MotionCommand:

@@ -35,9 +35,9 @@ from core.paths import (
 from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_with, in_fad
-from core.world import STOP, MotionCommand, Observation
+from core.world import STOP, MotionCommand, Observation, Tracked
 
-__all__ = ["Controller", "goal_bearing", "box_theta", "reach_penalty"]
+__all__ = ["Controller", "goal_bearing", "box_theta", "reach_penalty", "swimming_speed"]
 
 
 def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
@@ -67,6 +67,14 @@ def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float
     th = min(abs(box_theta(box, goal)), math.pi / 2.0)
     d = max(box.distance_to(*goal), _REACH_MIN_M)
     return cca.reach_penalty * max(0.0, 2.0 * math.sin(th) / d - cca.box_turn_curvature_per_m)
+
+
+def swimming_speed(seen: Tracked) -> float:
+    """How fast a fish is seen to swim along its heading [m/s]: the tracker's velocity
+    projected on the heading, 0 when it drifts sideways or backwards."""
+    vx, vy = seen.velocity
+    h = seen.pose.heading
+    return max(0.0, vx * math.cos(h) + vy * math.sin(h))
 
 
 def _ray_to_walls(x: float, y: float, heading: float, length: float, width: float) -> float:
@@ -193,7 +201,10 @@ class Controller:
         if obs.box is None or len(obs.fish) != 2 or any(f is None for f in obs.fish):
             self._state = st
             return self._stopped(obs, "waiting for the camera to see the box and both fish")
-        fish = (obs.fish[0].pose, obs.fish[1].pose)  # type: ignore[union-attr]
+        f0, f1 = obs.fish[0], obs.fish[1]
+        assert f0 is not None and f1 is not None
+        fish = (f0.pose, f1.pose)
+        swimming = (swimming_speed(f0), swimming_speed(f1))
         face, regions = self._choose_face(obs.box.pose, fish, goal, st.face)
         if face != st.face:
             # another face: new attacking points, so the old paths no longer apply
@@ -339,7 +350,7 @@ class Controller:
             else:
                 assert c.path is not None  # NIAR always has a semi-feasible path
                 v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
-                cmd = behaviours.follow_path(fish[i], c.path, v, cfg)
+                cmd = behaviours.follow_path(fish[i], c.path, v, cfg, swimming[i])
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 # lined up behind the point: home on it (B_FP's last stretch; in NFP
                 # too when that close, where every planned path is a loop round the box)

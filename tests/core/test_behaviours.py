@@ -1,0 +1,72 @@
+"""Behaviours against what the fish is seen to do (the motion commands of B_FP/B_SYN)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from core import behaviours
+from core.config import Config
+from core.controller import Controller
+from core.geometry import LEFT, Arc, Circle, Path, Pose
+from core.world import Observation, Tracked
+
+CFG = Config.default()
+
+
+def _left_arc(r: float) -> Path:
+    """A quarter circle to the left of radius ``r`` from the origin, heading +x."""
+    arc = Arc(Circle(0.0, r, r, LEFT), -math.pi / 2.0, math.pi / 2.0)
+    return Path((arc,), Pose(0.0, 0.0, 0.0), Pose(r, r, math.pi / 2.0), "L")
+
+
+def test_a_gliding_fish_turns_for_the_speed_it_swims_at() -> None:
+    # pure pursuit on a circle asks for exactly its curvature; the fish is commanded
+    # 0.05 m/s but still glides at 0.12 m/s from a faster gear: turning at 0.05 / r it
+    # would swim a circle of 2.4 r, outside the arc
+    r = 0.3
+    fish = Pose(0.0, 0.0, 0.0)
+    slow = behaviours.follow_path(fish, _left_arc(r), 0.05, CFG)
+    gliding = behaviours.follow_path(fish, _left_arc(r), 0.05, CFG, swimming=0.12)
+    assert slow.speed == gliding.speed == pytest.approx(0.05)
+    assert slow.turn_rate == pytest.approx(0.05 / r, rel=1e-6)
+    assert gliding.turn_rate == pytest.approx(0.12 / r, rel=1e-6)
+    # a fish slower than its command (speeding up) turns for the command
+    starting = behaviours.follow_path(fish, _left_arc(r), 0.05, CFG, swimming=0.02)
+    assert starting.turn_rate == pytest.approx(slow.turn_rate)
+
+
+def test_the_turn_cap_follows_the_speed_seen() -> None:
+    f = CFG.fish
+    assert behaviours.limit(0.02, 1.0, CFG).turn_rate == pytest.approx(0.02 / f.min_turn_radius_m)
+    gliding = behaviours.limit(0.02, 1.0, CFG, swimming=0.1)
+    assert gliding.speed == pytest.approx(0.02)
+    assert gliding.turn_rate == pytest.approx(min(0.1 / f.min_turn_radius_m, f.max_turn_rate_rad_s))
+    # never more than the sharpest turn, and a bad estimate is ignored
+    assert behaviours.limit(0.02, 9.0, CFG, swimming=5.0).turn_rate == pytest.approx(
+        f.max_turn_rate_rad_s
+    )
+    assert behaviours.limit(0.02, 1.0, CFG, swimming=math.nan).turn_rate == pytest.approx(
+        0.02 / f.min_turn_radius_m
+    )
+
+
+def test_the_controller_reads_the_swimming_speed_from_the_camera() -> None:
+    # both fish far from the box, the first on a path that starts with a turn: seen
+    # swimming fast along its heading it turns harder than seen still; seen swimming
+    # sideways or backwards (a tracker's noise) counts as still
+    box = Pose(1.6, 1.1, 0.0)
+    fish = (Pose(0.5, 0.4, math.pi / 2.0), Pose(0.5, 1.8, 0.0))
+
+    def turn(vel: tuple[float, float]) -> float:
+        o = Observation(
+            0.0, 0, Tracked(box), (Tracked(fish[0], velocity=vel), Tracked(fish[1])), (2.8, 1.1)
+        )
+        return Controller(CFG).step(o).fish[0].command.turn_rate
+
+    still = turn((0.0, 0.0))
+    assert still != 0.0
+    assert abs(turn((0.0, 0.25))) > abs(still)
+    assert turn((0.25, 0.0)) == pytest.approx(still)
+    assert turn((0.0, -0.25)) == pytest.approx(still)
