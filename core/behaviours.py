@@ -116,17 +116,37 @@ def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: fl
     )
 
 
-def push(fish: Pose, side: AttackSide, box: Pose, speed: float, config: Config) -> MotionCommand:
+_PUSH_LINE_MAX = math.radians(40.0)
+"""B_SYN aims at most this far off the box heading to get back onto the point's line."""
+
+
+def push(
+    fish: Pose,
+    side: AttackSide,
+    box: Pose,
+    speed: float,
+    config: Config,
+    swimming: float = 0.0,
+) -> MotionCommand:
     """B_SYN: push at ``speed`` while turning the head toward the box heading and back
-    onto the attacking point's line."""
-    heading_err = wrap_angle(box.heading - fish.heading)
+    onto the attacking point's line.
+
+    The head aims ``control.push_line_gain`` rad per metre it is off the line back
+    toward it (at most 40 deg), and turns toward that aim at ``control.heading_gain``.
+    A head that has slid along the face to the centre pushes through the box's
+    centre, and the speeds of the push controller no longer turn the box. The turn is
+    capped for the larger of ``speed`` and ``swimming`` (the speed seen [m/s]): the
+    slower fish of a turn is carried along by the box faster than it is commanded.
+    """
+    cc = config.control
     # offset of the head from the attacking point in the box frame: along (negative =
     # behind the rear face) and lateral (+ = left)
     along, lateral = side.point.to_local(fish.x, fish.y)
+    back = max(-_PUSH_LINE_MAX, min(_PUSH_LINE_MAX, cc.push_line_gain * lateral))
+    heading_err = wrap_angle(box.heading - back - fish.heading)
     # keep contact: a fish that has fallen behind the face closes the gap
-    speed = speed + config.control.contact_gain * max(0.0, -along)
-    turn = config.control.heading_gain * heading_err - 4.0 * lateral * max(speed, 0.02)
-    return limit(speed, turn, config)
+    speed = speed + cc.contact_gain * max(0.0, -along)
+    return limit(speed, cc.heading_gain * heading_err, config, swimming)
 
 
 def leave_region(fish: Pose, side: AttackSide, box: Pose, config: Config) -> MotionCommand:

@@ -451,6 +451,12 @@ class ControlConfig:
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
     push_speed_scale: float = 1.0
     """Multiplies the push controller's VL, VR."""
+    push_line_gain: float = 4.0
+    """B_SYN: a pushing head aims this many rad per metre it is off its attacking
+    point's line back toward it (at most 40 deg off the box heading) [rad/m]. A head
+    that slides along the face toward the centre pushes through the box's centre and
+    the push controller's speeds stop turning the box; on seeds 1200-1599, 38 trials
+    passed the goal within 0.3 m and failed, 27 with this at 4. 0 = no correction."""
     contact_gain: float = 1.0
     """B_SYN: extra speed per metre a pushing head has fallen behind the rear face
     [1/s], so the slower fish keeps contact while the box turns."""
@@ -502,6 +508,7 @@ class ControlConfig:
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
         _positive(key, "push_speed_scale", self.push_speed_scale)
         _nonneg(key, "contact_gain", self.contact_gain)
+        _nonneg(key, "push_line_gain", self.push_line_gain)
         _nonneg(key, "run_in_m", self.run_in_m)
         _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
         _nonneg(key, "give_way_m", self.give_way_m)

@@ -10,6 +10,7 @@ from core import behaviours
 from core.config import Config
 from core.controller import Controller
 from core.geometry import LEFT, Arc, Circle, Path, Pose
+from core.regions import task_regions
 from core.world import Observation, Tracked
 
 CFG = Config.default()
@@ -70,3 +71,42 @@ def test_the_controller_reads_the_swimming_speed_from_the_camera() -> None:
     assert abs(turn((0.0, 0.25))) > abs(still)
     assert turn((0.25, 0.0)) == pytest.approx(still)
     assert turn((0.0, -0.25)) == pytest.approx(still)
+
+
+def _pushing(lateral: float, heading: float = 0.0):
+    """A box heading +x, its left attacking point, and a head at the rear face
+    ``lateral`` [m] left of the point's line, ``heading`` [rad] off the box heading."""
+    box = Pose(1.5, 1.0, 0.0)
+    side = task_regions(box, CFG).left
+    head = Pose(side.point.x, side.point.y + lateral, heading)
+    return box, side, head
+
+
+def test_a_pushing_head_off_its_line_aims_back_onto_it() -> None:
+    cc = CFG.control
+    box, side, head = _pushing(0.06)
+    # hand-solved: aim 4 rad/m * 0.06 m = 0.24 rad to the right, turn at 1.5 / s
+    cmd = behaviours.push(head, side, box, 0.1, CFG)
+    assert cmd.speed == pytest.approx(0.1)
+    assert cmd.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
+    # on the line, it only turns toward the box heading
+    box, side, head = _pushing(0.0, math.radians(10.0))
+    assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(
+        -cc.heading_gain * math.radians(10.0)
+    )
+    # far off, the aim is capped at 40 deg (and the turn at what the speed allows)
+    box, side, head = _pushing(0.5)
+    far = behaviours.push(head, side, box, 0.3, CFG)
+    assert far.turn_rate == pytest.approx(
+        max(-cc.heading_gain * math.radians(40.0), -CFG.fish.max_turn_rate_rad_s)
+    )
+
+
+def test_the_slow_pusher_turns_for_the_speed_the_box_carries_it_at() -> None:
+    cc = CFG.control
+    box, side, head = _pushing(0.06)
+    slow = behaviours.push(head, side, box, 0.01, CFG)
+    carried = behaviours.push(head, side, box, 0.01, CFG, swimming=0.1)
+    assert slow.turn_rate == pytest.approx(-0.01 / CFG.fish.min_turn_radius_m)
+    assert carried.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
+    assert carried.speed == slow.speed == pytest.approx(0.01)
