@@ -127,9 +127,15 @@ def push(
     speed: float,
     config: Config,
     swimming: float = 0.0,
+    theta: float = 0.0,
 ) -> MotionCommand:
     """B_SYN: push at ``speed`` while turning the head toward the box heading and back
     onto the attacking point's line.
+
+    For a turn, the head aims ``control.push_angle_gain`` times ``theta`` (capped at
+    ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
+    to the right (theta > 0) to the left, so it pushes the stern sideways as well as
+    forward and the box turns the way the speeds turn it, but on half the radius.
 
     The head aims ``control.push_line_gain`` rad per metre it is off the line back
     toward it (at most 40 deg), and turns toward that aim at ``control.heading_gain``.
@@ -143,7 +149,9 @@ def push(
     # behind the rear face) and lateral (+ = left)
     along, lateral = side.point.to_local(fish.x, fish.y)
     back = max(-_PUSH_LINE_MAX, min(_PUSH_LINE_MAX, cc.push_line_gain * lateral))
-    heading_err = wrap_angle(box.heading - back - fish.heading)
+    cap = math.radians(cc.push_angle_max_deg)
+    aim = max(-cap, min(cap, cc.push_angle_gain * theta))
+    heading_err = wrap_angle(box.heading + aim - back - fish.heading)
     # keep contact: a fish that has fallen behind the face closes the gap
     speed = speed + cc.contact_gain * max(0.0, -along)
     return limit(speed, cc.heading_gain * heading_err, config, swimming)

@@ -451,6 +451,15 @@ class ControlConfig:
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
     push_speed_scale: float = 1.0
     """Multiplies the push controller's VL, VR."""
+    push_angle_gain: float = 0.5
+    """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
+    to the side away from the turn, up to ``push_angle_max_deg``: a tug swinging a
+    stern. Pushed along its heading at a quarter width off centre by one fish, the box
+    turns on about 1.1 m; pushed 20 deg off, on about 0.5 m, and two fish that are
+    near the goal but 40 deg off it can still turn it there. 0 = along the box heading."""
+    push_angle_max_deg: float = 20.0
+    """The most a pushing fish aims off the box heading for the turn [deg] (friction at
+    the face holds a head up to about atan(friction) = 22 deg off its normal)."""
     push_line_gain: float = 4.0
     """B_SYN: a pushing head aims this many rad per metre it is off its attacking
     point's line back toward it (at most 40 deg off the box heading) [rad/m]. A head
@@ -509,6 +518,9 @@ class ControlConfig:
         _positive(key, "push_speed_scale", self.push_speed_scale)
         _nonneg(key, "contact_gain", self.contact_gain)
         _nonneg(key, "push_line_gain", self.push_line_gain)
+        _nonneg(key, "push_angle_gain", self.push_angle_gain)
+        if not 0.0 <= self.push_angle_max_deg < 90.0:
+            raise ConfigError(f"{key}.push_angle_max_deg", "must be in [0, 90)")
         _nonneg(key, "run_in_m", self.run_in_m)
         _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
         _nonneg(key, "give_way_m", self.give_way_m)

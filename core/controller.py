@@ -339,7 +339,7 @@ class Controller:
             shown = c.path  # the path the decision reports (drawn, logged)
             if c.situation is Situation.SYN:
                 v = (push_out or sync.outputs)[out_key] * cfg.control.push_speed_scale
-                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i])
+                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i], theta)
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
                 cmd = behaviours.wait(fish[i], side, cfg)

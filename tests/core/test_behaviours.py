@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -110,3 +111,21 @@ def test_the_slow_pusher_turns_for_the_speed_the_box_carries_it_at() -> None:
     assert slow.turn_rate == pytest.approx(-0.01 / CFG.fish.min_turn_radius_m)
     assert carried.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
     assert carried.speed == slow.speed == pytest.approx(0.01)
+
+
+def test_for_a_turn_the_pushers_aim_away_from_it() -> None:
+    cc = CFG.control
+    box, side, head = _pushing(0.0)
+    # goal 0.2 rad to the right: aim 0.5 * 0.2 = 0.1 rad to the left of the box heading
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=0.2).turn_rate == pytest.approx(
+        cc.heading_gain * cc.push_angle_gain * 0.2
+    )
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=-0.2).turn_rate == pytest.approx(
+        -cc.heading_gain * cc.push_angle_gain * 0.2
+    )
+    # capped at push_angle_max_deg
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=1.5).turn_rate == pytest.approx(
+        cc.heading_gain * math.radians(cc.push_angle_max_deg)
+    )
+    off = dataclasses.replace(CFG, control=dataclasses.replace(cc, push_angle_gain=0.0))
+    assert behaviours.push(head, side, box, 0.14, off, theta=0.5).turn_rate == pytest.approx(0.0)
