@@ -132,17 +132,19 @@ def push(
     """B_SYN: push at ``speed`` while turning the head toward the box heading and back
     onto the attacking point's line.
 
-    For a turn, the head aims ``control.push_angle_gain`` times ``theta`` (capped at
-    ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
-    to the right (theta > 0) to the left, so it pushes the stern sideways as well as
-    forward and the box turns the way the speeds turn it, but on half the radius.
-
     The head aims ``control.push_line_gain`` rad per metre it is off the line back
-    toward it (at most 40 deg), and turns toward that aim at ``control.heading_gain``.
-    A head that has slid along the face to the centre pushes through the box's
-    centre, and the speeds of the push controller no longer turn the box. The turn is
-    capped for the larger of ``speed`` and ``swimming`` (the speed seen [m/s]): the
-    slower fish of a turn is carried along by the box faster than it is commanded.
+    toward it (at most 40 deg), and turns toward its aim at ``control.heading_gain``: a
+    head that has slid along the face to the centre pushes through the box's centre,
+    and the speeds of the push controller no longer turn the box.
+
+    For a turn it also aims ``control.push_angle_gain`` times ``theta`` (at most
+    ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
+    to the right (theta > 0), to the left. It then pushes the stern sideways as well as
+    forward, and the box turns the way the speeds turn it, on about half the radius.
+
+    The turn is capped for the larger of ``speed`` and ``swimming`` (the speed seen
+    [m/s]): the slower fish of a turn is carried along by the box faster than its
+    command.
     """
     cc = config.control
     # offset of the head from the attacking point in the box frame: along (negative =

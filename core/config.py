@@ -454,9 +454,9 @@ class ControlConfig:
     push_angle_gain: float = 0.5
     """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
     to the side away from the turn, up to ``push_angle_max_deg``: a tug swinging a
-    stern. Pushed along its heading at a quarter width off centre by one fish, the box
-    turns on about 1.1 m; pushed 20 deg off, on about 0.5 m, and two fish that are
-    near the goal but 40 deg off it can still turn it there. 0 = along the box heading."""
+    stern. Pushed along its heading a quarter width off centre by one fish, the box
+    turns on about 1.1 m; pushed 20 deg off, on about 0.5 m. On seeds 0-1599, 90.25 %
+    -> 91.7 % (0.8: no better on seeds 0-799). 0 = along the box heading."""
     push_angle_max_deg: float = 20.0
     """The most a pushing fish aims off the box heading for the turn [deg] (friction at
     the face holds a head up to about atan(friction) = 22 deg off its normal)."""
