@@ -95,12 +95,11 @@ def test_a_pushing_head_off_its_line_aims_back_onto_it() -> None:
     assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(
         -cc.heading_gain * math.radians(10.0)
     )
-    # far off, the aim is capped at 40 deg (and the turn at what the speed allows)
-    box, side, head = _pushing(0.5)
+    # half a metre off, the aim is capped at 40 deg: a head already 30 deg to the right
+    # turns 10 deg further (uncapped it would aim 115 deg off and turn its hardest)
+    box, side, head = _pushing(0.5, math.radians(-30.0))
     far = behaviours.push(head, side, box, 0.3, CFG)
-    assert far.turn_rate == pytest.approx(
-        max(-cc.heading_gain * math.radians(40.0), -CFG.fish.max_turn_rate_rad_s)
-    )
+    assert far.turn_rate == pytest.approx(-cc.heading_gain * math.radians(10.0))
 
 
 def test_the_slow_pusher_turns_for_the_speed_the_box_carries_it_at() -> None:
