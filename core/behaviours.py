@@ -17,6 +17,7 @@ from core.paths import Obstacles, nearest_obstacle
 from core.world import STOP, MotionCommand
 
 __all__ = [
+    "arrival_speed",
     "avoid",
     "follow_path",
     "head_to",
@@ -83,6 +84,17 @@ def follow_path(
         speed = min(speed, max(v_curve, config.control.approach_speed_min_m_s))
     moving = max(speed, swimming)
     return limit(speed, moving * kappa, config, moving)
+
+
+def arrival_speed(fish: Pose, side: AttackSide, speed: float, config: Config) -> float:
+    """The run-in's speed [m/s]: ``speed``, but at most ``control.arrive_speed_m_s`` +
+    ``control.arrive_gain`` per metre the head is behind the attacking point, so the
+    fish reaches the face slowly instead of shoving the box (unchanged with the gain 0)."""
+    cc = config.control
+    if cc.arrive_gain <= 0.0:
+        return speed
+    along, _lateral = side.point.to_local(fish.x, fish.y)
+    return min(speed, cc.arrive_speed_m_s + cc.arrive_gain * max(0.0, -along))
 
 
 def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> MotionCommand:

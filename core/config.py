@@ -445,8 +445,11 @@ class ControlConfig:
     """Pure-pursuit look-ahead distance along the planned path [m]."""
     heading_gain: float = 1.5
     """B_SYN heading correction: turn rate per rad of heading error [1/s]."""
-    approach_speed_min_m_s: float = 0.03
-    """Slowest speed a fish approaching its point is commanded (it must keep moving)."""
+    approach_speed_min_m_s: float = 0.05
+    """Slowest speed a fish approaching its point is commanded [m/s] (it must keep
+    moving); the sync controller's S set peaks at 0.03 m/s, and a fish at that speed
+    took longer to arrive and arrived less often (seeds 0-799, with the run-in's
+    arrival speed below: 92.0 % at 0.03, 93.9 % at 0.05)."""
     nfad_speed_m_s: float = 0.08
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
     push_speed_scale: float = 1.0
@@ -486,9 +489,12 @@ class ControlConfig:
     A plan from where a fish is can be a loop metres long when the path it strayed
     from is a few decimetres: on seeds 0-39, 189 such jumps, 1.8 m each on average.
     0 = off: the fish replans as soon as a tolerance is exceeded or its path is blocked."""
-    hold_gain: float = 1.0
+    hold_gain: float = 0.0
     """B_NSYN: a waiting fish whose head has fallen behind the face (the box drifts)
-    creeps back at this speed per metre of lag [1/s]; 0 = it just stops."""
+    creeps back at this speed per metre of lag [1/s]; 0 = it just stops, as the
+    paper's wait. Creeping after a drifting box pushes it on, off centre, so it turns
+    under the waiting fish (seeds 0-799, with the two approach speeds: 93.9 % at 1,
+    94.75 % at 0)."""
     run_in_m: float = 0.3
     """B_FP: a fish lined up within this of the attacking point (behind it, within
     10 cm of its line and the FAD angle of the box heading) homes on the point where it is
@@ -499,6 +505,13 @@ class ControlConfig:
     a few degrees of heading: every one is a loop of about 1.8 m that meets the box, so
     the tree says NFP and the fish would swim away from a point it was about to reach
     (32 of 239 arrivals on seeds 0-79 did)."""
+    arrive_gain: float = 0.5
+    """The run-in slows as the head nears its point: at most ``arrive_speed_m_s`` + this
+    per metre the head is behind the point [1/s]; 0 = off (the approach speed of the
+    sync controller to the end). A fish arriving at 0.13 m/s shoves the box away and
+    glides on past the feasible angle of a box that turns under it."""
+    arrive_speed_m_s: float = 0.03
+    """... and never slower than this at the point [m/s]."""
     curve_speed_factor: float = 0.8
     """On an arc the speed is capped at this fraction of what the sharpest turn can
     follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
@@ -523,6 +536,8 @@ class ControlConfig:
             raise ConfigError(f"{key}.push_angle_max_deg", "must be in [0, 90)")
         _nonneg(key, "run_in_m", self.run_in_m)
         _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
+        _nonneg(key, "arrive_gain", self.arrive_gain)
+        _positive(key, "arrive_speed_m_s", self.arrive_speed_m_s)
         _nonneg(key, "give_way_m", self.give_way_m)
         _nonneg(key, "hold_gain", self.hold_gain)
         _positive(key, "replan_distance_m", self.replan_distance_m)

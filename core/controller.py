@@ -363,6 +363,7 @@ class Controller:
                     fish[i], side, depth, _RUN_IN_WIDTH_M, cfg.cca.feasible_angle
                 )
                 if running_in:
+                    v = behaviours.arrival_speed(fish[i], side, v, cfg)
                     cmd = behaviours.run_in(fish[i], side, v, cfg)
                     what = "run in to the attacking point"
                     # what it swims now is the line to the point, not the planned path

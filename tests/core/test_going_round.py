@@ -212,15 +212,18 @@ def test_via_poses_ring_the_box_inside_the_tank() -> None:
 def test_a_waiting_fish_holds_station_at_a_drifting_box() -> None:
     box = Pose(1.6, 1.1, 0.0)
     side = attack_side(box, Role.LEFT, CFG)
+    hold = _control(hold_gain=1.0)
     at_face = Pose(*side.point.to_world(-0.005, 0.0), 0.0)
-    assert behaviours.wait(at_face, side, CFG).speed == 0.0
+    assert behaviours.wait(at_face, side, hold).speed == 0.0
     behind = Pose(*side.point.to_world(-0.05, 0.0), 0.0)
-    cmd = behaviours.wait(behind, side, CFG)
-    assert cmd.speed == pytest.approx(CFG.control.hold_gain * 0.04)
+    cmd = behaviours.wait(behind, side, hold)
+    assert cmd.speed == pytest.approx(1.0 * 0.04)
     far = Pose(*side.point.to_world(-0.5, 0.0), 0.0)
-    assert behaviours.wait(far, side, CFG).speed == pytest.approx(CFG.control.nfad_speed_m_s)
-    off = _control(hold_gain=0.0)
-    assert behaviours.wait(behind, side, off).speed == 0.0
+    assert behaviours.wait(far, side, hold).speed == pytest.approx(CFG.control.nfad_speed_m_s)
+    # the default (0) is the paper's wait: stop, wherever the head is
+    assert CFG.control.hold_gain == 0.0
+    assert behaviours.wait(behind, side, CFG).speed == 0.0
+    assert behaviours.wait(far, side, CFG).speed == 0.0
 
 
 def test_run_in_homes_on_the_line_through_the_point() -> None:
