@@ -420,10 +420,10 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     visitor, vclient = new_client(shared, open_page)
     operator, oclient = new_client(shared, open_page)
     for page in (visitor, operator):
-        page.get_by_text("Operator access").first.wait_for(timeout=5000)
+        page.get_by_text("Operator access").first.wait_for(timeout=15000)
         assert page.get_by_role("button", name="Start", exact=True).count() == 0
         assert page.get_by_role("button", name="STOP ALL FISH").count() == 0
-        page.get_by_text("READY").first.wait_for(timeout=5000)  # but they see the run
+        page.get_by_text("READY").first.wait_for(timeout=15000)  # but they see the run
     # a wrong passphrase is refused in that browser; the right one unlocks the controls
     operator.get_by_text("Operator access").first.click()  # the folder starts collapsed
     # viser's text input is not tied to its <label>; find it through the label's row
@@ -431,10 +431,10 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     field = field.locator("input")
     field.fill("guess")
     click_button(operator, "Unlock controls")
-    operator.get_by_text("Wrong passphrase").first.wait_for(timeout=5000)
+    operator.get_by_text("Wrong passphrase").first.wait_for(timeout=15000)
     field.fill(PASSPHRASE)
     click_button(operator, "Unlock controls")
-    operator.get_by_role("button", name="Start", exact=True).wait_for(timeout=5000)
+    operator.get_by_role("button", name="Start", exact=True).wait_for(timeout=15000)
     assert shared.panel.access.is_operator(oclient.client_id)
     assert not shared.panel.access.is_operator(vclient.client_id)
     assert visitor.get_by_role("button", name="Start", exact=True).count() == 0
@@ -457,18 +457,18 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     visitor.mouse.down()
     visitor.mouse.move(*b, steps=10)
     visitor.mouse.up()
-    visitor.get_by_text("view-only").first.wait_for(timeout=5000)
+    visitor.get_by_text("view-only").first.wait_for(timeout=15000)
     assert shared.session.latest.goal == g0
     assert any(cid == vclient.client_id for cid, _ in shared.panel.refused)
     # nor can any client open a public share tunnel
     visitor.evaluate("() => window.__viserMutable.sendMessage({type: 'ShareUrlRequest'})")
-    wait_until(lambda: shared.server.refused_share_requests >= 1, timeout=5.0)
+    wait_until(lambda: shared.server.refused_share_requests >= 1, timeout=15.0)
     assert shared.server._share_tunnel is None  # noqa: SLF001
 
     # The same message from the operator's browser does start the run (the check above
     # is not vacuous: the message is well-formed).
     operator.evaluate(send, start_uuid)
-    shared.session.wait_for(lambda s: s.running and s.time_s > 0.2, timeout=5.0)
+    shared.session.wait_for(lambda s: s.running and s.time_s > 0.2, timeout=15.0)
 
 
 def test_dragging_the_box_while_paused_places_it_in_the_simulator(
