@@ -492,9 +492,9 @@ class ControlConfig:
     hold_gain: float = 0.0
     """B_NSYN: a waiting fish whose head has fallen behind the face (the box drifts)
     creeps back at this speed per metre of lag [1/s]; 0 = it just stops, as the
-    paper's wait. Creeping after a drifting box pushes it on, off centre, so it turns
-    under the waiting fish (seeds 0-799, with the two approach speeds: 93.9 % at 1,
-    94.75 % at 0)."""
+    paper's wait. Creeping after a drifting box also pushes it on: in the 22 failures
+    of seeds 0-199 at 1, the box moved 6.2 m in all while a waiting fish touched it
+    (seeds 0-799, with the two approach speeds: 93.9 % at 1, 94.75 % at 0)."""
     run_in_m: float = 0.3
     """B_FP: a fish lined up within this of the attacking point (behind it, within
     10 cm of its line and the FAD angle of the box heading) homes on the point where it is
@@ -508,8 +508,9 @@ class ControlConfig:
     arrive_gain: float = 0.5
     """The run-in slows as the head nears its point: at most ``arrive_speed_m_s`` + this
     per metre the head is behind the point [1/s]; 0 = off (the approach speed of the
-    sync controller to the end). A fish arriving at 0.13 m/s shoves the box away and
-    glides on past the feasible angle of a box that turns under it."""
+    sync controller to the end). A fish lined up 10 cm behind its point a few
+    centimetres off its line has only loops round the box (NFP): its W is a loop + C,
+    the sync controller sends it in at F (0.165 m/s), and it shoves the box."""
     arrive_speed_m_s: float = 0.03
     """... and never slower than this at the point [m/s]."""
     curve_speed_factor: float = 0.8
