@@ -17,6 +17,15 @@ from core.world import Observation, Tracked
 CFG = Config.default()
 
 
+def _control(**control) -> Config:
+    return dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, **control))
+
+
+def _seen(box: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float]) -> Observation:
+    """The camera's view of a box and two fish, all still."""
+    return Observation(0.0, 0, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), goal)
+
+
 def _left_arc(r: float) -> Path:
     """A quarter circle to the left of radius ``r`` from the origin, heading +x."""
     arc = Arc(Circle(0.0, r, r, LEFT), -math.pi / 2.0, math.pi / 2.0)
@@ -126,7 +135,7 @@ def test_for_a_turn_the_pushers_aim_away_from_it() -> None:
     assert behaviours.push(head, side, box, 0.14, CFG, theta=1.5).turn_rate == pytest.approx(
         cc.heading_gain * math.radians(cc.push_angle_max_deg)
     )
-    off = dataclasses.replace(CFG, control=dataclasses.replace(cc, push_angle_gain=0.0))
+    off = _control(push_angle_gain=0.0)
     assert behaviours.push(head, side, box, 0.14, off, theta=0.5).turn_rate == pytest.approx(0.0)
 
 
@@ -136,7 +145,7 @@ def test_the_run_in_slows_to_the_point() -> None:
     side = task_regions(box, CFG).left
 
     def at(behind: float) -> Pose:
-        return Pose(side.point.x - behind, side.point.y, 0.0)
+        return Pose(*side.point.to_world(-behind, 0.0), side.point.heading)
 
     # hand-solved: 0.03 m/s + 0.5 /s * 0.2 m = 0.13 m/s, so a fish 20 cm behind keeps
     # the sync speed of 0.12 m/s; at 6 cm it is down to 0.06 m/s, at the face 0.03
@@ -147,7 +156,7 @@ def test_the_run_in_slows_to_the_point() -> None:
     assert behaviours.arrival_speed(at(-0.01), side, 0.12, CFG) == pytest.approx(0.03)
     # never faster than asked
     assert behaviours.arrival_speed(at(0.06), side, 0.02, CFG) == pytest.approx(0.02)
-    off = dataclasses.replace(CFG, control=dataclasses.replace(cc, arrive_gain=0.0))
+    off = _control(arrive_gain=0.0)
     assert behaviours.arrival_speed(at(0.06), side, 0.12, off) == pytest.approx(0.12)
 
     # the controller: lined up 10 cm behind its point and 5 cm to the left of its line,
@@ -155,7 +164,7 @@ def test_the_run_in_slows_to_the_point() -> None:
     # says F) and runs in; it does so at 0.03 + 0.5 * 0.1 m/s instead of F
     x, y = side.point.to_world(-0.1, 0.05)
     fish = (Pose(x, y, 0.0), Pose(0.4, 0.4, 0.0))
-    o = Observation(0.0, 0, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), (2.8, 1.0))
+    o = _seen(box, fish, (2.8, 1.0))
     d = Controller(CFG).step(o).fish[0]
     assert d.behaviour == "run in to the attacking point"
     assert d.command.speed == pytest.approx(0.03 + 0.5 * 0.1)
@@ -169,7 +178,7 @@ def test_an_approaching_fish_swims_no_slower_than_the_floor() -> None:
     box = Pose(1.6, 1.1, 0.0)
     x, y = task_regions(box, CFG).left.point.to_world(-0.35, 0.0)
     fish = (Pose(x, y, 0.0), Pose(0.3, 0.2, math.pi))
-    o = Observation(0.0, 0, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), (2.9, 1.1))
+    o = _seen(box, fish, (2.9, 1.1))
     d = Controller(CFG).step(o)
     floor = CFG.control.approach_speed_min_m_s
     assert d.fuzzy[0].outputs["VL"] == pytest.approx(0.0342, abs=1e-4)
