@@ -64,6 +64,7 @@ from core.config import Config
 from core.geometry import Pose, wrap_angle
 from core.world import MotionCommand, Observation, Scenario, Tracked
 from hw.gears import STOP_GEARS, Gears, steady_values, to_gears
+from hw.sim import _chipmunk as cp
 
 __all__ = ["DRIVE_HZ", "SLOW_HZ", "FishTruth", "SimWorld", "Truth"]
 
@@ -149,6 +150,10 @@ class _Fish:
         "w",
         "phase",
         "speed",
+        "cb",
+        "cref",
+        "cyaw_ref",
+        "cforward",
     )
 
     def __init__(self, body: pymunk.Body, ref: pymunk.Body, yaw_ref: pymunk.Body) -> None:
@@ -165,6 +170,11 @@ class _Fish:
         self.w = 0.0  # lagged target turn rate [rad/s]
         self.phase = 0.0  # body-wave phase [rad]
         self.speed = 0.0  # forward speed at the last drive update [m/s]
+        # the C objects behind body, ref, yaw_ref and forward (hw.sim._chipmunk)
+        self.cb = cp.body(body)
+        self.cref = cp.body(ref)
+        self.cyaw_ref = cp.body(yaw_ref)
+        self.cforward: cp.Handle = None
 
 
 class _Track:
@@ -362,10 +372,11 @@ class SimWorld:
         """
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
-        space = self._require_space()
+        self._require_space()
         self._target_steps += dt / self._h
         target = int(math.floor(self._target_steps + 1e-6))
-        step = space.step
+        step = cp.step
+        cspace = self._cspace
         h = self._h
         nd = self._n_drive
         steps = self._steps
@@ -375,7 +386,7 @@ class SimWorld:
             # run plain physics steps up to the next drive update, frame or the target
             until = min(target, (steps // nd + 1) * nd, max(self._next_frame_step, steps + 1))
             for _ in range(until - steps):
-                step(h)
+                step(cspace, h)
             steps = until
             self._steps = steps
             if steps >= self._next_frame_step:
@@ -472,17 +483,19 @@ class SimWorld:
     def truth(self) -> Truth:
         """The true poses and speeds now."""
         self._require_space()
-        box = self._box
-        bx, by = box.position
+        get_angle, get_position, get_velocity = cp.get_angle, cp.get_position, cp.get_velocity
+        get_angular_velocity = cp.get_angular_velocity
         d = self._d
         fish: list[FishTruth] = []
         for f in self._fish:
-            b = f.body
-            a = b.angle
+            cb = f.cb
+            a = get_angle(cb)
             c, s = math.cos(a), math.sin(a)
-            px, py = b.position
-            vx, vy = b.velocity
-            w = b.angular_velocity
+            p = get_position(cb)
+            px, py = p.x, p.y
+            vel = get_velocity(cb)
+            vx, vy = vel.x, vel.y
+            w = get_angular_velocity(cb)
             # head velocity = centre velocity + w x r_head
             fish.append(
                 FishTruth(
@@ -493,12 +506,14 @@ class SimWorld:
                     gears=f.gears,
                 )
             )
-        bvx, bvy = box.velocity
+        cbox = self._cbox
+        p = get_position(cbox)
+        bv = get_velocity(cbox)
         return Truth(
             time_s=self.time_s,
-            box=Pose(bx, by, wrap_angle(box.angle)),
-            box_velocity=(bvx, bvy),
-            box_angular_velocity=box.angular_velocity,
+            box=Pose(p.x, p.y, wrap_angle(get_angle(cbox))),
+            box_velocity=(bv.x, bv.y),
+            box_angular_velocity=get_angular_velocity(cbox),
             fish=tuple(fish),
         )
 
@@ -514,6 +529,7 @@ class SimWorld:
         space = pymunk.Space()
         space.collision_slop = _SLOP_M
         self._space = space
+        self._cspace = cp.space(space)
         # Chipmunk multiplies the two shapes' coefficients: each gets the square root
         mu = math.sqrt(sim.friction)
 
@@ -553,6 +569,11 @@ class SimWorld:
         self._box_dy = DampedSpring(water, box, (0.0, _FAR_M), (0.0, 0.0), _FAR_M, 0.0, c0)
         self._box_dw = DampedRotarySpring(yaw_water, box, 0.0, 0.0, sim.box_angular_drag)
         space.add(self._box_dx, self._box_dy, self._box_dw)
+        self._cbox = cp.body(box)
+        self._cbox_water = cp.body(water)
+        self._cbox_yaw_water = cp.body(yaw_water)
+        self._cbox_dx = cp.constraint(self._box_dx)
+        self._cbox_dy = cp.constraint(self._box_dy)
 
         # the fish: capsules whose front point is the head, so the head is what pushes
         self._fish = []
@@ -574,6 +595,7 @@ class SimWorld:
             space.add(body, seg, ref, yaw_ref)
             f = _Fish(body, ref, yaw_ref)
             f.forward = DampedSpring(ref, body, (_FAR_M, 0.0), (d, 0.0), _FAR_M, 0.0, 0.0)
+            f.cforward = cp.constraint(f.forward)
             # the drive's authority: what it takes to hold full speed from standstill
             f.forward.max_force = (sim.fish_thrust_gain + self._own_drag) * self._v_max
             f.lateral = DampedSpring(
@@ -628,20 +650,22 @@ class SimWorld:
                 fx[i + 1] = ou[3 + 2 * i]
                 fy[i + 1] = ou[4 + 2 * i]
 
-        box = self._box
-        bx, by = box.position
+        p = cp.get_position(self._cbox)
+        bx, by = p.x, p.y
         # keep each kinematic reference near its body, so the far anchors keep their
         # direction however far a blocked fish's reference has run on
-        self._box_water.position = (bx, by)
+        cp.set_position(self._cbox_water, (bx, by))
         d = self._d
         centres = [(bx, by, 0.5 * min(cfg.box.length_m, cfg.box.width_m))]
         speeds = []
         half_fish = 0.5 * cfg.fish.width_m
+        get_angle, get_position, set_position = cp.get_angle, cp.get_position, cp.set_position
         for f in fish:
-            b = f.body
-            a = b.angle
-            px, py = b.position
-            f.ref.position = (px + d * math.cos(a), py + d * math.sin(a))
+            cb = f.cb
+            a = get_angle(cb)
+            p = get_position(cb)
+            px, py = p.x, p.y
+            set_position(f.cref, (px + d * math.cos(a), py + d * math.sin(a)))
             centres.append((px, py, half_fish))
             speeds.append(f.speed)
 
@@ -679,13 +703,16 @@ class SimWorld:
 
         # the box: drag relative to the water; an extra force F becomes the water current
         # that makes the drag push with F
-        bvx, bvy = self._box.velocity
-        c_lin = max(sim.box_linear_damping + sim.box_linear_drag * math.hypot(bvx, bvy), 1e-3)
-        self._box_dx.damping = c_lin
-        self._box_dy.damping = c_lin
-        self._box_water.velocity = (fx[0] / c_lin, fy[0] / c_lin)
+        get_velocity, get_angle = cp.get_velocity, cp.get_angle
+        set_velocity, set_angle, set_damping = cp.set_velocity, cp.set_angle, cp.set_damping
+        set_angular_velocity = cp.set_angular_velocity
+        bv = get_velocity(self._cbox)
+        c_lin = max(sim.box_linear_damping + sim.box_linear_drag * math.hypot(bv.x, bv.y), 1e-3)
+        set_damping(self._cbox_dx, c_lin)
+        set_damping(self._cbox_dy, c_lin)
+        set_velocity(self._cbox_water, (fx[0] / c_lin, fy[0] / c_lin))
         if sim.box_angular_drag > 0.0:
-            self._box_yaw_water.angular_velocity = self._torque / sim.box_angular_drag
+            set_angular_velocity(self._cbox_yaw_water, self._torque / sim.box_angular_drag)
 
         gain = sim.fish_thrust_gain
         own = self._own_drag
@@ -698,12 +725,13 @@ class SimWorld:
         amp = sim.head_amplitude_m
         beat = self.config.fish.tail_beat_hz
         dt = self._drive_dt
+        cos, sin = math.cos, math.sin
         for i, f in enumerate(self._fish):
-            b = f.body
-            ang = b.angle
-            vx, vy = b.velocity
-            c, s = math.cos(ang), math.sin(ang)
-            speed = vx * c + vy * s
+            cb = f.cb
+            ang = get_angle(cb)
+            vel = get_velocity(cb)
+            c, s = cos(ang), sin(ang)
+            speed = vel.x * c + vel.y * s
             f.speed = speed
             f.v += (f.v_goal - f.v) * a_v
             f.w += (f.w_goal - f.w) * a_w
@@ -733,15 +761,15 @@ class SimWorld:
                 ref += (ex * c + ey * s) / damp
                 if lat > 0.0:
                     u += (ey * c - ex * s) / lat
-            ref_body = f.ref
-            ref_body.angle = ang
-            ref_body.velocity = (ref * c - u * s, ref * s + u * c)
-            f.forward.damping = damp
+            cref = f.cref
+            set_angle(cref, ang)
+            set_velocity(cref, (ref * c - u * s, ref * s + u * c))
+            set_damping(f.cforward, damp)
             # The sideways water force that bends the path acts at the head, ahead of the
             # centre, and would tighten the turn by d*m*speed*w/yaw_gain; the servo aims
             # below w by as much, so the radius is speed / table turn rate.
             k = 1.0 - md * max(speed, 0.0) / yaw_gain
-            f.yaw_ref.angular_velocity = w * max(k, 0.0)
+            set_angular_velocity(f.cyaw_ref, w * max(k, 0.0))
 
     # ------------------------------------------------------------------ the camera
     def _capture(self) -> None:
@@ -756,14 +784,14 @@ class SimWorld:
         drop = sim.drop_probability
         d = self._d
 
-        box = self._box
-        bx, by = box.position
-        poses = [(bx, by, box.angle)]
+        get_angle, get_position = cp.get_angle, cp.get_position
+        p = get_position(self._cbox)
+        poses = [(p.x, p.y, get_angle(self._cbox))]
         for f in self._fish:
-            b = f.body
-            a = b.angle
-            px, py = b.position
-            poses.append((px + d * math.cos(a), py + d * math.sin(a), a))
+            cb = f.cb
+            a = get_angle(cb)
+            p = get_position(cb)
+            poses.append((p.x + d * math.cos(a), p.y + d * math.sin(a), a))
 
         dets: list[_Detection | None] = []
         for track, (x, y, a) in zip(self._tracks, poses, strict=True):
