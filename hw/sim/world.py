@@ -217,6 +217,15 @@ class _Randoms:
         self._ni += 1
         return x
 
+    def normals(self, n: int) -> list[float]:
+        """The next ``n`` standard normals (the same numbers as ``n`` calls of
+        :meth:`normal`)."""
+        i = self._ni
+        if i + n <= len(self._normals):
+            self._ni = i + n
+            return self._normals[i : i + n]
+        return [self.normal() for _ in range(n)]
+
     def uniform(self) -> float:
         if self._ui >= len(self._uniforms):
             self._uniforms = self._rng.random(_RANDOM_CHUNK).tolist()
@@ -640,9 +649,8 @@ class SimWorld:
             ou = self._ou
             e = self._ou_decay
             q = sim.ou_sigma_n * math.sqrt(1.0 - e * e)
-            rnd = self._rand.normal
-            for k in range(len(ou)):
-                ou[k] = ou[k] * e + q * rnd()
+            for k, z in enumerate(self._rand.normals(len(ou))):
+                ou[k] = ou[k] * e + q * z
             fx[0], fy[0] = ou[0], ou[1]
             # a turning push on the box: the force acting a quarter length off centre
             torque = ou[2] * 0.25 * cfg.box.length_m
@@ -707,7 +715,11 @@ class SimWorld:
         set_velocity, set_angle, set_damping = cp.set_velocity, cp.set_angle, cp.set_damping
         set_angular_velocity = cp.set_angular_velocity
         bv = get_velocity(self._cbox)
-        c_lin = max(sim.box_linear_damping + sim.box_linear_drag * math.hypot(bv.x, bv.y), 1e-3)
+        # (conditional expressions below are max()/min() written out: the same value,
+        # without a builtin call in a loop that runs 50 times a simulated second)
+        c_lin = sim.box_linear_damping + sim.box_linear_drag * math.hypot(bv.x, bv.y)
+        if 1e-3 > c_lin:
+            c_lin = 1e-3
         set_damping(self._cbox_dx, c_lin)
         set_damping(self._cbox_dy, c_lin)
         set_velocity(self._cbox_water, (fx[0] / c_lin, fy[0] / c_lin))
@@ -723,8 +735,9 @@ class SimWorld:
         a_v, a_w = self._a_v, self._a_w
         wave = sim.body_wave
         amp = sim.head_amplitude_m
-        beat = self.config.fish.tail_beat_hz
+        wave_k = 2.0 * math.pi * self.config.fish.tail_beat_hz
         dt = self._drive_dt
+        thrust_above = 1.0 + own / gain if gain > 0.0 else 0.0
         cos, sin = math.cos, math.sin
         for i, f in enumerate(self._fish):
             cb = f.cb
@@ -739,13 +752,14 @@ class SimWorld:
             # Drive: thrust = gain * (v + own*v/gain - speed) >= 0, the feed-forward term
             # holding the table speed against the fish's own drag. Thrust and drag make one
             # spring of damping gain + own toward v; without thrust only the drag is left.
-            if gain > 0.0 and speed <= v * (1.0 + own / gain):
+            if gain > 0.0 and speed <= v * thrust_above:
                 damp, ref = gain + own, v
             else:
                 damp, ref = own, 0.0
             if speed < 0.0:
                 # the water resists a fish moving tail first as it resists sideways motion
-                damp = max(damp, lat)
+                if lat > damp:
+                    damp = lat
             # turning about the head, the centre needs m*w^2*d toward the head
             ref += md * w * w / damp
             u = 0.0
@@ -753,9 +767,9 @@ class SimWorld:
                 # eqs. (1)-(2): the travelling wave's recoil swings the head sideways at
                 # the tail-beat frequency; frequency and amplitude grow with speed
                 ratio = v / v_max
-                omega = 2.0 * math.pi * beat * ratio
+                omega = wave_k * ratio
                 f.phase += omega * dt
-                u = amp * ratio * omega * math.cos(f.phase)
+                u = amp * ratio * omega * cos(f.phase)
             ex, ey = fx[i + 1], fy[i + 1]
             if ex != 0.0 or ey != 0.0:
                 ref += (ex * c + ey * s) / damp
@@ -768,8 +782,8 @@ class SimWorld:
             # The sideways water force that bends the path acts at the head, ahead of the
             # centre, and would tighten the turn by d*m*speed*w/yaw_gain; the servo aims
             # below w by as much, so the radius is speed / table turn rate.
-            k = 1.0 - md * max(speed, 0.0) / yaw_gain
-            set_angular_velocity(f.cyaw_ref, w * max(k, 0.0))
+            k = 1.0 - md * (0.0 if 0.0 > speed else speed) / yaw_gain
+            set_angular_velocity(f.cyaw_ref, w * (0.0 if 0.0 > k else k))
 
     # ------------------------------------------------------------------ the camera
     def _capture(self) -> None:
@@ -794,16 +808,19 @@ class SimWorld:
             poses.append((p.x + d * math.cos(a), p.y + d * math.sin(a), a))
 
         dets: list[_Detection | None] = []
+        n_noise = (2 if sig_p > 0.0 else 0) + (1 if sig_h > 0.0 else 0)
         for track, (x, y, a) in zip(self._tracks, poses, strict=True):
             if drop > 0.0 and rand.uniform() < drop:
                 last = track.last
                 dets.append(None if last is None else (*last, 0.0))
                 continue
-            if sig_p > 0.0:
-                x += sig_p * rand.normal()
-                y += sig_p * rand.normal()
-            if sig_h > 0.0:
-                a += sig_h * rand.normal()
+            if n_noise:
+                noise = rand.normals(n_noise)
+                if sig_p > 0.0:
+                    x += sig_p * noise[0]
+                    y += sig_p * noise[1]
+                if sig_h > 0.0:
+                    a += sig_h * noise[-1]
             a = wrap_angle(a)
             win = track.window
             while win and t - win[0][0] > _VEL_MAX_AGE_S:

@@ -482,3 +482,17 @@ def test_a_fish_nosed_into_a_wall_turns_off_it_only_when_told(turn: float) -> No
     w.reset(open_water(start))
     pinned = run(w, [MotionCommand(0.17, 0.0), STOP], 5.0)[-1].fish[0]
     assert pinned.speed < 0.01 and pinned.pose.distance_to(*start.xy) < 0.02
+
+
+def test_drawing_normals_in_runs_gives_the_numbers_one_at_a_time_would() -> None:
+    """The camera and the disturbance draw their normals a few at a time; across a
+    chunk refill the sequence must be the one single draws give (same seed, same run)."""
+    from hw.sim.world import _Randoms
+
+    one = _Randoms(np.random.default_rng(7))
+    runs = _Randoms(np.random.default_rng(7))
+    singles = [one.normal() for _ in range(3 * 700)]
+    drawn: list[float] = []
+    for _ in range(700):
+        drawn += runs.normals(3)
+    assert drawn == singles
