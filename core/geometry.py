@@ -481,6 +481,28 @@ def segment_distance(seg: Segment, a: tuple[float, float], b: tuple[float, float
     return arc_segment_distance(seg, a, b)
 
 
+def segment_within(seg: Segment, a: tuple[float, float], b: tuple[float, float], d: float) -> bool:
+    """Whether ``segment_distance(seg, a, b) <= d`` [m], the same answer, cheaper.
+
+    An arc whose circle stays more than ``d`` (+ 1e-9 m) clear of AB, or wholly
+    encloses AB that far inside, is decided from the circle alone (one point-segment
+    distance, no crossings or sweep tests); the margin is six orders above the
+    rounding of either computation, so both agree (property-tested).
+    """
+    if isinstance(seg, Arc):
+        c = seg.circle
+        r = c.radius
+        reach = d + 1e-9
+        cx, cy = c.cx, c.cy
+        if point_segment_distance(cx, cy, a[0], a[1], b[0], b[1]) > r + reach:
+            return False  # AB outside the circle grown by d
+        ra = math.hypot(a[0] - cx, a[1] - cy)
+        rb = math.hypot(b[0] - cx, b[1] - cy)
+        if (ra if ra > rb else rb) < r - reach:
+            return False  # AB inside the circle shrunk by d
+    return segment_distance(seg, a, b) <= d
+
+
 def segment_bounds(seg: Segment) -> tuple[float, float, float, float]:
     """Axis-aligned bounding box ``(xmin, ymin, xmax, ymax)`` of a path segment [m]."""
     if isinstance(seg, Line):

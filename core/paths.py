@@ -31,6 +31,7 @@ from core.geometry import (
     point_segment_distance,
     segment_bounds,
     segment_distance,
+    segment_within,
     wrap_angle,
 )
 from core.regions import box_corners, in_box
@@ -256,14 +257,33 @@ def _hits_box(
     bx0, by0, bx1, by1 = obs.box_bounds
     hl = obs.box_length / 2 + obs.box_inflate
     hw = obs.box_width / 2 + obs.box_inflate
+    edges = None
     for seg, (x0, y0, x1, y1) in zip(segs, bounds):
         if x1 < bx0 or x0 > bx1 or y1 < by0 or y0 > by1:
             continue
         u, v = obs.box.to_local(*seg.start)
         if abs(u) <= hl and abs(v) <= hw:
             return True
-        for i in range(4):
-            if segment_distance(seg, cs[i], cs[(i + 1) % 4]) <= 0.0:
+        if edges is None:
+            # each edge with its bounding box grown by 1e-9 m (far above the rounding of
+            # an arc's bounds): a segment apart from that box cannot touch the edge
+            edges = []
+            for i in range(4):
+                (ax, ay), (ex, ey) = cs[i], cs[(i + 1) % 4]
+                edges.append(
+                    (
+                        cs[i],
+                        cs[(i + 1) % 4],
+                        (ax if ax < ex else ex) - 1e-9,
+                        (ay if ay < ey else ey) - 1e-9,
+                        (ax if ax > ex else ex) + 1e-9,
+                        (ay if ay > ey else ey) + 1e-9,
+                    )
+                )
+        for a, b, ex0, ey0, ex1, ey1 in edges:
+            if x1 < ex0 or x0 > ex1 or y1 < ey0 or y0 > ey1:
+                continue
+            if segment_within(seg, a, b, 0.0):
                 return True
     return False
 

@@ -21,7 +21,9 @@ from core.geometry import (
     csc_path,
     point_arc_distance,
     segment_bounds,
+    segment_distance,
     segment_segment_distance,
+    segment_within,
     tangent,
     wrap_angle,
 )
@@ -206,6 +208,49 @@ def test_arc_segment_distance_matches_sampling(cx, cy, r, a0, sweep, turn, ax, a
     # the chord polyline lies within r(1 - cos(dtheta/2)) of the arc
     tol = r * (1 - math.cos(sweep / n / 2)) + 1e-7
     assert d == pytest.approx(sampled, abs=tol + 1e-6)
+
+
+offsets = st.one_of(
+    st.sampled_from([0.0, 1e-15, -1e-15, 1e-12, -1e-12, 1e-9, -1e-9, 2e-9, -2e-9, 1e-6]),
+    st.floats(-0.5, 0.5),
+)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(
+    st.floats(-2, 2),
+    st.floats(-2, 2),
+    st.floats(0.05, 1.5),
+    angles,
+    st.floats(0.0, 2 * math.pi),
+    st.sampled_from([LEFT, RIGHT]),
+    angles,
+    offsets,
+    st.floats(-1.0, 1.0),
+    st.floats(0.0, 1.0),
+    st.sampled_from([0.0, 0.0, 1e-9, 0.03, 0.1]),
+    st.booleans(),
+)
+def test_segment_within_answers_as_the_distance_does(
+    cx, cy, r, a0, sweep, turn, phi, off, t0, span, d, chord
+) -> None:
+    """The cheap test agrees with ``segment_distance(...) <= d`` everywhere, also for
+    segments tangent to the circle, touching it at an end, or a rounding error away."""
+    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+    if chord:
+        # a chord whose ends lie on (or just off) the circle
+        q = r + off
+        a = (cx + q * math.cos(phi), cy + q * math.sin(phi))
+        b = (cx + q * math.cos(phi + 3 * span), cy + q * math.sin(phi + 3 * span))
+    else:
+        # a segment along the tangent at angle phi, moved off the circle by ``off``
+        px, py = cx + (r + off + d) * math.cos(phi), cy + (r + off + d) * math.sin(phi)
+        tx, ty = -math.sin(phi), math.cos(phi)
+        a = (px + t0 * tx, py + t0 * ty)
+        b = (px + (t0 - span) * tx, py + (t0 - span) * ty)
+    assert segment_within(arc, a, b, d) == (segment_distance(arc, a, b) <= d)
+    line = Line((cx, cy), arc.end)
+    assert segment_within(line, a, b, d) == (segment_distance(line, a, b) <= d)
 
 
 @settings(max_examples=300, deadline=None)
