@@ -217,10 +217,15 @@ class Controller:
         )
 
         rc = cfg.comfortable_radius
-        obstacles: tuple[Obstacles, Obstacles] = (
-            obstacles_for(fish[0], (fish[1],), box, cfg),
-            obstacles_for(fish[1], (fish[0],), box, cfg),
-        )
+        # built on first use: a tick where both fish push plans nothing
+        obstacles_of: list[Obstacles | None] = [None, None]
+
+        def obstacles(i: int) -> Obstacles:
+            o = obstacles_of[i]
+            if o is None:
+                o = obstacles_of[i] = obstacles_for(fish[i], (fish[1 - i],), box, cfg)
+            return o
+
         plans: dict[tuple[int, Role], Plan] = {}
         vias: list[tuple[Pose, ...]] = []  # built on the first plan that needs them
 
@@ -229,7 +234,7 @@ class Controller:
             if key not in plans:
                 if not vias:
                     vias.append(via_poses(box, cfg) if cfg.cca.via_paths else ())
-                plans[key] = plan_path(fish[i], regions.side(role), obstacles[i], rc, vias[0])
+                plans[key] = plan_path(fish[i], regions.side(role), obstacles(i), rc, vias[0])
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -247,7 +252,7 @@ class Controller:
                 side = regions.side(role)
                 prev = st.tracks[i]
                 approach[key] = self._follow(
-                    fish[i], side, lambda: plan(i, role), prev, obstacles[i]
+                    fish[i], side, lambda: plan(i, role), prev, obstacles(i)
                 )
             return approach[key]
 
@@ -379,7 +384,7 @@ class Controller:
                         ahead = self._staging_point(side)
                         cmd = behaviours.head_to(fish[i], ahead, v, cfg)
                         what = "make room: head behind the box"
-                    cmd = behaviours.avoid(fish[i], cmd, obstacles[i], cfg, toward=ahead)
+                    cmd = behaviours.avoid(fish[i], cmd, obstacles(i), cfg, toward=ahead)
                     what += " avoiding obstacles"
                 if self._gives_way(i, fish, cls, roles, costs):
                     cmd = STOP
