@@ -101,6 +101,30 @@ class Console:
             )
         self.config = config
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
+        try:
+            self._build(config, world, scenario, seed, world_factory, preset, config_path, replay)
+        except BaseException:
+            # a Ctrl-C (or an error) while the GUI is being built: the server already
+            # serves and the session may already drive the fish; stop both
+            session = getattr(self, "session", None)
+            if session is not None:
+                session.close()
+            self.server.stop()
+            raise
+
+    def _build(
+        self,
+        config: Config,
+        world: WorldKind,
+        scenario: str,
+        seed: int,
+        world_factory: WorldFactory,
+        preset: str | None,
+        config_path: str | None,
+        replay: ReplayLog | None,
+    ) -> None:
+        cc = config.console
+        loopback = is_loopback(cc.host)
         self.session = Session(
             config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
         )
@@ -216,35 +240,40 @@ def run(args: argparse.Namespace) -> int:
 
         config = apply_preset(config, args.preset)  # a bad preset is a ConfigError naming the key
         print(f"boxfish console: fuzzy preset {args.preset!r}")
-    console = Console(
-        config,
-        world=world,
-        scenario=scenario,
-        seed=seed,
-        world_factory=default_world_factory,
-        preset=getattr(args, "preset", None) or None,
-        config_path=getattr(args, "config", None),
-        replay=replay,
-    )
     cc = config.console
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"
-    if console.port != cc.port:
-        print(f"boxfish console: port {cc.port} was busy, using {console.port}")
-    if world == "hw":
-        snap = console.session.wait_for(lambda s: s.decision is not None or bool(s.error), 30.0)
-        if snap.world_kind != "hw":
-            why = snap.error or "hardware world unavailable"
-            print(f"boxfish console: {why}; on the simulator")
-    print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
-    # SIGTERM (systemd, a closing terminal) must stop the fish as Ctrl-C does
+    # SIGTERM (systemd, a closing terminal) must stop the fish as Ctrl-C does, from the
+    # moment the server serves (inside Console()) to the end
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    console: Console | None = None
     try:
+        console = Console(
+            config,
+            world=world,
+            scenario=scenario,
+            seed=seed,
+            world_factory=default_world_factory,
+            preset=getattr(args, "preset", None) or None,
+            config_path=getattr(args, "config", None),
+            replay=replay,
+        )
+        if console.port != cc.port:
+            print(f"boxfish console: port {cc.port} was busy, using {console.port}")
+        if world == "hw":
+            snap = console.session.wait_for(
+                lambda s: s.decision is not None or bool(s.error), 30.0
+            )
+            if snap.world_kind != "hw":
+                why = snap.error or "hardware world unavailable"
+                print(f"boxfish console: {why}; on the simulator")
+        print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
-        print("\nboxfish console: stopping the fish and shutting down")
+        print("\nboxfish console: stopping the fish and shutting down", flush=True)
     finally:
-        console.close()
+        if console is not None:
+            console.close()
         signal.signal(signal.SIGTERM, previous)
     return 0
 

@@ -569,6 +569,68 @@ def test_a_missing_port_or_camera_is_one_line_and_the_ui_says_so(tmp_path: Path,
     assert "Traceback" not in err, err
 
 
+def test_ctrl_c_as_soon_as_the_console_serves_stops_the_fish(lab: Lab, tmp_path: Path) -> None:
+    """Ctrl-C in the first moments (the server already answers while the GUI is still
+    being built) is a clean stop: the message, exit status 0, no traceback, and if the
+    radio has sent anything, its last word to every fish is speed gear 0."""
+    import signal
+    import urllib.request
+
+    from hw.radio import DefaultCodec
+
+    master, slave = open_pty()
+    frames: list[Any] = []
+    decoder = DefaultCodec().decoder()
+    done = threading.Event()
+
+    def read() -> None:
+        while not done.wait(0.01):
+            try:
+                data = master.read(4096)
+            except OSError:
+                return
+            if data:
+                frames.extend(decoder.feed(data))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text(lab.path.read_text().replace(load_config(lab.path).radio.port, slave))
+    port = free_port()
+
+    def answers() -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=0.5):
+                return True
+        except OSError:
+            return False
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console.cli", "console", "--world", "hw", "--config",
+         str(cfg), "--port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=Path(__file__).resolve().parents[2],
+    )  # fmt: skip
+    try:
+        wait_until(lambda: proc.poll() is not None or answers(), timeout=40.0, every=0.02)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30.0)
+        time.sleep(0.2)  # the last stop burst through the pty
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        done.set()
+        reader.join(1.0)
+        master.close()
+    assert proc.returncode == 0, (out, err)
+    assert "boxfish console: stopping the fish and shutting down" in out, out
+    assert "Traceback" not in err, err
+    last: dict[int, Any] = {}
+    for f in frames:
+        last[f.fish_id] = f.gears
+    assert all(g.speed_gear == 0 for g in last.values()), last
+
+
 # ------------------------------------------------------------------------- helpers
 
 
