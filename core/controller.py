@@ -34,7 +34,7 @@ from core.paths import (
 )
 from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, best_assignment, eq3
-from core.situations import Classification, classify_with, in_fad
+from core.situations import Classification, classify_in_region, in_fad
 from core.world import STOP, MotionCommand, Observation, Tracked
 
 __all__ = ["Controller", "goal_bearing", "box_theta", "reach_penalty", "swimming_speed"]
@@ -317,10 +317,9 @@ class Controller:
         for i in (0, 1):
             side = regions.side(roles[i])
             if in_region(fish[i], side, cfg):
-                # criteria 2-3 (the planner is not needed in the attacking region)
-                c = classify_with(
-                    fish[i], side, fad[1 - i], box, lambda i=i: plan(i, roles[i]), cfg
-                )
+                # criteria 2-3 (no planner in the attacking region); in the region, FAD
+                # (criteria 1+2, known for every fish and point) is criterion 2 alone
+                c = classify_in_region(fad[i], fad[1 - i])
             else:
                 c, tracks[i] = niar(i, roles[i])  # criterion 4, with the kept path
             cls.append(c)
@@ -479,13 +478,15 @@ class Controller:
             for f in fish
             for side in (current.left, current.right)
         )
-        if engaged and self._blocked(current.box, cfg):
+        blocked = self._blocked(current.box, cfg)
+        if engaged and blocked:
             engaged = False  # the box is at a wall: pushing on gets nowhere
         # an engaged fish is not sent to another face unless the box has turned so far
         # off the goal that the other face is better by twice the margin
         best, best_regions = face, current
         best_score = (
-            self._face_score(current, face, goal, True) - (2.0 if engaged else 1.0) * margin
+            self._face_score(current, face, goal, True, blocked)
+            - (2.0 if engaged else 1.0) * margin
         )
         bearing = goal_bearing(seen, goal)
         for f in faces:
@@ -546,14 +547,20 @@ class Controller:
         return False
 
     def _face_score(
-        self, regions: TaskRegions, face: int, goal: tuple[float, float], current: bool
+        self,
+        regions: TaskRegions,
+        face: int,
+        goal: tuple[float, float],
+        current: bool,
+        blocked: bool | None = None,
     ) -> float:
         """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus
         :func:`reach_penalty` when the box could not be turned to the goal in time,
         plus pi/2 when there is no room behind the pushed face for a fish to turn onto
         its attacking point (two comfortable radii to the wall), plus pi when the push
         would drive the box into a wall. The tests are looser for the ``current`` face,
-        so a box jittering at a threshold does not flip the face back and forth."""
+        so a box jittering at a threshold does not flip the face back and forth.
+        ``blocked`` is that wall test when the caller has already made it."""
         cfg = self._face_configs[face % 2]
         box = regions.box
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
@@ -562,7 +569,9 @@ class Controller:
         score = abs(box_theta(box, goal)) + reach_penalty(box, goal, cfg)
         if room < needed:
             score += math.pi / 2.0
-        if self._blocked(box, cfg, _WALL_BLOCK_M if current else 2.0 * _WALL_BLOCK_M):
+        if blocked is None:
+            blocked = self._blocked(box, cfg, _WALL_BLOCK_M if current else 2.0 * _WALL_BLOCK_M)
+        if blocked:
             score += math.pi
         # a fish arrives along one of a point's forbidden circles: an end where some
         # point has neither circle inside the tank cannot be reached

@@ -28,6 +28,10 @@ class Role(Enum):
     LEFT = "Left"
     RIGHT = "Right"
 
+    # identity hash (members are singletons and compare by identity): Enum's own
+    # __hash__ is a Python call, and the controller keys its per-tick tables by role
+    __hash__ = object.__hash__
+
     @property
     def other(self) -> Role:
         return Role.RIGHT if self is Role.LEFT else Role.LEFT

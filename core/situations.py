@@ -17,7 +17,14 @@ from core.geometry import Path, Pose
 from core.paths import Plan, obstacles_for, plan_path
 from core.regions import attack_side, feasible_direction, in_region
 
-__all__ = ["Situation", "Classification", "classify", "classify_with", "in_fad"]
+__all__ = [
+    "Situation",
+    "Classification",
+    "classify",
+    "classify_in_region",
+    "classify_with",
+    "in_fad",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +43,15 @@ def in_fad(fish: Pose, side: AttackSide, box: Pose, config: Config) -> bool:
     return in_region(fish, side, config) and feasible_direction(fish, box, config)
 
 
+def classify_in_region(fad: bool, other_fad: bool) -> Classification:
+    """Criteria 2-3 for a fish in its attacking region, given whether it and the other
+    fish have a feasible direction (FAD): SYN, NSYN or NFAD."""
+    if fad:
+        sit = Situation.SYN if other_fad else Situation.NSYN
+        return Classification(sit, None, None, True, True)
+    return Classification(Situation.NFAD, None, None, True, False)
+
+
 def classify_with(
     fish: Pose,
     side: AttackSide,
@@ -49,10 +65,7 @@ def classify_with(
     ``plan_fn()`` is called only in the NIAR branch (planning is the costly part).
     """
     if in_region(fish, side, config):
-        if feasible_direction(fish, box, config):
-            sit = Situation.SYN if other_fad else Situation.NSYN
-            return Classification(sit, None, None, True, True)
-        return Classification(Situation.NFAD, None, None, True, False)
+        return classify_in_region(feasible_direction(fish, box, config), other_fad)
     plan: Plan = plan_fn()
     if plan.feasible is not None:
         return Classification(Situation.FP, plan.feasible, plan, False, False)
