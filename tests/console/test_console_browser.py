@@ -57,13 +57,18 @@ def fresh(console: Console) -> Console:
     return console
 
 
+PAGE_LOAD_MS = 30000
+"""Upper bound on a page reaching its scene. Every open page keeps rendering (WebGL on
+the CPU, no GPU here), so on two loaded cores a new one took over 15 s once."""
+
+
 def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
     def open_page() -> Any:
         ctx = browser.new_context(viewport=VIEWPORT)
+        pages.append(ctx)
         page = ctx.new_page()
         page.goto(url)
-        page.wait_for_function(SCENE_READY_JS, timeout=15000)
-        pages.append(ctx)
+        page.wait_for_function(SCENE_READY_JS, timeout=PAGE_LOAD_MS)
         return page
 
     return open_page
@@ -86,6 +91,8 @@ def timed_page(console: Console, browser: Any, pages: list[Any]) -> tuple[float,
         if elapsed < 5.0:
             break
         print(f"page load took {elapsed:.2f} s; measuring again")
+        page.context.close()  # a page left open keeps rendering and loads the CPUs
+        pages.remove(page.context)
         elapsed, page, client = time_to_scene(console, browser, pages)
     return elapsed, page, client
 
@@ -145,7 +152,7 @@ def time_to_scene(console: Console, browser: Any, pages: list[Any]) -> tuple[flo
     before = set(console.server.get_clients())
     t0 = time.monotonic()
     page.goto(console.url)
-    page.wait_for_function(SCENE_READY_JS, timeout=15000, polling=20)
+    page.wait_for_function(SCENE_READY_JS, timeout=PAGE_LOAD_MS, polling=20)
     box = page.locator("canvas[data-engine]").bounding_box()
     assert box is not None
     # where the top view puts the tank point (3.0, 0.25) on this canvas
@@ -352,11 +359,15 @@ def test_stop_stops_every_fish(fresh: Console, main: tuple[Any, Any]) -> None:
     page.get_by_text("STOPPED").first.wait_for(timeout=5000)
 
 
-@pytest.fixture(scope="module")
-def others(console: Console, browser: Any, pages: list[Any]) -> list[tuple[Any, Any]]:
-    """Two more operator browsers on the loopback console."""
-    open_page = opener(browser, console.url, pages)
-    return [new_client(console, open_page) for _ in range(2)]
+@pytest.fixture
+def others(console: Console, browser: Any) -> Iterator[list[tuple[Any, Any]]]:
+    """Two more operator browsers on the loopback console, closed after the test (an
+    open page keeps rendering and slows the pages later tests open)."""
+    mine: list[Any] = []
+    open_page = opener(browser, console.url, mine)
+    yield [new_client(console, open_page) for _ in range(2)]
+    for ctx in mine:
+        ctx.close()
 
 
 def test_every_browser_sees_the_same_run_and_the_sim_keeps_its_speed(
@@ -412,11 +423,20 @@ def shared() -> Iterator[Console]:
     c.close()
 
 
+@pytest.fixture
+def own_pages() -> Iterator[list[Any]]:
+    """Browser contexts a test opens for itself, closed after it."""
+    opened: list[Any] = []
+    yield opened
+    for ctx in opened:
+        ctx.close()
+
+
 def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
-    shared: Console, browser: Any, pages: list[Any]
+    shared: Console, browser: Any, own_pages: list[Any]
 ) -> None:
     assert shared.url.startswith("http://127.0.0.2:")
-    open_page = opener(browser, shared.url, pages)
+    open_page = opener(browser, shared.url, own_pages)
     visitor, vclient = new_client(shared, open_page)
     operator, oclient = new_client(shared, open_page)
     for page in (visitor, operator):
