@@ -265,27 +265,27 @@ def _hits_box(
         if abs(u) <= hl and abs(v) <= hw:
             return True
         if edges is None:
-            # each edge with its bounding box grown by 1e-9 m (far above the rounding of
-            # an arc's bounds): a segment apart from that box cannot touch the edge
-            edges = []
-            for i in range(4):
-                (ax, ay), (ex, ey) = cs[i], cs[(i + 1) % 4]
-                edges.append(
-                    (
-                        cs[i],
-                        cs[(i + 1) % 4],
-                        (ax if ax < ex else ex) - 1e-9,
-                        (ay if ay < ey else ey) - 1e-9,
-                        (ax if ax > ex else ex) + 1e-9,
-                        (ay if ay > ey else ey) + 1e-9,
-                    )
-                )
+            edges = _edge_boxes(cs)
         for a, b, ex0, ey0, ex1, ey1 in edges:
             if x1 < ex0 or x0 > ex1 or y1 < ey0 or y0 > ey1:
                 continue
             if segment_within(seg, a, b, 0.0):
                 return True
     return False
+
+
+def _edge_boxes(
+    corners: Sequence[tuple[float, float]],
+) -> list[tuple[tuple[float, float], tuple[float, float], float, float, float, float]]:
+    """Each edge of a polygon as ``(a, b, xmin, ymin, xmax, ymax)``: its ends and its
+    bounding box grown by 1e-9 m (far above the rounding of an arc's bounds), so a
+    segment whose bounds miss that box cannot touch the edge."""
+    out = []
+    for a, b in zip(corners, (*corners[1:], corners[0])):
+        (ax, ay), (bx, by) = a, b
+        lo_x, lo_y, hi_x, hi_y = min(ax, bx), min(ay, by), max(ax, bx), max(ay, by)
+        out.append((a, b, lo_x - 1e-9, lo_y - 1e-9, hi_x + 1e-9, hi_y + 1e-9))
+    return out
 
 
 def _loose_bounds(seg: Segment) -> tuple[float, float, float, float]:

@@ -23,12 +23,14 @@ from pymunk._chipmunk_cffi import lib  # type: ignore[attr-defined]
 from pymunk.constraints import Constraint
 
 __all__ = [
+    "Handle",
     "body",
     "constraint",
     "get_angle",
     "get_angular_velocity",
     "get_position",
     "get_velocity",
+    "pose",
     "set_angle",
     "set_angular_velocity",
     "set_damping",
@@ -72,3 +74,9 @@ get_angular_velocity = lib.cpBodyGetAngularVelocity
 set_angular_velocity = lib.cpBodySetAngularVelocity
 set_damping = lib.cpDampedSpringSetDamping
 """``set_damping(damped_spring, c)`` (a ``DampedSpring``, not a rotary one)."""
+
+
+def pose(b: Handle) -> tuple[float, float, float]:
+    """``(x, y, angle)`` of a C body: its centre of gravity's position and its angle."""
+    p = get_position(b)
+    return p.x, p.y, get_angle(b)

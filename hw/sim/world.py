@@ -492,19 +492,15 @@ class SimWorld:
     def truth(self) -> Truth:
         """The true poses and speeds now."""
         self._require_space()
-        get_angle, get_position, get_velocity = cp.get_angle, cp.get_position, cp.get_velocity
-        get_angular_velocity = cp.get_angular_velocity
         d = self._d
         fish: list[FishTruth] = []
         for f in self._fish:
             cb = f.cb
-            a = get_angle(cb)
+            px, py, a = cp.pose(cb)
             c, s = math.cos(a), math.sin(a)
-            p = get_position(cb)
-            px, py = p.x, p.y
-            vel = get_velocity(cb)
+            vel = cp.get_velocity(cb)
             vx, vy = vel.x, vel.y
-            w = get_angular_velocity(cb)
+            w = cp.get_angular_velocity(cb)
             # head velocity = centre velocity + w x r_head
             fish.append(
                 FishTruth(
@@ -516,13 +512,13 @@ class SimWorld:
                 )
             )
         cbox = self._cbox
-        p = get_position(cbox)
-        bv = get_velocity(cbox)
+        bx, by, ba = cp.pose(cbox)
+        bv = cp.get_velocity(cbox)
         return Truth(
             time_s=self.time_s,
-            box=Pose(p.x, p.y, wrap_angle(get_angle(cbox))),
+            box=Pose(bx, by, wrap_angle(ba)),
             box_velocity=(bv.x, bv.y),
-            box_angular_velocity=get_angular_velocity(cbox),
+            box_angular_velocity=cp.get_angular_velocity(cbox),
             fish=tuple(fish),
         )
 
@@ -658,8 +654,7 @@ class SimWorld:
                 fx[i + 1] = ou[3 + 2 * i]
                 fy[i + 1] = ou[4 + 2 * i]
 
-        p = cp.get_position(self._cbox)
-        bx, by = p.x, p.y
+        bx, by, _ = cp.pose(self._cbox)
         # keep each kinematic reference near its body, so the far anchors keep their
         # direction however far a blocked fish's reference has run on
         cp.set_position(self._cbox_water, (bx, by))
@@ -667,13 +662,9 @@ class SimWorld:
         centres = [(bx, by, 0.5 * min(cfg.box.length_m, cfg.box.width_m))]
         speeds = []
         half_fish = 0.5 * cfg.fish.width_m
-        get_angle, get_position, set_position = cp.get_angle, cp.get_position, cp.set_position
         for f in fish:
-            cb = f.cb
-            a = get_angle(cb)
-            p = get_position(cb)
-            px, py = p.x, p.y
-            set_position(f.cref, (px + d * math.cos(a), py + d * math.sin(a)))
+            px, py, a = cp.pose(f.cb)
+            cp.set_position(f.cref, (px + d * math.cos(a), py + d * math.sin(a)))
             centres.append((px, py, half_fish))
             speeds.append(f.speed)
 
@@ -798,14 +789,10 @@ class SimWorld:
         drop = sim.drop_probability
         d = self._d
 
-        get_angle, get_position = cp.get_angle, cp.get_position
-        p = get_position(self._cbox)
-        poses = [(p.x, p.y, get_angle(self._cbox))]
+        poses = [cp.pose(self._cbox)]
         for f in self._fish:
-            cb = f.cb
-            a = get_angle(cb)
-            p = get_position(cb)
-            poses.append((p.x + d * math.cos(a), p.y + d * math.sin(a), a))
+            px, py, a = cp.pose(f.cb)
+            poses.append((px + d * math.cos(a), py + d * math.sin(a), a))
 
         dets: list[_Detection | None] = []
         n_noise = (2 if sig_p > 0.0 else 0) + (1 if sig_h > 0.0 else 0)

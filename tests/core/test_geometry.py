@@ -36,6 +36,20 @@ coords = st.floats(-3.0, 3.0, allow_nan=False)
 poses = st.builds(Pose, coords, coords, angles)
 
 
+def arcs(r_min: float, sweep_min: float) -> st.SearchStrategy[Arc]:
+    """Arcs centred within 2 m of the origin, of radius ``r_min``..1.5 m and sweep
+    ``sweep_min``..2 pi, either way round."""
+    return st.builds(
+        lambda cx, cy, r, a0, sweep, turn: Arc(Circle(cx, cy, r, turn), a0, sweep),
+        st.floats(-2, 2),
+        st.floats(-2, 2),
+        st.floats(r_min, 1.5),
+        angles,
+        st.floats(sweep_min, 2 * math.pi),
+        st.sampled_from([LEFT, RIGHT]),
+    )
+
+
 @given(angles)
 def test_wrap_angle_range_and_equivalence(a: float) -> None:
     w = wrap_angle(a)
@@ -180,20 +194,9 @@ def test_distances_hand_solved() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(
-    st.floats(-2, 2),
-    st.floats(-2, 2),
-    st.floats(0.2, 1.5),
-    angles,
-    st.floats(0.05, 2 * math.pi),
-    st.sampled_from([LEFT, RIGHT]),
-    coords,
-    coords,
-    coords,
-    coords,
-)
-def test_arc_segment_distance_matches_sampling(cx, cy, r, a0, sweep, turn, ax, ay, bx, by) -> None:
-    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+@given(arcs(0.2, 0.05), coords, coords, coords, coords)
+def test_arc_segment_distance_matches_sampling(arc: Arc, ax, ay, bx, by) -> None:
+    r, sweep = arc.circle.radius, arc.sweep
     d = arc_segment_distance(arc, (ax, ay), (bx, by))
     n = 400
     sampled = min(
@@ -218,12 +221,7 @@ offsets = st.one_of(
 
 @settings(max_examples=1500, deadline=None)
 @given(
-    st.floats(-2, 2),
-    st.floats(-2, 2),
-    st.floats(0.05, 1.5),
-    angles,
-    st.floats(0.0, 2 * math.pi),
-    st.sampled_from([LEFT, RIGHT]),
+    arcs(0.05, 0.0),
     angles,
     offsets,
     st.floats(-1.0, 1.0),
@@ -232,11 +230,11 @@ offsets = st.one_of(
     st.booleans(),
 )
 def test_segment_within_answers_as_the_distance_does(
-    cx, cy, r, a0, sweep, turn, phi, off, t0, span, d, chord
+    arc: Arc, phi, off, t0, span, d, chord
 ) -> None:
     """The cheap test agrees with ``segment_distance(...) <= d`` everywhere, also for
     segments tangent to the circle, touching it at an end, or a rounding error away."""
-    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+    cx, cy, r = arc.circle.cx, arc.circle.cy, arc.circle.radius
     if chord:
         # a chord whose ends lie on (or just off) the circle
         q = r + off
@@ -254,16 +252,9 @@ def test_segment_within_answers_as_the_distance_does(
 
 
 @settings(max_examples=300, deadline=None)
-@given(
-    st.floats(-2, 2),
-    st.floats(-2, 2),
-    st.floats(0.1, 1.5),
-    angles,
-    st.floats(0.0, 2 * math.pi),
-    st.sampled_from([LEFT, RIGHT]),
-)
-def test_arc_bounds_contain_the_arc_tightly(cx, cy, r, a0, sweep, turn) -> None:
-    arc = Arc(Circle(cx, cy, r, turn), a0, sweep)
+@given(arcs(0.1, 0.0))
+def test_arc_bounds_contain_the_arc_tightly(arc: Arc) -> None:
+    r = arc.circle.radius
     x0, y0, x1, y1 = segment_bounds(arc)
     pts = [arc.pose_at(arc.length * i / 720).xy for i in range(721)]
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]

@@ -35,6 +35,7 @@ def test_getters_read_what_the_properties_read() -> None:
     assert (v.x, v.y) == tuple(body.velocity)
     assert cp.get_angle(c) == body.angle
     assert cp.get_angular_velocity(c) == body.angular_velocity
+    assert cp.pose(c) == (*body.position, body.angle)
 
 
 def test_setters_write_what_the_properties_show() -> None:
