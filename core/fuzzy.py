@@ -723,6 +723,12 @@ def _role_of(spec: ControllerSpec, variable: str, key: str) -> str:
     raise ConfigError(_join(key, variable), f"no variable {variable!r} (known: {known})")
 
 
+def _with_table(spec: ControllerSpec, role: str, table: dict[str, VariableSpec]) -> ControllerSpec:
+    if role == "inputs":
+        return dataclasses.replace(spec, inputs=table)
+    return dataclasses.replace(spec, outputs=table)
+
+
 def replace_set(
     spec: ControllerSpec, variable: str, label: str, new: SetSpec, *, key: str = ""
 ) -> ControllerSpec:
@@ -744,7 +750,7 @@ def replace_set(
     sets[label] = SetSpec(new.shape, tuple(new.points))
     new_table = dict(table)
     new_table[variable] = VariableSpec(var.universe, sets)
-    out = dataclasses.replace(spec, **{role: new_table})
+    out = _with_table(spec, role, new_table)
     validate_spec(out, key)
     return out
 
@@ -783,7 +789,7 @@ def replace_universe(
         }
     new_table = dict(table)
     new_table[variable] = VariableSpec((lo, hi), sets)
-    out = dataclasses.replace(spec, **{role: new_table})
+    out = _with_table(spec, role, new_table)
     validate_spec(out, key)
     return out
 
@@ -869,8 +875,8 @@ def skfuzzy_reference(
         it is not thread-safe; about 10 ms per call.
     """
     validate_spec(spec, "")
-    import skfuzzy as fuzz
-    from skfuzzy import control as ctrl
+    import skfuzzy as fuzz  # type: ignore[import-untyped]
+    from skfuzzy import control as ctrl  # type: ignore[import-untyped]
 
     def mf_on(x: NDArray[np.float64], s: SetSpec) -> NDArray[np.float64]:
         if s.shape == "triangle":

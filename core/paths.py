@@ -323,7 +323,7 @@ def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
     ]
     if _hits_box(trimmed, trimmed_bounds, obs):
         return False, False
-    near = segs
+    near: Sequence[Segment] = segs
     near_bounds = bounds
     # the last metres of an approach run beside the other fish's own approach (the
     # attacking points are a box width apart): there the other fish is a partner in

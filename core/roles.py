@@ -10,6 +10,7 @@ feasible direction costs its straight distance to the point: it only has to clos
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -77,7 +78,7 @@ def assign_roles(fish: Sequence[Pose], box: Pose, config: Config) -> Assignment:
             costs[(i, role)] = approach_cost(
                 f,
                 side,
-                lambda f=f, side=side, obs=obs: plan_path(f, side, obs, config.comfortable_radius),
+                functools.partial(plan_path, f, side, obs, config.comfortable_radius),
                 box,
                 config,
             )

@@ -686,9 +686,9 @@ class SimWorld:
                     gap = dist - rj - half_fish
                     if dist < 1e-9 or gap >= rng_m:
                         continue
-                    k = strength * (1.0 - max(gap, 0.0) / rng_m) / dist
-                    fx[j] += k * dx
-                    fy[j] += k * dy
+                    kf = strength * (1.0 - max(gap, 0.0) / rng_m) / dist
+                    fx[j] += kf * dx
+                    fy[j] += kf * dy
         self._fx, self._fy, self._torque = fx, fy, torque
 
     def _drive(self) -> None:
