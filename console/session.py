@@ -28,7 +28,6 @@ Public names: the commands (:class:`Start`, :class:`Pause`, :class:`Step`,
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import importlib
 import math
@@ -488,6 +487,10 @@ def hardware_available() -> bool:
 class _Controller(Protocol):
     def step(self, obs: Observation) -> Decision: ...
 
+    def preview(self, obs: Observation) -> Decision:
+        """What ``step`` would decide, with the controller's state left as it was."""
+        ...
+
     def reset(self) -> None: ...
 
 
@@ -842,12 +845,12 @@ class Session:
         """Plan from the current world without touching the controller's state.
 
         While not running, the operator still sees what the controller would do
-        (a moved goal re-plans at once): a copy of the controller decides.
+        (a moved goal re-plans at once): the controller previews, its state untouched.
         """
         if self._world is None or self._controller is None:
             return
         self._obs = self._world.observe()
-        self._decision = copy.deepcopy(self._controller).step(self._obs)
+        self._decision = self._controller.preview(self._obs)
 
     # --- commands --------------------------------------------------------------------
     def _apply(self, cmd: Command) -> None:
@@ -1024,7 +1027,7 @@ class Session:
         now = time.monotonic()
         if self._controller is not None and now - self._watch_preview_s >= 0.5:
             self._watch_preview_s = now  # what the controller would do, twice a second
-            self._decision = copy.deepcopy(self._controller).step(obs)
+            self._decision = self._controller.preview(obs)
         return True
 
     def _running(self) -> bool:

@@ -191,6 +191,15 @@ class Controller:
         return self._state.assignment
 
     # --- the step ------------------------------------------------------------------
+    def preview(self, obs: Observation) -> Decision:
+        """What :meth:`step` would decide from ``obs``, with the controller left as it
+        was (the console shows the plan while the fish are stopped)."""
+        st = self._state
+        try:
+            return self.step(obs)
+        finally:
+            self._state = st
+
     def step(self, obs: Observation) -> Decision:
         """Decide one tick from one observation."""
         st = self._state

@@ -194,6 +194,9 @@ class _Exploding:
             raise ZeroDivisionError("controller bug")
         return self.inner.step(obs)
 
+    def preview(self, obs):
+        return self.inner.preview(obs)
+
     def reset(self) -> None:
         self.inner.reset()
         self.calls = 0
