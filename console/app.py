@@ -28,6 +28,7 @@ from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
 from console.scene import TankScene
 from console.session import (
     Session,
+    Snapshot,
     WorldFactory,
     WorldKind,
     default_world_factory,
@@ -242,9 +243,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"boxfish console: fuzzy preset {args.preset!r}")
     cc = config.console
     access = "open to this machine" if is_loopback(cc.host) else "operators need the passphrase"
-    # SIGTERM (systemd, a closing terminal) must stop the fish as Ctrl-C does, from the
-    # moment the server serves (inside Console()) to the end
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C and SIGTERM (systemd, a closing terminal) stop the fish from the moment the
+    # server serves (inside Console()) to the end. The first one only sets a flag that
+    # this thread polls: a KeyboardInterrupt raised by the handler can land in code that
+    # swallows it (an import's lock callback) and leave the console serving.
+    interrupts = _Interrupts()
+    previous = {sig: signal.signal(sig, interrupts) for sig in (signal.SIGINT, signal.SIGTERM)}
     console: Console | None = None
     try:
         console = Console(
@@ -259,24 +263,50 @@ def run(args: argparse.Namespace) -> int:
         )
         if console.port != cc.port:
             print(f"boxfish console: port {cc.port} was busy, using {console.port}")
-        if world == "hw":
-            snap = console.session.wait_for(
-                lambda s: s.decision is not None or bool(s.error), 30.0
-            )
-            if snap.world_kind != "hw":
+        if world == "hw" and not interrupts.count:
+            snap = _first_decision(console, interrupts, timeout=30.0)
+            if snap.decision is None and not snap.error and not interrupts.count:
+                print("boxfish console: the hardware world has not answered in 30 s")
+            elif snap.world_kind != "hw":
                 why = snap.error or "hardware world unavailable"
                 print(f"boxfish console: {why}; on the simulator")
-        print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
-        while True:
-            time.sleep(0.5)
+        if not interrupts.count:
+            print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
+        while not interrupts.count:
+            time.sleep(0.1)
     except KeyboardInterrupt:
-        print("\nboxfish console: stopping the fish and shutting down", flush=True)
+        pass  # a second Ctrl-C: whatever was slow is abandoned, the fish still stop
     finally:
+        if console is not None or interrupts.count:
+            print("\nboxfish console: stopping the fish and shutting down", flush=True)
         if console is not None:
             console.close()
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+class _Interrupts:
+    """The signal handler: counts Ctrl-C / SIGTERM; the second one raises
+    KeyboardInterrupt, to break out of a step that does not poll the count."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.count += 1
+        if self.count > 1:
+            raise KeyboardInterrupt
+
+
+def _first_decision(console: Console, interrupts: _Interrupts, timeout: float) -> Snapshot:
+    """The first snapshot with a decision or an error (the hardware world opened or
+    failed), polling for Ctrl-C meanwhile; the latest snapshot after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        snap = console.session.latest
+        if snap.decision is not None or snap.error or interrupts.count:
+            return snap
+        if time.monotonic() > deadline:
+            return snap
+        time.sleep(0.05)
