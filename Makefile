@@ -6,18 +6,30 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHROMIUM := /usr/bin/chromium
+# the compiled build of the hot modules (core/_native.py): rebuilt when a source changes;
+# the build itself skips the compiler when its stamp still matches the compiled modules
+NATIVE := build/native/stamp.json
+NATIVE_SRC := $(wildcard core/*.py hw/*.py hw/sim/*.py) tools/build_native.py
 
-.PHONY: run test setup lint typecheck pytest bench clean chromium
+.PHONY: run test setup native lint typecheck pytest bench clean chromium
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test,native]'
 	touch $(STAMP)
 
-setup: $(STAMP)
+# A failed compile is not fatal: everything runs as pure Python, about 1.4x slower
+# (make test then fails tests/test_native.py, which requires the build).
+$(NATIVE): $(NATIVE_SRC) | $(STAMP)
+	@$(BIN)/python tools/build_native.py || \
+	  echo "boxfish: WARNING: no compiled build; running as pure Python (slower)"
+
+native: $(NATIVE)
+
+setup: $(STAMP) $(NATIVE)
 
 # Debian's chromium for the browser tests (never `playwright install`: no downloads here).
 chromium:
@@ -31,13 +43,13 @@ run: setup
 	$(BIN)/boxfish console $(ARGS)
 
 lint: setup
-	$(BIN)/ruff check core hw console tests
+	$(BIN)/ruff check core hw console tests tools
 
 typecheck: setup
 	$(BIN)/pyright
 
 pytest: setup chromium
-	$(BIN)/python -m pytest -n 2 -q $(PYTEST_ARGS)
+	BOXFISH_REQUIRE_NATIVE=1 $(BIN)/python -m pytest -n 2 -q $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 
@@ -45,4 +57,4 @@ bench: setup
 	$(BIN)/boxfish bench --json
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) build .pytest_cache .ruff_cache
