@@ -58,6 +58,10 @@ from typing import Literal
 
 import numpy as np
 import pymunk
+
+# numpy imports its random module lazily, on first use: 13 ms inside the first trial's
+# clock (reset) unless it is imported with this module
+from numpy.random import default_rng
 from pymunk.constraints import DampedRotarySpring, DampedSpring
 
 from core.config import Config
@@ -304,9 +308,9 @@ class SimWorld:
         from the constructor's ``seed`` the first time).
         """
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            self._rng = default_rng(seed)
         elif self._rng is None:
-            self._rng = np.random.default_rng(self._seed)
+            self._rng = default_rng(self._seed)
         rng = self._rng
         rand = _Randoms(rng)
         self._rand = rand
