@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 # A failed compile is not fatal: everything runs as pure Python, about 1.4x slower
-# (make test then fails tests/test_native.py, which requires the build).
+# (make test then fails tests/core/test_native.py, which requires the build).
 $(NATIVE): $(NATIVE_SRC) | $(STAMP)
 	@$(BIN)/python tools/build_native.py || \
 	  echo "boxfish: WARNING: no compiled build; running as pure Python (slower)"
