@@ -24,6 +24,9 @@ pytestmark = pytest.mark.browser
 
 PASSPHRASE = "fuzzy-7"
 POINTS = [(0.2, 0.4), (0.95, 0.9), (1.3, 2.2), (2.6, 0.1)]
+PAGE_MS = 15000
+"""How long the page may take to show something (an upper bound, not a timing test): on
+a slow spell, headless Chromium rendering on the CPU stalls for seconds at a time."""
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +57,7 @@ def operator(console: Console, browser: Any) -> Iterator[tuple[Any, Any, Any]]:
     editor = wait_until(lambda: console.workbench.editor_of(client.client_id), timeout=10.0)
     wait_until(lambda: len(editor.rules) == 2, timeout=10.0)
     page.get_by_role("tab", name="Fuzzy").click()
-    page.get_by_text("Tuning and presets").first.wait_for(timeout=5000)
+    page.get_by_text("Tuning and presets").first.wait_for(timeout=PAGE_MS)
     yield page, client, editor
     ctx.close()
 
@@ -145,7 +148,7 @@ def test_moving_a_breakpoint_changes_the_plot_and_the_next_tick(
     _open_folder(page, "Edit WL")
     _pick(page, ve.pick, "M")
     wait_until(lambda: ve.points[1].value == pytest.approx(0.9))
-    _by_id(page, ve.points[1]).wait_for(state="visible", timeout=5000)
+    _by_id(page, ve.points[1]).wait_for(state="visible", timeout=PAGE_MS)
     old = wb.controllers[0]
     m_before = np.array(plot.data[2])
     wait_until(lambda: _sync(console.session.latest) is not None)
@@ -222,8 +225,8 @@ def test_an_invalid_edit_is_refused_and_the_controller_is_unchanged(
     _by_id(page, ve.points[1]).fill("2.5")
     wait_until(lambda: "Refused" in ve.message.content, timeout=5.0)
     assert "a &lt;= b &lt;= c" in ve.message.content or "a <= b <= c" in ve.message.content
-    page.get_by_text("last valid sets stay in force").first.wait_for(timeout=5000)
-    page.get_by_text("fuzzy.sync.inputs.WL.sets.M.points").first.wait_for(timeout=5000)
+    page.get_by_text("last valid sets stay in force").first.wait_for(timeout=PAGE_MS)
+    page.get_by_text("fuzzy.sync.inputs.WL.sets.M.points").first.wait_for(timeout=PAGE_MS)
     # a slider dragged into a gap (S ending before M starts), sent as the page sends it
     send = """([uuid, value]) => window.__viserMutable.sendMessage(
         {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: value}})"""
@@ -257,7 +260,7 @@ def test_saving_then_loading_a_preset_restores_the_outputs(
     _pick(page, editor.defuzz, "centroid · Mamdani")
     wait_until(lambda: wb.tuning.fuzzy.defuzz == "centroid")
     tuned = _outputs(_taken(console).sync)
-    page.locator("[data-dirty='1']").first.wait_for(timeout=5000)  # unsaved changes
+    page.locator("[data-dirty='1']").first.wait_for(timeout=PAGE_MS)  # unsaved changes
 
     name = _text_input(page, "Save as")
     name.fill("wb-browser")
@@ -265,8 +268,8 @@ def test_saving_then_loading_a_preset_restores_the_outputs(
     page.get_by_role("button", name="Save preset").click()
     wait_until(lambda: wb.tuning.preset == "wb-browser" and not wb.tuning.dirty)
     assert (Path(wb.presets_dir) / "wb-browser.toml").is_file()
-    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=5000)
-    page.locator("[data-dirty='0']").first.wait_for(timeout=5000)
+    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=PAGE_MS)
+    page.locator("[data-dirty='0']").first.wait_for(timeout=PAGE_MS)
 
     page.get_by_role("button", name="Reset to paper defaults").click()
     wait_until(lambda: wb.tuning.preset is None and wb.tuning.fuzzy.defuzz == "centre_average")
@@ -277,8 +280,8 @@ def test_saving_then_loading_a_preset_restores_the_outputs(
     page.get_by_role("button", name="Load preset").click()
     wait_until(lambda: wb.tuning.preset == "wb-browser", timeout=5.0)
     assert _outputs(_taken(console).sync) == tuned
-    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=5000)
-    page.get_by_text("Loaded preset").first.wait_for(timeout=5000)
+    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=PAGE_MS)
+    page.get_by_text("Loaded preset").first.wait_for(timeout=PAGE_MS)
     # the widgets follow the preset in force
     wait_until(lambda: editor.rules["sync"].rules[4].value == "VL M · VR M")
     wait_until(lambda: editor.defuzz.value == "centroid · Mamdani")
@@ -308,7 +311,7 @@ def test_the_rule_viewer_follows_the_running_trial(fresh: tuple[Console, Any, An
         r.dataset.firing, r.querySelector('.wbb div').style.width])"""
     shown: list[tuple[str, ...]] = []
     try:
-        deadline = time.monotonic() + 8.0
+        deadline = time.monotonic() + 20.0  # it stops at 4 distinct readings
         while time.monotonic() < deadline and len(set(shown)) < 4:
             got = page.evaluate(read)
             assert len(got) == 9
@@ -355,8 +358,8 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     assert c is not None and c.first_seed == 0 and c.current.trials == c.baseline.trials == 4
     assert c.current_label.startswith("this tuning") and c.baseline_label == "paper defaults"
     assert speed == pytest.approx(1.0, abs=0.25)  # the live view kept its pace
-    page.locator("table.wbe tr[data-row='success']").first.wait_for(timeout=5000)
-    page.get_by_text("paired on seeds 0–3").first.wait_for(timeout=5000)
+    page.locator("table.wbe tr[data-row='success']").first.wait_for(timeout=PAGE_MS)
+    page.get_by_text("paired on seeds 0–3").first.wait_for(timeout=PAGE_MS)
     # the baseline's figures are those of the same seeds run directly
     from hw.trial import run_batch
 
@@ -373,8 +376,8 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
         operator, oclient = open_panel(shared, ctx)
         for page in (visitor, operator):
             page.get_by_role("tab", name="Fuzzy").click()
-            page.get_by_text("View-only").first.wait_for(timeout=5000)
-            page.locator("table.wbt[data-controller='sync']").first.wait_for(timeout=5000)
+            page.get_by_text("View-only").first.wait_for(timeout=PAGE_MS)
+            page.locator("table.wbt[data-controller='sync']").first.wait_for(timeout=PAGE_MS)
             assert page.get_by_text("Tuning and presets").count() == 0
             assert page.get_by_text("Edit WL", exact=True).count() == 0
             assert page.get_by_role("button", name="Evaluate").count() == 0
@@ -386,7 +389,7 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
         operator.get_by_role("button", name="Unlock controls", exact=True).click()
         editor = wait_until(lambda: shared.workbench.editor_of(oclient.client_id), timeout=5.0)
         operator.get_by_role("tab", name="Fuzzy").click()
-        operator.get_by_text("Tuning and presets").first.wait_for(timeout=5000)
+        operator.get_by_text("Tuning and presets").first.wait_for(timeout=PAGE_MS)
         assert operator.get_by_text("View-only").count() == 0
         # the visitor replays the operator's widgets on its own websocket
         wait_until(lambda: ("sync", "WL") in editor.variables and len(editor.rules) == 2)
@@ -417,11 +420,11 @@ def test_the_surfaces_are_drawn(fresh: tuple[Console, Any, Any, Any]) -> None:
     """The heat map image arrives and the theta curves show both outputs."""
     _console, page, _client, _editor = fresh
     img = page.locator("img[src^='blob:'], img[src^='data:']").last
-    img.wait_for(timeout=5000)
+    img.wait_for(timeout=PAGE_MS)
     wait_until(lambda: page.evaluate("(e) => e.naturalWidth", img.element_handle()) > 300)
     page.get_by_text("Pushing: theta → VL, VR").first.click()
     title = "VL, VR [mm/s] against theta"
-    page.locator(".u-title", has_text=title).first.wait_for(timeout=5000)
+    page.locator(".u-title", has_text=title).first.wait_for(timeout=PAGE_MS)
 
     def coloured(rgb: tuple[int, int, int]) -> int:
         px = _plot_pixels(page, title).reshape(-1, 3)
