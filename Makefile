@@ -6,10 +6,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHROMIUM := /usr/bin/chromium
-# the compiled build of the hot modules (core/_native.py): rebuilt when a source changes;
+# the compiled build of the hot modules (boxfish_native.py): rebuilt when a source changes;
 # the build itself skips the compiler when its stamp still matches the compiled modules
 NATIVE := build/native/stamp.json
-NATIVE_SRC := $(wildcard core/*.py hw/*.py hw/sim/*.py) tools/build_native.py
+NATIVE_SRC := $(wildcard core/*.py hw/*.py hw/sim/*.py) boxfish_native.py tools/build_native.py
 
 .PHONY: run test setup native lint typecheck pytest bench clean chromium
 
@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 # A failed compile is not fatal: everything runs as pure Python, about 1.4x slower
-# (make test then fails tests/core/test_native.py, which requires the build).
+# (make test then fails tests/test_boxfish_native.py, which requires the build).
 $(NATIVE): $(NATIVE_SRC) | $(STAMP)
 	@$(BIN)/python tools/build_native.py || \
 	  echo "boxfish: WARNING: no compiled build; running as pure Python (slower)"
@@ -43,7 +43,7 @@ run: setup
 	$(BIN)/boxfish console $(ARGS)
 
 lint: setup
-	$(BIN)/ruff check core hw console tests tools
+	$(BIN)/ruff check core hw console tests tools boxfish_native.py
 
 typecheck: setup
 	$(BIN)/pyright

@@ -15,8 +15,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+import boxfish_native
 from console.cmd_plan import load_run_config, scenario_observation
-from core import _native
 from core.config import Config
 from core.controller import Controller
 from core.decision import Role
@@ -103,7 +103,7 @@ def bench(config: Config, repeat: int = 2000) -> dict:
         "skfuzzy_sync_p99_us": round(sk_p99, 1),
         "speedup_sync_vs_skfuzzy": round(sk_med / sync_med, 1) if sync_med > 0 else math.inf,
         "targets": {"control_step_us_max": 200.0, "speedup_min": 100.0},
-        "build": _native.state(),
+        "build": boxfish_native.state(),
         "repeat": repeat,
     }
     out["targets_met"] = bool(

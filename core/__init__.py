@@ -1,9 +1,9 @@
 """The control core: the paper's method, pure (no I/O, clocks, threads or hardware).
 
-Importing it only lets ``_native`` put the compiled copy of the hot modules in front of
-their sources, when that copy was built from exactly these sources.
+Importing it only lets ``boxfish_native`` (beside the packages) put the compiled copy of
+the hot modules in front of their sources, when it was built from exactly these sources.
 """
 
-from core import _native
+import boxfish_native
 
-_native.activate(__path__, "core")
+boxfish_native.activate(__path__, "core")

@@ -1,5 +1,5 @@
 """The world the controller talks to: camera + vision, fish radio, and the simulator."""
 
-from core import _native
+import boxfish_native
 
-_native.activate(__path__, "hw")
+boxfish_native.activate(__path__, "hw")

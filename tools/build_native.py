@@ -1,4 +1,4 @@
-"""Compile the hot modules (``core._native.MODULES``) with mypyc into ``build/native/``.
+"""Compile the hot modules (``boxfish_native.MODULES``) with mypyc into ``build/native/``.
 
 Run by ``make native`` (and so by ``make setup``, ``make run`` and ``make test``)::
 
@@ -27,9 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-os.environ["BOXFISH_PURE"] = "1"  # importing core must not load the build being replaced
 
-from core import _native  # noqa: E402
+import boxfish_native as _native  # noqa: E402
 
 
 @contextlib.contextmanager
@@ -68,7 +67,7 @@ def _compile(work: Path) -> Path:
             group_name=_native.GROUP,
             target_dir=str(work / "c"),
             opt_level="3",
-            multi_file=True,  # one C file per module: the compiler runs them in parallel
+            multi_file=True,  # one C file per module, not one for the whole group
         )
         setup(
             name="boxfish-native",
@@ -94,14 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="rebuild even if current")
     args = parser.parse_args(argv)
     before = _native.fingerprint()
-    if not args.force and _native.STAMP.exists():
-        try:
-            if json.loads(_native.STAMP.read_text()).get("fingerprint") == before:
-                _native.STAMP.touch()  # newer than the sources: make stops asking
-                print("build/native: up to date")
-                return 0
-        except (OSError, ValueError, AttributeError):
-            pass  # unreadable stamp: rebuild
+    if not args.force and _native.stamp_problem(before) is None:
+        _native.STAMP.touch()  # newer than the sources: make stops asking
+        print("build/native: up to date")
+        return 0
     _native.BUILD.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=".native-", dir=_native.BUILD.parent) as tmp:

@@ -1,5 +1,5 @@
 """The built-in simulator (pymunk), behind the same world protocol as the tank."""
 
-from core import _native
+import boxfish_native
 
-_native.activate(__path__, "hw/sim")
+boxfish_native.activate(__path__, "hw/sim")

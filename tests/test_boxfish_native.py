@@ -1,4 +1,4 @@
-"""The compiled build of the hot modules (core/_native.py, tools/build_native.py).
+"""The compiled build of the hot modules (boxfish_native.py, tools/build_native.py).
 
 Three promises: ``make test`` runs the compiled build, a build never shadows sources it
 was not compiled from, and compiled code computes exactly what the Python computes
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from core import _native
+import boxfish_native as _native
 
 REQUIRED = os.environ.get("BOXFISH_REQUIRE_NATIVE") == "1"
 """Set by ``make test``: the build must be current and in use."""
@@ -91,7 +91,7 @@ def _trial_log(tmp_path: Path, tag: str, pure: bool, scenario: str, seed: int) -
         env["BOXFISH_PURE"] = "1"
     code = (
         "import sys\n"
-        "from core import _native\n"
+        "import boxfish_native as _native\n"
         "from console.cli import main\n"
         "print(_native.state())\n"
         "sys.exit(main(sys.argv[1:]))\n"

@@ -3,15 +3,16 @@
 The control loop's modules (geometry, planner, controller, fuzzy engine, the
 simulator's inner loop) are plain, typed Python and always run as such. ``make setup``
 also compiles them with mypyc (``tools/build_native.py``) into ``build/native/``, about
-1.4x faster; when ``core`` and ``hw.sim`` are imported, :func:`activate` puts that build
+1.4x faster; when ``core``, ``hw`` and ``hw.sim`` are imported, :func:`activate` puts that build
 in front of the sources, but only if its stamp records exactly the bytes of the sources
 on disk now. Edit a module and the next import runs the Python you wrote (with the
 reason in :func:`state`) until ``make native`` rebuilds; a build never shadows code it
 was not made from. ``BOXFISH_PURE=1`` runs pure Python regardless.
 
-The compiled modules compute the same numbers: ``tests/test_native.py`` runs trials
-both ways and compares every tick. Nothing here is control logic: it only chooses
-which copy of the same code Python imports.
+The compiled modules compute the same numbers: ``tests/test_boxfish_native.py`` runs
+trials both ways and compares every tick. Nothing here is control logic: it only chooses
+which copy of the same code Python imports. It sits beside the packages, not in
+``core``, because it reads files and the environment; it imports only the stdlib.
 """
 
 from __future__ import annotations
@@ -25,9 +26,19 @@ import sys
 from collections.abc import MutableSequence
 from pathlib import Path
 
-__all__ = ["BUILD", "GROUP", "MODULES", "ROOT", "STAMP", "activate", "fingerprint", "state"]
+__all__ = [
+    "BUILD",
+    "GROUP",
+    "MODULES",
+    "ROOT",
+    "STAMP",
+    "activate",
+    "fingerprint",
+    "stamp_problem",
+    "state",
+]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent
 """The checkout: the directory holding ``core/`` and ``hw/``."""
 BUILD = ROOT / "build" / "native"
 STAMP = BUILD / "stamp.json"
@@ -63,18 +74,29 @@ def fingerprint() -> str:
     return h.hexdigest()
 
 
+def stamp_problem(current: str | None = None) -> str | None:
+    """None when the build's stamp records the sources' ``current`` fingerprint (by
+    default computed now); otherwise why the build cannot be used."""
+    try:
+        stamp = json.loads(STAMP.read_text())
+    except FileNotFoundError:
+        return "no compiled build (run `make native`)"
+    except (OSError, ValueError) as exc:
+        return f"unreadable {STAMP} ({exc})"
+    if current is None:
+        current = fingerprint()
+    if not isinstance(stamp, dict) or stamp.get("fingerprint") != current:
+        return "the sources changed since the compiled build (run `make native`)"
+    return None
+
+
 def _load() -> str:
     """Decide once per process; returns the state string (see :func:`state`)."""
     if os.environ.get("BOXFISH_PURE", "") not in ("", "0"):
         return "pure: BOXFISH_PURE is set"
-    try:
-        stamp = json.loads(STAMP.read_text())
-    except FileNotFoundError:
-        return "pure: no compiled build (run `make native`)"
-    except (OSError, ValueError) as exc:
-        return f"pure: unreadable {STAMP} ({exc})"
-    if not isinstance(stamp, dict) or stamp.get("fingerprint") != fingerprint():
-        return "pure: the sources changed since the compiled build (run `make native`)"
+    problem = stamp_problem()
+    if problem is not None:
+        return f"pure: {problem}"
     name = f"{GROUP}__mypyc"
     lib = BUILD / f"{name}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
     spec = importlib.util.spec_from_file_location(name, lib)
@@ -93,16 +115,14 @@ def _load() -> str:
 def activate(package_path: MutableSequence[str], package_dir: str) -> None:
     """Put the compiled build of package ``package_dir`` (``"core"``, ``"hw/sim"``) in
     front of its sources on the package's ``__path__``, if the build is current."""
-    global _state
-    if _state is None:
-        _state = _load()
-    if _state == "compiled":
+    if state() == "compiled":
         package_path.insert(0, str(BUILD / package_dir))
 
 
 def state() -> str:
     """``"compiled"``, or ``"pure: <why>"``: which copy of the hot modules this process
-    runs (decided at the first import of ``core``)."""
+    runs (decided once, at the first call: the first import of ``core`` or ``hw``)."""
+    global _state
     if _state is None:
-        raise RuntimeError("core._native.state(): core was imported without activate()")
+        _state = _load()
     return _state
