@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=None, help="simulated seconds")
     p.add_argument("--hil", action="store_true", help="hardware in the loop: camera + radio")
     p.add_argument(
-        "--diagnose", action="store_true", help="also count where the time went (hw.diagnose)"
+        "--diagnose", action="store_true", help="also count where the time went (trials.diagnose)"
     )
 
     p = sub.add_parser("batch", help="run many random trials in parallel and aggregate")
@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--diagnose",
         action="store_true",
-        help="also count where the time went, successes vs failures (hw.diagnose)",
+        help="also count where the time went, successes vs failures (trials.diagnose)",
     )
 
     p = sub.add_parser("console", help="start the operator console (browser)")

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     summary = decision_summary(decision, config)
     summary["scenario"] = scenario.name
     if args.png:
-        from console.plot import plot_decision
+        from trials.plot import plot_decision
 
         plot_decision(decision, scenario.fish, config, args.png)
         summary["png"] = args.png

@@ -1,6 +1,6 @@
 """``boxfish trial`` and ``boxfish batch``: headless simulated trials from the command line.
 
-The work is in :mod:`hw.trial`; this module reads the arguments, prints, and returns the
+The work is in :mod:`trials`; this module reads the arguments, prints, and returns the
 exit status (0 = trial succeeded / batch ran, 1 = the trial did not reach the goal,
 2 = a usage error such as an option that is not available yet).
 """
@@ -33,8 +33,8 @@ def _config(args: argparse.Namespace) -> Config:
 
 def run_trial(args: argparse.Namespace) -> int:
     """Run one trial; print its metrics (``--json``: the JSON object)."""
-    from hw.trial import plot_trial
-    from hw.trial import run_trial as trial
+    from trials.episode import run_trial as trial
+    from trials.plot import plot_trial
 
     config = _config(args)
     scenario = resolve(args.scenario, config, args.seed)
@@ -46,7 +46,7 @@ def run_trial(args: argparse.Namespace) -> int:
             return 2
         # the whole chain: rendered camera -> vision -> controller -> radio -> pty ->
         # fish emulator -> simulator
-        from hw.hil import run_hil_trial
+        from trials.hil import run_hil_trial
 
         hil = run_hil_trial(
             config,
@@ -93,7 +93,7 @@ def run_trial(args: argparse.Namespace) -> int:
         if args.log:
             print(f"  log: {args.log}")
         if r.diagnostics is not None:
-            from hw.diagnose import format_trial
+            from trials.diagnose import format_trial
 
             print(format_trial(r.diagnostics))
         if extra:
@@ -133,7 +133,7 @@ class _Progress:
 
 def run_batch(args: argparse.Namespace) -> int:
     """Run ``--trials`` random trials in ``--workers`` processes; print the aggregate."""
-    from hw.trial import run_batch as batch
+    from trials.batch import run_batch as batch
 
     config = _config(args)
     if args.trials < 1:
@@ -169,7 +169,7 @@ def run_batch(args: argparse.Namespace) -> int:
         print("  failed: " + ", ".join(f"seed {r.seed}" for r in failed))
     print(f"  wall time {result.wall_time_s:.1f} s")
     if diag is not None:
-        from hw.diagnose import format_report
+        from trials.diagnose import format_report
 
         print(format_report(diag))
     return 0

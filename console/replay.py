@@ -1,16 +1,12 @@
 """Replay a recorded trial in the console: ``boxfish console --replay out.jsonl``.
 
-``boxfish trial --log out.jsonl`` writes a header (scenario, seed, the whole config)
-and one JSON line per control tick: what the controller saw (the observation), a
-summary of what it decided (per fish: role, situation, command, gears) and, from the
-simulator, the true poses. The scene needs more than the summary (paths, circles,
-labels), so :func:`load_replay` rebuilds each tick's observation and re-runs a fresh
-:class:`core.controller.Controller` over the ticks in order, with the config from the
-header. The controller is deterministic (same config, same observations, same
-decisions), so the recomputed situations, roles and commands must equal the logged
-ones; each difference is kept as a :class:`Mismatch` and shown in the panel. A
-mismatch means the control code or its config changed since the recording (or a
-float differs between machines).
+``boxfish trial --log out.jsonl`` writes a trial log (:mod:`trials.log`): a header
+(scenario, seed, the whole config) and one JSON line per control tick. The scene needs
+more than the log's summary of each decision (paths, circles, labels), so
+:func:`load_replay` makes every decision again with :func:`trials.redecide.redecide` —
+the same episode runner as every other run, over the logged observations — and keeps
+each difference from the logged decision as a :class:`~trials.redecide.Mismatch`,
+shown in the panel.
 
 Compute, then draw: :func:`load_replay` returns a frozen :class:`ReplayLog`, and
 :meth:`ReplayLog.snapshot` turns one tick into the :class:`~console.session.Snapshot`
@@ -46,7 +42,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import viser
@@ -62,19 +58,16 @@ from console.session import (
     Telemetry,
     Trails,
 )
-from core.config import Config, ConfigError, config_from_dict
-from core.decision import Decision, Role, Situation
+from core.config import Config
+from core.decision import Decision
 from core.geometry import Pose
-from core.world import STOP, MotionCommand, Observation, Tracked
-from hw.gears import Gears
-from hw.trial import parse_log_lines
+from core.world import STOP, ControllerFactory
+from trials.log import LOG_VERSION, LogError, LoggedTick, read_log
+from trials.redecide import Mismatch, redecide
 
 __all__ = [
     "LOG_VERSION",
     "REPLAY_SPEEDS",
-    "LoggedFish",
-    "LoggedTick",
-    "Mismatch",
     "ReplayCommand",
     "ReplayControls",
     "ReplayError",
@@ -91,15 +84,8 @@ __all__ = [
     "load_replay",
 ]
 
-LOG_VERSION = 1
-"""The ``version`` of the trial logs this module reads (``hw.trial.LOG_VERSION``)."""
 REPLAY_SPEEDS = (Speed.X1, Speed.X2, Speed.X5, Speed.X10)
 """Replay speeds offered to operators (log seconds per wall second)."""
-COMMAND_TOL = 1e-9
-"""A recomputed command equals the logged one within this [m/s, rad/s]: the log keeps
-every float exactly, so this only forgives the last bit of a different libm."""
-MAX_LOG_BYTES = 512 * 1024 * 1024
-"""Larger files are refused (a 180 s trial at 10 Hz is about 2 MB)."""
 
 
 class ReplayError(ValueError):
@@ -108,88 +94,6 @@ class ReplayError(ValueError):
 
 
 # ----------------------------------------------------------------------- the log
-
-
-@dataclass(frozen=True, slots=True)
-class LoggedFish:
-    """What the log says one fish was told at one tick."""
-
-    role: Role
-    situation: Situation
-    command: MotionCommand
-    gears: Gears | None
-    behaviour: str
-
-
-@dataclass(frozen=True, slots=True)
-class LoggedTick:
-    """One control tick as logged.
-
-    Attributes:
-        line: its line in the file (1 = the header).
-        time_s: world time of the tick [s].
-        observation: what the controller saw, rebuilt.
-        truth: true poses ``(box, fish 0, fish 1)`` from the simulator, or None.
-        speeds: actual speed of each fish [m/s]: the simulator's, else the tracker's.
-        fish: the logged per-fish decisions, in fish-index order.
-        theta: box heading minus goal bearing [rad] as logged.
-        goal_reached: as logged.
-        note: the decision's note as logged.
-    """
-
-    line: int
-    time_s: float
-    observation: Observation
-    truth: tuple[Pose, ...] | None
-    speeds: tuple[float, float]
-    fish: tuple[LoggedFish, ...]
-    theta: float
-    goal_reached: bool
-    note: str
-
-
-@dataclass(frozen=True, slots=True)
-class Mismatch:
-    """A recomputed decision that differs from the logged one.
-
-    Attributes:
-        tick: index of the tick (0 = the first).
-        line: its line in the file.
-        time_s: its world time [s].
-        fish: the fish, or None for the whole decision.
-        what: ``"situation"``, ``"role"``, ``"command"``, ``"fish count"``,
-            ``"goal reached"`` or ``"error"`` (the controller raised).
-        logged: the logged value, as text.
-        recomputed: the recomputed value, as text.
-    """
-
-    tick: int
-    line: int
-    time_s: float
-    fish: int | None
-    what: str
-    logged: str
-    recomputed: str
-
-    def __str__(self) -> str:
-        who = f"fish {self.fish} " if self.fish is not None else ""
-        return (
-            f"tick {self.tick + 1} (line {self.line}, {self.time_s:.1f} s): {who}{self.what}: "
-            f"logged {self.logged}, recomputed {self.recomputed}"
-        )
-
-
-class _Controller(Protocol):
-    def step(self, obs: Observation) -> Decision: ...
-
-
-ControllerFactory = Callable[[Config], _Controller]
-
-
-def _default_controller(config: Config) -> _Controller:
-    from core.controller import Controller
-
-    return Controller(config)
 
 
 @dataclass(frozen=True, eq=False)
@@ -378,162 +282,18 @@ class ReplayLog:
 # ------------------------------------------------------------------ reading a log
 
 
-def _lines(path: str) -> list[bytes]:
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if p.is_dir():
-            raise ReplayError(f"{path}: a directory, not a trial log")
-        if size > MAX_LOG_BYTES:
-            raise ReplayError(
-                f"{path}: {size / 1e6:.0f} MB, larger than a trial log can be "
-                f"({MAX_LOG_BYTES / 1e6:.0f} MB)"
-            )
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise ReplayError(f"{path}: no such file") from None
-    except PermissionError:
-        raise ReplayError(f"{path}: permission denied") from None
-    except OSError as e:
-        raise ReplayError(f"{path}: cannot read it ({e.strerror or e})") from None
-    return data.splitlines()
-
-
-def _records(path: str) -> tuple[list[tuple[int, Any]], int | None]:
-    """The JSON records with their line numbers, and the number of an incomplete last
-    line that was skipped (``hw.trial.parse_log_lines``: the one rule for logs)."""
-    try:
-        return parse_log_lines(_lines(path), path)
-    except ValueError as e:
-        raise ReplayError(str(e)) from None
-
-
-def _why(e: Exception) -> str:
-    if isinstance(e, KeyError):
-        return f"no {e.args[0]!r}"
-    return str(e) or type(e).__name__
-
-
-def _floats(value: Any, n: int, what: str) -> tuple[float, ...]:
-    if not isinstance(value, list | tuple) or len(value) < n:
-        raise ValueError(f"{what} needs {n} numbers, got {value!r:.60}")
-    out = tuple(float(v) for v in value[:n])
-    return out
-
-
-def _pose(value: Any, what: str) -> Pose:
-    return Pose(*_floats(value, 3, what))
-
-
-def _tracked(value: Any, what: str) -> Tracked | None:
-    """``[x, y, heading, confidence, vx, vy]`` as ``hw.trial`` writes it, or null."""
-    if value is None:
-        return None
-    x, y, h, conf, vx, vy = _floats(value, 6, what)
-    return Tracked(Pose(x, y, h), conf, (vx, vy))
-
-
-def _fish_record(value: Any, i: int) -> LoggedFish:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"decision fish {i} is not an object")
-    v, w = _floats(value["command"], 2, f"fish {i} command")
-    g = value.get("gears")
-    gears = Gears(*(int(x) for x in _floats(g, 3, f"fish {i} gears"))) if g is not None else None
-    return LoggedFish(
-        role=Role(value["role"]),
-        situation=Situation(value["situation"]),
-        command=MotionCommand(v, w),
-        gears=gears,
-        behaviour=str(value.get("behaviour", "")),
-    )
-
-
-def _tick(rec: Mapping[str, Any]) -> LoggedTick:
-    o = rec["obs"]
-    if not isinstance(o, Mapping):
-        raise ValueError("'obs' is not an object")
-    if not isinstance(o["fish"], list):
-        raise ValueError("obs 'fish' is not a list")
-    gx, gy = _floats(o["goal"], 2, "obs goal")
-    obs = Observation(
-        time_s=float(o["t"]),
-        frame=int(o["frame"]),
-        box=_tracked(o["box"], "obs box"),
-        fish=tuple(_tracked(f, f"obs fish {i}") for i, f in enumerate(o["fish"])),
-        goal=(gx, gy),
-    )
-    d = rec["decision"]
-    if not isinstance(d, Mapping) or not isinstance(d["fish"], list):
-        raise ValueError("'decision' has no list of fish")
-    fish = tuple(_fish_record(f, i) for i, f in enumerate(d["fish"]))
-    truth: tuple[Pose, ...] | None = None
-    speeds: list[float] = [
-        math.hypot(*f.velocity) if f is not None else math.nan for f in obs.fish[:2]
-    ]
-    tr = rec.get("truth")
-    if tr is not None:
-        truth = (_pose(tr["box"], "truth box"),) + tuple(
-            _pose(p, f"truth fish {i}") for i, p in enumerate(tr["fish"])
-        )
-        if tr.get("speed") is not None:
-            speeds = [float(s) for s in tr["speed"][:2]]
-    while len(speeds) < 2:
-        speeds.append(math.nan)
-    theta = d.get("theta")
-    return LoggedTick(
-        line=0,
-        time_s=float(rec["t"]),
-        observation=obs,
-        truth=truth,
-        speeds=(speeds[0], speeds[1]),
-        fish=fish,
-        theta=float(theta) if theta is not None else math.nan,
-        goal_reached=bool(d.get("goal_reached", False)),
-        note=str(d.get("note", "")),
-    )
-
-
-def _command_text(c: MotionCommand) -> str:
-    return f"({c.speed * 1000:.3f} mm/s, {math.degrees(c.turn_rate):+.4f} deg/s)"
-
-
-def _compare(k: int, tick: LoggedTick, d: Decision) -> list[Mismatch]:
-    out: list[Mismatch] = []
-
-    def miss(fish: int | None, what: str, logged: str, recomputed: str) -> None:
-        out.append(Mismatch(k, tick.line, tick.time_s, fish, what, logged, recomputed))
-
-    if len(d.fish) != len(tick.fish):
-        miss(None, "fish count", str(len(tick.fish)), str(len(d.fish)))
-    for i, (fd, lf) in enumerate(zip(d.fish, tick.fish)):
-        if fd.situation is not lf.situation:
-            miss(i, "situation", lf.situation.value, fd.situation.value)
-        if fd.role is not lf.role:
-            miss(i, "role", lf.role.value, fd.role.value)
-        a, b = fd.command, lf.command
-        if not (
-            math.isclose(a.speed, b.speed, rel_tol=0.0, abs_tol=COMMAND_TOL)
-            and math.isclose(a.turn_rate, b.turn_rate, rel_tol=0.0, abs_tol=COMMAND_TOL)
-        ):
-            miss(i, "command", _command_text(b), _command_text(a))
-    if d.goal_reached != tick.goal_reached:
-        miss(None, "goal reached", str(tick.goal_reached), str(d.goal_reached))
-    return out
-
-
 def load_replay(
     path: str | os.PathLike[str],
     *,
     controller_factory: ControllerFactory | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> ReplayLog:
-    """Read a ``boxfish trial --log`` file, recompute its decisions and check them.
+    """Read a ``boxfish trial --log`` file, make its decisions again and check them.
 
     Args:
         path: the log.
         controller_factory: builds the controller that re-decides every tick from the
-            header's config; default ``core.controller.Controller`` (what
-            ``boxfish trial`` runs).
+            header's config; default the paper's controller (what ``boxfish trial`` runs).
         progress: called with ``(ticks done, ticks)`` while re-deciding.
 
     Returns:
@@ -545,89 +305,25 @@ def load_replay(
             message names the line), or there is no complete tick.
     """
     where = os.fspath(path)
-    records, skipped = _records(where)
-    if not records:
-        if skipped is not None:
-            raise ReplayError(f"{where}:{skipped}: not a boxfish trial log (not a JSON header)")
-        raise ReplayError(f"{where}: empty, not a boxfish trial log")
-    line0, header = records[0]
-    if not isinstance(header, Mapping) or header.get("type") != "header":
-        raise ReplayError(f"{where}:{line0}: not a boxfish trial log (no header line)")
-    version = header.get("version")
-    if version != LOG_VERSION:
-        raise ReplayError(
-            f"{where}:{line0}: log version {version!r}; this console reads version {LOG_VERSION}"
-        )
     try:
-        config = config_from_dict(header.get("config", {}))
-        scen = header["scenario"]
-        scenario = str(scen["name"]) if isinstance(scen, Mapping) else str(scen)
-        seed = int(header.get("seed", 0))
-    except ConfigError as e:
-        raise ReplayError(f"{where}:{line0}: config: {e}") from None
-    except (KeyError, TypeError, ValueError) as e:
-        raise ReplayError(f"{where}:{line0}: malformed header ({_why(e)})") from None
-
-    ticks: list[LoggedTick] = []
-    result: Mapping[str, Any] | None = None
-    for line, rec in records[1:]:
-        if not isinstance(rec, Mapping):
-            raise ReplayError(f"{where}:{line}: not a log record (a JSON object)")
-        kind = rec.get("type")
-        if kind == "tick":
-            try:
-                tick = dataclasses.replace(_tick(rec), line=line)
-            except (KeyError, IndexError, TypeError, ValueError) as e:
-                raise ReplayError(f"{where}:{line}: malformed tick ({_why(e)})") from None
-            if ticks and tick.time_s < ticks[-1].time_s:
-                raise ReplayError(
-                    f"{where}:{line}: time goes back ({tick.time_s} s after {ticks[-1].time_s} s)"
-                )
-            ticks.append(tick)
-        elif kind == "result":
-            result = dict(rec)
-        elif kind == "header":
-            raise ReplayError(f"{where}:{line}: a second header (two logs in one file?)")
-        # other record types are for other readers
-    notes: list[str] = []
-    if skipped is not None:
-        notes.append(
-            f"line {skipped} is incomplete (the run stopped while writing it): "
-            f"replaying up to line {skipped - 1}"
-        )
-    if result is None:
-        notes.append("no result line: the run did not finish")
-    if not ticks:
-        last = f" (line {skipped} is incomplete)" if skipped is not None else ""
+        log = read_log(where)
+    except LogError as e:
+        raise ReplayError(str(e)) from None
+    if not log.ticks:
+        skipped = [n for n in log.notes if n.startswith("line ")]
+        last = f" ({' '.join(skipped[0].split()[:2])} is incomplete)" if skipped else ""
         raise ReplayError(f"{where}: no complete tick to replay{last}")
-
-    controller = (controller_factory or _default_controller)(config)
-    decisions: list[Decision | None] = []
-    mismatches: list[Mismatch] = []
-    n = len(ticks)
-    for k, tick in enumerate(ticks):
-        try:
-            d: Decision | None = controller.step(tick.observation)
-        except Exception as e:  # a controller bug must not hide the rest of the log
-            d = None
-            mismatches.append(
-                Mismatch(k, tick.line, tick.time_s, None, "error", "a decision", _why(e))
-            )
-        decisions.append(d)
-        if d is not None:
-            mismatches.extend(_compare(k, tick, d))
-        if progress is not None and (k % 25 == 24 or k == n - 1):
-            progress(k + 1, n)
+    run = redecide(log, controller_factory=controller_factory, progress=progress)
     replay = ReplayLog(
         path=where,
-        config=config,
-        scenario=scenario,
-        seed=seed,
-        ticks=tuple(ticks),
-        decisions=tuple(decisions),
-        mismatches=tuple(mismatches),
-        result=result,
-        notes=tuple(notes),
+        config=log.config,
+        scenario=log.scenario.name,
+        seed=log.seed,
+        ticks=log.ticks,
+        decisions=run.decisions,
+        mismatches=run.mismatches,
+        result=log.result,
+        notes=log.notes,
     )
     # the tables snapshots are cut from, built here rather than on the player's thread
     _ = (replay._times, replay._window_start, replay._by_tick)
@@ -823,7 +519,7 @@ class Replayer:
                 try:
                     self._apply(cmd)
                 except Exception as e:  # the player must outlive any command
-                    self._note = f"replay error: {_why(e)}"
+                    self._note = f"replay error: {e or type(e).__name__}"
                 changed = True
                 try:
                     cmd = self._queue.get_nowait()

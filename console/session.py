@@ -2,9 +2,11 @@
 
 GUI callbacks never touch control state (see DESIGN.md, "Threads in the console"):
 they put one of the small frozen commands below on the session's queue with
-:meth:`Session.submit`. The session thread, each tick, drains the queue, observes
-the world, steps the controller, acts, advances the world at the chosen speed (paced
-on ``time.monotonic``) and publishes a frozen :class:`Snapshot`. Rendering reads
+:meth:`Session.submit`. The session thread drains the queue and runs the episode —
+:class:`trials.episode.Episode`, the one runner ``boxfish trial`` uses, so success and
+the time limit are judged as there — one control period at a time, advancing the world
+in as many pieces as it draws frames at the chosen speed (paced on
+``time.monotonic``), and publishes a frozen :class:`Snapshot`. Rendering reads
 :attr:`Session.latest` and draws it.
 
 An error in the world, the controller or a command stops every fish
@@ -38,7 +40,7 @@ import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -47,9 +49,26 @@ from core.controller import box_theta
 from core.decision import Decision, Situation
 from core.geometry import Pose
 from core.scenarios import resolve
-from core.world import STOP, MotionCommand, Observation, Scenario, World
+from core.world import (
+    STOP,
+    Controller,
+    ControllerFactory,
+    LatchesStop,
+    MotionCommand,
+    Observation,
+    Posable,
+    PoseTarget,
+    Retunable,
+    Scenario,
+    World,
+)
+from hw.capabilities import HasCamera
 from hw.gears import to_gears
-from hw.trial import world_truth
+from trials.episode import Episode, Outcome, default_controller
+from trials.results import TrialResult
+
+if TYPE_CHECKING:
+    from hw.tank import TankWorld
 
 __all__ = [
     "HSV_NAMES",
@@ -81,7 +100,6 @@ __all__ = [
 ]
 
 WorldKind = Literal["sim", "hw"]
-PoseTarget = Literal["box", 0, 1]
 
 TELEMETRY_WINDOW_S = 60.0
 """Telemetry and trails cover the last minute of world time [s]."""
@@ -399,6 +417,8 @@ class Snapshot:
         realtime_factor: measured world seconds per wall second while running.
         ticks: control ticks since reset.
         camera: what the camera sees and the camera settings in force.
+        result: the episode's metrics once it is over (success or the time limit),
+            as ``boxfish trial`` reports them; None while it goes on.
     """
 
     seq: int
@@ -424,6 +444,7 @@ class Snapshot:
     realtime_factor: float = 0.0
     ticks: int = 0
     camera: CameraState | None = None
+    result: TrialResult | None = None
 
     @property
     def running(self) -> bool:
@@ -484,28 +505,13 @@ def hardware_available() -> bool:
     return True
 
 
-class _Controller(Protocol):
-    def step(self, obs: Observation) -> Decision: ...
-
-    def preview(self, obs: Observation) -> Decision:
-        """What ``step`` would decide, with the controller's state left as it was."""
-        ...
-
-    def reset(self) -> None: ...
-
-
-def camera_world(world: object) -> Any:
-    """The part of ``world`` with a camera (``latest_frame``, ``detections``,
-    ``calibration``, ``config``, ``set_vision``, ``set_camera``: :class:`hw.tank.TankWorld`),
-    or None: the world itself, or the tank inside a hardware-in-the-loop world."""
-    for w in (world, getattr(world, "tank", None)):
-        if w is not None and hasattr(w, "latest_frame") and hasattr(w, "set_vision"):
-            return w
-    return None
+def camera_world(world: World | None) -> TankWorld | None:
+    """The camera side of ``world`` (:class:`hw.capabilities.HasCamera`: the tank, or
+    the tank inside a hardware-in-the-loop world), or None."""
+    return world.camera if isinstance(world, HasCamera) else None
 
 
 WorldFactory = Callable[[WorldKind, Config, int], World]
-ControllerFactory = Callable[[Config], _Controller]
 
 
 def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
@@ -520,15 +526,12 @@ def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
     return SimWorld(config, seed=seed)
 
 
-def _release_stop(world: object) -> None:
+def _release_stop(world: World) -> None:
     """Let the fish move again: the tank latches a stop (STOP, pause, reset) until its
-    ``resume()``, so Start and Step release it (the tank inside a hardware-in-the-loop
-    world too); the simulator does not latch."""
-    for w in (world, getattr(world, "tank", None)):
-        resume = getattr(w, "resume", None)
-        if resume is not None:
-            resume()
-            return
+    ``resume()`` (:class:`core.world.LatchesStop`), so Start and Step release it; the
+    simulator does not latch."""
+    if isinstance(world, LatchesStop):
+        world.resume()
 
 
 def _device_error(e: BaseException) -> str:
@@ -544,24 +547,6 @@ def vision_value(vision: VisionConfig, name: str) -> tuple[int, ...]:
     key, _, index = name.partition("/")
     value = getattr(vision, key)
     return tuple(value[int(index)] if index else value)
-
-
-def default_controller_factory(config: Config) -> _Controller:
-    from core.controller import Controller
-
-    return Controller(config)
-
-
-def _truth(world: World) -> tuple[Pose, ...] | None:
-    """True poses ``(box, fish0, fish1)`` when the world can tell (the simulator)."""
-    t = world_truth(world)
-    return None if t is None else (t[0], *t[1])
-
-
-def _truth_speeds(world: World) -> tuple[float, ...] | None:
-    """True forward speeds of the fish when the world can tell [m/s]."""
-    t = world_truth(world)
-    return None if t is None else t[2]
 
 
 # ------------------------------------------------------------------------ session
@@ -588,7 +573,7 @@ class Session:
         scenario: str = "paper",
         seed: int = 0,
         world_factory: WorldFactory = default_world_factory,
-        controller_factory: ControllerFactory = default_controller_factory,
+        controller_factory: ControllerFactory = default_controller,
     ) -> None:
         self.config = config
         self._queue: queue.SimpleQueue[Command] = queue.SimpleQueue()
@@ -604,7 +589,11 @@ class Session:
         self._scenario_name = scenario
         self._seed = seed
         self._world: World | None = None
-        self._controller: _Controller | None = None
+        self._controller: Controller | None = None
+        self._episode: Episode | None = None
+        """The episode under way on ``_world`` (:mod:`trials.episode`): the one runner,
+        so the console judges success and the time limit as ``boxfish trial`` does."""
+        self._result: TrialResult | None = None
         self._state = RunState.READY
         self._speed = Speed.X1
         self._goal: tuple[float, float] = (0.0, 0.0)
@@ -626,6 +615,7 @@ class Session:
         self._rate_wall0 = 0.0
         self._rate_world0 = 0.0
         self._rtf = 0.0
+        self._last_publish = 0.0
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -822,8 +812,12 @@ class Session:
         scen: Scenario = resolve(scenario_name, self.config, seed)
         assert self._world is not None and self._controller is not None
         self._stop_fish("reset")
-        self._obs = self._world.reset(scen, seed=seed)
-        self._controller.reset()
+        if self._episode is not None:
+            self._episode.close()
+        # a new episode each time: the config may have changed (the camera's settings)
+        self._episode = Episode(self._world, self._controller, self.config, record_trace=False)
+        self._obs = self._episode.reset(scen, seed)
+        self._result = None
         self._scenario_name = scenario_name
         self._seed = seed
         self._goal = self._obs.goal
@@ -847,9 +841,9 @@ class Session:
         While not running, the operator still sees what the controller would do
         (a moved goal re-plans at once): the controller previews, its state untouched.
         """
-        if self._world is None or self._controller is None:
+        if self._episode is None or self._controller is None:
             return
-        self._obs = self._world.observe()
+        self._obs = self._episode.observe()
         self._decision = self._controller.preview(self._obs)
 
     # --- commands --------------------------------------------------------------------
@@ -886,10 +880,9 @@ class Session:
                 )
             return
         if isinstance(cmd, SetFuzzy):
-            set_fuzzy = getattr(self._controller, "set_fuzzy", None)
-            if set_fuzzy is None:
+            if not isinstance(self._controller, Retunable):
                 raise ConfigError("fuzzy", "this controller cannot be retuned while running")
-            set_fuzzy(sync=cmd.sync, push=cmd.push)
+            self._controller.set_fuzzy(sync=cmd.sync, push=cmd.push)
             self._message = "fuzzy tuning replaced"
             if not self._running():
                 self._preview()
@@ -1006,11 +999,11 @@ class Session:
 
     def _watch(self) -> bool:
         """Observe a camera world while idle (no control step); True on a new frame."""
-        world, cam = self._world, camera_world(self._world)
-        if world is None or cam is None:
+        episode, cam = self._episode, camera_world(self._world)
+        if episode is None or cam is None:
             return False
         try:
-            obs = world.observe()
+            obs = episode.observe()
         except Exception as e:  # a failing camera must not fill the log 10 times a second
             note = f"camera: {e}"
             if note != self._camera_note:
@@ -1046,8 +1039,7 @@ class Session:
 
     def _set_pose(self, cmd: SetPose) -> None:
         world = self._world
-        set_pose = getattr(world, "set_pose", None)
-        if set_pose is None or self._world_kind != "sim":
+        if not isinstance(world, Posable) or self._world_kind != "sim":
             raise ConfigError("pose", "only the simulator's objects can be moved by hand")
         if self._running():
             raise ConfigError("pose", "pause before moving the box or a fish")
@@ -1058,36 +1050,32 @@ class Session:
         m = self.config.console.drag_margin_m
         pose = Pose(min(max(p.x, m), t.length_m - m), min(max(p.y, m), t.width_m - m), p.heading)
         self._coasting = False
-        set_pose(cmd.target, pose)
+        world.set_pose(cmd.target, pose)
         name = "box" if cmd.target == "box" else f"fish {cmd.target}"
         self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
         self._preview()
 
     # --- one tick -----------------------------------------------------------------------
     def _substep_once(self, n: int) -> None:
-        world = self._world
-        controller = self._controller
-        assert world is not None and controller is not None
-        period = 1.0 / self.config.control.rate_hz
+        """One display step of the run: a control period begins (the episode judges,
+        then decides and acts) every ``n`` steps, and each step advances the world by
+        a ``1/n`` of a period."""
+        episode = self._episode
+        assert episode is not None
+        period = episode.period_s
         if self._substep == 0:
-            obs = world.observe()
-            decision = controller.step(obs)
+            decision = episode.control()
+            obs = episode.observation
+            assert obs is not None  # control() observed
             self._obs = obs
-            self._decision = decision
             self._goal = obs.goal
-            if decision.goal_reached:
-                self._stop_fish("goal reached")
-                self._record(obs, decision, self._commands, world)
-                self._state = RunState.SUCCESS
-                self._success_time = obs.time_s
-                self._step_pending = False
-                self._start_coasting()
-                self._message = f"goal reached at {obs.time_s:.1f} s"
+            if decision is None:
+                self._end_episode(episode, obs)
                 return
+            self._decision = decision
             self._commands = tuple(decision.commands)
-            world.act(self._commands)
-            self._record(obs, decision, self._commands, world)
-        world.advance(period / n)
+            self._record(obs, decision, self._commands)
+        episode.advance(period / n)
         self._substep = (self._substep + 1) % n
         if self._substep == 0:
             self._ticks += 1
@@ -1097,12 +1085,23 @@ class Session:
                 if self._state is not RunState.RUNNING:
                     self._state = RunState.PAUSED
                     self._message = "stepped one control period"
-        if self._world_kind == "sim" and world.time_s >= self.config.sim.time_limit_s:
-            self._stop_fish("time limit")
+        self._measure_rate(episode.time_s)
+
+    def _end_episode(self, episode: Episode, obs: Observation) -> None:
+        """The episode judged itself over: stop the fish, say why, let them glide."""
+        outcome = episode.outcome
+        self._stop_fish("goal reached" if outcome is Outcome.SUCCESS else "time limit")
+        self._record(obs, self._decision, self._commands)
+        self._result = episode.result()
+        self._step_pending = False
+        if outcome is Outcome.SUCCESS:
+            self._state = RunState.SUCCESS
+            self._success_time = self._result.time_s
+            self._message = f"goal reached at {self._result.time_s:.1f} s"
+        else:
             self._state = RunState.TIMEOUT
-            self._step_pending = False
-            self._message = f"time limit {self.config.sim.time_limit_s:.0f} s reached"
-        self._measure_rate(world.time_s)
+            self._message = f"time limit {episode.time_limit_s:.0f} s reached"
+        self._start_coasting()
 
     def _start_coasting(self) -> None:
         """After a stop the simulated fish glide to rest, as real ones do: keep the
@@ -1113,19 +1112,18 @@ class Session:
             self._coast_until = self._world.time_s + COAST_LIMIT_S
 
     def _coast_once(self, n: int) -> None:
-        world = self._world
-        assert world is not None
-        period = 1.0 / self.config.control.rate_hz
-        world.advance(period / n)
+        episode = self._episode
+        assert episode is not None
+        episode.advance(episode.period_s / n)
         self._substep = (self._substep + 1) % n
         if self._substep != 0:
             return
-        obs = world.observe()
+        obs = episode.observe()
         self._obs = obs
-        self._record(obs, None, self._commands, world)
-        speeds = self._actual_speeds(obs, world)
+        self._record(obs, None, self._commands)
+        speeds = self._actual_speeds(obs)
         at_rest = all(abs(v) < REST_SPEED_M_S for v in speeds if math.isfinite(v))
-        if at_rest or world.time_s >= self._coast_until:
+        if at_rest or episode.time_s >= self._coast_until:
             self._coasting = False
             self._message += " · fish at rest" if at_rest else " · stopped coasting"
 
@@ -1134,9 +1132,8 @@ class Session:
         obs: Observation,
         decision: Decision | None,
         cmds: Sequence[MotionCommand],
-        world: World,
     ) -> None:
-        speeds = self._actual_speeds(obs, world)
+        speeds = self._actual_speeds(obs)
         sit = [-1.0, -1.0]
         if decision is not None:
             for f in decision.fish:
@@ -1166,7 +1163,7 @@ class Session:
                 0.0,
             )
         )
-        truth = _truth(world)
+        truth = self._truth_poses()
         poses: list[Pose | None]
         if truth is not None:
             poses = list(truth)
@@ -1181,10 +1178,15 @@ class Session:
             row.extend((math.nan, math.nan))
         self._trail.append(row)
 
-    def _actual_speeds(self, obs: Observation, world: World) -> tuple[float, float]:
-        truth = _truth_speeds(world)
-        if truth is not None and len(truth) >= 2:
-            return (truth[0], truth[1])
+    def _truth_poses(self) -> tuple[Pose, ...] | None:
+        """True poses ``(box, fish0, fish1)`` when the world knows them (the simulator)."""
+        t = self._episode.truth() if self._episode is not None else None
+        return None if t is None else (t.box, *t.fish_poses)
+
+    def _actual_speeds(self, obs: Observation) -> tuple[float, float]:
+        t = self._episode.truth() if self._episode is not None else None
+        if t is not None and len(t.fish_speeds) >= 2:
+            return (t.fish_speeds[0], t.fish_speeds[1])
         out = []
         for f in obs.fish[:2]:
             out.append(math.hypot(*f.velocity) if f is not None else math.nan)
@@ -1211,7 +1213,7 @@ class Session:
         now = time.monotonic()
         if (
             self._state is RunState.RUNNING
-            and now - getattr(self, "_last_publish", 0.0) < 0.5 / self.config.console.render_hz
+            and now - self._last_publish < 0.5 / self.config.console.render_hz
         ):
             return
         self._last_publish = now
@@ -1221,12 +1223,12 @@ class Session:
         world = self._world
         tele = self._tele.ordered()
         trail = self._trail.ordered()
-        truth = _truth(world) if world is not None else None
+        truth = self._truth_poses()
         obs = self._obs
         speeds: tuple[float, ...] = (math.nan, math.nan)
         if world is not None and obs is not None:
             try:
-                speeds = self._actual_speeds(obs, world)
+                speeds = self._actual_speeds(obs)
             except Exception:
                 traceback.print_exc()
         # the one gear mapping, as the radio would send these commands
@@ -1286,6 +1288,7 @@ class Session:
             realtime_factor=self._rtf if self._state is RunState.RUNNING else 0.0,
             ticks=self._ticks,
             camera=camera,
+            result=self._result,
         )
         with self._cond:
             self._latest = snap

@@ -10,7 +10,7 @@ validate it, and the controllers are :class:`core.fuzzy.FuzzyController`.
   Each ``with_*`` method returns a new Tuning or raises :class:`ConfigError` naming the
   key; the old one is untouched, so a refused edit leaves the last valid sets in force.
 - :class:`Evaluator` scores a tuning on N seeded random trials against a baseline with
-  the same seeds (a paired comparison), with :func:`hw.trial.run_batch` in worker
+  the same seeds (a paired comparison), with :func:`trials.batch.run_batch` in worker
   processes driven from one background thread, so the console stays responsive.
 - :class:`Figures` and :class:`Comparison` are its results.
 
@@ -376,8 +376,8 @@ class Figures:
 
     @staticmethod
     def of(results: Sequence[Any]) -> Figures:
-        """Figures of :class:`hw.trial.TrialResult` s (aggregated by hw.trial)."""
-        from hw.trial import BatchResult
+        """Figures of :class:`trials.results.TrialResult` s (aggregated by trials.results)."""
+        from trials.results import BatchResult
 
         agg = BatchResult.aggregate(0, list(results))
         gaps = [r.sync_gap_s for r in results if r.sync_gap_s is not None]
@@ -473,7 +473,7 @@ BatchFn = Callable[..., Any]
 
 
 def _default_batch(*args: Any, **kwargs: Any) -> Any:
-    from hw.trial import run_batch
+    from trials.batch import run_batch
 
     return run_batch(*args, **kwargs)
 
@@ -481,7 +481,7 @@ def _default_batch(*args: Any, **kwargs: Any) -> Any:
 class Evaluator:
     """Runs paired evaluations in the background, one at a time.
 
-    The trials run in ``workers`` processes (:func:`hw.trial.run_batch`) driven from
+    The trials run in ``workers`` processes (:func:`trials.batch.run_batch`) driven from
     one daemon thread, in chunks of ``chunk`` seeds alternating between the tuning and
     its baseline, so partial paired results appear as it goes and a cancel takes
     effect within one chunk. The worker processes run at a lower priority (nice
@@ -494,7 +494,7 @@ class Evaluator:
         workers: worker processes (default: the CPU count, at least 2).
         chunk: seeds per chunk (default 4 per worker, at least 8).
         nice: niceness added to the worker processes (Linux; 0 = none).
-        batch: the batch runner (tests may inject one); ``hw.trial.run_batch``.
+        batch: the batch runner (tests may inject one); ``trials.batch.run_batch``.
     """
 
     def __init__(

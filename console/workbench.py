@@ -539,7 +539,7 @@ class Workbench:
 
     Attributes:
         evaluate_time_limit_s: simulated time limit of each evaluation trial [s]
-            (None: ``config.sim.time_limit_s``).
+            (None: ``config.episode.time_limit_s``).
         refusals: (client id, message) of refused edits, newest last (for tests).
     """
 

@@ -31,6 +31,7 @@ __all__ = [
     "ConfigError",
     "ControlConfig",
     "ControllerSpec",
+    "EpisodeConfig",
     "FishConfig",
     "FuzzyConfig",
     "RadioConfig",
@@ -557,7 +558,6 @@ class ControlConfig:
 @dataclass(frozen=True)
 class SimConfig:
     physics_hz: float = 200.0
-    time_limit_s: float = 180.0
     # box in water
     box_linear_drag: float = 6.0
     """Quadratic drag coefficient of the box [N/(m/s)^2]: F = -c |v| v."""
@@ -597,7 +597,6 @@ class SimConfig:
 
     def validate(self, key: str) -> None:
         _positive(key, "physics_hz", self.physics_hz)
-        _positive(key, "time_limit_s", self.time_limit_s)
         for name in (
             "box_linear_drag",
             "box_linear_damping",
@@ -620,6 +619,17 @@ class SimConfig:
             raise ConfigError(f"{key}.camera_latency_frames", "must be >= 0")
         if not 0.0 <= self.drop_probability < 1.0:
             raise ConfigError(f"{key}.drop_probability", "must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """How long an episode may run, on every world (simulator, HIL, tank)."""
+
+    time_limit_s: float = 180.0
+    """An episode that has not reached the goal by this world time ends [s]."""
+
+    def validate(self, key: str) -> None:
+        _positive(key, "time_limit_s", self.time_limit_s)
 
 
 # ----------------------------------------------------------------------- hardware
@@ -778,6 +788,7 @@ class Config:
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -881,12 +892,18 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
     raise ConfigError(key, f"unsupported type {tp!r}")  # pragma: no cover
 
 
+MOVED_KEYS: dict[str, str] = {"sim.time_limit_s": "episode.time_limit_s"}
+"""Keys that have moved: an old file that still sets one is told where it went."""
+
+
 def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
             where = f"{prefix}.{k}" if prefix else k
+            if where in MOVED_KEYS:
+                raise ConfigError(where, f"moved to {MOVED_KEYS[where]}")
             raise ConfigError(where, f"unknown key (known: {', '.join(sorted(names))})")
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(cls):

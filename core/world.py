@@ -10,18 +10,44 @@ A world is observed, commanded and advanced (the Robotarium pattern):
         obs = world.observe()
 
 Everything here is plain frozen data in SI units; the outer layers implement
-:class:`World`.
+:class:`World` and :class:`Controller`. What only some worlds can do is a small
+protocol of its own, tested with ``isinstance`` (each is ``runtime_checkable``):
+:class:`KnowsTruth` (the simulator's true poses), :class:`Posable` (objects placed by
+hand), :class:`CountsWallContacts` and :class:`LatchesStop` (a stop that holds until
+``resume()``, as the tank's radio does). The camera of a hardware world is
+``hw.capabilities.HasCamera``: its types are the vision code's.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 from core.geometry import Pose
 
-__all__ = ["MotionCommand", "Observation", "Scenario", "Tracked", "World", "STOP"]
+if TYPE_CHECKING:
+    from core.config import Config
+    from core.decision import Decision
+    from core.fuzzy import FuzzyController
+
+__all__ = [
+    "STOP",
+    "Controller",
+    "ControllerFactory",
+    "CountsWallContacts",
+    "GroundTruth",
+    "KnowsTruth",
+    "LatchesStop",
+    "MotionCommand",
+    "Observation",
+    "PoseTarget",
+    "Posable",
+    "Retunable",
+    "Scenario",
+    "Tracked",
+    "World",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,3 +143,90 @@ class World(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+# ------------------------------------------------------------- optional capabilities
+
+
+class GroundTruth(Protocol):
+    """The true state of a world that knows it (the simulator), not what the camera
+    sees: the box pose, each fish's head pose and forward speed [m/s]."""
+
+    @property
+    def box(self) -> Pose: ...
+
+    @property
+    def fish_poses(self) -> tuple[Pose, ...]: ...
+
+    @property
+    def fish_speeds(self) -> tuple[float, ...]: ...
+
+
+@runtime_checkable
+class KnowsTruth(Protocol):
+    """A world that knows the true poses (the simulator, the hardware-in-the-loop
+    world, a replayed simulator log). Success is judged on the truth where there is one."""
+
+    def truth(self) -> GroundTruth: ...
+
+
+PoseTarget = Literal["box", 0, 1]
+"""What an operator can place by hand: the box or fish 0 or 1."""
+
+
+@runtime_checkable
+class Posable(Protocol):
+    """A world whose box and fish can be placed by hand (the simulator)."""
+
+    def set_pose(self, obj: PoseTarget, pose: Pose) -> None: ...
+
+
+@runtime_checkable
+class CountsWallContacts(Protocol):
+    """A world that counts contacts of the box or a fish with the tank walls."""
+
+    @property
+    def wall_contacts(self) -> int: ...
+
+
+@runtime_checkable
+class LatchesStop(Protocol):
+    """A world whose stop holds until it is released (the tank: after STOP, pause or a
+    reset, the radio sends stop frames until ``resume()``)."""
+
+    def resume(self) -> None: ...
+
+
+# ------------------------------------------------------------------- controllers
+
+
+class Controller(Protocol):
+    """What drives the fish: one observation in, one decision out
+    (``core.controller.Controller`` is the paper's; tests use stand-ins)."""
+
+    def step(self, obs: Observation) -> Decision:
+        """Decide one tick (the controller's state moves on)."""
+        ...
+
+    def preview(self, obs: Observation) -> Decision:
+        """What :meth:`step` would decide, the controller's state left as it was."""
+        ...
+
+    def reset(self) -> None:
+        """Forget everything learnt in the last episode."""
+        ...
+
+
+@runtime_checkable
+class Retunable(Protocol):
+    """A controller whose fuzzy controllers can be replaced while it runs (the fuzzy
+    workbench)."""
+
+    def set_fuzzy(
+        self, sync: FuzzyController | None = None, push: FuzzyController | None = None
+    ) -> None: ...
+
+
+ControllerFactory = Callable[["Config"], Controller]
+"""Builds a controller from the configuration. For batches run in worker processes it
+must be picklable (a module-level function or class)."""

@@ -8,9 +8,10 @@
 
 Only the fish, the water and the camera's optics are simulated; every byte and every
 pixel goes through the code that runs on the tank. :class:`HilWorld` is a
-:class:`core.world.World` (plus the simulator's ``truth()`` and ``wall_contacts``), so
-:func:`hw.trial.run_trial` drives it with the same loop and metrics as a simulated
-trial. Time is the simulator's: the loop runs as fast as the machine allows, while the
+:class:`core.world.World` (plus the simulator's ``truth()`` and ``wall_contacts``, and the
+tank's camera, :class:`hw.capabilities.HasCamera`), so :class:`trials.episode.Episode` drives
+it with the same loop and metrics as a simulated trial (:func:`trials.hil.run_hil_trial`).
+Time is the simulator's: the loop runs as fast as the machine allows, while the
 frame-to-radio latency is measured on the real clock.
 
 The camera renders the frame due at each control tick (frames sit on the
@@ -26,7 +27,6 @@ import queue
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -38,65 +38,17 @@ from hw.emulator import FishEmulator, open_pty
 from hw.radio import Radio
 from hw.sim.world import SimWorld, Truth
 from hw.tank import TankWorld
-from hw.trial import TrialResult, run_trial
 from hw.vision.capture import Capture
 from hw.vision.detect import BOX, fish_key
 from hw.vision.render import TankRenderer, TankView, default_corners_px
 
-__all__ = ["HilResult", "HilWorld", "run_hil_trial"]
+__all__ = ["HilWorld"]
 
 
 def _percentile(values: Sequence[float], q: float) -> float:
     if not values:
         return math.nan
     return float(np.percentile(np.asarray(values), q))
-
-
-@dataclass(frozen=True)
-class HilResult:
-    """A hardware-in-the-loop trial: the trial's metrics plus the chain's own.
-
-    Attributes:
-        trial: the same metrics as a simulated trial.
-        vision_error_mm: median distance between detections and the true poses [mm].
-        vision_heading_error_deg: median heading error of the detections [deg].
-        frame_to_radio_ms: capture -> radio write latency, p50 and p99 [ms].
-        vision_ms: detection time per frame, p50 and p99 [ms].
-        malformed_frames: frames the emulator rejected.
-        radio_frames: good frames the emulator decoded.
-        frames: camera frames rendered and processed.
-        mode: vision mode (``aruco`` or ``colour``).
-    """
-
-    trial: TrialResult
-    vision_error_mm: float
-    vision_heading_error_deg: float
-    frame_to_radio_ms: dict[str, float]
-    vision_ms: dict[str, float]
-    malformed_frames: int
-    radio_frames: int
-    frames: int
-    mode: str
-
-    @property
-    def success(self) -> bool:
-        return self.trial.success
-
-    def to_json(self) -> dict[str, Any]:
-        """The trial's JSON plus ``hil``, ``vision_error_mm``, ``frame_to_radio_ms``,
-        ``malformed_frames`` and the other chain figures."""
-        return {
-            **self.trial.to_json(),
-            "hil": True,
-            "vision_mode": self.mode,
-            "vision_error_mm": self.vision_error_mm,
-            "vision_heading_error_deg": self.vision_heading_error_deg,
-            "frame_to_radio_ms": dict(self.frame_to_radio_ms),
-            "vision_ms": dict(self.vision_ms),
-            "malformed_frames": self.malformed_frames,
-            "radio_frames": self.radio_frames,
-            "camera_frames": self.frames,
-        }
 
 
 class HilWorld:
@@ -245,6 +197,15 @@ class HilWorld:
         self._pty.close()
         self.sim.close()
 
+    def resume(self) -> None:
+        """Release an operator STOP (:class:`core.world.LatchesStop`, as the tank)."""
+        self.tank.resume()
+
+    @property
+    def camera(self) -> TankWorld:
+        """The tank side that sees the rendered frames (:class:`hw.capabilities.HasCamera`)."""
+        return self.tank
+
     # ------------------------------------------------------- simulator pass-through
     def truth(self) -> Truth:
         return self.sim.truth()
@@ -300,51 +261,3 @@ class HilWorld:
             "radio_frames": stats.frames,
             "frames": self._pushed,
         }
-
-
-def run_hil_trial(
-    config: Config,
-    scenario: Scenario,
-    seed: int = 0,
-    *,
-    time_limit_s: float | None = None,
-    mode: Literal["aruco", "colour"] | None = None,
-    log_path: str | None = None,
-    record_trace: bool = False,
-) -> HilResult:
-    """One trial through the whole hardware chain (see the module docstring).
-
-    Args:
-        config: the configuration.
-        scenario: the starting layout.
-        seed: seeds the simulator and the camera noise.
-        time_limit_s: simulated time limit [s]; default ``config.sim.time_limit_s``.
-        mode: vision mode; default ``config.vision.mode``.
-        log_path: JSON-lines log of every tick, as for simulated trials.
-        record_trace: keep the poses for :func:`hw.trial.plot_trial`.
-    """
-    world = HilWorld(config, seed=seed, mode=mode)
-    try:
-        result = run_trial(
-            world.config,
-            scenario,
-            seed=seed,
-            world=world,
-            time_limit_s=time_limit_s,
-            log_path=log_path,
-            record_trace=record_trace,
-        )
-        fig = world.figures()
-    finally:
-        world.close()
-    return HilResult(
-        trial=result,
-        vision_error_mm=fig["vision_error_mm"],
-        vision_heading_error_deg=fig["vision_heading_error_deg"],
-        frame_to_radio_ms=fig["frame_to_radio_ms"],
-        vision_ms=fig["vision_ms"],
-        malformed_frames=fig["malformed_frames"],
-        radio_frames=fig["radio_frames"],
-        frames=fig["frames"],
-        mode=world.config.vision.mode,
-    )

@@ -232,6 +232,11 @@ class TankWorld:
 
     # ---------------------------------------------------------------- tank extras
     @property
+    def camera(self) -> TankWorld:
+        """The camera side of this world (:class:`hw.capabilities.HasCamera`): the tank itself."""
+        return self
+
+    @property
     def status(self) -> str:
         """Why the fish are stopped, or "" while they may move."""
         with self._lock:

@@ -1,7 +1,7 @@
 """Replay of a recorded trial: reading and checking the log, the player, and the console
 in headless Chromium (``boxfish console --replay``, and opening a log in a live console).
 
-One short paper trial is recorded per module with ``hw.trial.run_trial(log_path=...)``;
+One short paper trial is recorded per module with ``trials.episode.run_trial(log_path=...)``;
 the truncated and malformed logs are cut from it.
 """
 
@@ -31,13 +31,13 @@ from console.replay import (
     ReplaySeek,
     ReplaySpeed,
     ReplayStep,
-    _records,  # the reader, checked against hw.trial.read_log
     load_replay,
 )
 from console.session import SITUATION_CODES, Reset, RunState, Speed
 from core.config import Config
 from core.scenarios import paper
-from hw.trial import read_log, run_trial
+from trials.episode import run_trial
+from trials.log import read_log
 
 TRIAL_S = 8.0
 """Simulated seconds recorded: 80 ticks at 10 Hz."""
@@ -88,17 +88,28 @@ def bad_path(log_path: Path) -> Path:
     return path
 
 
-def test_the_reader_agrees_with_hw_trial_read_log(log_path: Path, truncated_path: Path) -> None:
+def test_the_replay_reads_logs_with_the_one_reader(log_path: Path, truncated_path: Path) -> None:
     for path in (log_path, truncated_path):
-        records, skipped = _records(str(path))
+        lines = path.read_text().splitlines()
+        whole = []
+        for n, text in enumerate(lines, start=1):
+            try:
+                whole.append((n, json.loads(text)))
+            except json.JSONDecodeError:
+                assert n == len(lines)  # only the last line can be cut
         trial_log = read_log(path)
-        assert records[0][1] == trial_log.header
-        ticks = [r for _, r in records if r.get("type") == "tick"]
-        assert tuple(ticks) == trial_log.ticks
-        results = [r for _, r in records if r.get("type") == "result"]
+        assert whole[0][1] == trial_log.header
+        assert [n for n, r in whole if r["type"] == "tick"] == [t.line for t in trial_log.ticks]
+        results = [r for _, r in whole if r["type"] == "result"]
         assert (results[-1] if results else None) == trial_log.result
-        assert [line for line, _ in records] == list(range(1, len(records) + 1))
-        assert skipped == (None if path == log_path else len(records) + 1)
+        replay = load_replay(path)
+        assert replay.ticks == trial_log.ticks and replay.notes == trial_log.notes
+    assert read_log(log_path).notes == ()
+    cut = read_log(truncated_path).notes
+    assert any(
+        n.startswith(f"line {len(truncated_path.read_text().splitlines())} is incomplete")
+        for n in cut
+    )
 
 
 def test_observations_are_rebuilt_and_the_recomputed_decisions_match(

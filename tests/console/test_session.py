@@ -235,7 +235,7 @@ def test_the_paper_scenario_runs_to_success_as_fast_as_possible() -> None:
             timeout=60.0,
         )
         assert snap.state is RunState.SUCCESS, snap.message
-        assert snap.success_time_s is not None and snap.success_time_s < CONFIG.sim.time_limit_s
+        assert snap.success_time_s is not None and snap.success_time_s < CONFIG.episode.time_limit_s
         box = snap.box_pose
         assert box is not None
         assert math.hypot(box.x - snap.goal[0], box.y - snap.goal[1]) < 0.25
@@ -246,6 +246,46 @@ def test_the_paper_scenario_runs_to_success_as_fast_as_possible() -> None:
         assert set(tel.situation[0]) & {0.0}  # they pushed (SYN) at some point
     finally:
         s.close()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "seed", "speed", "limit_s"),
+    [
+        ("paper", 0, Speed.MAX, None),  # one advance per control period
+        ("random", 5, Speed.X10, None),  # three advances per period (render_hz 300)
+        ("random", 17, Speed.X10, 20.0),  # the time limit, judged the same way
+    ],
+)
+def test_the_console_and_trial_judge_an_episode_alike(
+    scenario: str, seed: int, speed: Speed, limit_s: float | None
+) -> None:
+    from core.scenarios import resolve
+    from trials.episode import run_trial
+
+    cfg = dataclasses.replace(CONFIG, console=dataclasses.replace(CONFIG.console, render_hz=300.0))
+    if limit_s is not None:
+        cfg = dataclasses.replace(
+            cfg, episode=dataclasses.replace(cfg.episode, time_limit_s=limit_s)
+        )
+    expected = run_trial(cfg, resolve(scenario, cfg, seed), seed=seed)
+    s = Session(cfg, scenario=scenario, seed=seed)
+    s.start()
+    try:
+        s.wait_for(lambda snap: snap.decision is not None, timeout=20.0)
+        s.submit(SetSpeed(speed))
+        s.submit(Start())
+        snap = s.wait_for(
+            lambda snap: snap.state in (RunState.SUCCESS, RunState.TIMEOUT, RunState.ERROR),
+            timeout=120.0,
+        )
+    finally:
+        s.close()
+    assert snap.result is not None, snap.message
+    # every metric (the real-time factor and the trace are not compared)
+    assert snap.result == expected
+    assert snap.state is (RunState.SUCCESS if expected.success else RunState.TIMEOUT)
+    if expected.success:
+        assert snap.success_time_s == expected.time_s
 
 
 def test_snapshots_are_frozen() -> None:

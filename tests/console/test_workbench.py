@@ -434,7 +434,7 @@ class _Result:
 
 
 class _FakeBatch:
-    """Stands in for hw.trial.run_batch: success depends on the tuning and the seed."""
+    """Stands in for trials.batch.run_batch: success depends on the tuning and the seed."""
 
     def __init__(self) -> None:
         self.calls: list[tuple[str, int, int]] = []

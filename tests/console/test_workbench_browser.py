@@ -361,7 +361,7 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     page.locator("table.wbe tr[data-row='success']").first.wait_for(timeout=PAGE_MS)
     page.get_by_text("paired on seeds 0–3").first.wait_for(timeout=PAGE_MS)
     # the baseline's figures are those of the same seeds run directly
-    from hw.trial import run_batch
+    from trials.batch import run_batch
 
     direct = run_batch(console.config, 4, seed=0, workers=1, time_limit_s=8.0)
     assert c.baseline.success_rate == direct.success_rate

@@ -23,10 +23,11 @@ from core.scenarios import paper
 from core.world import MotionCommand, World
 from hw.emulator import FishEmulator, open_pty
 from hw.gears import STOP_GEARS, Gears, steady_values, to_gears
-from hw.hil import HilWorld, run_hil_trial
+from hw.hil import HilWorld
 from hw.radio import DefaultCodec, Radio
 from hw.sim.world import SimWorld
 from hw.vision.render import default_corners_px
+from trials.hil import run_hil_trial
 
 CFG = Config.default()
 ROOT = Path(__file__).resolve().parents[2]

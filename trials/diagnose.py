@@ -1,6 +1,6 @@
 """Where a trial's time went: counters for ``boxfish trial/batch --diagnose``.
 
-A :class:`Diagnostics` watches every tick of :func:`hw.trial.run_trial` (the
+A :class:`Diagnostics` watches every tick of :class:`trials.episode.Episode` (the
 observation, the decision and, from the simulator, the true poses) and counts what a
 developer otherwise finds with per-tick traces:
 

@@ -15,7 +15,8 @@ from core.geometry import Path as GPath
 from core.regions import attack_side
 from core.scenarios import paper
 from core.world import MotionCommand, Observation
-from hw.diagnose import (
+from trials.batch import run_batch
+from trials.diagnose import (
     GROWTH_CAUSES,
     SYN_ENDS,
     WAIT_ENDS,
@@ -23,7 +24,7 @@ from hw.diagnose import (
     aggregate,
     format_report,
 )
-from hw.trial import run_batch, run_trial
+from trials.episode import run_trial
 
 CFG = Config.default()
 BOX = Pose(1.6, 1.1, 0.0)
@@ -271,7 +272,7 @@ def test_parallel_batch_diagnostics_equal_serial() -> None:
 
 def test_cli_diagnose(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[sim]\ntime_limit_s = 5.0\n")
+    cfg.write_text("[episode]\ntime_limit_s = 5.0\n")
     main(["trial", "--config", str(cfg), "--scenario", "random", "--diagnose"])
     assert "diagnose: first SYN" in capsys.readouterr().out
     main(["trial", "--config", str(cfg), "--diagnose", "--json"])

@@ -15,15 +15,12 @@ from core.geometry import LEFT, RIGHT, comfortable_circle
 from core.presets import save_preset
 from core.scenarios import paper, resolve
 from core.world import MotionCommand, Observation
-from hw.trial import (
-    BatchResult,
-    TrialResult,
-    plot_trial,
-    read_log,
-    run_batch,
-    run_trial,
-    wilson_interval,
-)
+from trials.batch import run_batch
+from trials.episode import run_trial
+from trials.log import read_log
+from trials.plot import plot_trial
+from trials.results import BatchResult, TrialResult
+from trials.stats import wilson_interval
 
 CFG = Config.default()
 TRIAL_KEYS = {
@@ -51,6 +48,16 @@ class Straight:
         self.config = config
         self.speed = speed
         self.ticks = 0
+
+    def reset(self) -> None:
+        self.ticks = 0
+
+    def preview(self, obs: Observation) -> Decision:
+        ticks = self.ticks
+        try:
+            return self.step(obs)
+        finally:
+            self.ticks = ticks
 
     def step(self, obs: Observation) -> Decision:
         self.ticks += 1
@@ -258,7 +265,7 @@ def test_cli_trial_json_plot_log(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 def test_cli_batch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[sim]\ntime_limit_s = 3.0\n")
+    cfg.write_text("[episode]\ntime_limit_s = 3.0\n")
     rc = main(
         ["batch", "--config", str(cfg), "--trials", "3", "--seed", "5", "--workers", "2", "--json"]
     )

@@ -1,0 +1,135 @@
+"""Many seeded episodes at once, in worker processes, aggregated.
+
+Trial ``i`` of a batch from seed ``S`` is the ``random`` scenario drawn with seed
+``S + i`` in a world seeded ``S + i``, run by :func:`trials.episode.run_trial`: the
+results do not depend on how many workers ran them (only the wall time and the
+real-time factors do). :func:`run_trials` is the seam every many-trial job goes
+through — a batch, the workbench's Evaluate, an ablation — so that they share one pool
+of worker processes per call and one definition of a trial.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+
+from core.config import Config
+from core.scenarios import resolve
+from core.world import ControllerFactory
+from trials.episode import run_trial
+from trials.results import BatchResult, TrialResult
+
+__all__ = ["TrialTask", "run_batch", "run_task", "run_trials"]
+
+Progress = Callable[[int, int, TrialResult], None]
+"""Called after each finished trial with ``(done, total, result)``."""
+
+
+@dataclass(frozen=True)
+class TrialTask:
+    """One random-layout trial to run: the configuration, the seed of the layout and
+    of the world, and how to run it (picklable: it crosses to worker processes)."""
+
+    config: Config
+    seed: int
+    time_limit_s: float | None = None
+    controller_factory: ControllerFactory | None = None
+    diagnose: bool = False
+
+
+def run_task(task: TrialTask) -> TrialResult:
+    """Run one task (module level, so worker processes can run it)."""
+    scenario = resolve("random", task.config, task.seed)
+    return run_trial(
+        task.config,
+        scenario,
+        seed=task.seed,
+        time_limit_s=task.time_limit_s,
+        controller_factory=task.controller_factory,
+        record_trace=False,
+        diagnose=task.diagnose,
+    )
+
+
+def _workers(workers: int | None) -> int:
+    return (os.cpu_count() or 1) if workers is None else workers
+
+
+def run_trials(
+    tasks: Sequence[TrialTask],
+    *,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> list[TrialResult]:
+    """Run every task, in ``workers`` processes; the results in task order.
+
+    Args:
+        tasks: what to run.
+        workers: worker processes; None = one per CPU; 1 or less runs here, in order.
+        progress: called after each finished trial (in the calling thread).
+    """
+    n = len(tasks)
+    results: list[TrialResult | None] = [None] * n
+    n_workers = _workers(workers)
+    if n_workers <= 1 or n <= 1:
+        for i, task in enumerate(tasks):
+            r = run_task(task)
+            results[i] = r
+            if progress is not None:
+                progress(i + 1, n, r)
+    else:
+        with ProcessPoolExecutor(max_workers=min(n_workers, n)) as pool:
+            pending: dict[Future[TrialResult], int] = {
+                pool.submit(run_task, task): i for i, task in enumerate(tasks)
+            }
+            done = 0
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    i = pending.pop(fut)
+                    r = fut.result()
+                    results[i] = r
+                    done += 1
+                    if progress is not None:
+                        progress(done, n, r)
+    return [r for r in results if r is not None]
+
+
+def run_batch(
+    config: Config,
+    trials: int,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    *,
+    time_limit_s: float | None = None,
+    controller_factory: ControllerFactory | None = None,
+    diagnose: bool = False,
+) -> BatchResult:
+    """Run ``trials`` random trials from ``seed`` and aggregate them.
+
+    Args:
+        config: the configuration.
+        trials: number of trials (>= 1).
+        seed: first seed.
+        workers: worker processes; None = one per CPU; 1 or less runs serially here.
+        progress: called after each finished trial with ``(done, total, result)``.
+        time_limit_s: per-trial time limit [s]; default ``config.episode.time_limit_s``.
+        controller_factory: as in :func:`trials.episode.run_trial`; must be picklable.
+        diagnose: as in :func:`trials.episode.run_trial` (each result's ``diagnostics``).
+
+    Raises:
+        ValueError: ``trials`` < 1.
+    """
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    wall0 = time.perf_counter()
+    tasks = [
+        TrialTask(config, seed + i, time_limit_s, controller_factory, diagnose)
+        for i in range(trials)
+    ]
+    results = run_trials(tasks, workers=workers, progress=progress)
+    return BatchResult.aggregate(seed, results, time.perf_counter() - wall0)
