@@ -35,7 +35,7 @@ from console.session import (
     hardware_available,
 )
 from console.workbench import Workbench
-from core.config import Config, ConfigError, load_config
+from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
 
 __all__ = ["Console", "ConsoleServer", "run"]
@@ -203,7 +203,7 @@ class Console:
 
 def _config_from_args(args: argparse.Namespace) -> Config:
     path = getattr(args, "config", None)
-    config = load_config(path) if path else Config.default()
+    config = load_config(path, method_config(getattr(args, "method", None) or "defaults"))
     cc = config.console
     updates: dict[str, object] = {}
     if getattr(args, "host", None):

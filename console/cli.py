@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "bench": "console.cmd_bench:run",
     "trial": "console.cmd_trial:run_trial",
     "batch": "console.cmd_trial:run_batch",
+    "ablate": "console.cmd_trial:run_ablate",
     "console": "console.app:run",
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
@@ -25,8 +26,15 @@ COMMANDS: dict[str, str] = {
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE", help="TOML config over the defaults")
+    p.add_argument("--config", metavar="FILE", help="TOML config over the method's base")
     p.add_argument("--preset", metavar="NAME", help="fuzzy-tuning preset from the presets folder")
+    p.add_argument(
+        "--method",
+        choices=("defaults", "paper"),
+        default="defaults",
+        help="the base configuration: the project's defaults, or the paper's own method "
+        "(every extension at its paper value, docs/deviations.md)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,6 +86,17 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also count where the time went, successes vs failures (trials.diagnose)",
     )
+
+    p = sub.add_parser(
+        "ablate", help="each extension of the paper at its paper value, paired with the defaults"
+    )
+    _common(p)
+    p.add_argument("--trials", type=int, default=400, help="random layouts per variant")
+    p.add_argument("--seed", type=int, default=20000, help="first seed (held out: 20000)")
+    p.add_argument("--keys", default=None, help="comma-separated keys (default: every one)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--out", metavar="JSON", help="also write the JSON here (atomically)")
 
     p = sub.add_parser("console", help="start the operator console (browser)")
     _common(p)

@@ -61,7 +61,11 @@ def load_run_config(args: argparse.Namespace) -> Config:
     """The config for a command: --config file, then --preset's fuzzy tuning."""
     from core.presets import load_run_config as load
 
-    return load(getattr(args, "config", None), getattr(args, "preset", None))
+    return load(
+        getattr(args, "config", None),
+        getattr(args, "preset", None),
+        getattr(args, "method", None) or "defaults",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""``boxfish trial`` and ``boxfish batch``: headless simulated trials from the command line.
+"""``boxfish trial``, ``batch`` and ``ablate``: headless simulated trials from the command line.
 
 The work is in :mod:`trials`; this module reads the arguments, prints, and returns the
 exit status (0 = trial succeeded / batch ran, 1 = the trial did not reach the goal,
@@ -16,7 +16,7 @@ from typing import IO
 from core.config import Config
 from core.scenarios import resolve
 
-__all__ = ["run_batch", "run_trial"]
+__all__ = ["run_ablate", "run_batch", "run_trial"]
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -28,7 +28,11 @@ def _config(args: argparse.Namespace) -> Config:
     """
     from core.presets import load_run_config
 
-    return load_run_config(getattr(args, "config", None), getattr(args, "preset", None))
+    return load_run_config(
+        getattr(args, "config", None),
+        getattr(args, "preset", None),
+        getattr(args, "method", None) or "defaults",
+    )
 
 
 def run_trial(args: argparse.Namespace) -> int:
@@ -172,4 +176,53 @@ def run_batch(args: argparse.Namespace) -> int:
         from trials.diagnose import format_report
 
         print(format_report(diag))
+    return 0
+
+
+def run_ablate(args: argparse.Namespace) -> int:
+    """Run the ablation of every extension (:mod:`trials.ablation`); print the table
+    (``--json``: the JSON); ``--out`` also writes the JSON to a file, atomically."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from trials.ablation import run_ablation
+
+    config = _config(args)
+    if args.trials < 1:
+        print("boxfish: --trials must be at least 1", file=sys.stderr)
+        return 2
+    keys = [k.strip() for k in args.keys.split(",") if k.strip()] if args.keys else None
+    out = run_ablation(
+        config,
+        seed=args.seed,
+        trials=args.trials,
+        keys=keys,
+        workers=args.workers,
+        progress=_Progress(sys.stderr),
+    )
+    out = {"command": " ".join(["boxfish", *sys.argv[1:]]), **out}
+    text = json.dumps(out, indent=1)
+    if args.out:
+        target = Path(args.out)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+        os.replace(tmp, target)
+    if args.json:
+        print(text)
+        return 0
+    first, last = out["seeds"]
+    print(f"ablation on seeds {first}-{last}, each variant against the defaults (paired)")
+    print(f"  {'variant':34} {'success':>16} {'only d/v':>9} {'p':>7} {'time chg':>9}")
+    for name, row in out["variants"].items():
+        lo, hi = row["success_ci"]
+        t = row["median_time_change_s"]
+        change = f"{t:+.1f} s" if t is not None else "-"
+        print(
+            f"  {name:34} {row['success_rate']:6.1%} ({lo:.0%}-{hi:.0%})"
+            f" {row['only_defaults']:>4}/{row['only_variant']:<4} {row['p_success']:7.3f}"
+            f" {change:>9}"
+        )
     return 0

@@ -79,8 +79,9 @@ def follow_path(
     kappa = pursuit_curvature(fish, target)
     # the sharpest curvature ahead (the segment under the fish and the one after it)
     k_path = max(abs(path.curvature_at(0.0)), abs(path.curvature_at(min(ld, path.length))))
-    if k_path > 1e-9:
-        v_curve = config.control.curve_speed_factor * config.fish.max_turn_rate_rad_s / k_path
+    factor = config.control.curve_speed_factor
+    if k_path > 1e-9 and factor > 0.0:
+        v_curve = factor * config.fish.max_turn_rate_rad_s / k_path
         speed = min(speed, max(v_curve, config.control.approach_speed_min_m_s))
     moving = max(speed, swimming)
     return limit(speed, moving * kappa, config, moving)
@@ -128,10 +129,6 @@ def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: fl
     )
 
 
-_PUSH_LINE_MAX = math.radians(40.0)
-"""B_SYN aims at most this far off the box heading to get back onto the point's line."""
-
-
 def push(
     fish: Pose,
     side: AttackSide,
@@ -145,9 +142,10 @@ def push(
     onto the attacking point's line.
 
     The head aims ``control.push_line_gain`` rad per metre it is off the line back
-    toward it (at most 40 deg), and turns toward its aim at ``control.heading_gain``: a
-    head that has slid along the face to the centre pushes through the box's centre,
-    and the speeds of the push controller no longer turn the box.
+    toward it (at most ``control.push_line_max_deg``), and turns toward its aim at
+    ``control.heading_gain``: a head that has slid along the face to the centre pushes
+    through the box's centre, and the speeds of the push controller no longer turn the
+    box.
 
     For a turn it also aims ``control.push_angle_gain`` times ``theta`` (at most
     ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
@@ -162,7 +160,8 @@ def push(
     # offset of the head from the attacking point in the box frame: along (negative =
     # behind the rear face) and lateral (+ = left)
     along, lateral = side.point.to_local(fish.x, fish.y)
-    back = max(-_PUSH_LINE_MAX, min(_PUSH_LINE_MAX, cc.push_line_gain * lateral))
+    line_max = math.radians(cc.push_line_max_deg)
+    back = max(-line_max, min(line_max, cc.push_line_gain * lateral))
     cap = math.radians(cc.push_angle_max_deg)
     aim = max(-cap, min(cap, cc.push_angle_gain * theta))
     heading_err = wrap_angle(box.heading + aim - back - fish.heading)
@@ -185,20 +184,8 @@ def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Confi
 
 
 def wait(fish: Pose, side: AttackSide, config: Config) -> MotionCommand:
-    """B_NSYN: wait for the other fish, holding station.
-
-    A head that has fallen behind the face (the box drifts) creeps back to it at
-    ``control.hold_gain`` per metre of lag, so the fish is still in place when the
-    other one arrives; otherwise (or with ``hold_gain`` 0) it stops and glides on.
-    """
-    if config.control.hold_gain <= 0.0:
-        return STOP
-    along, _lateral = side.point.to_local(fish.x, fish.y)
-    lag = -along - 0.01
-    if lag <= 0.0:
-        return STOP
-    speed = min(config.control.hold_gain * lag, config.control.nfad_speed_m_s)
-    return run_in(fish, side, speed, config)
+    """B_NSYN: the fish in position stops to wait for the other fish (and glides on)."""
+    return STOP
 
 
 def avoid(
@@ -230,9 +217,9 @@ def avoid(
     goal_dir = (
         math.atan2(toward[1] - fish.y, toward[0] - fish.x) if toward is not None else fish.heading
     )
-    # 60 deg off "away": along the surface but drifting into open water, so a fish at
-    # a wall gains the room its comfortable circles need
-    off = math.radians(60.0)
+    # off "away" (60 deg by default): along the surface but drifting into open water, so
+    # a fish at a wall gains the room its comfortable circles need
+    off = math.radians(config.control.avoid_angle_deg)
     tangents = (wrap_angle(away + off), wrap_angle(away - off))
     desired = min(tangents, key=lambda t: abs(wrap_angle(goal_dir - t)))
     strength = 1.0 - d / r

@@ -32,6 +32,9 @@ __all__ = [
     "ControlConfig",
     "ControllerSpec",
     "EpisodeConfig",
+    "Extension",
+    "METHODS",
+    "NOT_IN_PAPER",
     "FishConfig",
     "FuzzyConfig",
     "RadioConfig",
@@ -43,8 +46,14 @@ __all__ = [
     "VisionConfig",
     "config_from_dict",
     "config_to_dict",
+    "extension",
+    "extensions",
     "load_config",
+    "method_config",
+    "paper_value",
     "save_config",
+    "with_key",
+    "with_paper_method",
 ]
 
 
@@ -57,6 +66,46 @@ class ConfigError(ValueError):
         self.message = message
 
 
+# ------------------------------------------------------------------ provenance
+
+
+class _NotInPaper:
+    """The marker of a key the paper has no value for (see :func:`paper_value`)."""
+
+    def __repr__(self) -> str:
+        return "not in the paper"
+
+
+NOT_IN_PAPER: Any = _NotInPaper()
+"""The paper value of a key the paper leaves open (a gain, a margin, a speed it does
+not give), or of a key that only tunes another extension (its ``requires``)."""
+
+
+def extension(
+    default: Any, *, paper: Any, why: str, requires: str | None = None
+) -> Any:
+    """A configuration key that goes beyond Section III of the paper.
+
+    Args:
+        default: the project's value.
+        paper: the value that gives the paper's own method (:meth:`Config.paper` uses
+            it), or :data:`NOT_IN_PAPER` when the paper gives none.
+        why: one line: why the project differs (``docs/deviations.md`` lists it).
+        requires: the key whose extension this one tunes (it does nothing while that
+            one is at its paper value).
+    """
+    return field(default=default, metadata={"paper": paper, "why": why, "requires": requires})
+
+
+def paper_value(section: type, name: str) -> Any:
+    """The paper value of ``section.name``: the field's ``paper``, :data:`NOT_IN_PAPER`,
+    or KeyError for a key that is not an extension."""
+    for f in dataclasses.fields(section):
+        if f.name == name:
+            return f.metadata["paper"]
+    raise KeyError(name)
+
+
 # ------------------------------------------------------------------- physical world
 
 
@@ -64,7 +113,11 @@ class ConfigError(ValueError):
 class TankConfig:
     length_m: float = 3.2
     width_m: float = 2.2
-    wall_margin_m: float = 0.06
+    wall_margin_m: float = extension(
+        0.06,
+        paper=NOT_IN_PAPER,
+        why="a path must keep a fish's body off the wall; the paper gives no clearance",
+    )
     """Paths closer than this to a wall are not free [m]."""
 
     def validate(self, key: str) -> None:
@@ -192,64 +245,124 @@ class CCAConfig:
     """Parameters of the Comfortable Circle Approach and of role assignment (eq. 3)."""
 
     comfortable_factor: float = 1.2
+    """Comfortable radius / minimum turn radius (the paper: 1.2)."""
     attack_region_factor: float = 0.25
-    """Attacking-region radius as a fraction of the box length."""
-    face_tolerance_m: float = 0.03
+    """Attacking-region radius as a fraction of the box length (the paper: 1/4)."""
+    face_tolerance_m: float = extension(
+        0.03,
+        paper=0.0,
+        why="a pushing head is at the face; camera noise and the head's sway put it beyond",
+    )
     """A head this far in front of the rear face still counts as in the attacking region
-    [m]: a pushing fish's head is at the face, and the camera and the head's sway put
-    it a little beyond."""
+    [m]."""
     feasible_angle_deg: float = 45.0
-    """FAD: fish heading within this of the box heading (criterion 2)."""
-    via_paths: bool = True
-    """When every semi-feasible path meets the box or a wall, go round: the shortest free
-    chain of two semi-feasible paths through a via pose on a ring round the box is the
-    feasible path (the paper follows the blocked path and avoids obstacles as they
-    come)."""
-    obstacle_near_m: float = 0.30
-    """B_NFP avoids an obstacle closer than this (the paper's r) [m]."""
-    obstacle_margin_m: float = 0.05
+    """FAD: fish heading within this of the box heading (criterion 2; the paper: 45)."""
+    via_paths: bool = extension(
+        True,
+        paper=False,
+        why="when every semi-feasible path meets the box or a wall, go round through a via pose",
+    )
+    """The shortest free chain of two semi-feasible paths through a via pose on a ring
+    round the box is the feasible path (the paper follows the blocked path and avoids
+    obstacles as they come)."""
+    prefer_clear_path: bool = extension(
+        True,
+        paper=False,
+        why="in NFP follow a path only the other fish (which moves on) blocks before one "
+        "through a wall or the box",
+    )
+    """B_NFP follows the shortest semi-feasible path that keeps clear of the walls and
+    the box, when there is one (the paper: the shortest semi-feasible path)."""
+    obstacle_near_m: float = extension(
+        0.30, paper=NOT_IN_PAPER, why="the paper's r: B_NFP avoids obstacles nearer than r"
+    )
+    """B_NFP avoids an obstacle closer than this [m]."""
+    obstacle_margin_m: float = extension(
+        0.05, paper=NOT_IN_PAPER, why="clearance of a free path from the box, beyond a half fish"
+    )
     """Extra clearance added to every inflated obstacle in the free-path test [m]."""
-    fish_clearance_m: float = 0.02
+    fish_clearance_m: float = extension(
+        0.02, paper=NOT_IN_PAPER, why="clearance of a free path from the other fish's body"
+    )
     """Clearance kept from the other fish's body in the free test [m] (beyond a fish
     width between the two centre lines)."""
-    formation_m: float = 0.35
+    formation_m: float = extension(
+        0.35,
+        paper=0.0,
+        why="two synchronised fish finish their approaches side by side, a box width apart",
+    )
     """The last this-many metres of an approach are not tested against the other fish
-    [m]: the two attacking points are a box width apart, so two synchronised fish
-    finish their approaches side by side by design."""
-    fish_horizon_m: float = 0.0
-    """The other fish obstructs only the first this-many metres of a path [m]; 0 = the
-    whole path, as the paper's free path."""
-    k: float = 0.2
-    C: float = 1.0
+    [m]."""
+    k: float = extension(0.2, paper=NOT_IN_PAPER, why="eq. (3)'s positive constant k")
+    """Weight of the total approach cost in eq. (3)."""
+    C: float = extension(1.0, paper=NOT_IN_PAPER, why="eq. (3)'s positive constant C")
     """Penalty of an obstructed planned path in eq. (3) [m]."""
-    role_margin_m: float = 0.3
+    role_margin_m: float = extension(
+        0.3,
+        paper=0.0,
+        why="eq. (3)'s C jumps whenever the partner blocks a path; a swap sends both round",
+    )
     """A new assignment replaces the current one only when cheaper by this [m]."""
-    role_lock_m: float = 0.8
-    """Roles are kept while either fish is within this straight distance of its
-    attacking point [m]: swapping there sends a fish that is nearly in place round the
-    box again (eq. 3's obstruction penalty C jumps whenever the partner, arriving beside
-    it, blocks a path). 0 = roles locked only once a fish is in FAD."""
-    goal_radius_m: float = 0.15
-    push_faces: int = 4
+    keep_engaged_roles: bool = extension(
+        True,
+        paper=False,
+        why="swapping roles sends a fish that is nearly in place round the box again",
+    )
+    """Roles are kept while a fish is engaged: in FAD at its point, or within
+    ``role_lock_m`` of it (the paper assigns by eq. (3) at every tick)."""
+    role_lock_m: float = extension(
+        0.8,
+        paper=NOT_IN_PAPER,
+        why="how near its point a fish counts as engaged",
+        requires="cca.keep_engaged_roles",
+    )
+    """Straight distance to its attacking point within which a fish is engaged [m]; 0 =
+    only in FAD."""
+    goal_radius_m: float = extension(
+        0.15, paper=NOT_IN_PAPER, why="the task's success radius; the paper gives none"
+    )
+    """The box has reached the goal when its centre is within this of it [m]."""
+    push_faces: int = extension(
+        4,
+        paper=1,
+        why="the box is a rectangle: any face can be pushed, so a push is within 45 deg of "
+        "the goal",
+    )
     """Which faces of the box may be pushed: 1 = the rear face only (the paper: always
-    along the observed heading); 2 = either end (the box is a rectangle, so its heading
-    may be taken along its long axis either way, |theta| <= 90 deg); 4 = any face, so
-    the pushing direction is within 45 deg of the goal bearing."""
-    face_switch_margin_deg: float = 20.0
+    along the observed heading); 2 = either end (|theta| <= 90 deg); 4 = any face."""
+    face_switch_margin_deg: float = extension(
+        20.0,
+        paper=NOT_IN_PAPER,
+        why="a box jittering between two faces' scores must not flip the face",
+        requires="cca.push_faces",
+    )
     """Another face is taken only when it scores better by this much [deg] (|theta|
     plus penalties for a goal out of reach (``reach_penalty``), no room behind it or a
-    wall ahead), by twice this while a fish
-    is engaged (in FAD, or within ``role_lock_m`` of its point)."""
-    box_turn_curvature_per_m: float = 1.0
-    """How sharply two pushers turn the box [1/m]: in the simulator the box turns on a
-    radius of about 1 m whatever the push controller asks (about 4.5 deg/s at 0.08 m/s).
-    The face score compares the curvature of the arc from the box to the goal,
-    2 sin|theta| / d, with this."""
-    reach_penalty: float = 0.5
-    """Face score penalty [rad] per 1/m by which that arc is sharper than
-    ``box_turn_curvature_per_m``, so near the goal a face that the box cannot be turned
-    to the goal from in time gives way to one it can; 0 = off (|theta| alone, as the
-    paper steers)."""
+    wall ahead), by twice this while a fish is engaged (in FAD, or within
+    ``role_lock_m`` of its point)."""
+    wall_block_m: float = extension(
+        0.04,
+        paper=NOT_IN_PAPER,
+        why="a push into a wall gets nowhere: the face score avoids it",
+        requires="cca.push_faces",
+    )
+    """A push is blocked when a front corner of the box is this close to a wall and the
+    push points into that wall (nearer its normal than along it) [m]."""
+    box_turn_curvature_per_m: float = extension(
+        1.0,
+        paper=NOT_IN_PAPER,
+        why="how sharply two pushers turn the box in the simulator",
+        requires="cca.reach_penalty",
+    )
+    """How sharply two pushers turn the box [1/m]: the face score compares the
+    curvature of the arc from the box to the goal, 2 sin|theta| / d, with this."""
+    reach_penalty: float = extension(
+        0.5,
+        paper=0.0,
+        why="near the goal, a face the box cannot be turned to the goal from in time loses",
+    )
+    """Face score penalty [rad] per 1/m by which the arc from the box to the goal is
+    sharper than ``box_turn_curvature_per_m``; 0 = off (|theta| alone)."""
 
     @property
     def feasible_angle(self) -> float:
@@ -264,7 +377,6 @@ class CCAConfig:
             raise ConfigError(f"{key}.feasible_angle_deg", "must be in (0, 180)")
         _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
         _nonneg(key, "obstacle_margin_m", self.obstacle_margin_m)
-        _nonneg(key, "fish_horizon_m", self.fish_horizon_m)
         _nonneg(key, "fish_clearance_m", self.fish_clearance_m)
         _nonneg(key, "formation_m", self.formation_m)
         _positive(key, "k", self.k)
@@ -275,6 +387,7 @@ class CCAConfig:
         if self.push_faces not in (1, 2, 4):
             raise ConfigError(f"{key}.push_faces", "must be 1, 2 or 4")
         _nonneg(key, "face_switch_margin_deg", self.face_switch_margin_deg)
+        _nonneg(key, "wall_block_m", self.wall_block_m)
         _positive(key, "box_turn_curvature_per_m", self.box_turn_curvature_per_m)
         _nonneg(key, "reach_penalty", self.reach_penalty)
 
@@ -442,87 +555,168 @@ class FuzzyConfig:
 class ControlConfig:
     rate_hz: float = 10.0
     """Control ticks per second (the paper's platform: 100 ms)."""
-    lookahead_m: float = 0.10
+    lookahead_m: float = extension(
+        0.10, paper=NOT_IN_PAPER, why="the paper does not say how a path is tracked"
+    )
     """Pure-pursuit look-ahead distance along the planned path [m]."""
-    heading_gain: float = 1.5
+    heading_gain: float = extension(
+        1.5, paper=NOT_IN_PAPER, why="B_SYN adjusts the heads toward the box orientation"
+    )
     """B_SYN heading correction: turn rate per rad of heading error [1/s]."""
-    approach_speed_min_m_s: float = 0.05
-    """Slowest speed a fish approaching its point is commanded [m/s] (it must keep
-    moving); the sync controller's S set peaks at 0.03 m/s, and a fish at that speed
-    took longer to arrive and arrived less often (seeds 0-799, with the run-in's
-    arrival speed below: 92.0 % at 0.03, 93.9 % at 0.05)."""
-    nfad_speed_m_s: float = 0.08
+    approach_speed_min_m_s: float = extension(
+        0.05,
+        paper=0.0,
+        why="an approaching fish must keep moving; the sync controller's S set peaks lower",
+    )
+    """Slowest speed a fish approaching its point is commanded [m/s]."""
+    nfad_speed_m_s: float = extension(
+        0.08, paper=NOT_IN_PAPER, why="B_NFAD swims out of the region at some speed"
+    )
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
-    push_speed_scale: float = 1.0
-    """Multiplies the push controller's VL, VR."""
-    push_angle_gain: float = 0.5
+    turn_for_seen_speed: bool = extension(
+        True,
+        paper=False,
+        why="a fish slowed by the sync controller glides on and swims a wider circle than "
+        "its arc",
+    )
+    """A fish turns for the speed it is seen to swim (the tracker's velocity along its
+    heading) when that is more than its command: path following, the turn-rate cap."""
+    push_angle_gain: float = extension(
+        0.5,
+        paper=0.0,
+        why="for a turn, pushers aim away from it, like a tug swinging a stern",
+    )
     """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
-    to the side away from the turn, up to ``push_angle_max_deg``: a tug swinging a
-    stern. Pushed along its heading a quarter width off centre by one fish, the box
-    turns on about 1.1 m; pushed 20 deg off, on about 0.5 m. On seeds 0-1599, 90.25 %
-    -> 91.7 % (0.8: no better on seeds 0-799). 0 = along the box heading."""
-    push_angle_max_deg: float = 20.0
-    """The most a pushing fish aims off the box heading for the turn [deg] (friction at
-    the face holds a head up to about atan(friction) = 22 deg off its normal)."""
-    push_line_gain: float = 4.0
+    to the side away from the turn, up to ``push_angle_max_deg``; 0 = along the box
+    heading."""
+    push_angle_max_deg: float = extension(
+        20.0,
+        paper=NOT_IN_PAPER,
+        why="friction at the face holds a head up to about atan(friction) off its normal",
+        requires="control.push_angle_gain",
+    )
+    """The most a pushing fish aims off the box heading for the turn [deg]."""
+    push_line_gain: float = extension(
+        4.0,
+        paper=0.0,
+        why="a head that slides along the face to the centre pushes through the box's "
+        "centre and no longer turns it",
+    )
     """B_SYN: a pushing head aims this many rad per metre it is off its attacking
-    point's line back toward it (at most 40 deg off the box heading) [rad/m]. A head
-    that slides along the face toward the centre pushes through the box's centre and
-    the push controller's speeds stop turning the box; on seeds 1200-1599, 38 trials
-    passed the goal within 0.3 m and failed, 27 with this at 4. 0 = no correction."""
-    contact_gain: float = 1.0
+    point's line back toward it (at most ``push_line_max_deg``) [rad/m]; 0 = no
+    correction."""
+    push_line_max_deg: float = extension(
+        40.0,
+        paper=NOT_IN_PAPER,
+        why="the most a head turns off the box heading to regain its line",
+        requires="control.push_line_gain",
+    )
+    """B_SYN aims at most this far off the box heading to get back onto the line [deg]."""
+    contact_gain: float = extension(
+        1.0,
+        paper=0.0,
+        why="the slower pusher falls behind the face while the box turns; it catches up",
+    )
     """B_SYN: extra speed per metre a pushing head has fallen behind the rear face
-    [1/s], so the slower fish keeps contact while the box turns."""
-    replan_distance_m: float = 0.06
-    """A fish keeps following its planned path until it strays this far from it [m]
-    (replanning every tick from a noisy pose flips between near-equal paths and turns
-    a slight overshoot of a tangent point into a full loop)."""
-    replan_heading_deg: float = 35.0
+    [1/s]; 0 = none."""
+    keep_paths: bool = extension(
+        True,
+        paper=False,
+        why="replanning from a noisy pose every tick flips between near-equal paths and "
+        "turns a small overshoot into a loop",
+    )
+    """A fish follows the path it planned while it stays near it (the ``replan_*``
+    tolerances) instead of replanning at every tick (the paper)."""
+    replan_distance_m: float = extension(
+        0.06, paper=NOT_IN_PAPER, why="path-keeping tolerance", requires="control.keep_paths"
+    )
+    """A fish keeps following its planned path until it strays this far from it [m]..."""
+    replan_heading_deg: float = extension(
+        35.0, paper=NOT_IN_PAPER, why="path-keeping tolerance", requires="control.keep_paths"
+    )
     """... or its heading differs from the path's by more than this [deg]..."""
-    replan_target_m: float = 0.08
-    """... or its attacking point has moved by more than this [m] (the box moved), or
-    turned by more than 10 deg."""
-    keep_factor: float = 2.0
-    """Path hysteresis by eq. (3)'s obstruction cost C: a fish that has strayed up to
-    this many times the three tolerances above from its path (and its point), or whose
-    path now meets the other fish, keeps the rest of it while every fresh plan costs
-    more than the rest + ``cca.C`` (a plan's cost: its length, + C when obstructed).
-    A plan from where a fish is can be a loop metres long when the path it strayed
-    from is a few decimetres: on seeds 0-39, 189 such jumps, 1.8 m each on average.
-    0 = off: the fish replans as soon as a tolerance is exceeded or its path is blocked."""
-    hold_gain: float = 0.0
-    """B_NSYN: a waiting fish whose head has fallen behind the face (the box drifts)
-    creeps back at this speed per metre of lag [1/s]; 0 = it just stops, as the
-    paper's wait. Creeping after a drifting box also pushes it on: in the 22 failures
-    of seeds 0-199 at 1, the box moved 6.2 m in all while a waiting fish touched it
-    (seeds 0-799, with the two approach speeds: 93.9 % at 1, 94.75 % at 0)."""
-    run_in_m: float = 0.3
+    replan_target_m: float = extension(
+        0.08, paper=NOT_IN_PAPER, why="path-keeping tolerance", requires="control.keep_paths"
+    )
+    """... or its attacking point has moved by more than this [m] (the box moved)..."""
+    replan_turn_deg: float = extension(
+        10.0, paper=NOT_IN_PAPER, why="path-keeping tolerance", requires="control.keep_paths"
+    )
+    """... or turned by more than this [deg] (the box turned)."""
+    keep_factor: float = extension(
+        2.0,
+        paper=0.0,
+        why="a plan from where a fish strayed to can be a loop metres long where the rest "
+        "of its path is decimetres",
+    )
+    """Path hysteresis by eq. (3)'s cost: a fish that has strayed up to this many times
+    the ``replan_*`` tolerances, or whose path now meets the other fish, keeps the rest
+    while every fresh plan costs more than the rest + ``cca.C``; 0 = off (needs
+    ``keep_paths``)."""
+    run_in_m: float = extension(
+        0.3,
+        paper=0.0,
+        why="lined up behind its point, a fish homes on where the point is now, not where "
+        "it was planned",
+    )
     """B_FP: a fish lined up within this of the attacking point (behind it, within
-    10 cm of its line and the FAD angle of the box heading) homes on the point where it is
-    now instead of following the planned path to where it was [m]; 0 = off."""
-    run_in_blocked_m: float = 0.2
-    """B_NFP runs in the same way when lined up within this of the point [m]; 0 = off.
-    That close, no comfortable-circle path can take out a few centimetres of offset or
-    a few degrees of heading: every one is a loop of about 1.8 m that meets the box, so
-    the tree says NFP and the fish would swim away from a point it was about to reach
-    (32 of 239 arrivals on seeds 0-79 did)."""
-    arrive_gain: float = 0.5
+    ``run_in_width_m`` of its line and the FAD angle of the box heading) homes on the
+    point [m]; 0 = off."""
+    run_in_blocked_m: float = extension(
+        0.2,
+        paper=0.0,
+        why="that close, every comfortable-circle path is a loop that meets the box (NFP)",
+    )
+    """B_NFP runs in the same way when lined up within this of the point [m]; 0 = off."""
+    run_in_width_m: float = extension(
+        0.10,
+        paper=NOT_IN_PAPER,
+        why="how far off its point's line a fish still counts as lined up",
+        requires="control.run_in_m",
+    )
+    """A run-in needs the head within this of the point's line [m]."""
+    arrive_gain: float = extension(
+        0.5,
+        paper=0.0,
+        why="a fish coming in fast shoves the box off the other fish's point",
+    )
     """The run-in slows as the head nears its point: at most ``arrive_speed_m_s`` + this
-    per metre the head is behind the point [1/s]; 0 = off (the approach speed of the
-    sync controller to the end). A fish lined up 10 cm behind its point a few
-    centimetres off its line has only loops round the box (NFP): its W is a loop + C,
-    the sync controller sends it in at F (0.165 m/s), and it shoves the box."""
-    arrive_speed_m_s: float = 0.03
+    per metre the head is behind the point [1/s]; 0 = off."""
+    arrive_speed_m_s: float = extension(
+        0.03,
+        paper=NOT_IN_PAPER,
+        why="the run-in's speed at the point",
+        requires="control.arrive_gain",
+    )
     """... and never slower than this at the point [m/s]."""
-    curve_speed_factor: float = 0.8
+    curve_speed_factor: float = extension(
+        0.8,
+        paper=0.0,
+        why="faster than its sharpest turn allows, a fish cannot hold an arc",
+    )
     """On an arc the speed is capped at this fraction of what the sharpest turn can
-    follow (v <= factor * max_turn_rate * radius), so the fish can hold the arc."""
-    give_way_m: float = 0.06
+    follow (v <= factor * max_turn_rate * radius); 0 = no cap."""
+    give_way_m: float = extension(
+        0.06,
+        paper=0.0,
+        why="two fish swimming nose to nose turn about their touching heads and stay locked",
+    )
     """An approaching fish whose head is within this of the other fish's head, the other
-    ahead of it, stops (gives way) if it has the longer way to go (eq. 3's W; any
-    approaching fish gives way to one in its attacking region), until they part [m];
-    0 = off. Nose to nose and both swimming, two fish turn about their touching heads
-    as one and stay locked: on seeds 0-199, four trials had such a lock of 50-158 s."""
+    ahead of it, stops if it has the longer way to go (eq. 3's W; any approaching fish
+    gives way to one in its attacking region), until they part [m]; 0 = off."""
+    make_room: bool = extension(
+        True,
+        paper=False,
+        why="a fish at a wall whose every path meets a wall cannot swim its circles there",
+    )
+    """B_NFP: such a fish heads for open water behind its attacking point first."""
+    avoid_angle_deg: float = extension(
+        60.0,
+        paper=NOT_IN_PAPER,
+        why="the paper's B_NFP avoids near obstacles without saying how",
+    )
+    """B_NFP turns toward this angle off straight away from the nearest obstacle: along
+    its surface, drifting into open water [deg]."""
 
     def validate(self, key: str) -> None:
         _positive(key, "rate_hz", self.rate_hz)
@@ -530,26 +724,30 @@ class ControlConfig:
         _nonneg(key, "heading_gain", self.heading_gain)
         _nonneg(key, "approach_speed_min_m_s", self.approach_speed_min_m_s)
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
-        _positive(key, "push_speed_scale", self.push_speed_scale)
         _nonneg(key, "contact_gain", self.contact_gain)
         _nonneg(key, "push_line_gain", self.push_line_gain)
+        if not 0.0 <= self.push_line_max_deg <= 90.0:
+            raise ConfigError(f"{key}.push_line_max_deg", "must be in [0, 90]")
         _nonneg(key, "push_angle_gain", self.push_angle_gain)
         if not 0.0 <= self.push_angle_max_deg < 90.0:
             raise ConfigError(f"{key}.push_angle_max_deg", "must be in [0, 90)")
         _nonneg(key, "run_in_m", self.run_in_m)
         _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
+        _nonneg(key, "run_in_width_m", self.run_in_width_m)
         _nonneg(key, "arrive_gain", self.arrive_gain)
         _positive(key, "arrive_speed_m_s", self.arrive_speed_m_s)
         _nonneg(key, "give_way_m", self.give_way_m)
-        _nonneg(key, "hold_gain", self.hold_gain)
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)
         _positive(key, "replan_target_m", self.replan_target_m)
+        _positive(key, "replan_turn_deg", self.replan_turn_deg)
         _nonneg(key, "keep_factor", self.keep_factor)
         if 0.0 < self.keep_factor < 1.0:
             raise ConfigError(f"{key}.keep_factor", "must be 0 (off) or >= 1")
-        if not 0.0 < self.curve_speed_factor <= 1.0:
-            raise ConfigError(f"{key}.curve_speed_factor", "must be in (0, 1]")
+        if not 0.0 <= self.curve_speed_factor <= 1.0:
+            raise ConfigError(f"{key}.curve_speed_factor", "must be in [0, 1] (0 = no cap)")
+        if not 0.0 <= self.avoid_angle_deg <= 90.0:
+            raise ConfigError(f"{key}.avoid_angle_deg", "must be in [0, 90]")
 
 
 # ---------------------------------------------------------------------- simulator
@@ -796,7 +994,14 @@ class Config:
 
     @staticmethod
     def default() -> Config:
+        """The project's configuration (``core/default.toml`` writes it out)."""
         return Config()
+
+    @staticmethod
+    def paper() -> Config:
+        """The paper's own method: the defaults with every key that goes beyond Section
+        III at its paper value (:func:`extensions`, ``docs/deviations.md``)."""
+        return with_paper_method(Config())
 
     # derived values (never stored copies)
     @property
@@ -817,6 +1022,128 @@ class Config:
     def replace(self, **sections: Any) -> Config:
         """A copy with whole sections replaced, validated."""
         return dataclasses.replace(self, **sections).validate()
+
+
+# ------------------------------------------------------------ paper and methods
+
+
+@dataclass(frozen=True)
+class Extension:
+    """One key that goes beyond the paper, as the schema declares it.
+
+    Attributes:
+        key: the dotted key (``control.run_in_m``).
+        default: the project's value.
+        paper: the paper's value, or :data:`NOT_IN_PAPER`.
+        why: why the project differs.
+        requires: the key whose extension this one tunes, or None.
+        doc: the key's docstring in the schema.
+    """
+
+    key: str
+    default: Any
+    paper: Any
+    why: str
+    requires: str | None
+    doc: str
+
+    @property
+    def has_paper_value(self) -> bool:
+        return self.paper is not NOT_IN_PAPER
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string after each field)."""
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):  # pragma: no cover - no source (a frozen build)
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    out: dict[str, str] = {}
+    for a, b in zip(body, body[1:]):
+        if (
+            isinstance(a, ast.AnnAssign)
+            and isinstance(a.target, ast.Name)
+            and isinstance(b, ast.Expr)
+            and isinstance(b.value, ast.Constant)
+            and isinstance(b.value.value, str)
+        ):
+            out[a.target.id] = " ".join(b.value.value.split())
+    return out
+
+
+def extensions(config: Config | None = None) -> tuple[Extension, ...]:
+    """Every key that goes beyond the paper, in schema order, with the value ``config``
+    (default: the defaults) gives it."""
+    config = config if config is not None else Config()
+    out: list[Extension] = []
+    for sf in dataclasses.fields(config):
+        section = getattr(config, sf.name)
+        if not dataclasses.is_dataclass(section):
+            continue
+        docs = _field_docs(type(section))
+        for f in dataclasses.fields(section):
+            if "paper" not in f.metadata:
+                continue
+            out.append(
+                Extension(
+                    key=f"{sf.name}.{f.name}",
+                    default=getattr(section, f.name),
+                    paper=f.metadata["paper"],
+                    why=f.metadata["why"],
+                    requires=f.metadata["requires"],
+                    doc=docs.get(f.name, ""),
+                )
+            )
+    return tuple(out)
+
+
+def with_key(config: Config, key: str, value: Any) -> Config:
+    """``config`` with the dotted ``key`` set to ``value``, validated.
+
+    Raises:
+        ConfigError: an unknown key or a bad value (naming the key).
+    """
+    section_name, _, name = key.partition(".")
+    sections = {f.name for f in dataclasses.fields(config)}
+    if section_name not in sections:
+        raise ConfigError(key, "unknown key")
+    section: Any = getattr(config, section_name)
+    if not name or name not in {f.name for f in dataclasses.fields(section)}:
+        raise ConfigError(key, "unknown key")
+    return dataclasses.replace(
+        config, **{section_name: dataclasses.replace(section, **{name: value})}
+    ).validate()
+
+
+def with_paper_method(config: Config) -> Config:
+    """``config`` with every key that has a paper value at that value."""
+    for ext in extensions(config):
+        if ext.has_paper_value:
+            config = with_key(config, ext.key, ext.paper)
+    return config
+
+
+METHODS: dict[str, Any] = {"defaults": Config.default, "paper": Config.paper}
+"""What ``--method`` picks: the base configuration a config file applies over."""
+
+
+def method_config(method: str) -> Config:
+    """The base configuration of ``--method`` (``defaults`` or ``paper``).
+
+    Raises:
+        ConfigError: an unknown method.
+    """
+    try:
+        return METHODS[method]()
+    except KeyError:
+        raise ConfigError(
+            "method", f"unknown method {method!r} (known: {', '.join(METHODS)})"
+        ) from None
 
 
 # --------------------------------------------------------------- (de)serialisation
@@ -955,14 +1282,16 @@ def config_to_dict(config: Any) -> dict[str, Any]:
     return _plain(config)
 
 
-def load_config(path: str | os.PathLike[str] | None = None) -> Config:
-    """Read a TOML config file over the defaults; ``None`` gives the defaults.
+def load_config(path: str | os.PathLike[str] | None = None, base: Config | None = None) -> Config:
+    """Read a TOML config file over ``base`` (default: the defaults); ``None`` gives
+    ``base``.
 
     Raises:
         ConfigError: the file is missing or malformed, or a key is unknown or bad.
     """
+    base = base if base is not None else Config.default()
     if path is None:
-        return Config.default()
+        return base
     p = Path(path)
     try:
         with p.open("rb") as fh:
@@ -972,7 +1301,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> Config:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("", f"{p}: not valid TOML: {e}") from None
     try:
-        return config_from_dict(data)
+        return config_from_dict(data, base)
     except ConfigError as e:
         raise ConfigError(e.key, f"{e.message} (in {p})") from None
 

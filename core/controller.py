@@ -59,13 +59,15 @@ def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float
     ``cca.reach_penalty``: a box pushed on from there passes beside the goal and, the
     face being kept while the fish are engaged, on into whatever lies beyond. (The
     curvature is :func:`core.behaviours.pursuit_curvature`'s, but with theta capped at
-    90 deg, so a goal behind the box counts as the sharpest turn, and d floored.)
+    90 deg, so a goal behind the box counts as the sharpest turn, and d floored at twice
+    the goal radius: nearer, the box is about to reach the goal radius, and 2 sin|theta|
+    / d would swamp every face.)
     """
     cca = config.cca
     if cca.reach_penalty <= 0.0:
         return 0.0
     th = min(abs(box_theta(box, goal)), math.pi / 2.0)
-    d = max(box.distance_to(*goal), _REACH_MIN_M)
+    d = max(box.distance_to(*goal), 2.0 * cca.goal_radius_m)
     return cca.reach_penalty * max(0.0, 2.0 * math.sin(th) / d - cca.box_turn_curvature_per_m)
 
 
@@ -92,22 +94,9 @@ def _ray_to_walls(x: float, y: float, heading: float, length: float, width: floa
     return max(t, 0.0)
 
 
-_RUN_IN_WIDTH_M = 0.1
-"""B_FP and B_NFP run in (``control.run_in_m``, ``control.run_in_blocked_m``) when the
-head is within this of the point's line [m]."""
-
-_REACH_MIN_M = 0.3
-"""The arc to the goal is judged at no less than this distance [m]: nearer, the box is
-about to reach the goal radius and 2 sin|theta| / d would swamp every face."""
-
-_REPLAN_TURN = math.radians(10.0)
-"""A fish replans when its attacking point has turned by more than this [rad] (the box
-turned; ``control.keep_factor`` times this with the path hysteresis)."""
-
-_WALL_BLOCK_M = 0.04
-"""A push is blocked when a front corner of the box is this close to a wall [m] ..."""
-_WALL_BLOCK_ANGLE = math.radians(45.0)
-"""... and the push points into that wall within this angle of its normal [rad]."""
+_INTO_WALL = math.cos(math.radians(45.0))
+"""A push points *into* a wall when it is nearer the wall's normal than along the wall
+(within 45 deg of the normal): geometry, not a tuning constant."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,7 +202,12 @@ class Controller:
         f0, f1 = obs.fish[0], obs.fish[1]
         assert f0 is not None and f1 is not None
         fish = (f0.pose, f1.pose)
-        swimming = (swimming_speed(f0), swimming_speed(f1))
+        # the speed each fish is seen to swim, when it turns for it
+        swimming = (
+            (swimming_speed(f0), swimming_speed(f1))
+            if self.config.control.turn_for_seen_speed
+            else (0.0, 0.0)
+        )
         face, regions = self._choose_face(obs.box.pose, fish, goal, st.face)
         if face != st.face:
             # another face: new attacking points, so the old paths no longer apply
@@ -243,7 +237,14 @@ class Controller:
             if key not in plans:
                 if not vias:
                     vias.append(via_poses(box, cfg) if cfg.cca.via_paths else ())
-                plans[key] = plan_path(fish[i], regions.side(role), obstacles(i), rc, vias[0])
+                plans[key] = plan_path(
+                    fish[i],
+                    regions.side(role),
+                    obstacles(i),
+                    rc,
+                    vias[0],
+                    prefer_clear=cfg.cca.prefer_clear_path,
+                )
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -300,8 +301,9 @@ class Controller:
             # a fish at its point with a feasible direction is engaged: swapping would
             # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
             # favour two long approaches over one short and one long)
-            pushing = self._engaged(fish[now.left], regions.left, box, cfg) or self._engaged(
-                fish[now.right], regions.right, box, cfg
+            pushing = cfg.cca.keep_engaged_roles and (
+                self._engaged(fish[now.left], regions.left, box, cfg)
+                or self._engaged(fish[now.right], regions.right, box, cfg)
             )
             chosen = now
             if not pushing:
@@ -351,7 +353,7 @@ class Controller:
             cmd: MotionCommand
             shown = c.path  # the path the decision reports (drawn, logged)
             if c.situation is Situation.SYN:
-                v = (push_out or sync.outputs)[out_key] * cfg.control.push_speed_scale
+                v = (push_out or sync.outputs)[out_key]
                 cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i], theta)
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
@@ -373,7 +375,7 @@ class Controller:
                     else cfg.control.run_in_blocked_m
                 )
                 running_in = depth > 0.0 and behaviours.lined_up(
-                    fish[i], side, depth, _RUN_IN_WIDTH_M, cfg.cca.feasible_angle
+                    fish[i], side, depth, cfg.control.run_in_width_m, cfg.cca.feasible_angle
                 )
                 if running_in:
                     v = behaviours.arrival_speed(fish[i], side, v, cfg)
@@ -385,7 +387,12 @@ class Controller:
                     shown = Path((Line(fish[i].xy, p.xy),), fish[i], p, "run-in")
                 elif c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
-                    if c.plan is not None and c.plan.clear is None and self._cornered(fish[i]):
+                    if (
+                        cfg.control.make_room
+                        and c.plan is not None
+                        and c.plan.clear is None
+                        and self._cornered(fish[i])
+                    ):
                         # every path meets a wall and the fish is at one: it cannot
                         # swim its circles here, so head for open water behind the
                         # attacking point and let avoidance keep it off things
@@ -536,17 +543,18 @@ class Controller:
         return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
 
     @staticmethod
-    def _blocked(box: Pose, cfg: Config, gap: float = _WALL_BLOCK_M) -> bool:
+    def _blocked(box: Pose, cfg: Config, factor: float = 1.0) -> bool:
         """Whether pushing along ``box.heading`` would drive the box into a wall: a front
-        corner is within ``gap`` [m] of a wall and the push points into that wall within
-        ``_WALL_BLOCK_ANGLE`` of its normal. A push more nearly along the wall slides the
-        box along it, so it is not blocked: a corner-distance test along the push alone
-        flipped with 3 deg of heading noise for a box lying against a wall and made the
-        face flip with it (up to 125 face changes in one trial)."""
+        corner is within ``factor`` times ``cca.wall_block_m`` of a wall and the push
+        points into that wall (:data:`_INTO_WALL`). A push more nearly along the wall
+        slides the box along it, so it is not blocked: a corner-distance test along the
+        push alone flipped with a few degrees of heading noise for a box lying against a
+        wall, and the face flipped with it."""
         hl, hw = cfg.box.length_m / 2.0, cfg.box.width_m / 2.0
         t = cfg.tank
+        gap = factor * cfg.cca.wall_block_m
         c, s = math.cos(box.heading), math.sin(box.heading)
-        into = math.cos(_WALL_BLOCK_ANGLE)
+        into = _INTO_WALL
         for v in (hw, -hw):
             x, y = box.to_world(hl, v)
             if (c > into and t.length_m - x < gap) or (-c > into and x < gap):
@@ -579,7 +587,7 @@ class Controller:
         if room < needed:
             score += math.pi / 2.0
         if blocked is None:
-            blocked = self._blocked(box, cfg, _WALL_BLOCK_M if current else 2.0 * _WALL_BLOCK_M)
+            blocked = self._blocked(box, cfg, 1.0 if current else 2.0)
         if blocked:
             score += math.pi
         # a fish arrives along one of a point's forbidden circles: an end where some
@@ -606,17 +614,19 @@ class Controller:
     ) -> tuple[Classification, _Track]:
         """Criterion 4 and B_FP/B_NFP's path, with the path kept between ticks.
 
-        The fish keeps the path it follows while it stays near it (``control.replan_*``)
-        and (for a feasible path) the rest of it is still free; otherwise it takes this
-        tick's plan (shortest feasible, else shortest semi-feasible). With
-        ``control.keep_factor`` it also keeps the rest, while no fresh plan costs less
-        than the rest + C, when it has strayed up to that factor times the tolerances
-        or when the rest (clear of walls and box) now meets the other fish. The
+        With ``control.keep_paths`` the fish keeps the path it follows while it stays
+        near it (``control.replan_*``) and (for a feasible path) the rest of it is still
+        free; otherwise it takes this tick's plan (shortest feasible, else shortest
+        semi-feasible). With ``control.keep_factor`` it also keeps the rest, while no
+        fresh plan costs less than the rest + C, when it has strayed up to that factor
+        times the tolerances or when the rest (clear of walls and box) now meets the
+        other fish. The
         situation is FP whenever a feasible path exists: the kept one or a fresh one.
         """
         cc = self.config.control
         c_obj = self.config.cca.C
-        near = self._near_track(fish, side, track)
+        # without path keeping (the paper) the fish takes this tick's plan every tick
+        near = self._near_track(fish, side, track) if cc.keep_paths else None
         if near is not None and track is not None:
             s_new, strict = near
             rest = track.path.remaining(s_new)
@@ -661,7 +671,8 @@ class Controller:
         f = max(cc.keep_factor, 1.0)
         moved = side.point.distance_to(track.target.x, track.target.y)
         turned = abs(wrap_angle(side.point.heading - track.target.heading))
-        if moved > f * cc.replan_target_m or turned > f * _REPLAN_TURN:
+        max_turn = math.radians(cc.replan_turn_deg)
+        if moved > f * cc.replan_target_m or turned > f * max_turn:
             return None
         s_new, dist = track.path.project(fish.x, fish.y, track.s - 0.02, track.s + 0.5)
         if s_new >= track.path.length - 1e-3:
@@ -672,7 +683,7 @@ class Controller:
             return None
         strict = (
             moved <= cc.replan_target_m
-            and turned <= _REPLAN_TURN
+            and turned <= max_turn
             and dist <= cc.replan_distance_m
             and herr <= limit
         )

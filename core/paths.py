@@ -171,9 +171,6 @@ class Obstacles:
     capsules: tuple[tuple[tuple[float, float], tuple[float, float], float], ...]
     bounds: tuple[float, float, float, float]
     trim_end: float
-    fish_horizon: float
-    """Only the first this-many metres of a path are tested against the other fish [m]:
-    it moves, so where it is now says little about the far part of the path."""
     formation: float
     """The last this-many metres of a path are not tested against the other fish [m]."""
     box_bounds: tuple[float, float, float, float]
@@ -221,7 +218,6 @@ def obstacles_for(fish: Pose, others: Sequence[Pose], box: Pose, config: Config)
         box_inflate=inflate,
         box_corners=corners,
         capsules=tuple(caps),
-        fish_horizon=config.cca.fish_horizon_m or math.inf,
         formation=config.cca.formation_m,
         bounds=bounds,
         trim_end=config.attack_region_radius,
@@ -328,7 +324,7 @@ def clearance(path: Path, obs: Obstacles) -> tuple[bool, bool]:
     # the last metres of an approach run beside the other fish's own approach (the
     # attacking points are a box width apart): there the other fish is a partner in
     # the formation, not an obstacle
-    horizon = min(obs.fish_horizon, path.length - obs.formation)
+    horizon = path.length - obs.formation
     if horizon < path.length:
         near = truncate(path, horizon)
         near_bounds = [
@@ -364,8 +360,8 @@ class Plan:
     shortest semi-feasible path; ``clear`` the shortest semi-feasible path that keeps
     clear of the walls and the box, obstructed only by the other fish (None if every
     one meets a wall or the box); ``path`` what the fish follows: feasible, else
-    clear, else semi. The paper's B_NFP follows "the shortest semi-feasible path";
-    which obstacles make it not free it leaves open: a path blocked only by the other
+    (with ``prefer_clear``) clear, else semi. The paper's B_NFP follows "the shortest
+    semi-feasible path"; with ``cca.prefer_clear_path`` a path blocked only by the other
     fish (which moves) is followed before one through a wall or the box.
     """
 
@@ -376,6 +372,7 @@ class Plan:
     feasible: Path | None
     semi: Path | None
     clear: Path | None = None
+    prefer_clear: bool = True
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -386,7 +383,9 @@ class Plan:
     def path(self) -> Path | None:
         if self.feasible is not None:
             return self.feasible
-        return self.clear if self.clear is not None else self.semi
+        if self.prefer_clear and self.clear is not None:
+            return self.clear
+        return self.semi
 
     @property
     def obstructed(self) -> bool:
@@ -405,13 +404,15 @@ def plan_path(
     obs: Obstacles,
     radius: float,
     vias: Sequence[Pose] = (),
+    *,
+    prefer_clear: bool = True,
 ) -> Plan:
     """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
 
     Paths are built and tested for freedom shortest first, so usually only one is.
     When every one meets the box or a wall and ``vias`` are given, the shortest free
     chain of two semi-feasible paths through one of the via poses (see
-    :func:`via_path`) is the feasible path.
+    :func:`via_path`) is the feasible path. ``prefer_clear``: see :class:`Plan`.
     """
     words = word_lengths(fish, side, radius)
     semi: Path | None = None
@@ -431,7 +432,7 @@ def plan_path(
         # every direct path meets the box or a wall (not just the other fish, which
         # moves on): go round
         feasible = via_path(fish, side, obs, radius, vias)
-    return Plan(fish, side, radius, tuple(words), feasible, semi, clear)
+    return Plan(fish, side, radius, tuple(words), feasible, semi, clear, prefer_clear)
 
 
 def _as_target(pose: Pose, radius: float) -> AttackSide:

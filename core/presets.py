@@ -107,11 +107,14 @@ def list_presets(presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR) -> l
 
 
 def load_run_config(
-    config_path: str | os.PathLike[str] | None, preset: str | None = None
+    config_path: str | os.PathLike[str] | None,
+    preset: str | None = None,
+    method: str = "defaults",
 ) -> Config:
-    """The configuration a command runs with: the config file over the defaults, then
-    the preset's fuzzy tuning (a name in ``console.presets_dir`` or a .toml path)."""
-    from core.config import load_config
+    """The configuration a command runs with: the method's base (``defaults`` or
+    ``paper``: :func:`core.config.method_config`), the config file over it, then the
+    preset's fuzzy tuning (a name in ``console.presets_dir`` or a .toml path)."""
+    from core.config import load_config, method_config
 
-    config = load_config(config_path)
+    config = load_config(config_path, method_config(method))
     return apply_preset(config, preset) if preset else config

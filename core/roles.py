@@ -78,7 +78,14 @@ def assign_roles(fish: Sequence[Pose], box: Pose, config: Config) -> Assignment:
             costs[(i, role)] = approach_cost(
                 f,
                 side,
-                functools.partial(plan_path, f, side, obs, config.comfortable_radius),
+                functools.partial(
+                    plan_path,
+                    f,
+                    side,
+                    obs,
+                    config.comfortable_radius,
+                    prefer_clear=config.cca.prefer_clear_path,
+                ),
                 box,
                 config,
             )

@@ -91,6 +91,8 @@ def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> 
         side,
         other_fad,
         box,
-        lambda: plan_path(fish, side, obs, config.comfortable_radius),
+        lambda: plan_path(
+            fish, side, obs, config.comfortable_radius, prefer_clear=config.cca.prefer_clear_path
+        ),
         config,
     )

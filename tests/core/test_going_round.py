@@ -26,7 +26,7 @@ from core.paths import (
     word_lengths,
 )
 from core.regions import attack_side, task_regions
-from core.world import Observation, Tracked
+from core.world import STOP, Observation, Tracked
 
 CFG = Config.default()
 
@@ -209,21 +209,13 @@ def test_via_poses_ring_the_box_inside_the_tank() -> None:
     assert all(v.x >= m and v.y >= m for v in near_wall)
 
 
-def test_a_waiting_fish_holds_station_at_a_drifting_box() -> None:
+def test_a_waiting_fish_stops_wherever_its_head_is() -> None:
+    # B_NSYN as in the paper: the fish in position stops to wait for the other
     box = Pose(1.6, 1.1, 0.0)
     side = attack_side(box, Role.LEFT, CFG)
-    hold = _control(hold_gain=1.0)
-    at_face = Pose(*side.point.to_world(-0.005, 0.0), 0.0)
-    assert behaviours.wait(at_face, side, hold).speed == 0.0
-    behind = Pose(*side.point.to_world(-0.05, 0.0), 0.0)
-    cmd = behaviours.wait(behind, side, hold)
-    assert cmd.speed == pytest.approx(1.0 * 0.04)
-    far = Pose(*side.point.to_world(-0.5, 0.0), 0.0)
-    assert behaviours.wait(far, side, hold).speed == pytest.approx(CFG.control.nfad_speed_m_s)
-    # the default (0) is the paper's wait: stop, wherever the head is
-    assert CFG.control.hold_gain == 0.0
-    assert behaviours.wait(behind, side, CFG).speed == 0.0
-    assert behaviours.wait(far, side, CFG).speed == 0.0
+    for behind_m in (0.005, 0.05, 0.5):
+        head = Pose(*side.point.to_world(-behind_m, 0.0), 0.0)
+        assert behaviours.wait(head, side, CFG) == STOP
 
 
 def test_run_in_homes_on_the_line_through_the_point() -> None:
