@@ -48,8 +48,15 @@ lint: setup
 typecheck: setup
 	$(BIN)/pyright
 
+# The whole suite on the compiled build (required: tests/test_boxfish_native.py fails
+# without it), then the unit tests of core, hw and trials again on the pure sources
+# (skipped when PYTEST_ARGS picks the tests).
 pytest: setup chromium
 	BOXFISH_REQUIRE_NATIVE=1 $(BIN)/python -m pytest -n 2 -q $(PYTEST_ARGS)
+	@if [ -z "$(PYTEST_ARGS)" ]; then \
+	  echo "the unit tests again on the pure sources (BOXFISH_PURE=1)"; \
+	  BOXFISH_PURE=1 $(BIN)/python -m pytest -n 2 -q tests/core tests/hw tests/trials; \
+	fi
 
 test: lint typecheck pytest
 

@@ -1,8 +1,9 @@
 """The compiled build of the hot modules (boxfish_native.py, tools/build_native.py).
 
-Three promises: ``make test`` runs the compiled build, a build never shadows sources it
-was not compiled from, and compiled code computes exactly what the Python computes
-(trial logs compared tick for tick, every float to the last bit).
+Four promises: ``make test`` runs the compiled build, a build never shadows sources it
+was not compiled from (nor compiled against), compiled code computes exactly what the
+Python computes (trial logs compared tick for tick, every float to the last bit), and
+an installed wheel runs pure Python, as documented.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ def test_make_test_runs_the_compiled_build():
 
 @pytest.fixture
 def fake_root(tmp_path, monkeypatch):
-    """A copy of the compiled modules' sources, with ``_native`` pointed at it."""
-    for rel in _native.MODULES:
+    """A copy of every file the build depends on, with ``_native`` pointed at it."""
+    for rel in _native.closure():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(_native.ROOT / rel, tmp_path / rel)
     build = tmp_path / "build" / "native"
@@ -67,6 +68,11 @@ def test_a_build_is_used_only_while_its_stamp_matches_the_sources(fake_root, mon
     _native.STAMP.write_text("{not json")
     assert _native._load().startswith(f"pure: unreadable {_native.STAMP}")
     _native.STAMP.write_text(json.dumps({"fingerprint": _native.fingerprint()}))
+    assert _native._load() == (
+        "pure: the compiled build's stamp lists no files (run `make native`)"
+    )
+    files = list(_native.closure())
+    _native.STAMP.write_text(json.dumps({"fingerprint": _native.fingerprint(), "files": files}))
     # a current stamp, but the build's shared library is missing
     assert _native._load() == (
         f"pure: the compiled build has no {_native.GROUP}__mypyc"
@@ -79,6 +85,62 @@ def test_a_build_is_used_only_while_its_stamp_matches_the_sources(fake_root, mon
     )
     monkeypatch.setenv("BOXFISH_PURE", "1")
     assert _native._load() == "pure: BOXFISH_PURE is set"
+
+
+def test_the_build_depends_on_the_modules_it_was_compiled_against(fake_root):
+    files = _native.closure()
+    # compiled modules, and what they import: the schema, the world protocol, the
+    # packages they live in, the chipmunk bindings of the simulator, the builders
+    for rel in (*_native.MODULES, "core/config.py", "core/world.py", "core/__init__.py",
+                "hw/sim/__init__.py", "hw/sim/_chipmunk.py", "tools/build_native.py"):  # fmt: skip
+        assert rel in files, rel
+    # nothing the build does not import (the console, the trials, the tank's devices)
+    assert not [f for f in files if f.startswith(("console/", "trials/", "hw/vision/"))]
+    _native.STAMP.write_text(
+        json.dumps({"fingerprint": _native.fingerprint(files), "files": list(files)})
+    )
+    real = _native.fingerprint(files)
+    config = fake_root / "core" / "config.py"
+    config.write_bytes(config.read_bytes().replace(b"0.15", b"0.16", 1))  # not compiled itself
+    assert _native.fingerprint(files) != real
+    assert _native.stamp_problem() == (
+        "the sources changed since the compiled build (run `make native`)"
+    )
+
+
+@pytest.mark.slow
+def test_an_installed_wheel_runs_pure_python_as_documented(tmp_path):
+    wheels, target = tmp_path / "wheels", tmp_path / "site"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+         "-q", "-w", str(wheels), str(_native.ROOT)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert build.returncode == 0, build.stderr
+    (wheel,) = wheels.glob("boxfish-*.whl")
+    install = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target),
+         str(wheel)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert install.returncode == 0, install.stderr
+    env = {k: v for k, v in os.environ.items() if k not in ("BOXFISH_PURE", "PYTHONPATH")}
+    env["PYTHONPATH"] = str(target)
+    code = (
+        "import sys, boxfish_native as n, core\n"
+        "print(n.ROOT)\nprint(n.state())\n"
+        "from console.cli import main\n"
+        "sys.exit(main(['trial', '--scenario', 'paper', '--time-limit', '3', '--json']))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode in (0, 1), out.stderr  # 1: three seconds do not reach the goal
+    root, state, *rest = out.stdout.splitlines()
+    assert Path(root) == target.resolve() or Path(root) == target, root
+    assert state == "pure: no compiled build (run `make native`)"
+    assert json.loads("\n".join(rest))["time_s"] == 3.0
 
 
 def _trial_log(tmp_path: Path, tag: str, pure: bool, scenario: str, seed: int) -> list[str]:

@@ -4,7 +4,8 @@ Run by ``make native`` (and so by ``make setup``, ``make run`` and ``make test``
 
     .venv/bin/python tools/build_native.py [--force]
 
-Does nothing if the build's stamp already matches the sources. Otherwise it compiles
+Does nothing if the build's stamp already matches the sources (the compiled modules and
+every project module they import: ``boxfish_native.closure``). Otherwise it compiles
 into a temporary directory next to the build, writes the stamp (the fingerprint of the
 sources it compiled) and only then swaps the new build in, so an interrupted or failed
 build leaves the previous one (or none) and never a half-written one. If a source
@@ -92,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="compile the hot modules with mypyc")
     parser.add_argument("--force", action="store_true", help="rebuild even if current")
     args = parser.parse_args(argv)
-    before = _native.fingerprint()
+    files = _native.closure()
+    before = _native.fingerprint(files)
     if not args.force and _native.stamp_problem(before) is None:
         _native.STAMP.touch()  # newer than the sources: make stops asking
         print("build/native: up to date")
@@ -115,10 +117,10 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(tail), file=sys.stderr)
             print(f"build/native: compiling failed ({exc!r})", file=sys.stderr)
             return 1
-        if _native.fingerprint() != before:
+        if _native.closure() != files or _native.fingerprint(files) != before:
             print("build/native: a source changed while compiling: discarded", file=sys.stderr)
             return 1
-        stamp = {"fingerprint": before, "modules": list(_native.MODULES)}
+        stamp = {"fingerprint": before, "modules": list(_native.MODULES), "files": list(files)}
         (lib / "stamp.json").write_text(json.dumps(stamp, indent=1) + "\n")
         old = work / "old"
         if _native.BUILD.exists():
