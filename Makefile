@@ -11,7 +11,7 @@ CHROMIUM := /usr/bin/chromium
 NATIVE := build/native/stamp.json
 NATIVE_SRC := $(wildcard core/*.py hw/*.py hw/sim/*.py) boxfish_native.py tools/build_native.py
 
-.PHONY: run test setup native lint typecheck pytest bench clean chromium
+.PHONY: run test setup native lint typecheck pytest bench clean chromium deviations
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -62,6 +62,11 @@ test: lint typecheck pytest
 
 bench: setup
 	$(BIN)/boxfish bench --json
+
+# docs/deviations.md from the schema and the ablation record it names
+# (RECORD=experiments/<date>-ablation.json to switch to a new one)
+deviations: setup
+	$(BIN)/python tools/deviations.py $(if $(RECORD),--record $(RECORD))
 
 clean:
 	rm -rf $(VENV) build .pytest_cache .ruff_cache

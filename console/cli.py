@@ -61,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--vision", action="store_true", help="also time vision on 1280x720 rendered frames"
     )
+    p.add_argument("--frames", type=int, default=200, help="rendered frames per vision mode")
 
     p = sub.add_parser("trial", help="run one simulated trial headless")
     _common(p)

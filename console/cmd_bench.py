@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         from hw.vision.bench import run_vision_benchmark
 
         result["vision"] = {
-            m: dataclasses.asdict(run_vision_benchmark(config, m, frames=200))
+            m: dataclasses.asdict(run_vision_benchmark(config, m, frames=int(args.frames)))
             for m in ("aruco", "colour")
         }
     if getattr(args, "console", False):

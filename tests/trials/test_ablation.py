@@ -1,0 +1,93 @@
+"""The ablation of the paper's extensions: paired comparisons, the variants, and
+docs/deviations.md generated from the schema and the recorded ablation (stale = fail)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from core.config import Config, ConfigError, extensions
+from trials.ablation import (
+    DEFAULTS,
+    PAPER,
+    ablation_record,
+    ablation_variants,
+    compare,
+    deviations_markdown,
+    run_ablation,
+)
+from trials.results import TrialResult
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def result(seed: int, success: bool, time_s: float) -> TrialResult:
+    return TrialResult(
+        scenario=f"random-{seed}", seed=seed, success=success, time_s=time_s,
+        final_distance_m=0.1, final_heading_error_deg=0.0, sync_gap_s=None, box_path_m=1.0,
+        efficiency=1.0, situation_counts={}, role_changes=0, wall_contacts=0,
+    )  # fmt: skip
+
+
+def test_compare_counts_the_discordant_pairs_and_the_faster_side() -> None:
+    d = [result(0, True, 50.0), result(1, True, 60.0), result(2, False, 180.0),
+         result(3, True, 40.0)]  # fmt: skip
+    v = [result(0, True, 70.0), result(1, False, 180.0), result(2, False, 180.0),
+         result(3, True, 30.0)]  # fmt: skip
+    row = compare(d, v)
+    assert (row["successes"], row["only_defaults"], row["only_variant"]) == (2, 1, 0)
+    assert (row["both_succeeded"], row["defaults_faster"], row["variant_faster"]) == (2, 1, 1)
+    assert row["median_time_change_s"] == pytest.approx(5.0)  # +20 and -10
+    assert row["p_success"] == 1.0 and row["median_time_s"] == 50.0
+    with pytest.raises(ValueError, match="same seeds"):
+        compare(d, v[::-1])
+
+
+def test_the_variants_are_the_defaults_the_paper_and_one_per_key() -> None:
+    base = Config.default()
+    vs = ablation_variants(base)
+    assert [v.name for v in vs[:2]] == [DEFAULTS, PAPER]
+    assert vs[0].config == base and vs[1].config == Config.paper()
+    keyed = [e for e in extensions(base) if e.has_paper_value]
+    assert [v.key for v in vs[2:]] == [e.key for e in keyed]
+    for v, e in zip(vs[2:], keyed):
+        section, name = e.key.split(".")
+        assert getattr(getattr(v.config, section), name) == e.paper
+        # everything else is the defaults
+        assert v.config == base.replace(**{section: getattr(v.config, section)})
+    with pytest.raises(ConfigError, match="control.lookahead_m"):
+        ablation_variants(base, ["control.lookahead_m"])  # no paper value to ablate
+
+
+def test_a_small_ablation_runs_and_reports() -> None:
+    out = run_ablation(
+        Config.default(), seed=20000, trials=2, keys=["control.give_way_m"],
+        workers=1, time_limit_s=4.0,
+    )  # fmt: skip
+    assert out["seeds"] == [20000, 20001] and out["time_limit_s"] == 4.0
+    assert list(out["variants"]) == [DEFAULTS, PAPER, "control.give_way_m"]
+    assert all(len(rows) == 2 for rows in out["per_trial"].values())
+    json.dumps(out)  # JSON-ready
+    md = deviations_markdown(out, record="experiments/x.json")
+    assert ablation_record(md) == "experiments/x.json"
+    assert "`control.give_way_m` = 0" in md
+
+
+def test_the_document_lists_every_extension() -> None:
+    md = deviations_markdown(None)
+    for e in extensions():
+        assert f"| `{e.key}` |" in md
+    assert ablation_record(md) is None
+
+
+def test_docs_deviations_is_generated_from_the_schema_and_its_record() -> None:
+    doc = DOCS / "deviations.md"
+    text = doc.read_text(encoding="utf-8")
+    record = ablation_record(text)
+    assert record is not None, "docs/deviations.md names no ablation record"
+    ablation = json.loads((DOCS / record).read_text(encoding="utf-8"))
+    assert text == deviations_markdown(ablation, record=record), (
+        "docs/deviations.md is stale: run `make deviations`"
+    )
