@@ -43,7 +43,7 @@ run: setup
 	$(BIN)/boxfish console $(ARGS)
 
 lint: setup
-	$(BIN)/ruff check core hw console trials tests tools boxfish_native.py
+	$(BIN)/ruff check core hw console trials tests tools examples boxfish_native.py
 
 typecheck: setup
 	$(BIN)/pyright
