@@ -553,8 +553,12 @@ class FuzzyConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    rate_hz: float = 10.0
-    """Control ticks per second (the paper's platform: 100 ms)."""
+    rate_hz: float = extension(
+        10.0,
+        paper=NOT_IN_PAPER,
+        why="the 100 ms cycle of the competition platform (URWPGSim2D); the paper gives none",
+    )
+    """Control ticks per second."""
     lookahead_m: float = extension(
         0.10, paper=NOT_IN_PAPER, why="the paper does not say how a path is tracked"
     )

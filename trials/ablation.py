@@ -183,7 +183,10 @@ deviations` writes it again, and `tests/trials/test_ablation.py` fails when it i
 
 `Config.paper()` (`boxfish trial|batch|console --method paper`) sets every key below
 that has a paper value to that value; the paper gives no value for the others (a gain,
-a margin, a speed it leaves open), or they only tune another extension (*requires*).
+a margin, a speed it leaves open), or they only tune another extension (*tunes*).
+Choices that are not keys — fixed in the code, or data such as the fuzzy sets, whose
+numbers the paper's figures do not give and whose pushing speeds are the project's
+own — are described in [method.md](method.md).
 
 """
 

@@ -141,8 +141,8 @@ class Episode:
         self._path = 0.0
         self._start: Pose | None = None
         self._last: Pose | None = None
-        self._face_offset = 0.0
-        """The pushed face's heading minus the box's own, from the last decision [rad]."""
+        self._face = 0
+        """The face pushed in the last decision (``Decision.face``)."""
         self._end_time: float | None = None
         self._wall0 = 0.0
         self._wall_end: float | None = None
@@ -268,7 +268,7 @@ class Episode:
         if self._diag is not None:
             self._diag.tick(t, obs, decision, box, fish_poses)
         if decision.box is not None:
-            self._face_offset = decision.face * math.pi / 2.0
+            self._face = decision.face
         roles = tuple(f.role.value for f in decision.fish)
         if self._roles_before is not None and roles != self._roles_before:
             self._role_changes += 1
@@ -325,7 +325,7 @@ class Episode:
         last, start = self._last, self._start
         if last is not None:
             dist = math.hypot(last.x - goal[0], last.y - goal[1])
-            pushed = Pose(last.x, last.y, last.heading + self._face_offset)
+            pushed = Pose(last.x, last.y, last.heading + self._face * math.pi / 2.0)
             heading_err = math.degrees(box_theta(pushed, goal))
         else:
             dist, heading_err = math.inf, 0.0
@@ -357,7 +357,7 @@ class Episode:
             wall_contacts=world.wall_contacts if isinstance(world, CountsWallContacts) else 0,
             realtime_factor=t_end / elapsed if elapsed > 0.0 else math.inf,
             trace=(
-                make_trace(cfg, self._times, self._boxes, self._fish_trace, goal)
+                make_trace(cfg, self._times, self._boxes, self._fish_trace, goal, self._face)
                 if self._record_trace
                 else None
             ),

@@ -145,6 +145,7 @@ class LogWriter:
                 "theta": decision.theta,
                 "goal_reached": decision.goal_reached,
                 "note": decision.note,
+                "face": decision.face,
             },
         }
         if truth is not None:
@@ -199,6 +200,7 @@ class LoggedTick:
         theta: box heading minus goal bearing [rad] as logged.
         goal_reached: as logged.
         note: the decision's note as logged.
+        face: the face pushed (``Decision.face``; 0 in logs from before it was logged).
     """
 
     line: int
@@ -210,6 +212,7 @@ class LoggedTick:
     theta: float
     goal_reached: bool
     note: str
+    face: int = 0
 
     @property
     def ground_truth(self) -> LoggedTruth | None:
@@ -262,7 +265,9 @@ class TrialLog:
             boxes.append(box)
             fish.append(fp)
         goal = self.ticks[-1].observation.goal if self.ticks else self.scenario.goal
-        return make_trace(self.config, times, boxes, fish, (float(goal[0]), float(goal[1])))
+        face = self.ticks[-1].face if self.ticks else 0
+        goal_xy = (float(goal[0]), float(goal[1]))
+        return make_trace(self.config, times, boxes, fish, goal_xy, face)
 
 
 def parse_log_lines(
@@ -395,6 +400,7 @@ def _tick(rec: Mapping[str, Any], line: int) -> LoggedTick:
         theta=float(theta) if theta is not None else math.nan,
         goal_reached=bool(d.get("goal_reached", False)),
         note=str(d.get("note", "")),
+        face=int(d.get("face", 0)),
     )
 
 

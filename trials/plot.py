@@ -204,12 +204,14 @@ def plot_trial(
     ax.plot(
         [b.x for b in trace.box], [b.y for b in trace.box], color=_BOX_EDGE, lw=2.0, label="box"
     )
+    # the attacking regions of the face pushed last, at the final pose
     end = trace.box[-1]
-    bl = trace.box_size[0]
+    pushed = Pose(end.x, end.y, end.heading + trace.face * math.pi / 2.0)
+    depth = trace.box_size[1] if trace.face % 2 else trace.box_size[0]
     points = []
     for side in (1.0, -1.0):
-        px, py = end.to_world(-0.5 * bl, side * trace.attack_offset)
-        points.append((Pose(px, py, end.heading), trace.attack_region_radius))
+        px, py = pushed.to_world(-0.5 * depth, side * trace.attack_offset)
+        points.append((Pose(px, py, pushed.heading), trace.attack_region_radius))
     _attack_regions(ax, points)
     n_fish = len(trace.fish[0]) if trace.fish else 0
     for i in range(n_fish):

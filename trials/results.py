@@ -33,8 +33,10 @@ class TrialTrace:
         goal_radius: success radius [m].
         tank: tank length and width [m].
         box_size: box length and width [m].
-        attack_offset: lateral offset of the attacking points [m].
+        attack_offset: lateral offset of the attacking points on the pushed face [m].
         attack_region_radius: radius of the attacking regions [m].
+        face: the face pushed last, in quarter turns counter-clockwise from the box's
+            rear face (``cca.push_faces``; the attacking regions are drawn there).
     """
 
     times: tuple[float, ...]
@@ -46,6 +48,7 @@ class TrialTrace:
     box_size: tuple[float, float]
     attack_offset: float
     attack_region_radius: float
+    face: int = 0
 
 
 @dataclass(frozen=True)
@@ -190,8 +193,12 @@ def make_trace(
     boxes: Sequence[Pose],
     fish: Sequence[tuple[Pose, ...]],
     goal: tuple[float, float],
+    face: int = 0,
 ) -> TrialTrace:
-    """A :class:`TrialTrace` of these poses, with the sizes it is drawn with from ``cfg``."""
+    """A :class:`TrialTrace` of these poses, with the sizes it is drawn with from ``cfg``
+    (the attacking points of ``face``, the face pushed last)."""
+    b = cfg.box
+    side_offset = b.attack_offset_m if b.attack_offset_m is not None else b.length_m / 4.0
     return TrialTrace(
         times=tuple(times),
         box=tuple(boxes),
@@ -200,8 +207,9 @@ def make_trace(
         goal_radius=cfg.cca.goal_radius_m,
         tank=(cfg.tank.length_m, cfg.tank.width_m),
         box_size=(cfg.box.length_m, cfg.box.width_m),
-        attack_offset=cfg.box.attack_offset,
+        attack_offset=side_offset if face % 2 else b.attack_offset,
         attack_region_radius=cfg.attack_region_radius,
+        face=face,
     )
 
 

@@ -582,15 +582,10 @@ def test_surface_equals_evaluate(sync_ca, push_c):
         surface(sync_ca, {"WL": wl})
 
 
-def test_construction_is_cheap_and_accessors():
-    import time
-
+def test_construction_and_accessors():
+    # (how long a build takes is `boxfish bench`'s to measure, not a test's)
     cfg = Config.default()
-    t0 = time.perf_counter()
-    for _ in range(20):
-        c = sync_controller(cfg)
-    per_build = (time.perf_counter() - t0) / 20
-    assert per_build < 5e-3  # ~0.2 ms here; generous for loaded CI machines
+    c = sync_controller(cfg)
     assert c.inputs == ("WL", "WR") and c.outputs == ("VL", "VR")
     assert c.defuzz == "centre_average" and c.spec == cfg.fuzzy.sync
     assert len(c.rules) == 9 and c.rules[4].then == {"VL": "F", "VR": "F"}

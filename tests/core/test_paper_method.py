@@ -35,7 +35,6 @@ PAPER_PARAMETERS = {
     "cca.comfortable_factor": 1.2,  # "1.2 length of the minimum turn radius"
     "cca.attack_region_factor": 0.25,  # "radius of 1/4 length of the box"
     "cca.feasible_angle_deg": 45.0,  # "in our experiment, we select 45 deg"
-    "control.rate_hz": 10.0,  # the platform's 100 ms control cycle
 }
 """The method's keys that are the paper's own parameters, at the paper's values."""
 
