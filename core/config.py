@@ -4,6 +4,7 @@
 values written out (a test keeps them equal). ``load_config(path)`` reads a TOML file
 whose tables override the defaults key by key; unknown keys, wrong types and bad values
 raise :class:`ConfigError` naming the dotted key. ``save_config`` writes atomically.
+Files go through :mod:`core.tomlfile`.
 
 Units are SI unless the name says otherwise (``*_deg``, ``*_mm_s``, ``*_px``).
 """
@@ -14,14 +15,14 @@ import dataclasses
 import functools
 import math
 import os
-import tempfile
-import tomllib
 import types
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal
+
+from core.errors import ConfigError
+from core.tomlfile import in_file, read_toml, write_toml_atomic
 
 __all__ = [
     "BoxConfig",
@@ -54,16 +55,8 @@ __all__ = [
     "save_config",
     "with_key",
     "with_paper_method",
+    "write_toml_atomic",  # re-exported from core.tomlfile (console's tests import it here)
 ]
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown or out of range; ``key`` names it."""
-
-    def __init__(self, key: str, message: str) -> None:
-        super().__init__(f"{key}: {message}" if key else message)
-        self.key = key
-        self.message = message
 
 
 # ------------------------------------------------------------------ provenance
@@ -81,9 +74,7 @@ NOT_IN_PAPER: Any = _NotInPaper()
 not give), or of a key that only tunes another extension (its ``requires``)."""
 
 
-def extension(
-    default: Any, *, paper: Any, why: str, requires: str | None = None
-) -> Any:
+def extension(default: Any, *, paper: Any, why: str, requires: str | None = None) -> Any:
     """A configuration key that goes beyond Section III of the paper.
 
     Args:
@@ -576,8 +567,7 @@ class ControlConfig:
     turn_for_seen_speed: bool = extension(
         True,
         paper=False,
-        why="a fish slowed by the sync controller glides on and swims a wider circle than "
-        "its arc",
+        why="a fish slowed by the sync controller glides on and swims a wider circle than its arc",
     )
     """A fish turns for the speed it is seen to swim (the tracker's velocity along its
     heading) when that is more than its command: path following, the turn-rate cap."""
@@ -1292,41 +1282,11 @@ def load_config(path: str | os.PathLike[str] | None = None, base: Config | None 
     base = base if base is not None else Config.default()
     if path is None:
         return base
-    p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("", f"config file not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError("", f"{p}: not valid TOML: {e}") from None
+    data = read_toml(path, "config file")
     try:
         return config_from_dict(data, base)
     except ConfigError as e:
-        raise ConfigError(e.key, f"{e.message} (in {p})") from None
-
-
-def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
-    """Write a TOML document atomically: a temporary file in the same folder, fsync,
-    then rename over the target, so a crash leaves the old file or the new one."""
-    import tomli_w
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    text = tomli_w.dumps(dict(data))
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        raise in_file(e, path) from None
 
 
 def save_config(config: Config, path: str | os.PathLike[str]) -> None:

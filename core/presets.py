@@ -10,17 +10,10 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import tomllib
 from pathlib import Path
 
-from core.config import (
-    Config,
-    ConfigError,
-    FuzzyConfig,
-    _build,
-    config_to_dict,
-    write_toml_atomic,
-)
+from core.config import Config, ConfigError, FuzzyConfig, _build, config_to_dict
+from core.tomlfile import in_file, read_toml, write_toml_atomic
 
 __all__ = [
     "DEFAULT_PRESETS_DIR",
@@ -50,13 +43,7 @@ def load_preset(
 ) -> FuzzyConfig:
     """Read and validate a preset; raises ConfigError naming the key on any problem."""
     p = preset_path(name, presets_dir)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("preset", f"preset not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError("preset", f"{p}: not valid TOML: {e}") from None
+    data = read_toml(p, "preset", key="preset")
     unknown = set(data) - {"fuzzy", "name", "note"}
     if unknown:
         raise ConfigError(
@@ -68,7 +55,7 @@ def load_preset(
         fuzzy = _build(FuzzyConfig, data["fuzzy"], "fuzzy", FuzzyConfig())
         fuzzy.validate("fuzzy")
     except ConfigError as e:
-        raise ConfigError(e.key, f"{e.message} (in preset {p})") from None
+        raise in_file(e, p, "preset") from None
     return fuzzy
 
 

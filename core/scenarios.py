@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from core.config import Config, ConfigError
 from core.geometry import Pose, rectangle_corners
+from core.tomlfile import in_file, read_toml
 from core.world import Scenario
 
 __all__ = ["paper", "random_scenario", "load_scenario", "scenario_from_dict", "resolve"]
@@ -130,15 +130,18 @@ def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenar
 
 
 def load_scenario(path: str | os.PathLike[str], config: Config) -> Scenario:
+    """The scenario in a TOML file (:func:`scenario_from_dict`), named after the file
+    unless it sets ``name``.
+
+    Raises:
+        ConfigError: the file is missing or malformed, or a key is unknown or bad.
+    """
     p = Path(path)
+    data = read_toml(p, "file", key="scenario")
     try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("scenario", f"file not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError("scenario", f"{p}: not valid TOML: {e}") from None
-    return scenario_from_dict(data, config, name=p.stem)
+        return scenario_from_dict(data, config, name=p.stem)
+    except ConfigError as e:
+        raise in_file(e, p) from None
 
 
 def resolve(name: str, config: Config, seed: int = 0) -> Scenario:

@@ -14,7 +14,6 @@ into ``[vision]`` (:func:`save_vision`).
 from __future__ import annotations
 
 import os
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,8 +30,8 @@ from core.config import (
     VisionConfig,
     config_from_dict,
     config_to_dict,
-    write_toml_atomic,
 )
+from core.tomlfile import read_toml, write_toml_atomic
 
 __all__ = [
     "Calibration",
@@ -275,9 +274,5 @@ def save_vision(
 
 
 def _read_raw(p: Path) -> dict[str, Any]:
-    if not p.exists():
-        return {}
-    try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError("", f"{p}: not valid TOML: {e}") from None
+    """The config file's tables as written, or none when there is no file yet."""
+    return read_toml(p, "config file") if p.exists() else {}

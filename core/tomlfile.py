@@ -1,0 +1,81 @@
+"""TOML files: read one into plain data, write one atomically, name the file in errors.
+
+Every TOML file boxfish reads or writes (the config file, fuzzy presets, scenario
+files, the calibration the console saves into the config file) goes through here, so a
+missing or malformed file is the same :class:`~core.errors.ConfigError` everywhere and
+a crash while writing never leaves half a file. What the data means is the caller's
+business (the schema in :mod:`core.config`, :mod:`core.presets`, :mod:`core.scenarios`).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from core.errors import ConfigError
+
+__all__ = ["in_file", "read_toml", "write_toml_atomic"]
+
+
+def read_toml(path: str | os.PathLike[str], what: str = "file", *, key: str = "") -> dict[str, Any]:
+    """The TOML document at ``path`` as plain data.
+
+    Args:
+        path: the file.
+        what: what the file is, for the not-found message (``"config file"``,
+            ``"preset"``).
+        key: the :attr:`ConfigError.key` of the errors (``"preset"``, ``"scenario"``;
+            empty for a whole config file).
+
+    Raises:
+        ConfigError: ``{what} not found: {path}``, ``{path}: not valid TOML: ...`` (the
+            parser's message, with line and column; TOML is UTF-8, so bytes that are not
+            count as invalid too) or ``cannot read {path}: ...`` (a folder, no
+            permission).
+    """
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(key, f"{what} not found: {p}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(key, f"{p}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(key, f"cannot read {p}: {e.strerror or e}") from None
+
+
+def in_file(error: ConfigError, path: str | os.PathLike[str], what: str = "") -> ConfigError:
+    """``error`` (a bad key or value read from ``path``) with the file named after it:
+    ``{message} (in {what} {path})``, same key. Raise it ``from None``."""
+    p = Path(path)
+    where = f"{what} {p}" if what else str(p)
+    return ConfigError(error.key, f"{error.message} (in {where})")
+
+
+def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
+    """Write a TOML document atomically: a temporary file in the same folder, fsync,
+    then rename over the target, so a crash leaves the old file or the new one."""
+    import tomli_w
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = tomli_w.dumps(dict(data))
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        # clean up on any failure, KeyboardInterrupt included, then re-raise it
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
