@@ -4,7 +4,9 @@
 values written out (a test keeps them equal). ``load_config(path)`` reads a TOML file
 whose tables override the defaults key by key; unknown keys, wrong types and bad values
 raise :class:`ConfigError` naming the dotted key. ``save_config`` writes atomically.
-Files go through :mod:`core.tomlfile`.
+The fuzzy controllers' sets and rules (``[fuzzy.sync]``, ``[fuzzy.push]``) are
+:mod:`core.fuzzy_spec` data, checked by its validator; files go through
+:mod:`core.tomlfile`.
 
 Units are SI unless the name says otherwise (``*_deg``, ``*_mm_s``, ``*_px``).
 """
@@ -22,6 +24,17 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from core.errors import ConfigError
+from core.fuzzy_spec import (
+    ControllerSpec,
+    RuleSpec,
+    SetSpec,
+    VariableSpec,
+    default_push_spec,
+    default_sync_spec,
+    paper_push_rules,
+    paper_sync_rules,
+    validate_spec,
+)
 from core.tomlfile import in_file, read_toml, write_toml_atomic
 
 __all__ = [
@@ -29,9 +42,7 @@ __all__ = [
     "CCAConfig",
     "CameraConfig",
     "Config",
-    "ConfigError",
     "ControlConfig",
-    "ControllerSpec",
     "EpisodeConfig",
     "Extension",
     "METHODS",
@@ -39,11 +50,8 @@ __all__ = [
     "FishConfig",
     "FuzzyConfig",
     "RadioConfig",
-    "RuleSpec",
-    "SetSpec",
     "SimConfig",
     "TankConfig",
-    "VariableSpec",
     "VisionConfig",
     "config_from_dict",
     "config_to_dict",
@@ -55,7 +63,17 @@ __all__ = [
     "save_config",
     "with_key",
     "with_paper_method",
-    "write_toml_atomic",  # re-exported from core.tomlfile (console's tests import it here)
+    # re-exported: ConfigError from core.errors, the fuzzy specs of the schema's [fuzzy]
+    # from core.fuzzy_spec, write_toml_atomic from core.tomlfile (console and its tests
+    # import these names from here)
+    "ConfigError",
+    "ControllerSpec",
+    "RuleSpec",
+    "SetSpec",
+    "VariableSpec",
+    "paper_push_rules",
+    "paper_sync_rules",
+    "write_toml_atomic",
 ]
 
 
@@ -384,160 +402,18 @@ class CCAConfig:
 
 
 @dataclass(frozen=True)
-class SetSpec:
-    """A membership function as data.
-
-    ``shape`` is ``"triangle"`` (points a <= b <= c) or ``"trapezoid"`` (a <= b <= c <= d);
-    a shoulder is a trapezoid whose flat top reaches the universe edge (a == b == min or
-    c == d == max).
-    """
-
-    shape: Literal["triangle", "trapezoid"]
-    points: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class VariableSpec:
-    universe: tuple[float, float]
-    sets: dict[str, SetSpec]
-
-
-@dataclass(frozen=True)
-class RuleSpec:
-    when: dict[str, str]
-    then: dict[str, str]
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    inputs: dict[str, VariableSpec]
-    outputs: dict[str, VariableSpec]
-    rules: tuple[RuleSpec, ...]
-
-
-def _tri(a: float, b: float, c: float) -> SetSpec:
-    return SetSpec("triangle", (a, b, c))
-
-
-def _trap(a: float, b: float, c: float, d: float) -> SetSpec:
-    return SetSpec("trapezoid", (a, b, c, d))
-
-
-def _speed_variable() -> VariableSpec:
-    # Fig. 9: SLOW, MEDIUM, FAST over the fish's useful speeds [m/s].
-    return VariableSpec(
-        (0.0, 0.20),
-        {
-            "S": _tri(0.0, 0.03, 0.08),
-            "M": _tri(0.03, 0.08, 0.13),
-            "F": _trap(0.08, 0.13, 0.20, 0.20),
-        },
-    )
-
-
-def _cost_variable() -> VariableSpec:
-    # Fig. 8: SMALL, MEDIUM, LARGE over the approach cost W [m of path].
-    return VariableSpec(
-        (0.0, 3.0),
-        {
-            "S": _trap(0.0, 0.0, 0.3, 0.9),
-            "M": _tri(0.3, 0.9, 1.8),
-            "L": _trap(0.9, 1.8, 3.0, 3.0),
-        },
-    )
-
-
-def _r(when: dict[str, str], then: dict[str, str]) -> RuleSpec:
-    return RuleSpec(when, then)
-
-
-def paper_sync_rules() -> tuple[RuleSpec, ...]:
-    """The nine rules of Section III-D-1, in the paper's order."""
-    table = [
-        ("L", "L", "F", "F"),
-        ("L", "M", "F", "M"),
-        ("L", "S", "F", "S"),
-        ("M", "L", "M", "F"),
-        ("M", "M", "F", "F"),
-        ("M", "S", "F", "S"),
-        ("S", "L", "S", "F"),
-        ("S", "M", "S", "F"),
-        ("S", "S", "M", "M"),
-    ]
-    return tuple(_r({"WL": wl, "WR": wr}, {"VL": vl, "VR": vr}) for wl, wr, vl, vr in table)
-
-
-def paper_push_rules() -> tuple[RuleSpec, ...]:
-    """The seven rules of Section III-D-2, in the paper's order."""
-    table = [
-        ("PB", "F", "S"),
-        ("PM", "M", "S"),
-        ("PS", "M", "S"),
-        ("Z", "M", "M"),
-        ("NS", "S", "M"),
-        ("NM", "S", "M"),
-        ("NB", "S", "F"),
-    ]
-    return tuple(_r({"theta": t}, {"VL": vl, "VR": vr}) for t, vl, vr in table)
-
-
-def _sync_spec() -> ControllerSpec:
-    return ControllerSpec(
-        inputs={"WL": _cost_variable(), "WR": _cost_variable()},
-        outputs={"VL": _speed_variable(), "VR": _speed_variable()},
-        rules=paper_sync_rules(),
-    )
-
-
-def _push_spec() -> ControllerSpec:
-    pi = math.pi
-    theta = VariableSpec(
-        (-pi, pi),
-        {
-            "NB": _trap(-pi, -pi, -0.9, -0.5),
-            "NM": _tri(-0.9, -0.5, -0.2),
-            "NS": _tri(-0.45, -0.2, 0.0),
-            "Z": _tri(-0.15, 0.0, 0.15),
-            "PS": _tri(0.0, 0.2, 0.45),
-            "PM": _tri(0.2, 0.5, 0.9),
-            "PB": _trap(0.5, 0.9, pi, pi),
-        },
-    )
-    return ControllerSpec(
-        inputs={"theta": theta},
-        outputs={"VL": _push_speed_variable(), "VR": _push_speed_variable()},
-        rules=paper_push_rules(),
-    )
-
-
-def _push_speed_variable() -> VariableSpec:
-    # Pushing speeds [m/s]: SLOW must still keep the head on the box while it turns.
-    return VariableSpec(
-        (0.0, 0.16),
-        {
-            "S": _tri(0.0, 0.01, 0.05),
-            "M": _tri(0.045, 0.08, 0.115),
-            "F": _trap(0.08, 0.115, 0.16, 0.16),
-        },
-    )
-
-
-@dataclass(frozen=True)
 class FuzzyConfig:
     defuzz: Literal["centre_average", "centroid"] = "centre_average"
     """``centre_average`` is the paper's eq. (4); ``centroid`` is Mamdani (skfuzzy.defuzz)."""
     centroid_resolution: int = 201
     """Grid points over each output universe in centroid mode."""
-    sync: ControllerSpec = field(default_factory=_sync_spec)
-    push: ControllerSpec = field(default_factory=_push_spec)
+    sync: ControllerSpec = field(default_factory=default_sync_spec)
+    push: ControllerSpec = field(default_factory=default_push_spec)
 
     def validate(self, key: str) -> None:
         if self.centroid_resolution < 11:
             raise ConfigError(f"{key}.centroid_resolution", "must be >= 11")
-        # Shapes, coverage and rule labels are checked by core.fuzzy, which names the
-        # variable and set; import here to keep one validator.
-        from core.fuzzy import validate_spec
-
+        # shapes, coverage and rule labels: the one validator, naming the variable and set
         validate_spec(self.sync, f"{key}.sync")
         validate_spec(self.push, f"{key}.push")
 

@@ -1,8 +1,9 @@
 """The paper's two fuzzy controllers (Section III-D), built from specs held as data.
 
-The fuzzy sets and rules live in :mod:`core.config` (``ControllerSpec``); this module
-checks them (:func:`validate_spec`), turns them into a :class:`FuzzyController` and
-evaluates it:
+The fuzzy sets and rules are :class:`~core.fuzzy_spec.ControllerSpec` data (the
+configuration's ``[fuzzy.sync]`` and ``[fuzzy.push]``), checked by
+:func:`core.fuzzy_spec.validate_spec`; this module turns a spec into a
+:class:`FuzzyController` and evaluates it:
 
 - ``"centre_average"`` (default) is the paper's eq. (4): each rule fires with strength
   mu_k = min over its antecedents (AND = min) and every output is
@@ -22,7 +23,7 @@ Conventions:
   fuzzification, so a shoulder set (a trapezoid with ``a == b == lo`` or
   ``c == d == hi``) keeps membership 1 beyond the edge. Inside the universe the sets
   follow scikit-fuzzy's ``trimf``/``trapmf`` (a vertical edge ``a == b`` has
-  membership 1 at ``x == a`` and 0 left of it).
+  membership 1 at ``x == a`` and 0 left of it): :func:`core.fuzzy_spec.trapezoid_membership`.
 - A set's peak (its centre, used by eq. (4)) is ``b`` for a triangle and the midpoint of
   the flat top ``(b + c) / 2`` for a trapezoid, shoulders included.
 - If no rule fires (impossible for a validated spec whose rules cover every set
@@ -36,8 +37,6 @@ loop). scikit-fuzzy is imported only there.
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -47,8 +46,22 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from core.config import Config, ConfigError, ControllerSpec, RuleSpec, SetSpec, VariableSpec
+from core.config import Config, ConfigError
 from core.decision import FuzzyTrace
+from core.fuzzy_spec import (
+    POINT_COUNT,
+    ControllerSpec,
+    SetSpec,
+    VariableSpec,
+    as_trapezoid,
+    copy_spec,
+    dotted_key,
+    replace_consequent,
+    replace_set,
+    replace_universe,
+    trapezoid_membership,
+    validate_spec,
+)
 
 __all__ = [
     "DEFUZZ_METHODS",
@@ -57,212 +70,31 @@ __all__ = [
     "Rule",
     "Variable",
     "push_controller",
-    "replace_consequent",
-    "replace_set",
-    "replace_universe",
     "skfuzzy_reference",
     "surface",
     "sync_controller",
+    # re-exported from core.fuzzy_spec (console.tuning imports them from here)
+    "replace_consequent",
+    "replace_set",
+    "replace_universe",
     "validate_spec",
 ]
 
 Defuzz = Literal["centre_average", "centroid"]
 DEFUZZ_METHODS: tuple[str, ...] = ("centre_average", "centroid")
-_POINT_COUNT = {"triangle": 3, "trapezoid": 4}
 
 
-# --------------------------------------------------------------------- key helpers
-
-
-def _join(*parts: str) -> str:
-    return ".".join(p for p in parts if p)
-
-
-def _var_key(key: str, role: str, name: str) -> str:
-    return _join(key, role, name)
-
-
-def _as_trapezoid(shape: str, points: Sequence[float]) -> tuple[float, float, float, float]:
-    """Triangle (a, b, c) as the trapezoid (a, b, b, c); trapezoid unchanged."""
-    if shape == "triangle":
-        a, b, c = points
-        return (float(a), float(b), float(b), float(c))
-    a, b, c, d = points
-    return (float(a), float(b), float(c), float(d))
-
-
-def _mu(x: float, a: float, b: float, c: float, d: float) -> float:
-    """Membership of ``x`` in the trapezoid (a, b, c, d) (triangle: b == c), no clamping."""
-    if x < a or x > d:
-        return 0.0
-    if x < b:  # here a <= x < b, so b > a
-        return (x - a) / (b - a)
-    if x <= c:
-        return 1.0
-    return (d - x) / (d - c)  # here c < x <= d, so d > c
+# ------------------------------------------------------------------- membership
 
 
 def _mu_array(
     x: NDArray[np.float64], a: float, b: float, c: float, d: float
 ) -> NDArray[np.float64]:
-    """Vectorised :func:`_mu` over a grid (same vertical-edge convention)."""
+    """Vectorised :func:`~core.fuzzy_spec.trapezoid_membership` over a grid (same
+    vertical-edge convention)."""
     rise = (x - a) / (b - a) if b > a else (x >= a).astype(np.float64)
     fall = (d - x) / (d - c) if d > c else (x <= d).astype(np.float64)
     return np.clip(np.minimum(rise, fall), 0.0, 1.0)
-
-
-# ------------------------------------------------------------------- validation
-
-
-def _check_universe(vkey: str, vname: str, universe: object) -> tuple[float, float]:
-    if not isinstance(universe, tuple | list) or len(universe) != 2:
-        raise ConfigError(_join(vkey, "universe"), f"variable {vname!r}: universe must be (lo, hi)")
-    lo, hi = universe
-    for v in (lo, hi):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(
-                _join(vkey, "universe"),
-                f"variable {vname!r}: universe bounds must be finite numbers, got {universe!r}",
-            )
-    if not lo < hi:
-        raise ConfigError(
-            _join(vkey, "universe"),
-            f"variable {vname!r}: universe needs lo < hi, got ({lo!r}, {hi!r})",
-        )
-    return float(lo), float(hi)
-
-
-def _check_set(skey: str, vname: str, label: str, s: object, lo: float, hi: float) -> None:
-    where = f"variable {vname!r}, set {label!r}"
-    if not isinstance(s, SetSpec):
-        raise ConfigError(skey, f"{where}: expected a SetSpec, got {type(s).__name__}")
-    if s.shape not in _POINT_COUNT:
-        raise ConfigError(
-            _join(skey, "shape"),
-            f"{where}: shape must be 'triangle' or 'trapezoid', got {s.shape!r}",
-        )
-    n = _POINT_COUNT[s.shape]
-    pkey = _join(skey, "points")
-    pts = s.points
-    if not isinstance(pts, tuple | list) or len(pts) != n:
-        got = len(pts) if isinstance(pts, tuple | list) else type(pts).__name__
-        raise ConfigError(pkey, f"{where}: a {s.shape} needs {n} points, got {got}")
-    for p in pts:
-        if isinstance(p, bool) or not isinstance(p, int | float) or not math.isfinite(p):
-            raise ConfigError(pkey, f"{where}: points must be finite numbers, got {tuple(pts)!r}")
-    if any(pts[i] > pts[i + 1] for i in range(n - 1)):
-        order = "a <= b <= c" if n == 3 else "a <= b <= c <= d"
-        raise ConfigError(pkey, f"{where}: points must satisfy {order}, got {tuple(pts)!r}")
-    if pts[0] < lo or pts[-1] > hi:
-        raise ConfigError(
-            pkey, f"{where}: points {tuple(pts)!r} lie outside the universe [{lo!r}, {hi!r}]"
-        )
-
-
-def _check_coverage(vkey: str, vname: str, var: VariableSpec, lo: float, hi: float) -> None:
-    """Every x in [lo, hi] must belong to some set with membership > 0.
-
-    Each membership function is linear between consecutive breakpoints (of all sets), so a
-    zero of their maximum inside such an interval makes them all zero on the whole
-    interval: checking the breakpoints and the midpoints between them is exhaustive.
-    """
-    shapes = {label: _as_trapezoid(s.shape, s.points) for label, s in var.sets.items()}
-    xs = sorted({lo, hi, *(p for abcd in shapes.values() for p in abcd)})
-    probes = [*xs, *((u + v) / 2.0 for u, v in itertools.pairwise(xs))]
-    for x in sorted(probes):
-        if any(_mu(x, *abcd) > 0.0 for abcd in shapes.values()):
-            continue
-        # Every set is 0 here, so each lies wholly left (d <= x) or right (a >= x) of x.
-        left = [(abcd[3], lab) for lab, abcd in shapes.items() if abcd[3] <= x]
-        right = [(abcd[0], lab) for lab, abcd in shapes.items() if abcd[0] >= x]
-        parts = []
-        if left:
-            parts.append(f"after set {max(left)[1]!r}")
-        if right:
-            parts.append(f"before set {min(right)[1]!r}")
-        raise ConfigError(
-            _join(vkey, "sets"),
-            f"variable {vname!r}: no set covers x = {x:g} ({' and '.join(parts)}); "
-            "a gap (or sets touching at a point where both are 0) leaves inputs there "
-            "without any firing rule",
-        )
-
-
-def _check_variable(vkey: str, vname: str, var: object, *, coverage: bool) -> None:
-    if not isinstance(var, VariableSpec):
-        raise ConfigError(vkey, f"variable {vname!r}: expected a VariableSpec")
-    lo, hi = _check_universe(vkey, vname, var.universe)
-    if not isinstance(var.sets, Mapping) or not var.sets:
-        raise ConfigError(_join(vkey, "sets"), f"variable {vname!r}: needs at least one set")
-    for label, s in var.sets.items():
-        _check_set(_join(vkey, "sets", label), vname, label, s, lo, hi)
-    if coverage:
-        _check_coverage(vkey, vname, var, lo, hi)
-
-
-def _check_rule(rkey: str, i: int, rule: object, spec: ControllerSpec) -> None:
-    if not isinstance(rule, RuleSpec):
-        raise ConfigError(rkey, f"rule {i}: expected a RuleSpec")
-    if not rule.when:
-        raise ConfigError(_join(rkey, "when"), f"rule {i}: needs at least one antecedent")
-    for part, table, role in (("when", spec.inputs, "input"), ("then", spec.outputs, "output")):
-        clauses: Mapping[str, str] = getattr(rule, part)
-        for vname, label in clauses.items():
-            ckey = _join(rkey, part, vname)
-            if vname not in table:
-                known = ", ".join(map(repr, table))
-                raise ConfigError(
-                    ckey, f"rule {i}: unknown {role} variable {vname!r} (known: {known})"
-                )
-            if label not in table[vname].sets:
-                known = ", ".join(map(repr, table[vname].sets))
-                raise ConfigError(
-                    ckey, f"rule {i}: {role} {vname!r} has no set {label!r} (known: {known})"
-                )
-    missing = [o for o in spec.outputs if o not in rule.then]
-    if missing:
-        raise ConfigError(
-            _join(rkey, "then"),
-            f"rule {i}: gives no set for output(s) {', '.join(map(repr, missing))}",
-        )
-
-
-def validate_spec(spec: ControllerSpec, key: str) -> None:
-    """Check a controller spec; raise on the first problem.
-
-    Checks every variable (a finite universe with lo < hi, at least one set, each set with
-    the right number of ordered points inside the universe), that the sets of each input
-    cover its universe with no gap, and that every rule names known variables and sets
-    and gives every output. Output variables are not required to cover their universe:
-    they are never fuzzified, and a gap there only means no output lands in it (the
-    default speed set S is 0 at 0 m/s).
-
-    Args:
-        spec: The controller spec.
-        key: Dotted prefix for error keys (e.g. ``"fuzzy.sync"``).
-
-    Raises:
-        ConfigError: naming the variable and set (or the rule) at fault, with ``key`` the
-            dotted path to it (``fuzzy.sync.inputs.WL.sets.S.points``).
-    """
-    if not isinstance(spec, ControllerSpec):
-        raise ConfigError(key, f"expected a ControllerSpec, got {type(spec).__name__}")
-    for role, table in (("inputs", spec.inputs), ("outputs", spec.outputs)):
-        if not isinstance(table, Mapping) or not table:
-            raise ConfigError(_join(key, role), f"needs at least one {role[:-1]} variable")
-    both = sorted(set(spec.inputs) & set(spec.outputs))
-    if both:
-        raise ConfigError(
-            _join(key, "outputs", both[0]), f"variable {both[0]!r} is both an input and an output"
-        )
-    for vname, var in spec.inputs.items():
-        _check_variable(_var_key(key, "inputs", vname), vname, var, coverage=True)
-    for vname, var in spec.outputs.items():
-        _check_variable(_var_key(key, "outputs", vname), vname, var, coverage=False)
-    if not spec.rules:
-        raise ConfigError(_join(key, "rules"), "needs at least one rule")
-    for i, rule in enumerate(spec.rules):
-        _check_rule(f"{_join(key, 'rules')}[{i}]", i, rule, spec)
 
 
 # -------------------------------------------------------------- sets and variables
@@ -285,10 +117,10 @@ class MembershipFunction:
     _abcd: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        n = _POINT_COUNT.get(self.shape)
+        n = POINT_COUNT.get(self.shape)
         if n is None or len(self.points) != n:
             raise ValueError(f"set {self.label!r}: bad shape/points {self.shape!r} {self.points!r}")
-        abcd = _as_trapezoid(self.shape, self.points)
+        abcd = as_trapezoid(self.shape, self.points)
         if not all(math.isfinite(p) for p in abcd) or any(abcd[i] > abcd[i + 1] for i in range(3)):
             raise ValueError(f"set {self.label!r}: points must be finite and ordered {self.points}")
         object.__setattr__(self, "_abcd", abcd)
@@ -306,7 +138,7 @@ class MembershipFunction:
         u = self.universe
         if u is not None:
             x = u[0] if x < u[0] else u[1] if x > u[1] else x
-        return _mu(x, *self._abcd)
+        return trapezoid_membership(x, *self._abcd)
 
     @property
     def peak(self) -> float:
@@ -434,7 +266,7 @@ class FuzzyController:
     ) -> None:
         if defuzz not in DEFUZZ_METHODS:
             raise ConfigError(
-                _join(name, "defuzz"), f"must be one of {DEFUZZ_METHODS}, got {defuzz!r}"
+                dotted_key(name, "defuzz"), f"must be one of {DEFUZZ_METHODS}, got {defuzz!r}"
             )
         if (
             isinstance(centroid_resolution, bool)
@@ -442,12 +274,12 @@ class FuzzyController:
             or (centroid_resolution < 2)
         ):
             raise ConfigError(
-                _join(name, "centroid_resolution"),
+                dotted_key(name, "centroid_resolution"),
                 f"must be an integer >= 2, got {centroid_resolution!r}",
             )
         validate_spec(spec, name)
         self._name = name
-        self._spec = _copy_spec(spec)  # callers may not mutate what we were built from
+        self._spec = copy_spec(spec)  # callers may not mutate what we were built from
         self._defuzz: Defuzz = defuzz
         self._resolution = centroid_resolution
         spec = self._spec
@@ -608,7 +440,7 @@ class FuzzyController:
                 x = lo
             elif x > hi:
                 x = hi
-            for a, b, c, d in sets:  # _mu inlined: this loop is the hot path
+            for a, b, c, d in sets:  # trapezoid_membership inlined: the hot path
                 if x < a or x > d:
                     append(0.0)
                 elif x < b:
@@ -697,128 +529,6 @@ def push_controller(config: Config) -> FuzzyController:
     """The pushing controller (theta [rad] -> VL, VR [m/s]) of Section III-D-2."""
     f = config.fuzzy
     return FuzzyController("push", f.push, f.defuzz, f.centroid_resolution)
-
-
-# ------------------------------------------------------------ workbench helpers
-
-
-def _copy_variable(v: VariableSpec) -> VariableSpec:
-    return VariableSpec((v.universe[0], v.universe[1]), dict(v.sets))
-
-
-def _copy_spec(spec: ControllerSpec) -> ControllerSpec:
-    return ControllerSpec(
-        inputs={n: _copy_variable(v) for n, v in spec.inputs.items()},
-        outputs={n: _copy_variable(v) for n, v in spec.outputs.items()},
-        rules=tuple(RuleSpec(dict(r.when), dict(r.then)) for r in spec.rules),
-    )
-
-
-def _role_of(spec: ControllerSpec, variable: str, key: str) -> str:
-    if variable in spec.inputs:
-        return "inputs"
-    if variable in spec.outputs:
-        return "outputs"
-    known = ", ".join(map(repr, [*spec.inputs, *spec.outputs]))
-    raise ConfigError(_join(key, variable), f"no variable {variable!r} (known: {known})")
-
-
-def _with_table(spec: ControllerSpec, role: str, table: dict[str, VariableSpec]) -> ControllerSpec:
-    if role == "inputs":
-        return dataclasses.replace(spec, inputs=table)
-    return dataclasses.replace(spec, outputs=table)
-
-
-def replace_set(
-    spec: ControllerSpec, variable: str, label: str, new: SetSpec, *, key: str = ""
-) -> ControllerSpec:
-    """A new, validated spec with set ``label`` of ``variable`` replaced by ``new``.
-
-    Raises:
-        ConfigError: unknown variable or label, or the result is invalid (names the
-            variable and set). ``spec`` is never modified.
-    """
-    role = _role_of(spec, variable, key)
-    table: dict[str, VariableSpec] = getattr(spec, role)
-    var = table[variable]
-    if label not in var.sets:
-        raise ConfigError(
-            _join(key, role, variable, "sets", label),
-            f"variable {variable!r} has no set {label!r} (known: {', '.join(map(repr, var.sets))})",
-        )
-    sets = dict(var.sets)
-    sets[label] = SetSpec(new.shape, tuple(new.points))
-    new_table = dict(table)
-    new_table[variable] = VariableSpec(var.universe, sets)
-    out = _with_table(spec, role, new_table)
-    validate_spec(out, key)
-    return out
-
-
-def replace_universe(
-    spec: ControllerSpec,
-    variable: str,
-    universe: tuple[float, float],
-    *,
-    key: str = "",
-    follow_edges: bool = False,
-) -> ControllerSpec:
-    """A new, validated spec with the universe of ``variable`` set to (lo, hi).
-
-    With ``follow_edges`` the breakpoints on the old universe's edges move to the new
-    edges (a shoulder stays a shoulder, so widening an input's universe leaves no
-    gap); the other breakpoints stay where they are.
-
-    Raises:
-        ConfigError: unknown variable, bad universe, or a set falls outside it (names
-            the variable and set). ``spec`` is never modified.
-    """
-    role = _role_of(spec, variable, key)
-    table: dict[str, VariableSpec] = getattr(spec, role)
-    lo, hi = universe
-    old = table[variable]
-    sets = dict(old.sets)
-    if follow_edges:
-        old_lo, old_hi = old.universe
-
-        def follow(p: float) -> float:
-            return lo if p == old_lo else hi if p == old_hi else p
-
-        sets = {
-            label: SetSpec(s.shape, tuple(follow(p) for p in s.points)) for label, s in sets.items()
-        }
-    new_table = dict(table)
-    new_table[variable] = VariableSpec((lo, hi), sets)
-    out = _with_table(spec, role, new_table)
-    validate_spec(out, key)
-    return out
-
-
-def replace_consequent(
-    spec: ControllerSpec, rule_index: int, output: str, label: str, *, key: str = ""
-) -> ControllerSpec:
-    """A new, validated spec where rule ``rule_index`` (0-based) sets ``output`` to
-    ``label``.
-
-    Raises:
-        ConfigError: no such rule, output or label. ``spec`` is never modified.
-    """
-    rkey = f"{_join(key, 'rules')}[{rule_index}]"
-    if not 0 <= rule_index < len(spec.rules):
-        raise ConfigError(rkey, f"no rule {rule_index} (there are {len(spec.rules)})")
-    if output not in spec.outputs:
-        known = ", ".join(map(repr, spec.outputs))
-        raise ConfigError(
-            _join(rkey, "then", output), f"unknown output variable {output!r} (known: {known})"
-        )
-    old = spec.rules[rule_index]
-    then = dict(old.then)
-    then[output] = label
-    rules = list(spec.rules)
-    rules[rule_index] = RuleSpec(dict(old.when), then)
-    out = dataclasses.replace(spec, rules=tuple(rules))
-    validate_spec(out, key)
-    return out
 
 
 # ------------------------------------------------------------ surface, oracle

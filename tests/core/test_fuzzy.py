@@ -1,5 +1,6 @@
-"""Tests of core.fuzzy: the paper's rules, eq. (4) by hand, skfuzzy as the centroid
-oracle, invariants (hypothesis) and the validator's error messages."""
+"""Tests of core.fuzzy and its specs (core.fuzzy_spec): the paper's rules, eq. (4) by
+hand, skfuzzy as the centroid oracle, invariants (hypothesis),
+the validator's error messages and the spec editors."""
 
 from __future__ import annotations
 
@@ -12,18 +13,24 @@ import skfuzzy as fuzz
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.config import Config, ConfigError, ControllerSpec, RuleSpec, SetSpec, VariableSpec
+from core.config import Config, ConfigError
 from core.decision import FuzzyTrace
 from core.fuzzy import (
     FuzzyController,
     MembershipFunction,
     push_controller,
-    replace_consequent,
-    replace_set,
-    replace_universe,
     skfuzzy_reference,
     surface,
     sync_controller,
+)
+from core.fuzzy_spec import (
+    ControllerSpec,
+    RuleSpec,
+    SetSpec,
+    VariableSpec,
+    replace_consequent,
+    replace_set,
+    replace_universe,
     validate_spec,
 )
 
@@ -33,7 +40,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:Passing more than 2 positional:D
 PI = math.pi
 SPEED_RANGE = 0.20  # width of the default VL/VR universe [m/s]
 
-# Peaks of the default sets, worked out from core/config.py by hand.
+# Peaks of the default sets, worked out from core/fuzzy_spec.py by hand.
 COST_PEAK = {"S": 0.15, "M": 0.9, "L": 2.4}  # S = mid of flat top [0, 0.3], L of [1.8, 3]
 SPEED_PEAK = {"S": 0.03, "M": 0.08, "F": 0.165}  # F = mid of flat top [0.13, 0.2]
 PUSH_SPEED_PEAK = {"S": 0.01, "M": 0.08, "F": 0.1375}  # F = mid of flat top [0.115, 0.16]

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from core.config import Config, ConfigError, SetSpec
-from core.fuzzy import replace_set, sync_controller
+from core.config import Config, ConfigError
+from core.fuzzy import sync_controller
+from core.fuzzy_spec import SetSpec, replace_set
 from core.presets import apply_preset, list_presets, load_preset, save_preset
 
 
