@@ -30,15 +30,15 @@ Conventions:
   combination, but a hand-written rule table may leave holes), every output is the
   lowest value of its universe: for speeds that is the slowest, safest command.
 
-``skfuzzy_reference`` builds the same controller with ``skfuzzy.control``; it is the
-test oracle and the peer in ``boxfish bench`` (about 10 ms per call, too slow for the
-loop). scikit-fuzzy is imported only there.
+The scikit-fuzzy build of the same controller, the test oracle and the peer in
+``boxfish bench``, is :func:`core.fuzzy_reference.skfuzzy_reference`; this module does
+not import scikit-fuzzy.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter, mul
 from typing import Literal
@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from core.config import Config, ConfigError
 from core.decision import FuzzyTrace
+from core.fuzzy_reference import skfuzzy_reference
 from core.fuzzy_spec import (
     POINT_COUNT,
     ControllerSpec,
@@ -70,7 +71,6 @@ __all__ = [
     "Rule",
     "Variable",
     "push_controller",
-    "skfuzzy_reference",
     "surface",
     "sync_controller",
     # re-exported from core.fuzzy_spec (console.tuning imports them from here)
@@ -78,6 +78,8 @@ __all__ = [
     "replace_set",
     "replace_universe",
     "validate_spec",
+    # re-exported from core.fuzzy_reference until console.cmd_bench imports it there
+    "skfuzzy_reference",
 ]
 
 Defuzz = Literal["centre_average", "centroid"]
@@ -531,7 +533,7 @@ def push_controller(config: Config) -> FuzzyController:
     return FuzzyController("push", f.push, f.defuzz, f.centroid_resolution)
 
 
-# ------------------------------------------------------------ surface, oracle
+# ------------------------------------------------------------------- surface
 
 
 def surface(
@@ -564,68 +566,3 @@ def surface(
         for o, v in values.items():
             out[o][idx] = v
     return out
-
-
-def skfuzzy_reference(
-    spec: ControllerSpec, resolution: int = 201
-) -> Callable[..., dict[str, float]]:
-    """The same controller built with ``skfuzzy.control`` (Mamdani, min/max, centroid).
-
-    Output universes are ``np.linspace(lo, hi, resolution)``, as in centroid mode. Input
-    universes are that grid plus every breakpoint, so skfuzzy's interpolated fuzzification
-    is exact for sets without interior vertical edges. Inputs outside a universe are
-    clipped (``clip_to_bounds``), as here.
-
-    Args:
-        spec: A spec (validated here).
-        resolution: Grid points over each universe.
-
-    Returns:
-        ``f(**inputs) -> {output: value}``. It reuses one ``ControlSystemSimulation``, so
-        it is not thread-safe; about 10 ms per call.
-    """
-    validate_spec(spec, "")
-    import skfuzzy as fuzz  # type: ignore[import-untyped]
-    from skfuzzy import control as ctrl  # type: ignore[import-untyped]
-
-    def mf_on(x: NDArray[np.float64], s: SetSpec) -> NDArray[np.float64]:
-        if s.shape == "triangle":
-            return fuzz.trimf(x, list(s.points))
-        return fuzz.trapmf(x, list(s.points))
-
-    terms: dict[str, dict[str, object]] = {}
-    for n, v in spec.inputs.items():
-        lo, hi = float(v.universe[0]), float(v.universe[1])
-        pts = [float(p) for s in v.sets.values() for p in s.points]
-        x = np.union1d(np.linspace(lo, hi, resolution), np.clip(pts, lo, hi))
-        ant = ctrl.Antecedent(x, n)
-        for label, s in v.sets.items():
-            ant[label] = mf_on(x, s)
-        terms[n] = {label: ant[label] for label in v.sets}
-    for n, v in spec.outputs.items():
-        x = np.linspace(float(v.universe[0]), float(v.universe[1]), resolution)
-        con = ctrl.Consequent(x, n, defuzzify_method="centroid")
-        for label, s in v.sets.items():
-            con[label] = mf_on(x, s)
-        terms[n] = {label: con[label] for label in v.sets}
-
-    rules = []
-    for r in spec.rules:
-        clauses = [terms[n][label] for n, label in r.when.items()]
-        antecedent = clauses[0]
-        for c in clauses[1:]:
-            antecedent = antecedent & c  # type: ignore[operator]
-        rules.append(ctrl.Rule(antecedent, [terms[o][r.then[o]] for o in spec.outputs]))
-    sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), clip_to_bounds=True)
-    input_names = tuple(spec.inputs)
-    output_names = tuple(spec.outputs)
-
-    def reference(**inputs: float) -> dict[str, float]:
-        if set(inputs) != set(input_names):
-            raise TypeError(f"reference(): needs exactly the inputs {input_names}")
-        for n in input_names:
-            sim.input[n] = float(inputs[n])
-        sim.compute()
-        return {o: float(sim.output[o]) for o in output_names}
-
-    return reference

@@ -1,5 +1,5 @@
 """Tests of core.fuzzy and its specs (core.fuzzy_spec): the paper's rules, eq. (4) by
-hand, skfuzzy as the centroid oracle, invariants (hypothesis),
+hand, skfuzzy (core.fuzzy_reference) as the centroid oracle, invariants (hypothesis),
 the validator's error messages and the spec editors."""
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from core.fuzzy import (
     FuzzyController,
     MembershipFunction,
     push_controller,
-    skfuzzy_reference,
     surface,
     sync_controller,
 )
+from core.fuzzy_reference import skfuzzy_reference
 from core.fuzzy_spec import (
     ControllerSpec,
     RuleSpec,
