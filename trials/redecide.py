@@ -15,6 +15,7 @@ Headless: the console's replay (:mod:`console.replay`) draws what this returns.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -26,6 +27,8 @@ from trials.episode import Episode, default_controller
 from trials.log import LoggedTick, LoggedTruth, TrialLog, read_log
 
 __all__ = ["COMMAND_TOL", "LogWorld", "Mismatch", "Redecision", "log_world", "redecide"]
+
+_log = logging.getLogger(__name__)
 
 COMMAND_TOL = 1e-9
 """A recomputed command equals the logged one within this [m/s, rad/s]: the log keeps
@@ -219,6 +222,7 @@ def redecide(
     decisions: list[Decision | None] = []
     mismatches: list[Mismatch] = []
     n = len(log.ticks)
+    errors = 0
     for k, tick in enumerate(log.ticks):
         d: Decision | None = None
         try:
@@ -236,7 +240,20 @@ def redecide(
                         outcome.value if outcome is not None else "over",
                     )  # fmt: skip
                 )
-        except Exception as e:  # a controller bug must not hide the rest of the log
+        except Exception as e:
+            # A boundary: a controller bug must not hide the rest of the log. The mismatch
+            # records the message, the logger the traceback: the first at warning level,
+            # the rest at debug, so a bug that fails on every tick does not flood it.
+            errors += 1
+            _log.log(
+                logging.WARNING if errors == 1 else logging.DEBUG,
+                "re-deciding %s: tick %d (line %d) raised %s",
+                log.path,
+                k,
+                tick.line,
+                type(e).__name__,
+                exc_info=True,
+            )
             mismatches.append(
                 Mismatch(k, tick.line, tick.time_s, None, "error", "a decision", _why(e))
             )
