@@ -109,7 +109,7 @@ def closure() -> tuple[str, ...]:
     project modules they import (transitively: mypyc compiles against their types and
     builds their ``Final`` constants in), and :data:`_BUILDERS`."""
     seen: set[str] = set(_BUILDERS)
-    todo = list(MODULES)
+    todo: list[str] = list(MODULES)
     while todo:
         rel = todo.pop()
         if rel in seen and rel not in _BUILDERS:

@@ -18,3 +18,7 @@ class ConfigError(ValueError):
         super().__init__(f"{key}: {message}" if key else message)
         self.key = key
         self.message = message
+
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str]]:
+        # picklable, so an error in a worker process reaches the caller as itself
+        return (type(self), (self.key, self.message))

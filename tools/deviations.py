@@ -22,7 +22,7 @@ DOC = ROOT / "docs" / "deviations.md"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description="write docs/deviations.md")
     parser.add_argument("--record", help="the ablation JSON, relative to docs/")
     args = parser.parse_args(argv)
     record = args.record or (ablation_record(DOC.read_text()) if DOC.exists() else None)

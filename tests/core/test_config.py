@@ -134,3 +134,12 @@ def test_missing_and_malformed_files(tmp_path: Path) -> None:
     bad.write_text("[cca\nk = 1")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_a_config_error_survives_a_worker_process() -> None:
+    import pickle
+
+    e = pickle.loads(pickle.dumps(ConfigError("cca.k", "must be a positive number")))
+    assert isinstance(e, ConfigError) and e.key == "cca.k" and str(e) == (
+        "cca.k: must be a positive number"
+    )
