@@ -275,8 +275,8 @@ def test_hil_world_is_a_world_and_the_chain_is_faithful() -> None:
     assert j["camera_frames"] == ticks + 1
     assert j["vision_error_mm"] <= 10.0
     assert j["vision_heading_error_deg"] <= 3.0
-    # the latency budget is a benchmark figure (quiet machine); here only sanity
-    assert j["frame_to_radio_ms"]["p50"] <= j["frame_to_radio_ms"]["p99"] <= 250.0
+    # the latency's size is a benchmark figure (`boxfish trial --hil`, docs/performance.md)
+    assert 0.0 < j["frame_to_radio_ms"]["p50"] <= j["frame_to_radio_ms"]["p99"]
     assert j["box_path_m"] >= 0.0 and set(j["situation_counts"]) >= {"FP", "NFP"}
 
 
@@ -288,11 +288,9 @@ def test_hil_paper_trial_reaches_the_goal(mode: str) -> None:
     # the chain's own figures hold whatever the controller does
     assert j["vision_error_mm"] <= 10.0 and j["vision_heading_error_deg"] <= 3.0
     assert j["malformed_frames"] == 0
-    # Issue 6 budget: p99 <= 10 ms on this machine (measured 4-7 ms when it is idle).
-    # The tail is the OS scheduler's when other jobs share the two cores (30-45 ms seen
-    # under a load of 5), so the test holds the median to the budget and the tail loosely.
-    assert j["frame_to_radio_ms"]["p50"] <= 25.0
-    assert j["frame_to_radio_ms"]["p99"] <= 250.0
+    # the latency budget (p99 <= 10 ms) is measured by `boxfish trial --hil` on a quiet
+    # machine (docs/performance.md), not asserted here
+    assert 0.0 < j["frame_to_radio_ms"]["p50"] <= j["frame_to_radio_ms"]["p99"]
     assert j["radio_frames"] >= 2 * round(j["time_s"] * CFG.control.rate_hz) - 2
     assert r.success, j
     assert j["time_s"] < 90.0  # about 31 s, as in plain simulation

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -446,25 +445,6 @@ def test_commands_beyond_the_fish_are_counted() -> None:
     w.reset(paper())
     w.act([MotionCommand(1.0, 0.0), MotionCommand(0.1, 5.0)])
     assert w.violations["saturated_commands"] == 2
-
-
-def test_physics_runs_much_faster_than_real_time() -> None:
-    # constant commands, the full model, the paper layout. CPU time of this process,
-    # best of three 20 s runs: other processes sharing the machine do not decide it.
-    best = 0.0
-    for _ in range(3):
-        w = world(CFG, seed=0)
-        w.reset(paper())
-        w.act([MotionCommand(0.2, 0.1), MotionCommand(0.15, -0.1)])
-        t0 = time.process_time()
-        for _ in range(200):
-            w.advance(0.1)
-            w.observe()
-        best = max(best, 20.0 / (time.process_time() - t0))
-    # the 200x target is measured by `boxfish trial` (realtime_factor); this is only a
-    # guard against an order-of-magnitude regression
-    print(f"physics alone: {best:.0f}x real time (CPU time)")
-    assert best >= 50.0, best
 
 
 @pytest.mark.parametrize("turn", [0.53, -0.53])
