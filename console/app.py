@@ -26,14 +26,8 @@ from console.hwview import HardwareView
 from console.panel import Access, Panel, is_loopback
 from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
 from console.scene import TankScene
-from console.session import (
-    Session,
-    Snapshot,
-    WorldFactory,
-    WorldKind,
-    default_world_factory,
-    hardware_available,
-)
+from console.session import Session, WorldFactory, default_world_factory, hardware_available
+from console.snapshot import Snapshot, WorldKind
 from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve

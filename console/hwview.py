@@ -3,7 +3,7 @@ calibration.
 
 When the world has a camera (:func:`console.session.camera_world`: the tank, or the
 hardware-in-the-loop world), :class:`HardwareView` draws, from each snapshot's
-:class:`~console.session.CameraState`:
+:class:`~console.snapshot.CameraState`:
 
 =============================  ======================================================
 ``/camera/image``              the newest frame warped into the tank frame (3.2 x 2.2 m,
@@ -39,26 +39,22 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 import viser
 
+from console.commands import HSV_NAMES, SaveCamera, SetCorners, SetHsv, SetVisionMode, vision_value
 from console.panel import Panel, refuse
 from console.scene import TankScene
-from console.session import (
-    HSV_NAMES,
-    CameraState,
-    SaveCamera,
-    Session,
-    SetCorners,
-    SetHsv,
-    SetVisionMode,
-    Snapshot,
-    vision_value,
-)
+from console.session import Session
+from console.snapshot import CameraState, Snapshot
 from core.config import Config, ConfigError, TankConfig, VisionConfig
+
+if TYPE_CHECKING:
+    from hw.vision.calibration import Calibration
+    from hw.vision.capture import Frame
 
 __all__ = [
     "CALIBRATE_FRAME",
@@ -164,7 +160,7 @@ class TankWarp:
 
 
 def hsv_masks(image_bgr: np.ndarray, vision: VisionConfig) -> dict[str, np.ndarray]:
-    """One mask per HSV range in force (:data:`console.session.HSV_NAMES`), through the
+    """One mask per HSV range in force (:data:`console.commands.HSV_NAMES`), through the
     detector's own thresholding (``hw.vision.detect.in_hsv_range``)."""
     from hw.vision.detect import in_hsv_range
 
@@ -778,12 +774,14 @@ class HardwareView:
                 self._status_text = text
                 self.status.content = text
         cam = snap.camera
-        if cam is None or not cam.live or cam.frame is None or cam.calibration is None:
+        frame = cam.frame if cam is not None and cam.live else None
+        calibration = cam.calibration if cam is not None else None
+        if cam is None or frame is None or calibration is None:
             if self._showing:
                 self._hide()
             return
         self._sync_operators(cam, now)
-        key = (cam.frame.number, id(cam.calibration), id(cam.vision))
+        key = (frame.number, id(calibration), id(cam.vision))
         if key == self._drawn:
             return
         settings_changed = key[1:] != self._drawn[1:]
@@ -791,14 +789,14 @@ class HardwareView:
             return
         self._last_image_s = now
         self._drawn = key
-        self._draw(cam)
+        self._draw(cam, frame, calibration)
 
-    def _draw(self, cam: CameraState) -> None:
+    def _draw(self, cam: CameraState, frame: Frame, calibration: Calibration) -> None:
         t0 = time.perf_counter()
         warp = self._warp
-        if warp is None or warp.calibration is not cam.calibration:
-            warp = self._warp = TankWarp(cam.calibration, self.config.tank, px_per_m=self._px_per_m)
-        raster = warp.apply(np.asarray(cam.frame.image))
+        if warp is None or warp.calibration is not calibration:
+            warp = self._warp = TankWarp(calibration, self.config.tank, px_per_m=self._px_per_m)
+        raster = warp.apply(np.asarray(frame.image))
         rgb = cv2.cvtColor(raster, cv2.COLOR_BGR2RGB)
         colour = cam.vision.mode == "colour"
         preview, counts = mask_preview(raster, cam.vision) if colour else (None, {})

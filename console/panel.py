@@ -36,6 +36,18 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.commands import (
+    Command,
+    Pause,
+    Reset,
+    SelectWorld,
+    SetGoal,
+    SetPose,
+    SetSpeed,
+    Start,
+    Step,
+    StopAll,
+)
 from console.scene import (
     LAYER_DEFAULTS_OPERATOR,
     LAYER_DEFAULTS_VISITOR,
@@ -43,23 +55,8 @@ from console.scene import (
     PALETTE,
     TankScene,
 )
-from console.session import (
-    SITUATION_CODES,
-    Command,
-    Pause,
-    Reset,
-    RunState,
-    SelectWorld,
-    Session,
-    SetGoal,
-    SetPose,
-    SetSpeed,
-    Snapshot,
-    Speed,
-    Start,
-    Step,
-    StopAll,
-)
+from console.session import Session
+from console.snapshot import SITUATION_CODES, RunState, Snapshot, Speed
 from core.config import Config
 from core.decision import Role
 from core.geometry import Pose

@@ -20,16 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from console.commands import SetSpeed, Start
 from console.panel import Access, Panel
 from console.scene import TankScene
-from console.session import (
-    Session,
-    SetSpeed,
-    Speed,
-    Start,
-    WorldFactory,
-    default_world_factory,
-)
+from console.session import Session, WorldFactory, default_world_factory
+from console.snapshot import Speed
 from core.config import Config
 
 __all__ = ["bench_render"]

@@ -9,7 +9,7 @@ each difference from the logged decision as a :class:`~trials.redecide.Mismatch`
 shown in the panel.
 
 Compute, then draw: :func:`load_replay` returns a frozen :class:`ReplayLog`, and
-:meth:`ReplayLog.snapshot` turns one tick into the :class:`~console.session.Snapshot`
+:meth:`ReplayLog.snapshot` turns one tick into the :class:`~console.snapshot.Snapshot`
 the scene and the panel already draw (poses, decision, telemetry and trails of the
 minute before it).
 
@@ -47,11 +47,11 @@ from typing import Any
 import numpy as np
 import viser
 
+from console.commands import Pause
 from console.panel import Panel, refuse
-from console.session import (
+from console.snapshot import (
     SITUATION_CODES,
     TELEMETRY_WINDOW_S,
-    Pause,
     RunState,
     Snapshot,
     Speed,
@@ -245,7 +245,8 @@ class ReplayLog:
         lo = int(self._window_start[index])
         w = tab[lo : index + 1]
         commands = tuple(f.command for f in tick.fish) or (STOP, STOP)
-        gears = tuple(f.gears for f in tick.fish)
+        # the gears of every fish, or None when the log lacks any
+        gears = tuple(f.gears for f in tick.fish if f.gears is not None)
         success = None
         if index == len(self.ticks) - 1 and self.result is not None and self.result.get("success"):
             success = float(self.result.get("time_s", tick.time_s))
@@ -262,7 +263,7 @@ class ReplayLog:
             decision=self.decisions[index],
             truth=tick.truth,
             commands=commands,
-            gears=gears if all(g is not None for g in gears) else None,
+            gears=gears if len(gears) == len(tick.fish) else None,
             actual_speed=tick.speeds,
             telemetry=Telemetry(
                 t=w[:, 0],

@@ -24,7 +24,7 @@ they are all defined here:
 ``/trails/fish0``          trails of the fish and ``/trails/box``
 =========================  ==========================================================
 
-Everything drawn comes from the :class:`~console.session.Snapshot` (the decision,
+Everything drawn comes from the :class:`~console.snapshot.Snapshot` (the decision,
 the poses, the trails); this module only samples circles and arcs into line
 segments. :meth:`TankScene.draw` updates the existing node handles in place inside
 ``server.atomic()`` (so drag bindings survive and a frame costs well under 1 ms).
@@ -47,7 +47,7 @@ import numpy as np
 import viser
 from viser import _messages as _viser_messages
 
-from console.session import Snapshot
+from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, Role, Situation
 from core.geometry import Arc, Circle, Line, Path, Pose

@@ -1,13 +1,13 @@
 """The console's session: one thread that owns the world, the controller and all state.
 
 GUI callbacks never touch control state (see DESIGN.md, "Threads in the console"):
-they put one of the small frozen commands below on the session's queue with
-:meth:`Session.submit`. The session thread drains the queue and runs the episode —
-:class:`trials.episode.Episode`, the one runner ``boxfish trial`` uses, so success and
-the time limit are judged as there — one control period at a time, advancing the world
-in as many pieces as it draws frames at the chosen speed (paced on
-``time.monotonic``), and publishes a frozen :class:`Snapshot`. Rendering reads
-:attr:`Session.latest` and draws it.
+they put one of the small frozen commands of :mod:`console.commands` on the session's
+queue with :meth:`Session.submit`. The session thread drains the queue and runs the
+episode — :class:`trials.episode.Episode`, the one runner ``boxfish trial`` uses, so
+success and the time limit are judged as there — one control period at a time,
+advancing the world in as many pieces as it draws frames at the chosen speed (paced on
+``time.monotonic``), and publishes a frozen :class:`~console.snapshot.Snapshot`.
+Rendering reads :attr:`Session.latest` and draws it.
 
 An error in the world, the controller or a command stops every fish
 (``world.stop_all``) and is reported in the snapshot; the thread keeps running so an
@@ -16,16 +16,14 @@ operator can reset.
 A world with a camera (the tank, or the hardware-in-the-loop world) is also watched
 while idle: its newest frame is observed at the control rate without stepping the
 controller, so the console's live image and detections keep up before Start. The
-camera commands (:class:`SetHsv`, :class:`SetVisionMode`, :class:`SetCorners`,
-:class:`SaveCamera`) retune and re-calibrate it between ticks and write the settings
-in force into the config file; :class:`CameraState` in each snapshot says what the
-camera sees.
+camera commands (:class:`~console.commands.SetHsv`,
+:class:`~console.commands.SetVisionMode`, :class:`~console.commands.SetCorners`,
+:class:`~console.commands.SaveCamera`) retune and re-calibrate it between ticks and
+write the settings in force into the config file;
+:class:`~console.snapshot.CameraState` in each snapshot says what the camera sees.
 
-Public names: the commands (:class:`Start`, :class:`Pause`, :class:`Step`,
-:class:`Reset`, :class:`SetSpeed`, :class:`SetGoal`, :class:`SetPose`,
-:class:`StopAll`, :class:`SelectWorld`, :class:`SetFuzzy`, and the camera commands above),
-:class:`Speed`, :class:`RunState`, :class:`Telemetry`, :class:`Trails`,
-:class:`CameraState`, :class:`Snapshot`, :class:`Session`, :func:`hardware_available`.
+Public names: :class:`Session`, :data:`WorldFactory`, :func:`default_world_factory`,
+:func:`hardware_available`, :func:`camera_world`.
 """
 
 from __future__ import annotations
@@ -37,16 +35,43 @@ import queue
 import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from enum import Enum
-from typing import TYPE_CHECKING, Any, Literal
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from core.config import CameraConfig, Config, ConfigError, VisionConfig
+from console.commands import (
+    Command,
+    Pause,
+    Reset,
+    SaveCamera,
+    SelectWorld,
+    SetCorners,
+    SetFuzzy,
+    SetGoal,
+    SetHsv,
+    SetPose,
+    SetSpeed,
+    SetVisionMode,
+    Start,
+    Step,
+    StopAll,
+    vision_value,
+)
+from console.snapshot import (
+    SITUATION_CODES,
+    TELEMETRY_WINDOW_S,
+    CameraState,
+    RunState,
+    Snapshot,
+    Speed,
+    Telemetry,
+    Trails,
+    WorldKind,
+)
+from core.config import Config, ConfigError
 from core.controller import box_theta
-from core.decision import Decision, Situation
+from core.decision import Decision
 from core.geometry import Pose
 from core.scenarios import resolve
 from core.world import (
@@ -57,13 +82,12 @@ from core.world import (
     MotionCommand,
     Observation,
     Posable,
-    PoseTarget,
     Retunable,
     Scenario,
     World,
 )
 from hw.capabilities import HasCamera
-from hw.gears import to_gears
+from hw.gears import Gears, to_gears
 from trials.episode import Episode, Outcome, default_controller
 from trials.results import TrialResult
 
@@ -71,403 +95,17 @@ if TYPE_CHECKING:
     from hw.tank import TankWorld
 
 __all__ = [
-    "HSV_NAMES",
-    "CameraState",
-    "Command",
-    "Pause",
-    "Reset",
-    "RunState",
-    "SaveCamera",
-    "SelectWorld",
     "Session",
-    "SetFuzzy",
-    "SetCorners",
-    "SetGoal",
-    "SetHsv",
-    "SetPose",
-    "SetSpeed",
-    "SetVisionMode",
-    "Snapshot",
-    "Speed",
-    "Start",
-    "Step",
-    "StopAll",
-    "Telemetry",
-    "Trails",
-    "WorldKind",
+    "WorldFactory",
+    "camera_world",
+    "default_world_factory",
     "hardware_available",
-    "SITUATION_CODES",
 ]
 
-WorldKind = Literal["sim", "hw"]
-
-TELEMETRY_WINDOW_S = 60.0
-"""Telemetry and trails cover the last minute of world time [s]."""
 REST_SPEED_M_S = 0.005
 """After a stop the simulator coasts until every fish is slower than this [m/s]..."""
 COAST_LIMIT_S = 10.0
 """...or for at most this long [s of world time]."""
-
-SITUATION_CODES: dict[Situation, int] = {
-    Situation.SYN: 0,
-    Situation.NSYN: 1,
-    Situation.NFAD: 2,
-    Situation.FP: 3,
-    Situation.NFP: 4,
-}
-"""Situation -> small integer, for the situation timeline (-1 = none)."""
-
-
-class Speed(Enum):
-    """Simulation speed relative to real time."""
-
-    X1 = "1x"
-    X2 = "2x"
-    X5 = "5x"
-    X10 = "10x"
-    MAX = "max"
-
-    @property
-    def factor(self) -> float:
-        """World seconds per wall second (``inf`` = as fast as possible)."""
-        return {"1x": 1.0, "2x": 2.0, "5x": 5.0, "10x": 10.0, "max": math.inf}[self.value]
-
-
-class RunState(Enum):
-    """Where the run is."""
-
-    READY = "ready"
-    """Reset and waiting for Start."""
-    RUNNING = "running"
-    PAUSED = "paused"
-    STOPPED = "stopped"
-    """STOP was pressed: every fish was told to stop."""
-    SUCCESS = "success"
-    """The box reached the goal; the fish were stopped."""
-    TIMEOUT = "timeout"
-    """The simulated time limit passed; the fish were stopped."""
-    ERROR = "error"
-    """The world or the controller failed; the fish were stopped."""
-
-
-# ----------------------------------------------------------------------- commands
-
-
-@dataclass(frozen=True, slots=True)
-class Start:
-    """Run (or resume) the control loop."""
-
-
-@dataclass(frozen=True, slots=True)
-class Pause:
-    """Hold the fish and the world clock (the fish are told to stop)."""
-
-
-@dataclass(frozen=True, slots=True)
-class Step:
-    """Advance one control period, then pause."""
-
-
-@dataclass(frozen=True, slots=True)
-class Reset:
-    """Start over from a scenario.
-
-    Attributes:
-        scenario: ``paper``, ``random`` or a TOML file; None keeps the current one.
-        seed: seed of the random scenario and of the world; None keeps the current one.
-    """
-
-    scenario: str | None = None
-    seed: int | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class SetSpeed:
-    speed: Speed
-
-
-@dataclass(frozen=True, slots=True)
-class SetGoal:
-    """Move the goal to ``(x, y)`` [m]; clamped inside the tank with a margin."""
-
-    x: float
-    y: float
-
-
-@dataclass(frozen=True, slots=True)
-class SetPose:
-    """Place the box or a fish by hand (simulator, while not running)."""
-
-    target: PoseTarget
-    pose: Pose
-
-
-@dataclass(frozen=True, slots=True)
-class StopAll:
-    """Stop every fish at once."""
-
-    reason: str = "STOP pressed"
-
-
-@dataclass(frozen=True, slots=True)
-class SelectWorld:
-    kind: WorldKind
-
-
-@dataclass(frozen=True, slots=True)
-class SetFuzzy:
-    """Replace the controller's fuzzy controllers (the fuzzy workbench); None keeps one.
-
-    Takes effect at the controller's next tick (and re-plans at once while paused).
-    """
-
-    sync: Any = None
-    push: Any = None
-
-
-HSV_NAMES = (
-    "fish_head_hsv/0",
-    "fish_tail_hsv/0",
-    "fish_head_hsv/1",
-    "fish_tail_hsv/1",
-    "box_hsv",
-    "box_front_hsv",
-)
-"""The colour detector's HSV ranges: ``[vision]`` key, ``/fish index`` for per-fish ones."""
-
-
-@dataclass(frozen=True, slots=True)
-class SetHsv:
-    """Set one HSV range of the colour detector (low H S V, high H S V; a low hue above
-    the high one wraps through red). Takes effect from the next frame."""
-
-    name: str
-    """One of :data:`HSV_NAMES`."""
-    hsv: tuple[int, ...]
-
-    def applied_to(self, vision: VisionConfig) -> VisionConfig:
-        """``vision`` with this range set.
-
-        Raises:
-            ConfigError: an unknown range, or values off OpenCV's HSV scale.
-        """
-        if self.name not in HSV_NAMES:
-            raise ConfigError(f"vision.{self.name}", f"not an HSV range ({', '.join(HSV_NAMES)})")
-        key, _, index = self.name.partition("/")
-        if len(self.hsv) != 6:
-            raise ConfigError(f"vision.{key}", "needs 6 values: H S V low, H S V high")
-        # a whole number sent as 10.0 is 10; anything else is left for the schema to refuse
-        try:
-            hsv = tuple(int(v) if float(v).is_integer() else v for v in self.hsv)
-        except (TypeError, ValueError, OverflowError):
-            msg = f"HSV values must be numbers, got {self.hsv}"
-            raise ConfigError(f"vision.{key}", msg) from None
-        if index:
-            ranges = list(getattr(vision, key))
-            ranges[int(index)] = hsv
-            new = dataclasses.replace(vision, **{key: tuple(ranges)})
-        else:
-            new = dataclasses.replace(vision, **{key: hsv})
-        new.validate("vision")  # the one HSV check (core.config)
-        return new
-
-
-@dataclass(frozen=True, slots=True)
-class SetVisionMode:
-    """Detect ArUco markers or colour marks from the next frame on."""
-
-    mode: Literal["aruco", "colour"]
-
-
-@dataclass(frozen=True, slots=True)
-class SetCorners:
-    """Re-calibrate the camera from the tank corners clicked in its image [px]
-    (lower-left, lower-right, upper-right, upper-left)."""
-
-    corners_px: tuple[tuple[float, float], ...]
-
-
-@dataclass(frozen=True, slots=True)
-class SaveCamera:
-    """Write the camera settings in force into the config file ``path`` (atomically):
-    ``calibration`` the ``[camera] corners_px``, ``vision`` the mode and HSV ranges."""
-
-    path: str
-    calibration: bool = False
-    vision: bool = False
-
-
-Command = (
-    Start
-    | Pause
-    | Step
-    | Reset
-    | SetSpeed
-    | SetGoal
-    | SetPose
-    | StopAll
-    | SelectWorld
-    | SetFuzzy
-    | SetHsv
-    | SetVisionMode
-    | SetCorners
-    | SaveCamera
-)
-
-
-# ------------------------------------------------------------------ published data
-
-
-@dataclass(frozen=True, slots=True)
-class Telemetry:
-    """The last minute of the run, one sample per control tick (oldest first).
-
-    The arrays are fresh copies owned by the snapshot; nobody writes to them.
-
-    Attributes:
-        t: world time [s].
-        cmd_speed: commanded speed of fish 0 and fish 1 [m/s].
-        act_speed: actual speed of fish 0 and fish 1 [m/s] (truth in the simulator,
-            the tracker's estimate on the tank).
-        theta: box heading minus goal bearing [rad].
-        distance: box centre to goal [m].
-        situation: situation code of fish 0 and fish 1 (:data:`SITUATION_CODES`, -1 none).
-    """
-
-    t: np.ndarray
-    cmd_speed: tuple[np.ndarray, np.ndarray]
-    act_speed: tuple[np.ndarray, np.ndarray]
-    theta: np.ndarray
-    distance: np.ndarray
-    situation: tuple[np.ndarray, np.ndarray]
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
-
-
-@dataclass(frozen=True, slots=True)
-class Trails:
-    """Where the box and the fish have been: ``(N, 2)`` arrays of positions [m]."""
-
-    box: np.ndarray
-    fish: tuple[np.ndarray, np.ndarray]
-
-
-@dataclass(frozen=True, slots=True)
-class CameraState:
-    """What the camera sees and the camera settings in force.
-
-    Attributes:
-        live: the world has a camera (the tank, or the hardware-in-the-loop world).
-        frame: its newest processed frame (``hw.vision.capture.Frame``: BGR image,
-            read-only), or None.
-        detections: that frame's raw detections by target (``hw.vision.detect.Detection``).
-        calibration: the image <-> tank mapping in force
-            (``hw.vision.calibration.Calibration``), or None without a camera.
-        camera: ``[camera]`` settings in force (the clicked corners among them).
-        vision: ``[vision]`` settings in force (mode and HSV ranges among them).
-        health: the tank's ``hw.tank.TankHealth``, or None.
-        note: the outcome of the latest camera command ("" before any).
-    """
-
-    live: bool
-    frame: Any
-    detections: Mapping[str, Any]
-    calibration: Any
-    camera: CameraConfig
-    vision: VisionConfig
-    health: Any = None
-    note: str = ""
-
-
-def _empty_telemetry() -> Telemetry:
-    z = np.zeros(0)
-    return Telemetry(z, (z, z), (z, z), z, z, (z, z))
-
-
-def _empty_trails() -> Trails:
-    z = np.zeros((0, 2))
-    return Trails(z, (z, z))
-
-
-@dataclass(frozen=True, slots=True)
-class Snapshot:
-    """Everything the console shows, frozen at one instant.
-
-    Attributes:
-        seq: publication counter (increases by one per snapshot).
-        state: run state.
-        speed: simulation speed.
-        world_kind: ``"sim"`` or ``"hw"``.
-        scenario: scenario name; ``seed`` its seed.
-        time_s: world time [s].
-        goal: goal position [m].
-        observation: the latest observation (None before the world exists).
-        decision: the controller's latest decision (a preview while not running).
-        truth: true poses ``(box, fish0, fish1)`` in the simulator, else None.
-        commands: the commands in force, one per fish.
-        gears: radio gears of those commands (None when ``hw.gears`` is unavailable).
-        actual_speed: actual speed of each fish [m/s].
-        telemetry: the last minute of samples.
-        trails: box and fish trails.
-        message: the latest event, for the operator.
-        error: what failed, when ``state`` is ERROR (or a world switch failed).
-        hw_available: whether the hardware world can be imported.
-        success_time_s: world time the goal was reached [s], or None.
-        realtime_factor: measured world seconds per wall second while running.
-        ticks: control ticks since reset.
-        camera: what the camera sees and the camera settings in force.
-        result: the episode's metrics once it is over (success or the time limit),
-            as ``boxfish trial`` reports them; None while it goes on.
-    """
-
-    seq: int
-    state: RunState
-    speed: Speed
-    world_kind: WorldKind
-    scenario: str
-    seed: int
-    time_s: float
-    goal: tuple[float, float]
-    observation: Observation | None
-    decision: Decision | None
-    truth: tuple[Pose, ...] | None
-    commands: tuple[MotionCommand, ...]
-    gears: tuple[Any, ...] | None
-    actual_speed: tuple[float, ...]
-    telemetry: Telemetry = field(default_factory=_empty_telemetry)
-    trails: Trails = field(default_factory=_empty_trails)
-    message: str = ""
-    error: str | None = None
-    hw_available: bool = False
-    success_time_s: float | None = None
-    realtime_factor: float = 0.0
-    ticks: int = 0
-    camera: CameraState | None = None
-    result: TrialResult | None = None
-
-    @property
-    def running(self) -> bool:
-        return self.state is RunState.RUNNING
-
-    @property
-    def box_pose(self) -> Pose | None:
-        """The box as drawn: truth in the simulator, else what the camera sees."""
-        if self.truth is not None:
-            return self.truth[0]
-        obs = self.observation
-        return obs.box.pose if obs is not None and obs.box is not None else None
-
-    @property
-    def fish_poses(self) -> tuple[Pose | None, ...]:
-        """Each fish as drawn (head point and heading)."""
-        if self.truth is not None:
-            return tuple(self.truth[1:])
-        obs = self.observation
-        if obs is None:
-            return (None, None)
-        return tuple(f.pose if f is not None else None for f in obs.fish)
-
 
 # ------------------------------------------------------------------------ helpers
 
@@ -540,13 +178,6 @@ def _device_error(e: BaseException) -> str:
     if type(e).__name__ in ("HardwareError", "ConfigError", "CalibrationError"):
         return str(e)
     return "".join(traceback.format_exception_only(type(e), e)).strip()
-
-
-def vision_value(vision: VisionConfig, name: str) -> tuple[int, ...]:
-    """The HSV range ``name`` (one of :data:`HSV_NAMES`) of ``vision``."""
-    key, _, index = name.partition("/")
-    value = getattr(vision, key)
-    return tuple(value[int(index)] if index else value)
 
 
 # ------------------------------------------------------------------------ session
@@ -1232,7 +863,9 @@ class Session:
             except Exception:
                 traceback.print_exc()
         # the one gear mapping, as the radio would send these commands
-        gears: tuple[Any, ...] | None = tuple(to_gears(c, self.config.fish) for c in self._commands)
+        gears: tuple[Gears, ...] | None = tuple(
+            to_gears(c, self.config.fish) for c in self._commands
+        )
         self._seq += 1
         cam = camera_world(world)
         if cam is not None:

@@ -18,7 +18,7 @@ For the synchronising controller (WL, WR -> VL, VR) and the pushing controller
   an Evaluate button scoring the tuning on N seeded random trials against the last saved
   preset (or the paper defaults) on the same seeds.
 
-Every change goes to the running controller as one :class:`~console.session.SetFuzzy`
+Every change goes to the running controller as one :class:`~console.commands.SetFuzzy`
 through :meth:`Panel.submit` (the operator gate), so it takes effect at the next tick
 with no restart. The fuzzy logic stays in core: edits are :class:`~console.tuning.Tuning`
 methods over ``core.fuzzy.replace_*``, which validate them; a refused edit shows core's
@@ -47,9 +47,11 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.commands import SetFuzzy
 from console.panel import Panel
 from console.scene import PALETTE
-from console.session import Session, SetFuzzy, Snapshot
+from console.session import Session
+from console.snapshot import Snapshot
 from console.tuning import (
     CONTROLLERS,
     DEFUZZ_LABELS,

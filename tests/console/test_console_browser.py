@@ -25,7 +25,8 @@ from conftest import (
 
 from console import scene as S
 from console.app import Console
-from console.session import Reset, RunState, SetSpeed, Speed, Start
+from console.commands import Reset, SetSpeed, Start
+from console.snapshot import RunState, Speed
 from core.scenarios import paper
 
 pytestmark = pytest.mark.browser

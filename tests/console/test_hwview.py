@@ -27,7 +27,9 @@ from conftest import VIEWPORT, free_port, new_client, wait_until, world_to_page
 
 from console import hwview as H
 from console.app import Console
-from console.session import HSV_NAMES, RunState, SetHsv, camera_world, vision_value
+from console.commands import HSV_NAMES, SetHsv, vision_value
+from console.session import camera_world
+from console.snapshot import RunState
 from core.config import Config, load_config, write_toml_atomic
 from core.scenarios import paper
 from hw.emulator import open_pty
@@ -663,7 +665,8 @@ def _mask_src(page: Any) -> str | None:
 def test_start_releases_the_tanks_latched_stop_in_the_hil_world() -> None:
     """The tank latches every stop (reset, pause, STOP) until resumed: the console's
     Start must release it, or the fish never move on the tank."""
-    from console.session import Session, Start, StopAll
+    from console.commands import Start, StopAll
+    from console.session import Session
     from hw.hil import HilWorld
     from hw.sim.world import SimWorld
 

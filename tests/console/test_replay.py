@@ -21,6 +21,7 @@ from conftest import SCENE_READY_JS, VIEWPORT, make_console, new_client, wait_un
 from console import scene as S
 from console.app import Console
 from console.cli import main
+from console.commands import Reset
 from console.replay import (
     Replayer,
     ReplayError,
@@ -33,7 +34,7 @@ from console.replay import (
     ReplayStep,
     load_replay,
 )
-from console.session import SITUATION_CODES, Reset, RunState, Speed
+from console.snapshot import SITUATION_CODES, RunState, Speed
 from core.config import Config
 from core.scenarios import paper
 from trials.episode import run_trial

@@ -12,7 +12,8 @@ import viser
 
 from console import scene as S
 from console.scene import TankScene, fish_outline, label_text, sample_path, top_view
-from console.session import Session, Snapshot
+from console.session import Session
+from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import Role
 from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, csc_path, wrap_angle

@@ -9,21 +9,19 @@ from collections.abc import Iterator
 
 import pytest
 
-from console.session import (
+from console.commands import (
     Pause,
     Reset,
-    RunState,
     SelectWorld,
-    Session,
     SetGoal,
     SetPose,
     SetSpeed,
-    Speed,
     Start,
     Step,
     StopAll,
-    default_world_factory,
 )
+from console.session import Session, default_world_factory
+from console.snapshot import RunState, Speed
 from core.config import Config
 from core.geometry import Pose
 from core.scenarios import paper
@@ -296,7 +294,7 @@ def test_snapshots_are_frozen() -> None:
 
 
 def test_fuzzy_tuning_is_replaced_between_ticks(session: Session) -> None:
-    from console.session import SetFuzzy
+    from console.commands import SetFuzzy
     from core.config import SetSpec
     from core.fuzzy import replace_set
 

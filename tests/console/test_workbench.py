@@ -16,7 +16,8 @@ import pytest
 from conftest import free_port, make_console
 
 from console.app import Console
-from console.session import Reset, RunState
+from console.commands import Reset
+from console.snapshot import RunState
 from console.tuning import (
     Comparison,
     Evaluator,

@@ -17,7 +17,8 @@ import pytest
 from conftest import VIEWPORT, make_console, wait_until
 
 from console.app import Console
-from console.session import Pause, Reset, RunState, SetSpeed, Snapshot, Speed, Start
+from console.commands import Pause, Reset, SetSpeed, Start
+from console.snapshot import RunState, Snapshot, Speed
 from core.decision import FuzzyTrace
 
 pytestmark = pytest.mark.browser
