@@ -7,7 +7,8 @@ draws the latest snapshot inside ``server.atomic()``. :func:`run` is the command
 
 The server binds ``console.host`` (127.0.0.1 by default). Listening anywhere else
 (``--host 0.0.0.0``, a LAN address, 127.0.0.2) needs an operator passphrase; without
-one the console refuses to start. Share tunnels are refused whoever asks.
+one the console refuses to start. Share tunnels are refused whoever asks
+(:class:`console.access.ConsoleServer`).
 """
 
 from __future__ import annotations
@@ -20,10 +21,9 @@ import threading
 import time
 import traceback
 
-import viser
-
+from console.access import Access, ConsoleServer, is_loopback
 from console.hwview import HardwareView
-from console.panel import Access, Panel, is_loopback
+from console.panel import Panel
 from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
 from console.scene import TankScene
 from console.session import Session, WorldFactory, default_world_factory, hardware_available
@@ -32,22 +32,7 @@ from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
 
-__all__ = ["Console", "ConsoleServer", "run"]
-
-
-class ConsoleServer(viser.ViserServer):
-    """A viser server that never opens a public share tunnel.
-
-    viser lets any connected browser ask for a share URL (a tunnel through a public
-    relay); the console must not be reachable that way, so the request is refused.
-    """
-
-    refused_share_requests: int = 0
-
-    def request_share_url(self, verbose: bool = True) -> str | None:  # noqa: ARG002
-        self.refused_share_requests += 1
-        print("boxfish console: refused a request to open a public share tunnel")
-        return None
+__all__ = ["Console", "run"]
 
 
 class Console:

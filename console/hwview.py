@@ -45,8 +45,9 @@ import cv2
 import numpy as np
 import viser
 
+from console.access import refuse
 from console.commands import HSV_NAMES, SaveCamera, SetCorners, SetHsv, SetVisionMode, vision_value
-from console.panel import Panel, refuse
+from console.panel import Panel
 from console.scene import TankScene
 from console.session import Session
 from console.snapshot import CameraState, Snapshot
@@ -727,7 +728,7 @@ class HardwareView:
 
     def _gate(self, client_id: int | None, what: str, client: viser.ClientHandle | None) -> bool:
         """The panel's operator check, for actions that are not (yet) a command."""
-        return self.panel.allow(client_id, what, client=client)
+        return self.panel.gate.allow(client_id, what, client=client)
 
     def _clear_calibration(self, op: _Operator) -> None:
         for node in op.corner_nodes:

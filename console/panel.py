@@ -13,17 +13,17 @@ the status table and the uPlot telemetry. What a browser can *do* is client-scop
 - everyone gets their own layer checkboxes and a "Top view" button, which only
   change their own view.
 
-Every command goes through :meth:`Panel.submit`, which checks the sending client's
-id against :class:`Access` on the server: a visitor that sends a GUI message by hand
-reaches either nothing (client-scoped controls only exist in operators' browsers) or
-this check. Callbacks never touch control state; they enqueue frozen commands on the
-session. Bad values are refused with a notification in that browser.
+Every command goes through :meth:`Panel.submit`, which passes the sending client's id
+through the server-side gate (:class:`console.access.OperatorGate`): a visitor that
+sends a GUI message by hand reaches either nothing (client-scoped controls only exist in
+operators' browsers) or this check. Callbacks never touch control state; they enqueue
+frozen commands (:mod:`console.commands`) on the session. Bad values are refused with a
+notification in that browser. The status table and the plots' data are computed by
+:mod:`console.status`; this module only builds the widgets and puts values into them.
 """
 
 from __future__ import annotations
 
-import hmac
-import html
 import math
 import threading
 import time
@@ -36,6 +36,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.access import Access, OperatorGate, refuse
 from console.commands import (
     Command,
     Pause,
@@ -57,82 +58,14 @@ from console.scene import (
 )
 from console.session import Session
 from console.snapshot import SITUATION_CODES, RunState, Snapshot, Speed
+from console.status import WORLD_LABELS, css_hex, status_html, telemetry_plots
 from core.config import Config
-from core.decision import Role
 from core.geometry import Pose
 
-__all__ = ["Access", "Panel", "is_loopback", "refuse"]
-
-LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+__all__ = ["Panel"]
 
 SCENARIOS = ("paper", "random")
-WORLD_LABELS = {"sim": "Simulator", "hw": "Hardware (tank)"}
 MAX_SEED = 2**31 - 1
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is the loopback address the console trusts without a passphrase.
-
-    Deliberately narrow: only 127.0.0.1, localhost and ::1. Any other address
-    (0.0.0.0, a LAN address, even 127.0.0.2) counts as listening beyond loopback.
-    """
-    return host.strip().lower() in LOOPBACK_HOSTS
-
-
-class Access:
-    """Which clients may steer. Thread-safe; checked on every command.
-
-    Args:
-        open_to_all: every client is an operator (loopback bind).
-        passphrase: the operator passphrase (required when not ``open_to_all``).
-        max_failures: wrong attempts before a client is locked out for ``lockout_s``.
-        lockout_s: lockout after too many wrong attempts [s].
-    """
-
-    def __init__(
-        self,
-        *,
-        open_to_all: bool,
-        passphrase: str = "",
-        max_failures: int = 5,
-        lockout_s: float = 30.0,
-    ) -> None:
-        self.open_to_all = open_to_all
-        self._passphrase = passphrase.encode()
-        self._operators: set[int] = set()
-        self._failures: dict[int, tuple[int, float]] = {}
-        self._max_failures = max_failures
-        self._lockout_s = lockout_s
-        self._lock = threading.Lock()
-
-    def is_operator(self, client_id: int | None) -> bool:
-        if client_id is None:
-            return False
-        if self.open_to_all:
-            return True
-        with self._lock:
-            return client_id in self._operators
-
-    def try_passphrase(self, client_id: int, attempt: str) -> Literal["granted", "wrong", "locked"]:
-        """Grant operator rights to ``client_id`` if ``attempt`` is the passphrase."""
-        now = time.monotonic()
-        with self._lock:
-            count, since = self._failures.get(client_id, (0, now))
-            if count >= self._max_failures and now - since < self._lockout_s:
-                return "locked"
-            if count >= self._max_failures:
-                count = 0
-            if self._passphrase and hmac.compare_digest(attempt.encode(), self._passphrase):
-                self._operators.add(client_id)
-                self._failures.pop(client_id, None)
-                return "granted"
-            self._failures[client_id] = (count + 1, now)
-            return "wrong"
-
-    def forget(self, client_id: int) -> None:
-        with self._lock:
-            self._operators.discard(client_id)
-            self._failures.pop(client_id, None)
 
 
 @dataclass
@@ -160,16 +93,6 @@ class _ClientView:
     last_goal: tuple[float, float] | None = None
     last_world: tuple[str, str | None] | None = None
     drags: dict[str, tuple[float, float]] = field(default_factory=dict)
-
-
-def refuse(client: viser.ClientHandle | None, message: str) -> None:
-    """A red "Refused" notice in one browser (nothing when it is gone or unknown)."""
-    if client is None:
-        return
-    try:
-        client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
-    except Exception:  # the browser may be gone already
-        pass
 
 
 class Panel:
@@ -207,6 +130,8 @@ class Panel:
         self.scene = scene
         self.config = config
         self.access = access
+        self.gate = OperatorGate(access)
+        """The server-side operator check (:meth:`submit` and the other tabs use it)."""
         self._plot_period = 1.0 / plot_hz
         self._last_plot = 0.0
         self._last_status = ""
@@ -216,8 +141,6 @@ class Panel:
         self._last_status_state: RunState | None = None
         self._views: dict[int, _ClientView] = {}
         self._views_lock = threading.Lock()
-        self.refused: list[tuple[int | None, str]] = []
-        """(client id, what) of refused commands, newest last (for tests and audits)."""
         self.operator_hooks: list[Callable[[viser.ClientHandle], None]] = []
         """Called with a browser's client when it becomes an operator (on connect, or on
         the passphrase): other tabs add their operator controls (see console.hwview)."""
@@ -244,19 +167,19 @@ class Panel:
         self.fuzzy_tab = self.tabs.add_tab("Fuzzy", icon=viser.Icon.STACK_2)
         """Filled by :class:`console.workbench.Workbench` (the fuzzy workbench)."""
         with self.run_tab:
-            self.status = gui.add_html(self._status_html(self.session.latest), order=50)
+            self.status = gui.add_html(status_html(self.session.latest), order=50)
             self.plot_speed = gui.add_uplot(
                 data=(np.zeros(1),) * 5,
                 series=(
                     uplot.Series(label="t [s]"),
                     uplot.Series(
-                        label="cmd 0", stroke=_hex(PALETTE.fish_dark[0]), width=1.5, dash=(4, 3)
+                        label="cmd 0", stroke=css_hex(PALETTE.fish_dark[0]), width=1.5, dash=(4, 3)
                     ),
-                    uplot.Series(label="act 0", stroke=_hex(PALETTE.fish_dark[0]), width=2),
+                    uplot.Series(label="act 0", stroke=css_hex(PALETTE.fish_dark[0]), width=2),
                     uplot.Series(
-                        label="cmd 1", stroke=_hex(PALETTE.fish_dark[1]), width=1.5, dash=(4, 3)
+                        label="cmd 1", stroke=css_hex(PALETTE.fish_dark[1]), width=1.5, dash=(4, 3)
                     ),
-                    uplot.Series(label="act 1", stroke=_hex(PALETTE.fish_dark[1]), width=2),
+                    uplot.Series(label="act 1", stroke=css_hex(PALETTE.fish_dark[1]), width=2),
                 ),
                 title="Fish speed [mm/s]: commanded vs actual",
                 scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
@@ -269,9 +192,11 @@ class Panel:
                 data=(np.zeros(1),) * 3,
                 series=(
                     uplot.Series(label="t [s]"),
-                    uplot.Series(label="θ [deg]", stroke=_hex(PALETTE.box), width=2, scale="deg"),
                     uplot.Series(
-                        label="to goal [m]", stroke=_hex(PALETTE.goal), width=2, scale="m"
+                        label="θ [deg]", stroke=css_hex(PALETTE.box), width=2, scale="deg"
+                    ),
+                    uplot.Series(
+                        label="to goal [m]", stroke=css_hex(PALETTE.goal), width=2, scale="m"
                     ),
                 ),
                 title="Box: θ to goal and distance",
@@ -295,9 +220,9 @@ class Panel:
                 data=(np.zeros(1),) * 3,
                 series=(
                     uplot.Series(label="t [s]"),
-                    uplot.Series(label="fish 0", stroke=_hex(PALETTE.fish_dark[0]), width=3),
+                    uplot.Series(label="fish 0", stroke=css_hex(PALETTE.fish_dark[0]), width=3),
                     uplot.Series(
-                        label="fish 1", stroke=_hex(PALETTE.fish_dark[1]), width=3, dash=(6, 3)
+                        label="fish 1", stroke=css_hex(PALETTE.fish_dark[1]), width=3, dash=(6, 3)
                     ),
                 ),
                 title="Situation timeline",
@@ -323,8 +248,9 @@ class Panel:
 
         @goal.on_drag
         async def _(event: viser.SceneNodeDragEvent) -> None:
-            if event.phase == "start" and not self._allowed(event.client_id, "move the goal"):
-                self._notify_view_only(event.client)
+            if event.phase == "start" and not self.gate.allow(
+                event.client_id, "move the goal", client=event.client
+            ):
                 return
             if event.phase in ("update", "end"):
                 x, y, _z = event.end_position
@@ -360,8 +286,7 @@ class Panel:
         key = f"{target}"
         view = self._views.get(event.client_id)
         if event.phase == "start":
-            if not self._allowed(event.client_id, f"move the {name}"):
-                self._notify_view_only(event.client)
+            if not self.gate.allow(event.client_id, f"move the {name}", client=event.client):
                 return
             if snap.world_kind != "sim":
                 refuse(event.client, f"The {name} can only be moved in the simulator.")
@@ -691,9 +616,7 @@ class Panel:
         The one gate between browsers and the control loop. Returns whether the
         command was accepted.
         """
-        if not self._allowed(client_id, type(command).__name__):
-            if client is not None:
-                self._notify_view_only(client)
+        if not self.gate.allow(client_id, type(command).__name__, client=client):
             return False
         if self.hold is not None and not isinstance(command, StopAll):
             if self.hold(command, client):
@@ -701,27 +624,10 @@ class Panel:
         self.session.submit(command)
         return True
 
-    def allow(
-        self, client_id: int | None, what: str, *, client: viser.ClientHandle | None = None
-    ) -> bool:
-        """The operator gate alone, for commands that go to another queue than the
-        session's (console.replay): whether ``client_id`` may steer; a refused browser
-        is told it is view-only."""
-        if self._allowed(client_id, what):
-            return True
-        self._notify_view_only(client)
-        return False
-
-    def _allowed(self, client_id: int | None, what: str) -> bool:
-        if self.access.is_operator(client_id):
-            return True
-        self.refused.append((client_id, what))
-        del self.refused[:-100]
-        return False
-
-    def _notify_view_only(self, client: viser.ClientHandle | None) -> None:
-        if client is not None:
-            refuse(client, "This browser is view-only. Enter the operator passphrase to steer.")
+    @property
+    def refused(self) -> list[tuple[int | None, str]]:
+        """(client id, what) of refused commands, newest last (for tests and audits)."""
+        return self.gate.refused
 
     # --- updates (render thread) -----------------------------------------------------
     def update(self, snap: Snapshot) -> None:
@@ -735,7 +641,7 @@ class Panel:
             self._status_seq = snap.seq
             self._last_status_time = now
             self._last_status_state = snap.state
-            status = self._status_html(snap)
+            status = status_html(snap)
             if status != self._last_status:
                 self.status.content = status
                 self._last_status = status
@@ -778,117 +684,10 @@ class Panel:
                 view.world.value = label
 
     def _update_plots(self, snap: Snapshot) -> None:
-        tel = snap.telemetry
-        if len(tel) == 0:
-            t = np.zeros(1)
-            z = np.zeros(1)
-            self.plot_speed.data = (t, z, z, z, z)
-            self.plot_box.data = (t, z, z)
-            self.plot_situation.data = (t, z - 1, z - 1)
-            return
-        t = tel.t
-
-        def clean(a: np.ndarray, scale: float = 1.0) -> np.ndarray:
-            return np.nan_to_num(a * scale, nan=0.0, posinf=0.0, neginf=0.0)
-
-        self.plot_speed.data = (
-            t,
-            clean(tel.cmd_speed[0], 1000.0),
-            clean(tel.act_speed[0], 1000.0),
-            clean(tel.cmd_speed[1], 1000.0),
-            clean(tel.act_speed[1], 1000.0),
-        )
-        self.plot_box.data = (t, clean(tel.theta, 180.0 / math.pi), clean(tel.distance))
-        self.plot_situation.data = (t, tel.situation[0].copy(), tel.situation[1].copy())
-
-    # --- status -------------------------------------------------------------------------
-    def _status_html(self, snap: Snapshot) -> str:
-        state_colour = {
-            RunState.READY: "#5c6c80",
-            RunState.RUNNING: "#16a34a",
-            RunState.PAUSED: "#b45309",
-            RunState.STOPPED: "#dc2626",
-            RunState.SUCCESS: "#15803d",
-            RunState.TIMEOUT: "#b91c1c",
-            RunState.ERROR: "#b91c1c",
-        }[snap.state]
-        world = WORLD_LABELS[snap.world_kind]
-        d = snap.decision
-        rows = []
-        by_index = {f.index: f for f in d.fish} if d is not None else {}
-        for i in (0, 1):
-            f = by_index.get(i)
-            cmd = snap.commands[i] if i < len(snap.commands) else None
-            gears = snap.gears[i] if snap.gears is not None and i < len(snap.gears) else None
-            act = snap.actual_speed[i] if i < len(snap.actual_speed) else math.nan
-            colour = _hex(PALETTE.fish[i])
-            if f is not None:
-                sit = f.situation
-                badge = (
-                    f'<span style="background:{PALETTE.situation_hex(sit)};color:#fff;'
-                    f'border-radius:3px;padding:0 4px;font-weight:600">{sit.value}</span>'
-                )
-                role = f.role.value
-                w = d.WL if f.role is Role.LEFT else d.WR  # type: ignore[union-attr]
-                w_txt = f"{'WL' if f.role is Role.LEFT else 'WR'} {w:.2f} m"
-            else:
-                badge, role, w_txt = "—", "—", "—"
-            if cmd is not None:
-                cmd_txt = f"{cmd.speed * 1000:.0f} mm/s, {math.degrees(cmd.turn_rate):+.0f}°/s"
-            else:
-                cmd_txt = "—"
-            act_txt = f"{act * 1000:.0f} mm/s" if math.isfinite(act) else "—"
-            if gears is not None:
-                sg = getattr(gears, "speed_gear", "?")
-                dg = getattr(gears, "direction_gear", "?")
-                sharp = " · sharp" if getattr(gears, "turn_mode", 0) else ""
-                g_txt = f"speed {sg} · dir {dg}{sharp}"
-            else:
-                g_txt = "—"
-            rows.append(
-                f'<tr><td><span style="color:{colour};font-size:1.2em">●</span> '
-                f"<b>Fish {i}</b></td>"
-                f"<td>{role}</td><td>{badge}</td><td>{w_txt}</td></tr>"
-                f'<tr class="sub"><td></td><td colspan="3">cmd {cmd_txt} · actual {act_txt}'
-                f"<br>gears {g_txt}</td></tr>"
-            )
-        box = snap.box_pose
-        if box is not None:
-            dist = math.hypot(box.x - snap.goal[0], box.y - snap.goal[1])
-            theta = f"{math.degrees(d.theta):+.1f}°" if d is not None and d.box is not None else "—"
-            box_txt = f"θ {theta} · {dist:.2f} m to goal"
-        else:
-            box_txt = "not seen"
-        if snap.state is RunState.SUCCESS and snap.success_time_s is not None:
-            success = f'<b style="color:#15803d">yes, at {snap.success_time_s:.1f} s</b>'
-        elif d is not None and d.goal_reached:
-            success = '<b style="color:#15803d">yes</b>'
-        else:
-            success = "not yet"
-        speed = snap.speed.value if snap.world_kind == "sim" else "real time"
-        rtf = f" (×{snap.realtime_factor:.1f} measured)" if snap.realtime_factor > 0 else ""
-        err = ""
-        if snap.error:
-            err = (
-                '<div style="margin-top:4px;padding:4px 6px;background:#fee2e2;color:#991b1b;'
-                f'border-radius:4px">{html.escape(snap.error)}</div>'
-            )
-        note = html.escape(d.note) if d is not None and d.note else ""
-        return (
-            "<style>.bf td{padding:1px 4px;vertical-align:top}.bf .sub td{color:#5c6c80;"
-            "font-size:0.85em;padding-bottom:4px}</style>"
-            '<div style="font-size:0.9em;line-height:1.35">'
-            f'<div><span style="background:{state_colour};color:#fff;border-radius:4px;'
-            f'padding:1px 6px;font-weight:600">{snap.state.value.upper()}</span> '
-            f"<b>{snap.time_s:6.1f} s</b> · {html.escape(snap.scenario)} (seed {snap.seed}) · "
-            f"{world} · {speed}{rtf}</div>"
-            f'<table class="bf" style="width:100%;margin-top:4px">{"".join(rows)}</table>'
-            f"<div>Box: {box_txt}</div>"
-            f"<div>Success: {success}</div>"
-            f'<div style="color:#5c6c80;font-size:0.85em">{html.escape(snap.message)}'
-            f"{' · ' + note if note else ''}</div>"
-            f"{err}</div>"
-        )
+        plots = telemetry_plots(snap.telemetry)
+        self.plot_speed.data = plots.speed
+        self.plot_box.data = plots.box
+        self.plot_situation.data = plots.situation
 
     # --- introspection for tests -------------------------------------------------------
     def view_of(self, client_id: int) -> _ClientView | None:
@@ -898,15 +697,3 @@ class Panel:
     def operator_ids(self) -> list[int]:
         with self._views_lock:
             return [cid for cid in self._views if self.access.is_operator(cid)]
-
-
-def _hex(rgb: tuple[int, int, int]) -> str:
-    return "#{:02x}{:02x}{:02x}".format(*rgb)
-
-
-def situation_name(code: float) -> str:
-    """Situation name of a timeline code (``""`` for none)."""
-    for s, c in SITUATION_CODES.items():
-        if c == int(code):
-            return s.value
-    return ""

@@ -20,8 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from console.access import Access
 from console.commands import SetSpeed, Start
-from console.panel import Access, Panel
+from console.panel import Panel
 from console.scene import TankScene
 from console.session import Session, WorldFactory, default_world_factory
 from console.snapshot import Speed

@@ -47,8 +47,9 @@ from typing import Any
 import numpy as np
 import viser
 
+from console.access import refuse
 from console.commands import Pause
-from console.panel import Panel, refuse
+from console.panel import Panel
 from console.snapshot import (
     SITUATION_CODES,
     TELEMETRY_WINDOW_S,
@@ -813,7 +814,7 @@ class ReplayControls:
 
     def _send(self, event: viser.GuiEvent, command: ReplayCommand, what: str) -> bool:
         """The panel's operator gate, then the player's queue."""
-        if not self.panel.allow(event.client_id, what, client=event.client):
+        if not self.panel.gate.allow(event.client_id, what, client=event.client):
             return False
         self.replayer.submit(command)
         return True
@@ -900,7 +901,7 @@ class ReplayControls:
             if not path:
                 refuse(event.client, "Give the path of a log (boxfish trial --log FILE).")
                 return
-            if not self.panel.allow(event.client_id, "open a replay", client=event.client):
+            if not self.panel.gate.allow(event.client_id, "open a replay", client=event.client):
                 return
             # the live run must not go on unseen while the replay is shown
             self.panel.submit(event.client_id, Pause(), client=event.client)

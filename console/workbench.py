@@ -1160,7 +1160,7 @@ class Workbench:
     # --- helpers ---------------------------------------------------------------------
     def _gate(self, client_id: int | None, what: str) -> bool:
         """The operator check for actions that are not session commands."""
-        return self.panel.allow(client_id, what, client=self._client(client_id))
+        return self.panel.gate.allow(client_id, what, client=self._client(client_id))
 
     def _client(self, client_id: int | None) -> viser.ClientHandle | None:
         if client_id is None:

@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
+from console.access import Access, is_loopback
 from console.app import Console
-from console.panel import Access, is_loopback
 from core.config import Config, ConfigError
 
 
