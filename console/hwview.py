@@ -47,6 +47,7 @@ import viser
 
 from console.access import refuse
 from console.commands import HSV_NAMES, SaveCamera, SetCorners, SetHsv, SetVisionMode, vision_value
+from console.corner_clicks import CORNER_NAMES, CornerClicks, ray_on_plane
 from console.panel import Panel
 from console.scene import TankScene
 from console.session import Session
@@ -60,7 +61,6 @@ if TYPE_CHECKING:
 __all__ = [
     "CALIBRATE_FRAME",
     "CAMERA_IMAGE",
-    "CORNER_NAMES",
     "HSV_LABELS",
     "HardwareView",
     "TankWarp",
@@ -74,9 +74,6 @@ __all__ = [
 CAMERA = "/camera"
 CAMERA_IMAGE = "/camera/image"
 CALIBRATE_FRAME = "/calibrate/frame"
-
-CORNER_NAMES = ("lower-left (tank origin)", "lower-right", "upper-right", "upper-left")
-"""The order of ``camera.corners_px`` (as ``boxfish calibrate`` asks for them)."""
 
 HSV_LABELS: dict[str, str] = {
     "fish_head_hsv/0": "Fish 0 head",
@@ -246,9 +243,8 @@ class _Operator:
     sent_s: float = 0.0
     """When this browser last changed a threshold (its widgets are not overwritten
     for a moment, so a slider being dragged does not jump back)."""
-    frame: np.ndarray | None = None
-    """The raw frame being calibrated on, or None."""
-    corners: list[tuple[float, float]] = field(default_factory=list)
+    clicks: CornerClicks = CornerClicks()
+    """Where this operator's calibration by clicking is (:mod:`console.corner_clicks`)."""
     corner_nodes: list[Any] = field(default_factory=list)
     frame_node: Any = None
     water_shadow: Any = None
@@ -419,7 +415,7 @@ class HardwareView:
                 )
             folder = gui.add_folder("Calibration", order=20, expand_by_default=True)
             with folder:
-                op.prompt = gui.add_markdown(self._calibration_prompt(op), order=20.0)
+                op.prompt = gui.add_markdown(op.clicks.prompt(path), order=20.0)
                 op.calibrate = gui.add_button(
                     "Calibrate: click the tank corners",
                     icon=viser.Icon.CROSSHAIR,
@@ -580,19 +576,17 @@ class HardwareView:
         if frame is None:
             refuse(op.client, "No camera frame to calibrate on.")
             return False
-        h, w = frame.shape[:2]
-        t = self.config.tank
-        k = min((t.length_m + 0.3) / w, (t.width_m + 0.3) / h)  # metres per image pixel
+        clicks = CornerClicks.begin(frame, self.config.tank)
+        assert clicks.placement is not None  # begin() places the frame
+        (w_m, h_m), (cx, cy) = clicks.placement.size_m, clicks.placement.centre_m
         rgb = np.ascontiguousarray(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)[::-1])
         with self._lock:
             self._clear_calibration(op)
-            op.frame = frame
-            op.corners = []
+            op.clicks = clicks
             # viser lays an image's first row at -y: flipped, image up is scene +y
             op.frame_node = op.client.scene.add_image(
-                CALIBRATE_FRAME, rgb, w * k, h * k, format="jpeg", jpeg_quality=90,
-                cast_shadow=False, receive_shadow=False,
-                position=(0.5 * t.length_m, 0.5 * t.width_m, _Z_CALIBRATE),
+                CALIBRATE_FRAME, rgb, w_m, h_m, format="jpeg", jpeg_quality=90,
+                cast_shadow=False, receive_shadow=False, position=(cx, cy, _Z_CALIBRATE),
             )  # fmt: skip
 
         def on_click(event: viser.SceneClickEvent) -> None:
@@ -616,19 +610,6 @@ class HardwareView:
             return None
         return None if frame is None else np.asarray(frame.image)
 
-    def pixel_of(self, op: _Operator, x: float, y: float) -> tuple[float, float] | None:
-        """Scene point on the raw frame -> image pixel (u right, v down) [px]."""
-        if op.frame is None:
-            return None
-        h, w = op.frame.shape[:2]
-        t = self.config.tank
-        k = min((t.length_m + 0.3) / w, (t.width_m + 0.3) / h)
-        u = (x - 0.5 * t.length_m) / k + 0.5 * w
-        v = 0.5 * h - (y - 0.5 * t.width_m) / k
-        if not (0.0 <= u <= w and 0.0 <= v <= h):
-            return None
-        return (u, v)
-
     def click_corner(
         self,
         client_id: int | None,
@@ -639,20 +620,19 @@ class HardwareView:
         if not self._gate(client_id, "click a calibration corner", None) or client_id is None:
             return None
         op = self.operator(client_id)
-        if op is None or op.frame is None:
+        if op is None or not op.clicks.calibrating:
             return None
-        ox, oy, oz = origin
-        dx, dy, dz = direction
-        if abs(dz) < 1e-12 or (_Z_CALIBRATE - oz) / dz <= 0:
+        hit = ray_on_plane(origin, direction, _Z_CALIBRATE)
+        if hit is None:
             return None
-        s = (_Z_CALIBRATE - oz) / dz
-        x, y = ox + s * dx, oy + s * dy
-        uv = self.pixel_of(op, x, y)
+        x, y = hit
         with self._lock:
-            if uv is None or len(op.corners) >= 4:
-                return None
-            i = len(op.corners)
-            op.corners.append(uv)
+            before = op.clicks
+            op.clicks = before.clicked(x, y)
+            if op.clicks is before:
+                return None  # off the frame, or all four corners are in
+            i = len(before.corners)
+            uv = op.clicks.corners[i]
             sc = op.client.scene
             op.corner_nodes.append(
                 sc.add_icosphere(
@@ -676,8 +656,8 @@ class HardwareView:
         if op is None:
             return
         with self._lock:
-            if op.corners:
-                op.corners.pop()
+            if op.clicks.can_undo:
+                op.clicks = op.clicks.undone()
                 op.corner_nodes.pop().remove()
         self._sync_calibration(op)
 
@@ -698,7 +678,7 @@ class HardwareView:
         from hw.vision.calibration import Calibration, CalibrationError, tank_corners_m
 
         op = self.operator(client_id) if client_id is not None else None
-        corners = tuple(op.corners) if op is not None else ()
+        corners = op.clicks.corners if op is not None else ()
         if len(corners) != 4:
             if not self._gate(client_id, "save a calibration", client):
                 return False
@@ -737,31 +717,16 @@ class HardwareView:
         if op.frame_node is not None:
             op.frame_node.remove()
             op.frame_node = None
-        op.frame = None
-        op.corners = []
-
-    def _calibration_prompt(self, op: _Operator) -> str:
-        if op.frame is None:
-            where = f" and saved into `{self.config_path}`" if self.config_path else ""
-            return (
-                "Click the four tank corners on the raw camera frame; the homography is "
-                f"computed{where}."
-            )
-        n = len(op.corners)
-        if n >= 4:
-            return "All four corners set: press **Save calibration** (or undo)."
-        return f"Click the tank's **{CORNER_NAMES[n]}** corner ({n}/4)."
+        op.clicks = CornerClicks()
 
     def _sync_calibration(self, op: _Operator) -> None:
         with self._lock:
-            calibrating = op.frame is not None
-            n = len(op.corners)
-            prompt = self._calibration_prompt(op)
-        op.prompt.content = prompt
-        op.calibrate.disabled = calibrating
-        op.undo.disabled = not calibrating or n == 0
-        op.cancel.disabled = not calibrating
-        op.save_corners.disabled = not calibrating or n < 4
+            clicks = op.clicks
+        op.prompt.content = clicks.prompt(self.config_path)
+        op.calibrate.disabled = clicks.calibrating
+        op.undo.disabled = not clicks.can_undo
+        op.cancel.disabled = not clicks.calibrating
+        op.save_corners.disabled = not clicks.can_save
 
     # --- drawing (render thread) ------------------------------------------------------
     def update(self, snap: Snapshot) -> None:

@@ -361,8 +361,8 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
     # click event goes to the button itself
     page.get_by_role("button", name="Calibrate: click the tank corners").dispatch_event("click")
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")))
-    wait_until(lambda: op.frame is not None, timeout=5.0)
-    frame = op.frame
+    wait_until(lambda: op.clicks.frame is not None, timeout=5.0)
+    frame = op.clicks.frame
     assert frame is not None
     page.get_by_text("lower-left (tank origin)").first.wait_for(timeout=5000)
     tank = console.config.tank
@@ -372,7 +372,7 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
         x = 0.5 * tank.length_m + (u - 0.5 * w) * k
         y = 0.5 * tank.width_m + (0.5 * h - v) * k
         page.mouse.click(*world_to_page(page, client, x, y, H._Z_CALIBRATE))  # noqa: SLF001
-        wait_until(lambda i=i: len(op.corners) == i + 1, timeout=5.0)
+        wait_until(lambda i=i: len(op.clicks.corners) == i + 1, timeout=5.0)
     page.get_by_text("All four corners set").first.wait_for(timeout=5000)
     assert console.session.latest.goal == goal0  # the clicks did not move the goal
     page.get_by_role("button", name="Save calibration").dispatch_event("click")
@@ -412,7 +412,7 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     assert cal.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank)) < 0.01
     assert "saved [camera] corners_px" in snap.camera.note  # type: ignore[union-attr]
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")) is None)
-    assert op.frame is None
+    assert op.clicks.frame is None
     assert client.client_id not in console.panel._click_claims  # noqa: SLF001 (goal clicks back)
 
 
@@ -496,7 +496,7 @@ def test_visitors_can_neither_retune_nor_calibrate(
     snap = c.session.latest
     assert snap.camera is not None and snap.camera.vision == vision0
     assert snap.camera.camera.corners_px == corners0
-    assert op.frame is None
+    assert op.clicks.frame is None
     assert lab.path.read_text() == text0
     # the same message from the operator's own browser does retune (not vacuous)
     name = c.hwview._range_of(op)  # noqa: SLF001
