@@ -27,7 +27,7 @@ from console.tuning import (
     refusal,
     unit_of,
 )
-from console.workbench import colormap, compute_surface, membership_data, rules_html
+from console.workbench_render import colormap, compute_surface, membership_data, rules_html
 from core.config import Config, ConfigError, FuzzyConfig, paper_sync_rules
 from core.decision import FuzzyTrace
 from core.fuzzy import Variable
