@@ -24,7 +24,8 @@ import traceback
 from console.access import Access, ConsoleServer, is_loopback
 from console.hwview import HardwareView
 from console.panel import Panel
-from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
+from console.replay import ReplayError, ReplayLog, load_replay
+from console.replay_view import ReplayControls
 from console.scene import TankScene
 from console.session import Session, WorldFactory, default_world_factory, hardware_available
 from console.snapshot import Snapshot, WorldKind
