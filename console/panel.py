@@ -24,13 +24,13 @@ notification in that browser. The status table and the plots' data are computed 
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import viser
@@ -64,30 +64,62 @@ from core.geometry import Pose
 
 __all__ = ["Panel"]
 
-SCENARIOS = ("paper", "random")
+logger = logging.getLogger(__name__)
+
+SCENARIOS: tuple[str, ...] = ("paper", "random")
 MAX_SEED = 2**31 - 1
+
+
+@dataclass(frozen=True, slots=True)
+class _RunControls:
+    """An operator's run controls (the "Run control" and "Scenario and world" folders)."""
+
+    folder: viser.GuiFolderHandle
+    stop: viser.GuiButtonHandle
+    start: viser.GuiButtonHandle
+    pause: viser.GuiButtonHandle
+    step: viser.GuiButtonHandle
+    speed: viser.GuiDropdownHandle[str]
+    goal: viser.GuiVector2Handle
+    setup: viser.GuiFolderHandle
+    scenario: viser.GuiDropdownHandle[str]
+    seed: viser.GuiNumberHandle[int]
+    reset: viser.GuiButtonHandle
+    world: viser.GuiDropdownHandle[str]
+
+
+@dataclass(frozen=True, slots=True)
+class _AccessWidgets:
+    """A visitor's banner and passphrase field (removed when it becomes an operator)."""
+
+    banner: viser.GuiMarkdownHandle
+    folder: viser.GuiFolderHandle
+    passphrase: viser.GuiTextHandle
+    unlock: viser.GuiButtonHandle
+
+
+@dataclass(frozen=True, slots=True)
+class _ViewWidgets:
+    """Everyone's "View (this browser only)" folder: top view and layer checkboxes."""
+
+    folder: viser.GuiFolderHandle
+    top: viser.GuiButtonHandle
+    layers: dict[str, viser.GuiCheckboxHandle]
 
 
 @dataclass
 class _ClientView:
-    """The client-scoped widgets of one browser."""
+    """The client-scoped widgets of one browser, and what they show."""
 
     client: viser.ClientHandle
     layers: dict[str, bool]
-    view_folder: Any = None
-    access_folder: Any = None
-    controls: Any = None
-    setup: Any = None
-    start: Any = None
-    pause: Any = None
-    step: Any = None
-    speed: Any = None
-    world: Any = None
-    goal: Any = None
-    scenario: Any = None
-    seed: Any = None
-    banner: Any = None
-    passphrase: Any = None
+    """Which layers this browser shows (its checkboxes change it)."""
+    view: _ViewWidgets | None = None
+    """Built on connect, right after the view is registered."""
+    access: _AccessWidgets | None = None
+    """A visitor's, until it enters the passphrase."""
+    controls: _RunControls | None = None
+    """An operator's, on a console with a live run."""
     last_state: RunState | None = None
     last_speed: Speed | None = None
     last_goal: tuple[float, float] | None = None
@@ -346,7 +378,7 @@ class Panel:
             try:
                 hook(client)
             except Exception:  # one tab's failure must not cost the others their controls
-                traceback.print_exc()
+                logger.exception("building operator controls for client %d", client.client_id)
 
     def claim_clicks(
         self, client_id: int, handler: Callable[[viser.SceneClickEvent], None] | None
@@ -368,45 +400,47 @@ class Panel:
 
     def _build_view(self, view: _ClientView) -> None:
         gui = view.client.gui
-        view.view_folder = gui.add_folder(
-            "View (this browser only)", order=80, expand_by_default=True
-        )
-        with view.view_folder:
+        folder = gui.add_folder("View (this browser only)", order=80, expand_by_default=True)
+        with folder:
             top = gui.add_button("Top view", icon=viser.Icon.FOCUS_CENTERED, order=80.0)
-
-            @top.on_click
-            def _(event: viser.GuiEvent) -> None:
-                if event.client is not None:
-                    self.scene.fit_camera(event.client)
-
-            for k, layer in enumerate(LAYERS):
-                box = gui.add_checkbox(
+            boxes = {
+                layer: gui.add_checkbox(
                     layer.capitalize(),
                     view.layers[layer],
                     hint=f"Show the {layer} layer in this browser",
                     order=81.0 + k,
                 )
+                for k, layer in enumerate(LAYERS)
+            }
+        view.view = _ViewWidgets(folder=folder, top=top, layers=boxes)
 
-                @box.on_update
-                def _(event: viser.GuiEvent, layer: str = layer) -> None:
-                    if event.client is None:
-                        return
-                    value = bool(event.target.value)
-                    view.layers[layer] = value
-                    self.scene.set_layers(event.client, {layer: value})
+        @top.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                self.scene.fit_camera(event.client)
+
+        for layer, box in boxes.items():
+
+            @box.on_update
+            def _(event: viser.GuiEvent, layer: str = layer) -> None:
+                if event.client is None:
+                    return
+                value = bool(event.target.value)
+                view.layers[layer] = value
+                self.scene.set_layers(event.client, {layer: value})
 
     def _build_access(self, view: _ClientView) -> None:
         gui = view.client.gui
-        view.banner = gui.add_markdown(
+        banner = gui.add_markdown(
             "**Visitor** — you are watching the run. "
             "Operators unlock the controls with the passphrase.",
             order=10,
         )
-        view.access_folder = gui.add_folder("Operator access", order=11, expand_by_default=False)
-        with view.access_folder:
+        folder = gui.add_folder("Operator access", order=11, expand_by_default=False)
+        with folder:
             text = gui.add_text("Passphrase", "", hint="Ask the lab operator", order=11.1)
-            view.passphrase = text
             unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN, order=11.2)
+        view.access = _AccessWidgets(banner=banner, folder=folder, passphrase=text, unlock=unlock)
 
         @unlock.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -417,12 +451,10 @@ class Panel:
             text.value = ""
             result = self.access.try_passphrase(event.client_id, attempt)
             if result == "granted":
-                if view.access_folder is not None:
-                    view.access_folder.remove()
-                    view.access_folder = None
-                if view.banner is not None:
-                    view.banner.remove()
-                    view.banner = None
+                if view.access is not None:
+                    view.access.folder.remove()
+                    view.access.banner.remove()
+                    view.access = None
                 with self.run_tab:
                     self._build_controls(view)
                 self._operator_hooks(client)
@@ -442,8 +474,8 @@ class Panel:
             return
         gui = view.client.gui
         snap = self.session.latest
-        view.controls = gui.add_folder("Run control", order=10, expand_by_default=True)
-        with view.controls:
+        folder = gui.add_folder("Run control", order=10, expand_by_default=True)
+        with folder:
             stop = gui.add_button(
                 "STOP ALL FISH",
                 color="red",
@@ -451,46 +483,43 @@ class Panel:
                 hint="Stops every fish at once (simulator and tank)",
                 order=10.0,
             )
-            view.start = gui.add_button(
+            start = gui.add_button(
                 "Start",
                 color="green",
                 icon=viser.Icon.PLAYER_PLAY,
                 disabled=snap.state in (RunState.RUNNING, RunState.ERROR),
                 order=10.1,
             )
-            view.pause = gui.add_button(
+            pause = gui.add_button(
                 "Pause",
                 icon=viser.Icon.PLAYER_PAUSE,
                 disabled=snap.state is not RunState.RUNNING,
                 order=10.2,
             )
-            view.step = gui.add_button(
+            step = gui.add_button(
                 "Step",
                 icon=viser.Icon.PLAYER_TRACK_NEXT,
                 hint="One control period, then pause",
                 order=10.3,
             )
-            view.speed = gui.add_dropdown(
-                "Speed", tuple(s.value for s in Speed), initial_value=snap.speed.value, order=10.4
-            )
-            view.goal = gui.add_vector2(
+            speeds: tuple[str, ...] = tuple(s.value for s in Speed)
+            speed = gui.add_dropdown("Speed", speeds, initial_value=snap.speed.value, order=10.4)
+            goal = gui.add_vector2(
                 "Goal [m]",
                 snap.goal,
                 step=0.01,
                 hint="Or drag the green goal, or click the water to place it",
                 order=10.5,
             )
-        view.setup = gui.add_folder("Scenario and world", order=70, expand_by_default=True)
-        with view.setup:
-            view.scenario = gui.add_dropdown(
+        setup = gui.add_folder("Scenario and world", order=70, expand_by_default=True)
+        with setup:
+            scenario = gui.add_dropdown(
                 "Scenario",
                 SCENARIOS,
                 initial_value=snap.scenario if snap.scenario in SCENARIOS else "paper",
                 order=70.1,
             )
-            view.seed = gui.add_number(
-                "Seed", int(snap.seed), min=0, max=MAX_SEED, step=1, order=70.2
-            )
+            seed = gui.add_number("Seed", int(snap.seed), min=0, max=MAX_SEED, step=1, order=70.2)
             reset = gui.add_button(
                 "Reset", icon=viser.Icon.REFRESH, hint="Start over from the scenario", order=70.3
             )
@@ -498,7 +527,7 @@ class Panel:
                 WORLD_LABELS["sim"],
                 WORLD_LABELS["hw"] if snap.hw_available else "Hardware (unavailable)",
             )
-            view.world = gui.add_dropdown(
+            world = gui.add_dropdown(
                 "World",
                 world_options,
                 initial_value=world_options[0 if snap.world_kind == "sim" else 1],
@@ -509,20 +538,41 @@ class Panel:
                 "(shift-drag turns it).</small>",
                 order=70.5,
             )
+        controls = _RunControls(
+            folder=folder,
+            stop=stop,
+            start=start,
+            pause=pause,
+            step=step,
+            speed=speed,
+            goal=goal,
+            setup=setup,
+            scenario=scenario,
+            seed=seed,
+            reset=reset,
+            world=world,
+        )
         client_id = view.client.client_id
         view.last_speed = snap.speed
         view.last_goal = snap.goal
         view.last_state = snap.state
 
-        @stop.on_click
+        @controls.stop.on_click
         def _(event: viser.GuiEvent) -> None:
             self.submit(event.client_id, StopAll("STOP pressed"), client=event.client)
 
-        view.start.on_click(lambda e: self.submit(e.client_id, Start(), client=e.client))
-        view.pause.on_click(lambda e: self.submit(e.client_id, Pause(), client=e.client))
-        view.step.on_click(lambda e: self.submit(e.client_id, Step(), client=e.client))
+        buttons: tuple[tuple[viser.GuiButtonHandle, Command], ...] = (
+            (controls.start, Start()),
+            (controls.pause, Pause()),
+            (controls.step, Step()),
+        )
+        for button, command in buttons:
 
-        @view.speed.on_update
+            @button.on_click
+            def _(event: viser.GuiEvent, command: Command = command) -> None:
+                self.submit(event.client_id, command, client=event.client)
+
+        @controls.speed.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
@@ -534,7 +584,7 @@ class Panel:
             view.last_speed = speed
             self.submit(event.client_id, SetSpeed(speed), client=event.client)
 
-        @view.goal.on_update
+        @controls.goal.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
@@ -554,16 +604,16 @@ class Panel:
                 )
             self.submit(event.client_id, SetGoal(x, y), client=event.client)
 
-        @reset.on_click
+        @controls.reset.on_click
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
-            scenario = str(view.scenario.value)
+            scenario = str(controls.scenario.value)
             if scenario not in SCENARIOS:
                 refuse(event.client, f"Unknown scenario {scenario!r}.")
                 return
             try:
-                seed = int(view.seed.value)
+                seed = int(controls.seed.value)
             except (TypeError, ValueError):
                 refuse(event.client, "The seed must be a whole number.")
                 return
@@ -572,7 +622,7 @@ class Panel:
                 return
             self.submit(event.client_id, Reset(scenario, seed), client=event.client)
 
-        @view.world.on_update
+        @controls.world.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
@@ -605,7 +655,8 @@ class Panel:
                 return
             self.submit(client_id, SetGoal(float(x), float(y)), client=event.client)
 
-        self._sync_controls(view, snap)
+        view.controls = controls  # complete: the render thread may sync it from now on
+        self._sync_controls(view, controls, snap)
 
     # --- commands -----------------------------------------------------------------------
     def submit(
@@ -652,36 +703,37 @@ class Panel:
         with self._views_lock:
             views = list(self._views.values())
         for view in views:
-            if view.controls is not None:
+            controls = view.controls
+            if controls is not None:
                 try:
-                    self._sync_controls(view, snap)
-                except Exception:  # a browser that just left
-                    pass
+                    self._sync_controls(view, controls, snap)
+                except Exception:  # one browser's failure must not stop the others' updates
+                    logger.exception("syncing the run controls of client %d", view.client.client_id)
 
-    def _sync_controls(self, view: _ClientView, snap: Snapshot) -> None:
+    def _sync_controls(self, view: _ClientView, controls: _RunControls, snap: Snapshot) -> None:
         if view.last_state is not snap.state:
             view.last_state = snap.state
-            view.start.disabled = snap.state in (RunState.RUNNING, RunState.ERROR)
-            view.pause.disabled = snap.state is not RunState.RUNNING
-            view.step.disabled = snap.state is RunState.ERROR
+            controls.start.disabled = snap.state in (RunState.RUNNING, RunState.ERROR)
+            controls.pause.disabled = snap.state is not RunState.RUNNING
+            controls.step.disabled = snap.state is RunState.ERROR
         if view.last_speed is not snap.speed:
             view.last_speed = snap.speed
-            view.speed.value = snap.speed.value
+            controls.speed.value = snap.speed.value
         g = snap.goal
         if (
             view.last_goal is None
             or math.hypot(g[0] - view.last_goal[0], g[1] - view.last_goal[1]) > 1e-3
         ):
             view.last_goal = g
-            view.goal.value = (round(g[0], 3), round(g[1], 3))
+            controls.goal.value = (round(g[0], 3), round(g[1], 3))
         # the world in force (a refused switch to the tank falls back to the simulator)
         world = (snap.world_kind, snap.error)
         if view.last_world != world:
             view.last_world = world
-            options = tuple(view.world.options)
+            options = tuple(controls.world.options)
             label = options[0] if snap.world_kind == "sim" else options[-1]
-            if view.world.value != label:
-                view.world.value = label
+            if controls.world.value != label:
+                controls.world.value = label
 
     def _update_plots(self, snap: Snapshot) -> None:
         plots = telemetry_plots(snap.telemetry)

@@ -232,9 +232,9 @@ def test_start_makes_time_advance_and_the_box_move(fresh: Console, main: tuple[A
     box0 = fresh.session.latest.box_pose
     assert box0 is not None
     view = fresh.panel.view_of(client.client_id)
-    assert view is not None
+    assert view is not None and view.controls is not None
     # speed from the page's own dropdown, then Start
-    page.locator(f"[id='{view.speed._impl.uuid}']").click()  # noqa: SLF001
+    page.locator(f"[id='{view.controls.speed._impl.uuid}']").click()  # noqa: SLF001
     page.get_by_role("option", name="max").click()
     fresh.session.wait_for(lambda s: s.speed is Speed.MAX, timeout=5.0)
     click_button(page, "Start")
@@ -321,9 +321,9 @@ def test_goal_typed_in_the_panel_is_clamped_on_the_server(
 ) -> None:
     page, client = main
     view = fresh.panel.view_of(client.client_id)
-    assert view is not None
+    assert view is not None and view.controls is not None
     # the page's vector input for the goal: type an x far outside the tank
-    x_input = page.locator(f"[id='{view.goal._impl.uuid}']")  # noqa: SLF001 (the x field)
+    x_input = page.locator(f"[id='{view.controls.goal._impl.uuid}']")  # noqa: SLF001 (the x field)
     # the page sends both fields, so y stays what the page shows: wait until it shows the
     # session's goal (late drag events of an earlier test can move it after the reset)
     y_input = x_input.locator("xpath=following::input[1]")
@@ -462,8 +462,8 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
 
     # The visitor replays the operator's Start click on its own websocket.
     view = shared.panel.view_of(oclient.client_id)
-    assert view is not None
-    start_uuid = view.start._impl.uuid  # noqa: SLF001
+    assert view is not None and view.controls is not None
+    start_uuid = view.controls.start._impl.uuid  # noqa: SLF001
     send = """(uuid) => window.__viserMutable.sendMessage(
         {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: true}})"""
     visitor.evaluate(send, start_uuid)

@@ -442,9 +442,9 @@ def test_an_uncalibrated_lab_calibrates_in_the_console_then_opens_the_tank(
         assert all(math.dist(a, b) < 3.0 for a, b in zip(cfg.camera.corners_px, TRUE_CORNERS))
         # now the tank opens, from the World dropdown, with the new calibration
         view = c.panel.view_of(client.client_id)
-        assert view is not None
+        assert view is not None and view.controls is not None
         page.get_by_role("tab", name="Run").click()
-        page.locator(f"[id='{view.world._impl.uuid}']").click()  # noqa: SLF001
+        page.locator(f"[id='{view.controls.world._impl.uuid}']").click()  # noqa: SLF001
         page.get_by_role("option", name="Hardware (tank)").click()
         snap = c.session.wait_for(
             lambda s: s.world_kind == "hw" and s.camera is not None
