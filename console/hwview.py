@@ -34,12 +34,13 @@ session applies it between ticks and writes the config file.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
@@ -57,6 +58,7 @@ from core.config import Config, ConfigError, TankConfig, VisionConfig
 if TYPE_CHECKING:
     from hw.vision.calibration import Calibration
     from hw.vision.capture import Frame
+    from hw.vision.detect import Detection
 
 __all__ = [
     "CALIBRATE_FRAME",
@@ -70,6 +72,8 @@ __all__ = [
     "label_node",
     "mask_preview",
 ]
+
+logger = logging.getLogger(__name__)
 
 CAMERA = "/camera"
 CAMERA_IMAGE = "/camera/image"
@@ -132,7 +136,9 @@ class TankWarp:
         px_per_m: raster resolution [px/m].
     """
 
-    def __init__(self, calibration: Any, tank: TankConfig, *, px_per_m: float = 250.0) -> None:
+    def __init__(
+        self, calibration: Calibration, tank: TankConfig, *, px_per_m: float = 250.0
+    ) -> None:
         self.calibration = calibration
         self.size = (round(tank.length_m * px_per_m), round(tank.width_m * px_per_m))
         w, h = self.size
@@ -228,16 +234,17 @@ class _Operator:
     """The Camera-tab widgets of one operator's browser, and its calibration."""
 
     client: viser.ClientHandle
-    mode: Any = None
-    range: Any = None
-    sliders: list[Any] = field(default_factory=list)
-    save_vision: Any = None
-    calibrate: Any = None
-    undo: Any = None
-    cancel: Any = None
-    save_corners: Any = None
-    prompt: Any = None
-    show_image: Any = None
+    show_image: viser.GuiCheckboxHandle
+    mode: viser.GuiDropdownHandle[Literal["aruco", "colour"]]
+    range: viser.GuiDropdownHandle[str]
+    sliders: tuple[viser.GuiSliderHandle[int], ...]
+    """H, S, V low, then H, S, V high of the range shown."""
+    save_vision: viser.GuiButtonHandle
+    prompt: viser.GuiMarkdownHandle
+    calibrate: viser.GuiButtonHandle
+    undo: viser.GuiButtonHandle
+    cancel: viser.GuiButtonHandle
+    save_corners: viser.GuiButtonHandle
     shown: tuple[str, tuple[int, ...], str] | None = None
     """(range name, values, mode) the widgets show."""
     sent_s: float = 0.0
@@ -245,9 +252,12 @@ class _Operator:
     for a moment, so a slider being dragged does not jump back)."""
     clicks: CornerClicks = CornerClicks()
     """Where this operator's calibration by clicking is (:mod:`console.corner_clicks`)."""
-    corner_nodes: list[Any] = field(default_factory=list)
-    frame_node: Any = None
-    water_shadow: Any = None
+    corner_nodes: list[viser.IcosphereHandle] = field(default_factory=list)
+    """The clicked corners' markers (their labels are children)."""
+    frame_node: viser.ImageHandle | None = None
+    """The raw frame shown while calibrating."""
+    water_shadow: viser.MeshHandle | None = None
+    """Hides the shared camera image in this browser while its checkbox is off."""
 
 
 # ------------------------------------------------------------------------- the view
@@ -328,8 +338,8 @@ class HardwareView:
         )
         from hw.vision.detect import targets
 
-        self.marks: dict[str, Any] = {}
-        self.labels: dict[str, Any] = {}
+        self.marks: dict[str, viser.LineSegmentsHandle] = {}
+        self.labels: dict[str, viser.LabelHandle] = {}
         for target in targets(2):
             self.marks[target] = sc.add_line_segments(
                 detection_node(target),
@@ -371,42 +381,39 @@ class HardwareView:
         snap = self.session.latest
         cam = snap.camera
         vision = cam.vision if cam is not None else self.config.vision
-        op = _Operator(client=client)
         first = HSV_NAMES[0]
         path = self.config_path
+        ranges: tuple[str, ...] = tuple(HSV_LABELS[n] for n in HSV_NAMES)
+        values = vision_value(vision, first)
         with self._tab_lock, self.tab:
-            op.show_image = gui.add_checkbox(
+            show_image = gui.add_checkbox(
                 "Camera image", True, hint="Show the live image in this browser", order=4
             )
             folder = gui.add_folder("Colour thresholds", order=10, expand_by_default=True)
             with folder:
-                op.mode = gui.add_dropdown(
+                mode = gui.add_dropdown(
                     "Vision mode", ("aruco", "colour"), initial_value=vision.mode, order=10.0
                 )
-                op.range = gui.add_dropdown(
-                    "Range",
-                    tuple(HSV_LABELS[n] for n in HSV_NAMES),
-                    initial_value=HSV_LABELS[first],
-                    order=10.1,
+                range_ = gui.add_dropdown(
+                    "Range", ranges, initial_value=HSV_LABELS[first], order=10.1
                 )
-                values = vision_value(vision, first)
-                for k, (label, top) in enumerate(_SLIDERS):
-                    op.sliders.append(
-                        gui.add_slider(
-                            label,
-                            min=0,
-                            max=top,
-                            step=1,
-                            initial_value=values[k],
-                            order=10.2 + 0.01 * k,
-                        )
+                sliders = tuple(
+                    gui.add_slider(
+                        label,
+                        min=0,
+                        max=top,
+                        step=1,
+                        initial_value=values[k],
+                        order=10.2 + 0.01 * k,
                     )
+                    for k, (label, top) in enumerate(_SLIDERS)
+                )
                 gui.add_markdown(
                     "<small>OpenCV scale: H 0-179, S and V 0-255; H low above H high "
                     "wraps through red.</small>",
                     order=10.3,
                 )
-                op.save_vision = gui.add_button(
+                save_vision = gui.add_button(
                     "Save thresholds" + (f" to {path}" if path else ""),
                     icon=viser.Icon.DEVICE_FLOPPY,
                     disabled=path is None,
@@ -415,17 +422,30 @@ class HardwareView:
                 )
             folder = gui.add_folder("Calibration", order=20, expand_by_default=True)
             with folder:
-                op.prompt = gui.add_markdown(op.clicks.prompt(path), order=20.0)
-                op.calibrate = gui.add_button(
+                prompt = gui.add_markdown(CornerClicks().prompt(path), order=20.0)
+                calibrate = gui.add_button(
                     "Calibrate: click the tank corners",
                     icon=viser.Icon.CROSSHAIR,
                     order=20.1,
                 )
-                op.undo = gui.add_button("Undo corner", disabled=True, order=20.2)
-                op.cancel = gui.add_button("Cancel", disabled=True, order=20.3)
-                op.save_corners = gui.add_button(
+                undo = gui.add_button("Undo corner", disabled=True, order=20.2)
+                cancel = gui.add_button("Cancel", disabled=True, order=20.3)
+                save_corners = gui.add_button(
                     "Save calibration", color="green", disabled=True, order=20.4
                 )
+        op = _Operator(
+            client=client,
+            show_image=show_image,
+            mode=mode,
+            range=range_,
+            sliders=sliders,
+            save_vision=save_vision,
+            prompt=prompt,
+            calibrate=calibrate,
+            undo=undo,
+            cancel=cancel,
+            save_corners=save_corners,
+        )
         op.shown = (first, values, vision.mode)
         with self._lock:
             self._operators[client.client_id] = op
@@ -458,11 +478,25 @@ class HardwareView:
                 op.shown = (name, hsv, op.shown[2] if op.shown else "")
                 self.set_hsv(event.client_id, name, hsv, client=event.client)
 
-        op.save_vision.on_click(lambda e: self.save_vision(e.client_id, client=e.client))
-        op.calibrate.on_click(lambda e: self.begin_calibration(e.client_id, client=e.client))
-        op.undo.on_click(lambda e: self.undo_corner(e.client_id))
-        op.cancel.on_click(lambda e: self.end_calibration(e.client_id))
-        op.save_corners.on_click(lambda e: self.save_calibration(e.client_id, client=e.client))
+        @op.save_vision.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.save_vision(event.client_id, client=event.client)
+
+        @op.calibrate.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.begin_calibration(event.client_id, client=event.client)
+
+        @op.undo.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.undo_corner(event.client_id)
+
+        @op.cancel.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.end_calibration(event.client_id)
+
+        @op.save_corners.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.save_calibration(event.client_id, client=event.client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -546,7 +580,7 @@ class HardwareView:
         if mode not in ("aruco", "colour"):
             refuse(client, f"Unknown vision mode {mode!r}.")
             return False
-        return self.panel.submit(client_id, SetVisionMode(mode), client=client)  # type: ignore[arg-type]
+        return self.panel.submit(client_id, SetVisionMode(mode), client=client)
 
     def save_vision(
         self, client_id: int | None, *, client: viser.ClientHandle | None = None
@@ -787,7 +821,7 @@ class HardwareView:
         self.update_ms.append((time.perf_counter() - t0) * 1000.0)
         del self.update_ms[:-200]
 
-    def _draw_marks(self, detections: Mapping[str, Any]) -> None:
+    def _draw_marks(self, detections: Mapping[str, Detection]) -> None:
         for target, mark in self.marks.items():
             det = detections.get(target)
             label = self.labels[target]
@@ -830,8 +864,8 @@ class HardwareView:
                 continue
             try:
                 self._show_range(op, self._range_of(op))
-            except Exception:  # a browser that just left
-                pass
+            except Exception:  # one browser's failure must not stop the others' updates
+                logger.exception("syncing the thresholds of client %d", op.client.client_id)
 
     def _status(self, snap: Snapshot) -> str:
         cam = snap.camera
@@ -847,20 +881,17 @@ class HardwareView:
             )
         h = cam.health
         frame = cam.frame
-        parts = [f"**Camera** {getattr(h, 'camera', '?')}"]
+        parts = [f"**Camera** {h.camera if h is not None else '?'}"]
         if frame is not None:
             parts.append(f"frame {frame.number}")
-        age = getattr(h, "frame_age_s", math.nan)
-        if isinstance(age, float) and math.isfinite(age):
-            parts.append(f"{age * 1000:.0f} ms old")
-        vms = getattr(h, "vision_ms", math.nan)
-        if isinstance(vms, float) and math.isfinite(vms):
-            parts.append(f"vision {vms:.1f} ms")
+        if h is not None and math.isfinite(h.frame_age_s):
+            parts.append(f"{h.frame_age_s * 1000:.0f} ms old")
+        if h is not None and math.isfinite(h.vision_ms):
+            parts.append(f"vision {h.vision_ms:.1f} ms")
         parts.append(f"mode {cam.vision.mode}")
-        link = getattr(h, "link", "")
-        if link:
-            parts.append(f"radio {link}")
-        stop = getattr(h, "stop_reason", "")
+        if h is not None and h.link:
+            parts.append(f"radio {h.link}")
+        stop = h.stop_reason if h is not None else ""
         lines = [" · ".join(parts)]
         if stop:
             lines.append(f"Fish stopped: {stop}")
