@@ -34,14 +34,13 @@ trials in background processes.
 from __future__ import annotations
 
 import html
+import logging
 import math
 import re
 import threading
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import viser
@@ -69,6 +68,7 @@ from console.tuning import (
 )
 from console.workbench_render import (
     OUTPUT_COLOURS,
+    Surface,
     compute_surface,
     curve_data,
     header_html,
@@ -91,6 +91,8 @@ from core.fuzzy import FuzzyController, Variable
 from core.presets import list_presets, load_preset, save_preset
 
 __all__ = ["Workbench"]
+
+logger = logging.getLogger(__name__)
 
 PLOT_HZ = 4.0
 """Rule viewer and input markers refresh rate [Hz]."""
@@ -115,22 +117,27 @@ class _VarEditor:
     controller: ControllerName
     variable: str
     unit: DisplayUnit
-    folder: Any
-    universe: Any
-    sliders: dict[str, Any]
-    pick: Any
-    points: list[Any]
-    message: Any
+    folder: viser.GuiFolderHandle
+    universe: viser.GuiVector2Handle
+    sliders: dict[str, viser.GuiMultiSliderHandle[float]]
+    """One multi-handle slider per set: its breakpoints."""
+    pick: viser.GuiDropdownHandle[str]
+    """The set whose breakpoints ``points`` shows."""
+    points: list[viser.GuiNumberHandle[float]]
+    """The picked set's breakpoints a-d as numbers (unused ones hidden)."""
+    message: viser.GuiMarkdownHandle
     synced_universe: tuple[float, float] | None = None
     synced_points: tuple[str, tuple[float, ...]] | None = None
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class _RuleEditor:
-    folder: Any
-    rules: list[Any]
-    reset: Any
-    message: Any
+    """One controller's rule consequents in one operator's browser."""
+
+    folder: viser.GuiFolderHandle
+    rules: list[viser.GuiDropdownHandle[str]]
+    reset: viser.GuiButtonHandle
+    message: viser.GuiMarkdownHandle
 
 
 @dataclass
@@ -138,16 +145,17 @@ class _Editor:
     """The workbench controls of one operator's browser."""
 
     client: viser.ClientHandle
-    tools: Any = None
-    defuzz: Any = None
-    presets: Any = None
-    name: Any = None
-    message: Any = None
-    trials: Any = None
-    seed: Any = None
-    evaluate: Any = None
-    cancel: Any = None
-    eval_message: Any = None
+    tools: viser.GuiFolderHandle
+    defuzz: viser.GuiDropdownHandle[str]
+    presets: viser.GuiDropdownHandle[str]
+    name: viser.GuiTextHandle
+    """The preset name to save as."""
+    message: viser.GuiMarkdownHandle
+    trials: viser.GuiNumberHandle[int]
+    seed: viser.GuiNumberHandle[int]
+    evaluate: viser.GuiButtonHandle
+    cancel: viser.GuiButtonHandle
+    eval_message: viser.GuiMarkdownHandle
     variables: dict[tuple[str, str], _VarEditor] = field(default_factory=dict)
     rules: dict[str, _RuleEditor] = field(default_factory=dict)
     shown: int = -1
@@ -159,11 +167,16 @@ class _Editor:
 class _ControllerUI:
     """The shared (every browser) part of one controller's folder."""
 
-    folder: Any
-    plots: dict[str, Any]
-    rules: Any
-    surface: Any
-    caption: Any
+    folder: viser.GuiFolderHandle
+    plots: dict[str, viser.GuiUplotHandle]
+    """Each variable's membership functions."""
+    rules: viser.GuiHtmlHandle
+    """The rule viewer."""
+    heatmap: viser.GuiImageHandle | None
+    """The control surface of a controller with two inputs."""
+    curves: viser.GuiUplotHandle | None
+    """The control curves of a controller with one input."""
+    caption: viser.GuiMarkdownHandle
 
 
 # -------------------------------------------------------------------------- workbench
@@ -215,21 +228,23 @@ class Workbench:
         self._gui_lock = threading.RLock()
         """Guards the GUI structure (editors being built, rebuilds)."""
         self._editors: dict[int, _Editor] = {}
-        self._visitor_notes: dict[int, Any] = {}
+        self._visitor_notes: dict[int, viser.GuiMarkdownHandle] = {}
         self._ui: dict[str, _ControllerUI] = {}
         self._structure = structure(config.fuzzy)
         self._structure_rev = self._tuning.revision
         self._presets_serial = 0
         self._closing = threading.Event()
         # render-thread state
-        self._header_key: Any = None
+        self._header_key: tuple[int, str | None, bool] | None = None
         self._last_plot = 0.0
-        self._plot_key: dict[str, Any] = {}
+        self._plot_key: dict[str, tuple[int, float | None]] = {}
         self._rules_key: dict[str, str] = {}
         self._eval_serial = -1
-        self._surface: dict[str, Any] = {}
+        self._surface: dict[str, tuple[int, Surface]] = {}
+        """Per controller: (tuning revision, its surface), written by the worker."""
         self._surface_rev = -1
-        self._surface_shown: dict[str, Any] = {}
+        self._surface_shown: dict[str, tuple[int, object]] = {}
+        """Per controller: (revision, marker) drawn last (a pixel, or a rounded input)."""
         self._surface_due = threading.Event()
         self._controllers = self._tuning.controllers()
 
@@ -283,25 +298,26 @@ class Workbench:
         title = f"{TITLES[name]}: {', '.join(spec.inputs)} → {', '.join(spec.outputs)}"
         with self.panel.fuzzy_tab:
             folder = gui.add_folder(title, order=order, expand_by_default=name == "sync")
-        plots: dict[str, Any] = {}
+        plots: dict[str, viser.GuiUplotHandle] = {}
+        heatmap: viser.GuiImageHandle | None = None
+        curves: viser.GuiUplotHandle | None = None
         with folder:
             for k, v in enumerate([*spec.inputs, *spec.outputs]):
                 plots[v] = self._add_membership_plot(ctrl.variable(v), 10.0 * k + 1.0)
             rules = gui.add_html(rules_html(name, spec, paper_rules(name), None), order=100.0)
             caption = gui.add_markdown("", order=199.0)
-            surface_handle: Any = None
             if len(spec.inputs) == 2:
                 blank = np.full((10, 10, 3), 255, dtype=np.uint8)
-                surface_handle = gui.add_image(blank, format="png", order=200.0)
+                heatmap = gui.add_image(blank, format="png", order=200.0)
                 caption.content = (
                     f"**Control surface** over {' × '.join(spec.inputs)} (ring: the current inputs)"
                 )
             elif len(spec.inputs) == 1:
-                surface_handle = self._add_curves(name, spec, 200.0)
+                curves = self._add_curves(name, spec, 200.0)
                 caption.content = f"**Control curves** against {next(iter(spec.inputs))}"
-        return _ControllerUI(folder, plots, rules, surface_handle, caption)
+        return _ControllerUI(folder, plots, rules, heatmap, curves, caption)
 
-    def _add_membership_plot(self, var: Variable, order: float) -> Any:
+    def _add_membership_plot(self, var: Variable, order: float) -> viser.GuiUplotHandle:
         unit = unit_of(var.name)
         colours = set_colours(len(var.terms))
         series = [uplot.Series(label=f"{var.name} [{unit.label}]")]
@@ -335,7 +351,9 @@ class Workbench:
             order=order,
         )
 
-    def _add_curves(self, name: ControllerName, spec: ControllerSpec, order: float) -> Any:
+    def _add_curves(
+        self, name: ControllerName, spec: ControllerSpec, order: float
+    ) -> viser.GuiUplotHandle:
         (x_name,) = spec.inputs
         xu = unit_of(x_name)
         lo, hi = spec.inputs[x_name].universe
@@ -398,18 +416,13 @@ class Workbench:
                 return
             note = self._visitor_notes.pop(client.client_id, None)
             if note is not None:
-                try:
-                    note.remove()
-                except Exception:
-                    pass
-            ed = _Editor(client=client)
+                note.remove()
+            # built whole, then published (the render thread takes the same lock); a
+            # failure is logged at the panel's operator-hook boundary
+            ed = self._build_tools(client)
+            for name in CONTROLLERS:
+                self._build_controller_editors(ed, name)
             self._editors[client.client_id] = ed
-            try:
-                self._build_tools(ed)
-                for name in CONTROLLERS:
-                    self._build_controller_editors(ed, name)
-            except Exception:  # a browser that left while being built
-                traceback.print_exc()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._gui_lock:
@@ -417,13 +430,15 @@ class Workbench:
             self._visitor_notes.pop(client.client_id, None)
 
     # --- operator controls -------------------------------------------------------------
-    def _build_tools(self, ed: _Editor) -> None:
-        gui = ed.client.gui
+    def _build_tools(self, client: viser.ClientHandle) -> _Editor:
+        """One operator's tuning, preset and evaluation controls (its editor, without the
+        variables' and rules' editors yet)."""
+        gui = client.gui
         t = self._tuning
         with self.panel.fuzzy_tab:
-            ed.tools = gui.add_folder("Tuning and presets", order=2, expand_by_default=True)
-        with ed.tools:
-            ed.defuzz = gui.add_dropdown(
+            tools = gui.add_folder("Tuning and presets", order=2, expand_by_default=True)
+        with tools:
+            defuzz = gui.add_dropdown(
                 "Defuzzify",
                 tuple(DEFUZZ_LABELS.values()),
                 initial_value=DEFUZZ_LABELS[t.fuzzy.defuzz],
@@ -432,16 +447,14 @@ class Workbench:
                 order=2.1,
             )
             options = self._preset_options()
-            ed.presets = gui.add_dropdown(
+            presets = gui.add_dropdown(
                 "Preset",
                 options,
                 initial_value=t.preset if t.preset in options else None,
                 order=2.2,
             )
             load = gui.add_button("Load preset", icon=viser.Icon.FOLDER_OPEN, order=2.3)
-            ed.name = gui.add_text(
-                "Save as", t.preset or "", hint="letters, digits, - _ .", order=2.4
-            )
+            name = gui.add_text("Save as", t.preset or "", hint="letters, digits, - _ .", order=2.4)
             save = gui.add_button("Save preset", icon=viser.Icon.DEVICE_FLOPPY, order=2.5)
             paper = gui.add_button(
                 "Reset to paper defaults",
@@ -449,22 +462,36 @@ class Workbench:
                 order=2.6,
                 hint="The paper's sets and rules, eq. (4)",
             )
-            ed.message = gui.add_markdown("", order=2.7)
-        ed.presets_shown = self._presets_serial
+            message = gui.add_markdown("", order=2.7)
         with self.score:
-            ed.trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
-            ed.seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
-            ed.evaluate = gui.add_button(
+            trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
+            seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
+            evaluate = gui.add_button(
                 "Evaluate",
                 icon=viser.Icon.CHART_BAR,
                 order=3.3,
                 hint="N seeded random trials with this tuning and with the last saved preset "
                 "(or the paper defaults), same seeds",
             )
-            ed.cancel = gui.add_button(
+            cancel = gui.add_button(
                 "Cancel evaluation", icon=viser.Icon.X, order=3.4, visible=False
             )
-            ed.eval_message = gui.add_markdown("", order=3.45)
+            eval_message = gui.add_markdown("", order=3.45)
+
+        ed = _Editor(
+            client=client,
+            tools=tools,
+            defuzz=defuzz,
+            presets=presets,
+            name=name,
+            message=message,
+            trials=trials,
+            seed=seed,
+            evaluate=evaluate,
+            cancel=cancel,
+            eval_message=eval_message,
+            presets_shown=self._presets_serial,
+        )
 
         @ed.defuzz.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -499,6 +526,8 @@ class Workbench:
             if self._gate(event.client_id, "cancel an evaluation"):
                 self.evaluator.cancel()
 
+        return ed
+
     def _build_controller_editors(self, ed: _Editor, name: ControllerName) -> None:
         ui = self._ui[name]
         spec = self._tuning.spec(name)
@@ -524,7 +553,7 @@ class Workbench:
                 hint="Breakpoints on an edge follow it",
                 order=0.0,
             )
-            sliders: dict[str, Any] = {}
+            sliders: dict[str, viser.GuiMultiSliderHandle[float]] = {}
             for j, (label, s) in enumerate(var.sets.items()):
                 sliders[label] = gui.add_multi_slider(
                     label,
@@ -538,7 +567,7 @@ class Workbench:
             labels = tuple(var.sets)
             pick = gui.add_dropdown("Set", labels, initial_value=labels[0], order=2.0)
             first = var.sets[labels[0]]
-            points = []
+            points: list[viser.GuiNumberHandle[float]] = []
             for i, letter in enumerate("abcd"):
                 value = _round(unit.show(first.points[i]), unit) if i < len(first.points) else 0.0
                 points.append(
@@ -625,12 +654,14 @@ class Workbench:
 
         return ve
 
-    def _build_rule_editor(self, ed: _Editor, name: ControllerName, spec: ControllerSpec) -> Any:
+    def _build_rule_editor(
+        self, ed: _Editor, name: ControllerName, spec: ControllerSpec
+    ) -> _RuleEditor:
         gui = ed.client.gui
         folder = gui.add_folder("Edit rules", order=101.0, expand_by_default=False)
         options = tuple(format_consequent(c) for c in consequent_options(spec))
         inputs = list(spec.inputs)
-        handles = []
+        handles: list[viser.GuiDropdownHandle[str]] = []
         with folder:
             for k, rule in enumerate(spec.rules):
                 when = " ".join(rule.when.get(n, "·") for n in inputs)
@@ -675,7 +706,7 @@ class Workbench:
         client_id: int | None,
         edit: Callable[[Tuning], Tuning],
         *,
-        where: Any = None,
+        where: viser.GuiMarkdownHandle | None = None,
         resync: bool = False,
         send_all: bool = False,
     ) -> bool:
@@ -725,7 +756,9 @@ class Workbench:
         self._surface_due.set()
         return True
 
-    def save(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+    def save(
+        self, client_id: int | None, name: str, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """Save the tuning in force as preset ``name`` (atomic TOML in the presets folder)."""
         if not self._gate(client_id, "save a preset"):
             return False
@@ -748,7 +781,9 @@ class Workbench:
         self._say(where, f"Saved preset “{name}” ({path}).")
         return True
 
-    def load(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+    def load(
+        self, client_id: int | None, name: str, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """Load preset ``name``: validated first; a bad file changes nothing."""
         if not self._gate(client_id, "load a preset"):
             return False
@@ -766,7 +801,9 @@ class Workbench:
             self._say(where, f"Loaded preset “{name}”.")
         return ok
 
-    def reset_to_paper(self, client_id: int | None, *, where: Any = None) -> bool:
+    def reset_to_paper(
+        self, client_id: int | None, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """The paper's sets, rules and eq. (4) (no preset)."""
         ok = self.change(
             client_id, lambda t: t.loaded(None, FuzzyConfig()), where=where, send_all=True
@@ -776,7 +813,12 @@ class Workbench:
         return ok
 
     def evaluate(
-        self, client_id: int | None, trials: int, seed: int = 0, *, where: Any = None
+        self,
+        client_id: int | None,
+        trials: int,
+        seed: int = 0,
+        *,
+        where: viser.GuiMarkdownHandle | None = None,
     ) -> bool:
         """Score the tuning in force against its baseline on ``trials`` paired trials."""
         if not self._gate(client_id, "evaluate a tuning"):
@@ -816,7 +858,9 @@ class Workbench:
             ed.shown = -1
 
     @staticmethod
-    def _say(where: Any, text: str, *, error: bool = False) -> None:
+    def _say(where: viser.GuiMarkdownHandle | None, text: str, *, error: bool = False) -> None:
+        """Write an outcome next to the control it is about (a gone browser costs
+        nothing: viser buffers the update)."""
         if where is None:
             return
         content = (
@@ -824,11 +868,8 @@ class Workbench:
             if error
             else (f'<span style="color:#166534">{html.escape(text)}</span>' if text else "")
         )
-        try:
-            if where.content != content:
-                where.content = content
-        except Exception:  # a browser that just left
-            pass
+        if where.content != content:
+            where.content = content
 
     def _var(self, name: ControllerName, variable: str) -> VariableSpec:
         spec = self._tuning.spec(name)
@@ -878,8 +919,8 @@ class Workbench:
             for ed in list(self._editors.values()):
                 try:
                     self._sync_editor(ed, t)
-                except Exception:  # a browser that just left
-                    pass
+                except Exception:  # one browser's failure must not stop the others' updates
+                    logger.exception("syncing the fuzzy editors of client %d", ed.client.client_id)
             now = time.monotonic()
             if now - self._last_plot >= self._plot_period:
                 self._last_plot = now
@@ -1025,20 +1066,20 @@ class Workbench:
     def _surface_marker(self, name: str, ui: _ControllerUI, trace: FuzzyTrace | None) -> None:
         """Draw the latest surface with the current inputs marked (when either changed)."""
         got = self._surface.get(name)
-        if got is None or ui.surface is None:
+        if got is None:
             return
         rev, result = got
         point = [trace.inputs.get(v) for v in result.grid] if trace is not None else []
-        if result.heatmap is not None:
+        if result.heatmap is not None and ui.heatmap is not None:
             hm = result.heatmap
             x, y = (point[0], point[1]) if len(point) == 2 else (None, None)
             px = hm.pixel(next(iter(hm.panels)), x, y) if x is not None and y is not None else None
             key = (rev, px)
             if self._surface_shown.get(name) != key:
                 self._surface_shown[name] = key
-                ui.surface.image = hm.with_marker(x, y)
+                ui.heatmap.image = hm.with_marker(x, y)
             return
-        if len(result.grid) != 1:
+        if len(result.grid) != 1 or ui.curves is None:
             return
         ((x_name, xs),) = result.grid.items()
         x = point[0] if point else None
@@ -1046,7 +1087,7 @@ class Workbench:
         if self._surface_shown.get(name) == key:
             return
         self._surface_shown[name] = key
-        ui.surface.data = curve_data(result, x)
+        ui.curves.data = curve_data(result, x)
         unit_x = unit_of(x_name)
         ou = unit_of(next(iter(result.values))) if result.values else unit_x
         spec = self._tuning.spec(name)  # type: ignore[arg-type]
@@ -1056,8 +1097,8 @@ class Workbench:
             "x": uplot.Scale(time=False, auto=False, range=rng),
             "y": uplot.Scale(auto=False, range=(0.0, 1.05 * hi)),
         }
-        if ui.surface.scales != scales:  # a universe changed
-            ui.surface.scales = scales
+        if ui.curves.scales != scales:  # a universe changed
+            ui.curves.scales = scales
 
     def _surface_loop(self) -> None:
         """Worker: recompute the surfaces of the latest tuning when it changes."""
@@ -1073,8 +1114,8 @@ class Workbench:
                 for name in CONTROLLERS:
                     self._surface[name] = (t.revision, compute_surface(t.controller(name)))
                 self._surface_rev = t.revision
-            except Exception:
-                traceback.print_exc()
+            except Exception:  # the worker must outlive one bad tuning
+                logger.exception("computing the control surfaces of revision %d", t.revision)
 
     # --- header and scores -------------------------------------------------------------
     def _show_status(self, s: EvalStatus) -> None:
