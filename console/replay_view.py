@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import viser
 
@@ -42,29 +42,39 @@ from core.world import ControllerFactory
 
 __all__ = ["ReplayControls", "report_html"]
 
+logger = logging.getLogger(__name__)
+
+_PlayerWidget = viser.GuiButtonHandle | viser.GuiDropdownHandle[str] | viser.GuiSliderHandle[float]
+"""A widget of the player (hidden while no replay is shown)."""
+
 
 @dataclass
 class _Operator:
     """The client-scoped replay widgets of one operator's browser."""
 
     client: viser.ClientHandle
-    folder: Any = None
-    play: Any = None
-    pause: Any = None
-    speed: Any = None
-    slider: Any = None
-    back: Any = None
-    forward: Any = None
-    live: Any = None
-    path: Any = None
-    open: Any = None
-    shown: tuple[Any, ...] = ()
-    """The widgets that exist only while a replay is shown."""
-    last_key: Any = None
+    folder: viser.GuiFolderHandle
+    play: viser.GuiButtonHandle
+    pause: viser.GuiButtonHandle
+    speed: viser.GuiDropdownHandle[str]
+    slider: viser.GuiSliderHandle[float]
+    """The tick shown, by its log time [s]."""
+    back: viser.GuiButtonHandle
+    forward: viser.GuiButtonHandle
+    live: viser.GuiButtonHandle
+    """Back to live (shown only on a console with a live run)."""
+    path: viser.GuiTextHandle
+    open: viser.GuiButtonHandle
+    last_key: tuple[bool, bool, Speed, ReplayLog | None] | None = None
     last_log: ReplayLog | None = None
     last_slider_s: float = 0.0
     seek_wall: float = 0.0
     """When this browser last moved the slider (its own drags win for a moment)."""
+
+    @property
+    def shown(self) -> tuple[_PlayerWidget, ...]:
+        """The widgets that exist only while a replay is shown."""
+        return (self.play, self.pause, self.speed, self.slider, self.back, self.forward, self.live)
 
 
 class ReplayControls:
@@ -106,7 +116,7 @@ class ReplayControls:
         self._switched = False
         self._last_src: Snapshot | None = None
         self._last_out: Snapshot | None = None
-        self._report_key: Any = None
+        self._report_key: tuple[object, ...] | None = None
         self._last_widgets = 0.0
         self._answered = 0
 
@@ -182,54 +192,71 @@ class ReplayControls:
     def _on_operator(self, client: viser.ClientHandle) -> None:
         gui = client.gui
         st = self.replayer.latest
-        op = _Operator(client=client)
         log = st.log
         t0, t1, dt = self._range(log)
+        speeds: tuple[str, ...] = tuple(s.value for s in REPLAY_SPEEDS)
         with self.panel.run_tab:
-            op.folder = gui.add_folder("Replay", order=20, expand_by_default=True)
-        with op.folder:
-            op.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, color="green", order=20.1)
-            op.pause = gui.add_button("Pause replay", icon=viser.Icon.PLAYER_PAUSE, order=20.2)
-            op.speed = gui.add_dropdown(
-                "Replay speed",
-                tuple(s.value for s in REPLAY_SPEEDS),
-                initial_value=st.speed.value,
-                order=20.3,
+            folder = gui.add_folder("Replay", order=20, expand_by_default=True)
+        with folder:
+            play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, color="green", order=20.1)
+            pause = gui.add_button("Pause replay", icon=viser.Icon.PLAYER_PAUSE, order=20.2)
+            speed = gui.add_dropdown(
+                "Replay speed", speeds, initial_value=st.speed.value, order=20.3
             )
-            op.slider = gui.add_slider(
+            slider = gui.add_slider(
                 "Time [s]", min=t0, max=t1, step=dt, initial_value=st.time_s or t0, order=20.4
             )
-            op.back = gui.add_button("Back one tick", icon=viser.Icon.PLAYER_TRACK_PREV, order=20.5)
-            op.forward = gui.add_button(
+            back = gui.add_button("Back one tick", icon=viser.Icon.PLAYER_TRACK_PREV, order=20.5)
+            forward = gui.add_button(
                 "Forward one tick", icon=viser.Icon.PLAYER_TRACK_NEXT, order=20.6
             )
-            op.live = gui.add_button(
+            live = gui.add_button(
                 "Back to live",
                 icon=viser.Icon.ARROW_BACK_UP,
                 hint="Stop showing the replay; the live run's controls work again",
                 visible=self.live,
                 order=20.7,
             )
-            op.path = gui.add_text(
+            path = gui.add_text(
                 "Log file",
                 log.path if log is not None else "",
                 hint="A boxfish trial --log file on the console's machine",
                 order=20.8,
             )
-            op.open = gui.add_button(
+            open_ = gui.add_button(
                 "Open replay",
                 icon=viser.Icon.FOLDER_OPEN,
                 hint="Pauses the live run and shows the log",
                 order=20.9,
             )
-        op.shown = (op.play, op.pause, op.speed, op.slider, op.back, op.forward, op.live)
-        op.last_log = log
+        op = _Operator(
+            client=client,
+            folder=folder,
+            play=play,
+            pause=pause,
+            speed=speed,
+            slider=slider,
+            back=back,
+            forward=forward,
+            live=live,
+            path=path,
+            open=open_,
+            last_log=log,
+        )
+        buttons: tuple[tuple[viser.GuiButtonHandle, ReplayCommand, str], ...] = (
+            (op.play, ReplayPlay(), "play the replay"),
+            (op.pause, ReplayPause(), "pause the replay"),
+            (op.back, ReplayStep(-1), "step the replay"),
+            (op.forward, ReplayStep(1), "step the replay"),
+            (op.live, ReplayLeave(), "go back to live"),
+        )
+        for button, command, what in buttons:
 
-        op.play.on_click(lambda e: self._send(e, ReplayPlay(), "play the replay"))
-        op.pause.on_click(lambda e: self._send(e, ReplayPause(), "pause the replay"))
-        op.back.on_click(lambda e: self._send(e, ReplayStep(-1), "step the replay"))
-        op.forward.on_click(lambda e: self._send(e, ReplayStep(1), "step the replay"))
-        op.live.on_click(lambda e: self._send(e, ReplayLeave(), "go back to live"))
+            @button.on_click
+            def _(
+                event: viser.GuiEvent, command: ReplayCommand = command, what: str = what
+            ) -> None:
+                self._send(event, command, what)
 
         @op.speed.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -316,16 +343,11 @@ class ReplayControls:
             self._answered = request
             with self._ops_lock:
                 client = self._requests.pop(request, None)
-            if client is not None:
-                try:
-                    if ok:
-                        client.add_notification(
-                            "Replay", text, color="green", auto_close_seconds=6.0
-                        )
-                    else:
-                        refuse(client, text)
-                except Exception:  # the browser may be gone
-                    pass
+            if client is not None:  # a gone browser costs nothing: viser buffers the notice
+                if ok:
+                    client.add_notification("Replay", text, color="green", auto_close_seconds=6.0)
+                else:
+                    refuse(client, text)
         now = time.monotonic()
         if now - self._last_widgets < 0.1:  # widgets follow the replay at 10 Hz
             return
@@ -335,8 +357,8 @@ class ReplayControls:
         for op in ops:
             try:
                 self._sync_operator(op, st)
-            except Exception:  # a browser that just left
-                pass
+            except Exception:  # one browser's failure must not stop the others' updates
+                logger.exception("syncing the replay widgets of client %d", op.client.client_id)
 
     def _update_report(self, st: ReplayState) -> None:
         key = (st.log, st.index, st.playing, st.speed, st.loading, st.note)
