@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import signal
 import sys
 import threading
 import time
-import traceback
 
 from console.access import Access, ConsoleServer, is_loopback
 from console.hwview import HardwareView
@@ -34,6 +34,8 @@ from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
 
 __all__ = ["Console", "run"]
+
+logger = logging.getLogger(__name__)
 
 
 class Console:
@@ -163,8 +165,8 @@ class Console:
                 if drawn:
                     self.frame_ms.append((time.perf_counter() - t0) * 1000.0)
                     del self.frame_ms[:-300]
-            except Exception:  # rendering must never take the console down
-                traceback.print_exc()
+            except Exception:  # the render thread's boundary: it must never stop drawing
+                logger.exception("render loop: drawing a frame failed")
             next_due += period
             now = time.monotonic()
             if next_due < now:

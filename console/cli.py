@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -23,6 +24,15 @@ COMMANDS: dict[str, str] = {
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
 }
+
+
+LOG_LEVELS: dict[str, int] = {
+    "debug": logging.DEBUG,
+    "info": logging.INFO,
+    "warning": logging.WARNING,
+    "error": logging.ERROR,
+}
+"""``--log-level`` -> the ``logging`` level: what the threads and callbacks report."""
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -41,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="boxfish",
         description="Two robotic fish push a box to a goal: control core, simulator, console.",
+    )
+    parser.add_argument(
+        "--log-level",
+        choices=tuple(LOG_LEVELS),
+        default="warning",
+        help="what to log on stderr (failures caught in threads and callbacks are errors)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -131,6 +147,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from core.config import ConfigError
 
     args = build_parser().parse_args(argv)
+    # once, here: modules only get their logger (logging.getLogger(__name__))
+    logging.basicConfig(
+        level=LOG_LEVELS[args.log_level],
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
     module_name, func_name = COMMANDS[args.command].split(":")
     func = getattr(importlib.import_module(module_name), func_name)
     from hw.radio import HardwareError

@@ -27,6 +27,7 @@ skipped and reported; the ticks before it replay.
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 import os
 import queue
@@ -73,6 +74,8 @@ __all__ = [
     "Replayer",
     "load_replay",
 ]
+
+logger = logging.getLogger(__name__)
 
 REPLAY_SPEEDS = (Speed.X1, Speed.X2, Speed.X5, Speed.X10)
 """Replay speeds offered to operators (log seconds per wall second)."""
@@ -509,7 +512,8 @@ class Replayer:
             while cmd is not None:
                 try:
                     self._apply(cmd)
-                except Exception as e:  # the player must outlive any command
+                except Exception as e:  # the player thread's boundary: outlive any command
+                    logger.exception("replay: %s failed", type(cmd).__name__)
                     self._note = f"replay error: {e or type(e).__name__}"
                 changed = True
                 try:

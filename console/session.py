@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import logging
 import math
 import queue
 import threading
@@ -102,6 +103,8 @@ __all__ = [
     "hardware_available",
 ]
 
+logger = logging.getLogger(__name__)
+
 REST_SPEED_M_S = 0.005
 """After a stop the simulator coasts until every fish is slower than this [m/s]..."""
 COAST_LIMIT_S = 10.0
@@ -138,7 +141,8 @@ def hardware_available() -> bool:
     """Whether the hardware world (``hw.tank``) can be imported."""
     try:
         importlib.import_module("hw.tank")
-    except Exception:  # ImportError, or a device library missing underneath
+    except (ImportError, OSError):  # the module, or a device library underneath, missing
+        logger.debug("hw.tank does not import", exc_info=True)
         return False
     return True
 
@@ -372,14 +376,14 @@ class Session:
             fn(*args)
         except ConfigError as e:
             self._message = f"refused: {e}"
-        except Exception as e:
+        except Exception as e:  # the session thread's boundary: stop the fish, carry on
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
             self._error = detail
             self._state = RunState.ERROR
             self._step_pending = False
             self._message = f"error: {detail}"
             self._stop_fish(f"console error: {detail}")
-            traceback.print_exc()
+            logger.exception("session: %s failed; every fish stopped", fn.__name__)
 
     def _stop_fish(self, reason: str) -> None:
         self._commands = (STOP, STOP)
@@ -387,8 +391,8 @@ class Session:
             return
         try:
             self._world.stop_all(reason)
-        except Exception:
-            traceback.print_exc()
+        except Exception:  # runs inside the thread's error handler too: it must not raise
+            logger.exception("session: stopping the fish failed (%s)", reason)
 
     def _world_paced(self) -> bool:
         """The tank's advance() waits on the real clock itself."""
@@ -416,7 +420,7 @@ class Session:
             self._message = "hardware world unavailable: running the simulator"
         try:
             new = self._world_factory(kind, self.config, seed)
-        except Exception as e:
+        except (RuntimeError, ValueError, OSError) as e:  # HardwareError, Config/CalibrationError
             if kind != "hw":
                 raise
             detail = _device_error(e)
@@ -431,8 +435,8 @@ class Session:
             self._stop_fish("switching worlds")
             try:
                 old.close()
-            except Exception:
-                traceback.print_exc()
+            except (RuntimeError, ValueError, OSError):  # the new world takes over anyway
+                logger.exception("session: closing the %s world failed", self._world_kind)
         self._world = new
         self._world_kind = kind
         if self._controller is None:
@@ -635,11 +639,11 @@ class Session:
             return False
         try:
             obs = episode.observe()
-        except Exception as e:  # a failing camera must not fill the log 10 times a second
+        except Exception as e:  # unguarded in the thread's loop: a camera must not end it
             note = f"camera: {e}"
-            if note != self._camera_note:
+            if note != self._camera_note:  # not 10 times a second: once per new failure
                 self._camera_note = note
-                traceback.print_exc()
+                logger.exception("session: watching the camera failed")
                 return True
             return False
         frame = cam.latest_frame
@@ -860,8 +864,8 @@ class Session:
         if world is not None and obs is not None:
             try:
                 speeds = self._actual_speeds(obs)
-            except Exception:
-                traceback.print_exc()
+            except Exception:  # unguarded in the thread's loop: publish without speeds
+                logger.exception("session: reading the fish speeds failed")
         # the one gear mapping, as the radio would send these commands
         gears: tuple[Gears, ...] | None = tuple(
             to_gears(c, self.config.fish) for c in self._commands
@@ -937,5 +941,5 @@ class Session:
             if self._world is not None:
                 try:
                     self._world.close()
-                except Exception:
-                    traceback.print_exc()
+                except Exception:  # the end of the session thread
+                    logger.exception("session: closing the world failed")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import logging
 import math
 import os
 import sys
@@ -68,6 +69,8 @@ __all__ = [
     "structure",
     "unit_of",
 ]
+
+logger = logging.getLogger(__name__)
 
 ControllerName = Literal["sync", "push"]
 CONTROLLERS: tuple[ControllerName, ...] = ("sync", "push")
@@ -674,8 +677,8 @@ class Evaluator:
                 wall_s=time.perf_counter() - t0,
                 message=f"cancelled after {n} paired trials",
             )
-        except Exception as e:  # report it in the panel; the console carries on
-            traceback.print_exc()
+        except Exception as e:  # the evaluator thread's boundary: report it in the panel
+            logger.exception("evaluation failed")
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
             self._publish(running=False, error=detail, message=f"evaluation failed: {detail}")
 
