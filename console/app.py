@@ -83,34 +83,30 @@ class Console:
                 "give --passphrase or set it in the config",
             )
         self.config = config
+        # the session first: it is started only once the GUI is built, so if building it
+        # fails there is no thread yet (closing a session never started is harmless)
+        self.session = Session(
+            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
+        )
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
         try:
-            self._build(config, world, scenario, seed, world_factory, preset, config_path, replay)
+            self._build(config, preset, config_path, replay)
         except BaseException:
             # a Ctrl-C (or an error) while the GUI is being built: the server already
             # serves and the session may already drive the fish; stop both
-            session = getattr(self, "session", None)
-            if session is not None:
-                session.close()
+            self.session.close()
             self.server.stop()
             raise
 
     def _build(
         self,
         config: Config,
-        world: WorldKind,
-        scenario: str,
-        seed: int,
-        world_factory: WorldFactory,
         preset: str | None,
         config_path: str | None,
         replay: ReplayLog | None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
-        self.session = Session(
-            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
-        )
         self.scene = TankScene(self.server, config)
         self.panel = Panel(
             self.server,
@@ -184,15 +180,14 @@ class Console:
 
 
 def _config_from_args(args: argparse.Namespace) -> Config:
-    path = getattr(args, "config", None)
-    config = load_config(path, method_config(getattr(args, "method", None) or "defaults"))
+    config = load_config(args.config, method_config(args.method or "defaults"))
     cc = config.console
     updates: dict[str, object] = {}
-    if getattr(args, "host", None):
+    if args.host:
         updates["host"] = args.host
-    if getattr(args, "port", None) is not None:
+    if args.port is not None:
         updates["port"] = int(args.port)
-    if getattr(args, "passphrase", None) is not None:
+    if args.passphrase is not None:
         updates["passphrase"] = args.passphrase
     if updates:
         config = config.replace(console=dataclasses.replace(cc, **updates))
@@ -203,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     """``boxfish console``: start the console, print its address, serve until Ctrl-C."""
     config = _config_from_args(args)
     replay: ReplayLog | None = None
-    if getattr(args, "replay", None):
+    if args.replay:
         try:
             replay = load_replay(args.replay)
         except ReplayError as e:
@@ -212,13 +207,13 @@ def run(args: argparse.Namespace) -> int:
         # the scene shows the tank, box and fish the trial ran with
         config = replay.config.replace(console=config.console)
         print(f"boxfish console: replaying {replay.summary}")
-    scenario = getattr(args, "scenario", "paper") or "paper"
-    seed = int(getattr(args, "seed", 0) or 0)
+    scenario = args.scenario or "paper"
+    seed = int(args.seed or 0)
     resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
-    world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" and replay is None else "sim"
+    world: WorldKind = "hw" if args.world == "hw" and replay is None else "sim"
     if world == "hw" and not hardware_available():
         print("boxfish console: hardware world unavailable (hw.tank does not import)")
-    if getattr(args, "preset", None):
+    if args.preset:
         from core.presets import apply_preset
 
         config = apply_preset(config, args.preset)  # a bad preset is a ConfigError naming the key
@@ -239,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
             scenario=scenario,
             seed=seed,
             world_factory=default_world_factory,
-            preset=getattr(args, "preset", None) or None,
-            config_path=getattr(args, "config", None),
+            preset=args.preset or None,
+            config_path=args.config,
             replay=replay,
         )
         if console.port != cc.port:

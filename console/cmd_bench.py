@@ -115,7 +115,7 @@ def bench(config: Config, repeat: int = 2000) -> dict:
 def run(args: argparse.Namespace) -> int:
     config = load_run_config(args)
     result = bench(config, repeat=max(100, int(args.repeat)))
-    if getattr(args, "vision", False):
+    if args.vision:
         import dataclasses
 
         from hw.vision.bench import run_vision_benchmark
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             m: dataclasses.asdict(run_vision_benchmark(config, m, frames=200))
             for m in ("aruco", "colour")
         }
-    if getattr(args, "console", False):
+    if args.console:
         from console.render_bench import bench_render
 
         result["console_render"] = bench_render(config, frames=300)

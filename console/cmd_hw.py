@@ -324,7 +324,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     out = args.out or args.config
     if not out:
         return _fail("calibrate: say which config file to write (--out FILE or --config FILE)")
-    corners_text = getattr(args, "corners", None)
+    corners_text = args.corners
     if corners_text:
         try:
             corners = parse_corners(corners_text)

@@ -11,10 +11,13 @@ import argparse
 import json
 import sys
 import time
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from core.config import Config
 from core.scenarios import resolve
+
+if TYPE_CHECKING:
+    from trials.results import TrialResult
 
 __all__ = ["run_ablate", "run_batch", "run_trial"]
 
@@ -43,8 +46,8 @@ def run_trial(args: argparse.Namespace) -> int:
     config = _config(args)
     scenario = resolve(args.scenario, config, args.seed)
     extra: dict = {}
-    diagnose = bool(getattr(args, "diagnose", False))
-    if getattr(args, "hil", False):
+    diagnose = bool(args.diagnose)
+    if args.hil:
         if diagnose:
             print("boxfish: --diagnose runs on the simulator only, not with --hil", file=sys.stderr)
             return 2
@@ -119,8 +122,8 @@ class _Progress:
         self._t0 = time.perf_counter()
         self._wins = 0
 
-    def __call__(self, done: int, total: int, result: object) -> None:
-        if getattr(result, "success", False):
+    def __call__(self, done: int, total: int, result: TrialResult) -> None:
+        if result.success:
             self._wins += 1
         filled = int(self._width * done / total)
         elapsed = time.perf_counter() - self._t0
@@ -149,7 +152,7 @@ def run_batch(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         progress=_Progress(sys.stderr),
-        diagnose=bool(getattr(args, "diagnose", False)),
+        diagnose=bool(args.diagnose),
     )
     diag = result.diagnostics(config.cca.goal_radius_m)
     if args.json:
