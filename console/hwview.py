@@ -22,6 +22,8 @@ colour mode a false-colour mask preview of every HSV range in force, shared by a
 browsers. Operators also get the vision mode, six sliders for one HSV range at a time,
 "Save thresholds", and "Calibrate": click the four tank corners on the raw frame, and
 the homography, the tank and the ``[camera] corners_px`` of the ``--config`` file follow.
+Where an operator is in that clicking is a :class:`console.corner_clicks.CornerClicks`
+(a frozen value, no GUI); this module draws it and turns clicks into its steps.
 
 The image is updated at ``image_hz`` (5 Hz) and only for a new frame or new settings:
 warping a 1280 x 720 frame to 800 x 550 and encoding it as JPEG costs about 1.5 ms of
