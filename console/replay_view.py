@@ -16,6 +16,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import viser
 
@@ -44,7 +45,9 @@ __all__ = ["ReplayControls", "report_html"]
 
 logger = logging.getLogger(__name__)
 
-_PlayerWidget = viser.GuiButtonHandle | viser.GuiDropdownHandle[str] | viser.GuiSliderHandle[float]
+_PlayerWidget: TypeAlias = (
+    viser.GuiButtonHandle | viser.GuiDropdownHandle[str] | viser.GuiSliderHandle[float]
+)
 """A widget of the player (hidden while no replay is shown)."""
 
 

@@ -751,7 +751,7 @@ class TankScene:
         )
 
     # --- drawing ----------------------------------------------------------------------
-    def _set(self, handle: Any, prop: str, value: Any) -> None:
+    def _set(self, handle: viser.SceneNodeHandle, prop: str, value: Any) -> None:
         """Assign a node property only when it changed (viser's own check is slower)."""
         key = (id(handle), prop)
         if self._props.get(key) == value:
@@ -762,7 +762,9 @@ class TankScene:
         else:
             setattr(handle, prop, value)
 
-    def _set_near(self, handle: Any, prop: str, value: tuple[float, ...], tol: float) -> None:
+    def _set_near(
+        self, handle: viser.SceneNodeHandle, prop: str, value: tuple[float, ...], tol: float
+    ) -> None:
         """Like :meth:`_set`, but ignore changes smaller than ``tol`` in every component."""
         key = (id(handle), prop)
         old = self._props.get(key)
@@ -771,7 +773,7 @@ class TankScene:
         self._props[key] = value
         write_pose(handle, prop, value)
 
-    def _set_array(self, handle: Any, prop: str, value: np.ndarray) -> None:
+    def _set_array(self, handle: viser.SceneNodeHandle, prop: str, value: np.ndarray) -> None:
         self._props.pop((id(handle), prop), None)
         setattr(handle, prop, value)
 
