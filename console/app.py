@@ -7,53 +7,35 @@ draws the latest snapshot inside ``server.atomic()``. :func:`run` is the command
 
 The server binds ``console.host`` (127.0.0.1 by default). Listening anywhere else
 (``--host 0.0.0.0``, a LAN address, 127.0.0.2) needs an operator passphrase; without
-one the console refuses to start. Share tunnels are refused whoever asks.
+one the console refuses to start. Share tunnels are refused whoever asks
+(:class:`console.access.ConsoleServer`).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import signal
 import sys
 import threading
 import time
-import traceback
 
-import viser
-
+from console.access import Access, ConsoleServer, is_loopback
 from console.hwview import HardwareView
-from console.panel import Access, Panel, is_loopback
-from console.replay import ReplayControls, ReplayError, ReplayLog, load_replay
+from console.panel import Panel
+from console.replay import ReplayError, ReplayLog, load_replay
+from console.replay_view import ReplayControls
 from console.scene import TankScene
-from console.session import (
-    Session,
-    Snapshot,
-    WorldFactory,
-    WorldKind,
-    default_world_factory,
-    hardware_available,
-)
+from console.session import Session, WorldFactory, default_world_factory, hardware_available
+from console.snapshot import Snapshot, WorldKind
 from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
 
-__all__ = ["Console", "ConsoleServer", "run"]
+__all__ = ["Console", "run"]
 
-
-class ConsoleServer(viser.ViserServer):
-    """A viser server that never opens a public share tunnel.
-
-    viser lets any connected browser ask for a share URL (a tunnel through a public
-    relay); the console must not be reachable that way, so the request is refused.
-    """
-
-    refused_share_requests: int = 0
-
-    def request_share_url(self, verbose: bool = True) -> str | None:  # noqa: ARG002
-        self.refused_share_requests += 1
-        print("boxfish console: refused a request to open a public share tunnel")
-        return None
+logger = logging.getLogger(__name__)
 
 
 class Console:
@@ -101,34 +83,30 @@ class Console:
                 "give --passphrase or set it in the config",
             )
         self.config = config
+        # the session first: it is started only once the GUI is built, so if building it
+        # fails there is no thread yet (closing a session never started is harmless)
+        self.session = Session(
+            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
+        )
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
         try:
-            self._build(config, world, scenario, seed, world_factory, preset, config_path, replay)
+            self._build(config, preset, config_path, replay)
         except BaseException:
             # a Ctrl-C (or an error) while the GUI is being built: the server already
             # serves and the session may already drive the fish; stop both
-            session = getattr(self, "session", None)
-            if session is not None:
-                session.close()
+            self.session.close()
             self.server.stop()
             raise
 
     def _build(
         self,
         config: Config,
-        world: WorldKind,
-        scenario: str,
-        seed: int,
-        world_factory: WorldFactory,
         preset: str | None,
         config_path: str | None,
         replay: ReplayLog | None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
-        self.session = Session(
-            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
-        )
         self.scene = TankScene(self.server, config)
         self.panel = Panel(
             self.server,
@@ -183,8 +161,8 @@ class Console:
                 if drawn:
                     self.frame_ms.append((time.perf_counter() - t0) * 1000.0)
                     del self.frame_ms[:-300]
-            except Exception:  # rendering must never take the console down
-                traceback.print_exc()
+            except Exception:  # the render thread's boundary: it must never stop drawing
+                logger.exception("render loop: drawing a frame failed")
             next_due += period
             now = time.monotonic()
             if next_due < now:
@@ -202,15 +180,14 @@ class Console:
 
 
 def _config_from_args(args: argparse.Namespace) -> Config:
-    path = getattr(args, "config", None)
-    config = load_config(path, method_config(getattr(args, "method", None) or "defaults"))
+    config = load_config(args.config, method_config(args.method or "defaults"))
     cc = config.console
     updates: dict[str, object] = {}
-    if getattr(args, "host", None):
+    if args.host:
         updates["host"] = args.host
-    if getattr(args, "port", None) is not None:
+    if args.port is not None:
         updates["port"] = int(args.port)
-    if getattr(args, "passphrase", None) is not None:
+    if args.passphrase is not None:
         updates["passphrase"] = args.passphrase
     if updates:
         config = config.replace(console=dataclasses.replace(cc, **updates))
@@ -221,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     """``boxfish console``: start the console, print its address, serve until Ctrl-C."""
     config = _config_from_args(args)
     replay: ReplayLog | None = None
-    if getattr(args, "replay", None):
+    if args.replay:
         try:
             replay = load_replay(args.replay)
         except ReplayError as e:
@@ -230,13 +207,13 @@ def run(args: argparse.Namespace) -> int:
         # the scene shows the tank, box and fish the trial ran with
         config = replay.config.replace(console=config.console)
         print(f"boxfish console: replaying {replay.summary}")
-    scenario = getattr(args, "scenario", "paper") or "paper"
-    seed = int(getattr(args, "seed", 0) or 0)
+    scenario = args.scenario or "paper"
+    seed = int(args.seed or 0)
     resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
-    world: WorldKind = "hw" if getattr(args, "world", "sim") == "hw" and replay is None else "sim"
+    world: WorldKind = "hw" if args.world == "hw" and replay is None else "sim"
     if world == "hw" and not hardware_available():
         print("boxfish console: hardware world unavailable (hw.tank does not import)")
-    if getattr(args, "preset", None):
+    if args.preset:
         from core.presets import apply_preset
 
         config = apply_preset(config, args.preset)  # a bad preset is a ConfigError naming the key
@@ -257,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
             scenario=scenario,
             seed=seed,
             world_factory=default_world_factory,
-            preset=getattr(args, "preset", None) or None,
-            config_path=getattr(args, "config", None),
+            preset=args.preset or None,
+            config_path=args.config,
             replay=replay,
         )
         if console.port != cc.port:

@@ -3,7 +3,7 @@ calibration.
 
 When the world has a camera (:func:`console.session.camera_world`: the tank, or the
 hardware-in-the-loop world), :class:`HardwareView` draws, from each snapshot's
-:class:`~console.session.CameraState`:
+:class:`~console.snapshot.CameraState`:
 
 =============================  ======================================================
 ``/camera/image``              the newest frame warped into the tank frame (3.2 x 2.2 m,
@@ -22,6 +22,8 @@ colour mode a false-colour mask preview of every HSV range in force, shared by a
 browsers. Operators also get the vision mode, six sliders for one HSV range at a time,
 "Save thresholds", and "Calibrate": click the four tank corners on the raw frame, and
 the homography, the tank and the ``[camera] corners_px`` of the ``--config`` file follow.
+Where an operator is in that clicking is a :class:`console.corner_clicks.CornerClicks`
+(a frozen value, no GUI); this module draws it and turns clicks into its steps.
 
 The image is updated at ``image_hz`` (5 Hz) and only for a new frame or new settings:
 warping a 1280 x 720 frame to 800 x 550 and encoding it as JPEG costs about 1.5 ms of
@@ -34,36 +36,35 @@ session applies it between ticks and writes the config file.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
 import viser
 
-from console.panel import Panel, refuse
+from console.access import refuse
+from console.commands import HSV_NAMES, SaveCamera, SetCorners, SetHsv, SetVisionMode, vision_value
+from console.corner_clicks import CORNER_NAMES, CornerClicks, ray_on_plane
+from console.panel import Panel
 from console.scene import TankScene
-from console.session import (
-    HSV_NAMES,
-    CameraState,
-    SaveCamera,
-    Session,
-    SetCorners,
-    SetHsv,
-    SetVisionMode,
-    Snapshot,
-    vision_value,
-)
+from console.session import Session
+from console.snapshot import CameraState, Snapshot
 from core.config import Config, ConfigError, TankConfig, VisionConfig
+
+if TYPE_CHECKING:
+    from hw.vision.calibration import Calibration
+    from hw.vision.capture import Frame
+    from hw.vision.detect import Detection
 
 __all__ = [
     "CALIBRATE_FRAME",
     "CAMERA_IMAGE",
-    "CORNER_NAMES",
     "HSV_LABELS",
     "HardwareView",
     "TankWarp",
@@ -74,12 +75,11 @@ __all__ = [
     "mask_preview",
 ]
 
+logger = logging.getLogger(__name__)
+
 CAMERA = "/camera"
 CAMERA_IMAGE = "/camera/image"
 CALIBRATE_FRAME = "/calibrate/frame"
-
-CORNER_NAMES = ("lower-left (tank origin)", "lower-right", "upper-right", "upper-left")
-"""The order of ``camera.corners_px`` (as ``boxfish calibrate`` asks for them)."""
 
 HSV_LABELS: dict[str, str] = {
     "fish_head_hsv/0": "Fish 0 head",
@@ -138,7 +138,9 @@ class TankWarp:
         px_per_m: raster resolution [px/m].
     """
 
-    def __init__(self, calibration: Any, tank: TankConfig, *, px_per_m: float = 250.0) -> None:
+    def __init__(
+        self, calibration: Calibration, tank: TankConfig, *, px_per_m: float = 250.0
+    ) -> None:
         self.calibration = calibration
         self.size = (round(tank.length_m * px_per_m), round(tank.width_m * px_per_m))
         w, h = self.size
@@ -164,7 +166,7 @@ class TankWarp:
 
 
 def hsv_masks(image_bgr: np.ndarray, vision: VisionConfig) -> dict[str, np.ndarray]:
-    """One mask per HSV range in force (:data:`console.session.HSV_NAMES`), through the
+    """One mask per HSV range in force (:data:`console.commands.HSV_NAMES`), through the
     detector's own thresholding (``hw.vision.detect.in_hsv_range``)."""
     from hw.vision.detect import in_hsv_range
 
@@ -234,27 +236,30 @@ class _Operator:
     """The Camera-tab widgets of one operator's browser, and its calibration."""
 
     client: viser.ClientHandle
-    mode: Any = None
-    range: Any = None
-    sliders: list[Any] = field(default_factory=list)
-    save_vision: Any = None
-    calibrate: Any = None
-    undo: Any = None
-    cancel: Any = None
-    save_corners: Any = None
-    prompt: Any = None
-    show_image: Any = None
+    show_image: viser.GuiCheckboxHandle
+    mode: viser.GuiDropdownHandle[Literal["aruco", "colour"]]
+    range: viser.GuiDropdownHandle[str]
+    sliders: tuple[viser.GuiSliderHandle[int], ...]
+    """H, S, V low, then H, S, V high of the range shown."""
+    save_vision: viser.GuiButtonHandle
+    prompt: viser.GuiMarkdownHandle
+    calibrate: viser.GuiButtonHandle
+    undo: viser.GuiButtonHandle
+    cancel: viser.GuiButtonHandle
+    save_corners: viser.GuiButtonHandle
     shown: tuple[str, tuple[int, ...], str] | None = None
     """(range name, values, mode) the widgets show."""
     sent_s: float = 0.0
     """When this browser last changed a threshold (its widgets are not overwritten
     for a moment, so a slider being dragged does not jump back)."""
-    frame: np.ndarray | None = None
-    """The raw frame being calibrated on, or None."""
-    corners: list[tuple[float, float]] = field(default_factory=list)
-    corner_nodes: list[Any] = field(default_factory=list)
-    frame_node: Any = None
-    water_shadow: Any = None
+    clicks: CornerClicks = CornerClicks()
+    """Where this operator's calibration by clicking is (:mod:`console.corner_clicks`)."""
+    corner_nodes: list[viser.IcosphereHandle] = field(default_factory=list)
+    """The clicked corners' markers (their labels are children)."""
+    frame_node: viser.ImageHandle | None = None
+    """The raw frame shown while calibrating."""
+    water_shadow: viser.MeshHandle | None = None
+    """Hides the shared camera image in this browser while its checkbox is off."""
 
 
 # ------------------------------------------------------------------------- the view
@@ -335,8 +340,8 @@ class HardwareView:
         )
         from hw.vision.detect import targets
 
-        self.marks: dict[str, Any] = {}
-        self.labels: dict[str, Any] = {}
+        self.marks: dict[str, viser.LineSegmentsHandle] = {}
+        self.labels: dict[str, viser.LabelHandle] = {}
         for target in targets(2):
             self.marks[target] = sc.add_line_segments(
                 detection_node(target),
@@ -378,42 +383,39 @@ class HardwareView:
         snap = self.session.latest
         cam = snap.camera
         vision = cam.vision if cam is not None else self.config.vision
-        op = _Operator(client=client)
         first = HSV_NAMES[0]
         path = self.config_path
+        ranges: tuple[str, ...] = tuple(HSV_LABELS[n] for n in HSV_NAMES)
+        values = vision_value(vision, first)
         with self._tab_lock, self.tab:
-            op.show_image = gui.add_checkbox(
+            show_image = gui.add_checkbox(
                 "Camera image", True, hint="Show the live image in this browser", order=4
             )
             folder = gui.add_folder("Colour thresholds", order=10, expand_by_default=True)
             with folder:
-                op.mode = gui.add_dropdown(
+                mode = gui.add_dropdown(
                     "Vision mode", ("aruco", "colour"), initial_value=vision.mode, order=10.0
                 )
-                op.range = gui.add_dropdown(
-                    "Range",
-                    tuple(HSV_LABELS[n] for n in HSV_NAMES),
-                    initial_value=HSV_LABELS[first],
-                    order=10.1,
+                range_ = gui.add_dropdown(
+                    "Range", ranges, initial_value=HSV_LABELS[first], order=10.1
                 )
-                values = vision_value(vision, first)
-                for k, (label, top) in enumerate(_SLIDERS):
-                    op.sliders.append(
-                        gui.add_slider(
-                            label,
-                            min=0,
-                            max=top,
-                            step=1,
-                            initial_value=values[k],
-                            order=10.2 + 0.01 * k,
-                        )
+                sliders = tuple(
+                    gui.add_slider(
+                        label,
+                        min=0,
+                        max=top,
+                        step=1,
+                        initial_value=values[k],
+                        order=10.2 + 0.01 * k,
                     )
+                    for k, (label, top) in enumerate(_SLIDERS)
+                )
                 gui.add_markdown(
                     "<small>OpenCV scale: H 0-179, S and V 0-255; H low above H high "
                     "wraps through red.</small>",
                     order=10.3,
                 )
-                op.save_vision = gui.add_button(
+                save_vision = gui.add_button(
                     "Save thresholds" + (f" to {path}" if path else ""),
                     icon=viser.Icon.DEVICE_FLOPPY,
                     disabled=path is None,
@@ -422,17 +424,30 @@ class HardwareView:
                 )
             folder = gui.add_folder("Calibration", order=20, expand_by_default=True)
             with folder:
-                op.prompt = gui.add_markdown(self._calibration_prompt(op), order=20.0)
-                op.calibrate = gui.add_button(
+                prompt = gui.add_markdown(CornerClicks().prompt(path), order=20.0)
+                calibrate = gui.add_button(
                     "Calibrate: click the tank corners",
                     icon=viser.Icon.CROSSHAIR,
                     order=20.1,
                 )
-                op.undo = gui.add_button("Undo corner", disabled=True, order=20.2)
-                op.cancel = gui.add_button("Cancel", disabled=True, order=20.3)
-                op.save_corners = gui.add_button(
+                undo = gui.add_button("Undo corner", disabled=True, order=20.2)
+                cancel = gui.add_button("Cancel", disabled=True, order=20.3)
+                save_corners = gui.add_button(
                     "Save calibration", color="green", disabled=True, order=20.4
                 )
+        op = _Operator(
+            client=client,
+            show_image=show_image,
+            mode=mode,
+            range=range_,
+            sliders=sliders,
+            save_vision=save_vision,
+            prompt=prompt,
+            calibrate=calibrate,
+            undo=undo,
+            cancel=cancel,
+            save_corners=save_corners,
+        )
         op.shown = (first, values, vision.mode)
         with self._lock:
             self._operators[client.client_id] = op
@@ -465,11 +480,25 @@ class HardwareView:
                 op.shown = (name, hsv, op.shown[2] if op.shown else "")
                 self.set_hsv(event.client_id, name, hsv, client=event.client)
 
-        op.save_vision.on_click(lambda e: self.save_vision(e.client_id, client=e.client))
-        op.calibrate.on_click(lambda e: self.begin_calibration(e.client_id, client=e.client))
-        op.undo.on_click(lambda e: self.undo_corner(e.client_id))
-        op.cancel.on_click(lambda e: self.end_calibration(e.client_id))
-        op.save_corners.on_click(lambda e: self.save_calibration(e.client_id, client=e.client))
+        @op.save_vision.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.save_vision(event.client_id, client=event.client)
+
+        @op.calibrate.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.begin_calibration(event.client_id, client=event.client)
+
+        @op.undo.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.undo_corner(event.client_id)
+
+        @op.cancel.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.end_calibration(event.client_id)
+
+        @op.save_corners.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.save_calibration(event.client_id, client=event.client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -553,7 +582,7 @@ class HardwareView:
         if mode not in ("aruco", "colour"):
             refuse(client, f"Unknown vision mode {mode!r}.")
             return False
-        return self.panel.submit(client_id, SetVisionMode(mode), client=client)  # type: ignore[arg-type]
+        return self.panel.submit(client_id, SetVisionMode(mode), client=client)
 
     def save_vision(
         self, client_id: int | None, *, client: viser.ClientHandle | None = None
@@ -583,19 +612,17 @@ class HardwareView:
         if frame is None:
             refuse(op.client, "No camera frame to calibrate on.")
             return False
-        h, w = frame.shape[:2]
-        t = self.config.tank
-        k = min((t.length_m + 0.3) / w, (t.width_m + 0.3) / h)  # metres per image pixel
+        clicks = CornerClicks.begin(frame, self.config.tank)
+        assert clicks.placement is not None  # begin() places the frame
+        (w_m, h_m), (cx, cy) = clicks.placement.size_m, clicks.placement.centre_m
         rgb = np.ascontiguousarray(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)[::-1])
         with self._lock:
             self._clear_calibration(op)
-            op.frame = frame
-            op.corners = []
+            op.clicks = clicks
             # viser lays an image's first row at -y: flipped, image up is scene +y
             op.frame_node = op.client.scene.add_image(
-                CALIBRATE_FRAME, rgb, w * k, h * k, format="jpeg", jpeg_quality=90,
-                cast_shadow=False, receive_shadow=False,
-                position=(0.5 * t.length_m, 0.5 * t.width_m, _Z_CALIBRATE),
+                CALIBRATE_FRAME, rgb, w_m, h_m, format="jpeg", jpeg_quality=90,
+                cast_shadow=False, receive_shadow=False, position=(cx, cy, _Z_CALIBRATE),
             )  # fmt: skip
 
         def on_click(event: viser.SceneClickEvent) -> None:
@@ -619,19 +646,6 @@ class HardwareView:
             return None
         return None if frame is None else np.asarray(frame.image)
 
-    def pixel_of(self, op: _Operator, x: float, y: float) -> tuple[float, float] | None:
-        """Scene point on the raw frame -> image pixel (u right, v down) [px]."""
-        if op.frame is None:
-            return None
-        h, w = op.frame.shape[:2]
-        t = self.config.tank
-        k = min((t.length_m + 0.3) / w, (t.width_m + 0.3) / h)
-        u = (x - 0.5 * t.length_m) / k + 0.5 * w
-        v = 0.5 * h - (y - 0.5 * t.width_m) / k
-        if not (0.0 <= u <= w and 0.0 <= v <= h):
-            return None
-        return (u, v)
-
     def click_corner(
         self,
         client_id: int | None,
@@ -642,20 +656,19 @@ class HardwareView:
         if not self._gate(client_id, "click a calibration corner", None) or client_id is None:
             return None
         op = self.operator(client_id)
-        if op is None or op.frame is None:
+        if op is None or not op.clicks.calibrating:
             return None
-        ox, oy, oz = origin
-        dx, dy, dz = direction
-        if abs(dz) < 1e-12 or (_Z_CALIBRATE - oz) / dz <= 0:
+        hit = ray_on_plane(origin, direction, _Z_CALIBRATE)
+        if hit is None:
             return None
-        s = (_Z_CALIBRATE - oz) / dz
-        x, y = ox + s * dx, oy + s * dy
-        uv = self.pixel_of(op, x, y)
+        x, y = hit
         with self._lock:
-            if uv is None or len(op.corners) >= 4:
-                return None
-            i = len(op.corners)
-            op.corners.append(uv)
+            before = op.clicks
+            op.clicks = before.clicked(x, y)
+            if op.clicks is before:
+                return None  # off the frame, or all four corners are in
+            i = len(before.corners)
+            uv = op.clicks.corners[i]
             sc = op.client.scene
             op.corner_nodes.append(
                 sc.add_icosphere(
@@ -679,8 +692,8 @@ class HardwareView:
         if op is None:
             return
         with self._lock:
-            if op.corners:
-                op.corners.pop()
+            if op.clicks.can_undo:
+                op.clicks = op.clicks.undone()
                 op.corner_nodes.pop().remove()
         self._sync_calibration(op)
 
@@ -701,7 +714,7 @@ class HardwareView:
         from hw.vision.calibration import Calibration, CalibrationError, tank_corners_m
 
         op = self.operator(client_id) if client_id is not None else None
-        corners = tuple(op.corners) if op is not None else ()
+        corners = op.clicks.corners if op is not None else ()
         if len(corners) != 4:
             if not self._gate(client_id, "save a calibration", client):
                 return False
@@ -731,7 +744,7 @@ class HardwareView:
 
     def _gate(self, client_id: int | None, what: str, client: viser.ClientHandle | None) -> bool:
         """The panel's operator check, for actions that are not (yet) a command."""
-        return self.panel.allow(client_id, what, client=client)
+        return self.panel.gate.allow(client_id, what, client=client)
 
     def _clear_calibration(self, op: _Operator) -> None:
         for node in op.corner_nodes:
@@ -740,31 +753,16 @@ class HardwareView:
         if op.frame_node is not None:
             op.frame_node.remove()
             op.frame_node = None
-        op.frame = None
-        op.corners = []
-
-    def _calibration_prompt(self, op: _Operator) -> str:
-        if op.frame is None:
-            where = f" and saved into `{self.config_path}`" if self.config_path else ""
-            return (
-                "Click the four tank corners on the raw camera frame; the homography is "
-                f"computed{where}."
-            )
-        n = len(op.corners)
-        if n >= 4:
-            return "All four corners set: press **Save calibration** (or undo)."
-        return f"Click the tank's **{CORNER_NAMES[n]}** corner ({n}/4)."
+        op.clicks = CornerClicks()
 
     def _sync_calibration(self, op: _Operator) -> None:
         with self._lock:
-            calibrating = op.frame is not None
-            n = len(op.corners)
-            prompt = self._calibration_prompt(op)
-        op.prompt.content = prompt
-        op.calibrate.disabled = calibrating
-        op.undo.disabled = not calibrating or n == 0
-        op.cancel.disabled = not calibrating
-        op.save_corners.disabled = not calibrating or n < 4
+            clicks = op.clicks
+        op.prompt.content = clicks.prompt(self.config_path)
+        op.calibrate.disabled = clicks.calibrating
+        op.undo.disabled = not clicks.can_undo
+        op.cancel.disabled = not clicks.calibrating
+        op.save_corners.disabled = not clicks.can_save
 
     # --- drawing (render thread) ------------------------------------------------------
     def update(self, snap: Snapshot) -> None:
@@ -778,12 +776,14 @@ class HardwareView:
                 self._status_text = text
                 self.status.content = text
         cam = snap.camera
-        if cam is None or not cam.live or cam.frame is None or cam.calibration is None:
+        frame = cam.frame if cam is not None and cam.live else None
+        calibration = cam.calibration if cam is not None else None
+        if cam is None or frame is None or calibration is None:
             if self._showing:
                 self._hide()
             return
         self._sync_operators(cam, now)
-        key = (cam.frame.number, id(cam.calibration), id(cam.vision))
+        key = (frame.number, id(calibration), id(cam.vision))
         if key == self._drawn:
             return
         settings_changed = key[1:] != self._drawn[1:]
@@ -791,14 +791,14 @@ class HardwareView:
             return
         self._last_image_s = now
         self._drawn = key
-        self._draw(cam)
+        self._draw(cam, frame, calibration)
 
-    def _draw(self, cam: CameraState) -> None:
+    def _draw(self, cam: CameraState, frame: Frame, calibration: Calibration) -> None:
         t0 = time.perf_counter()
         warp = self._warp
-        if warp is None or warp.calibration is not cam.calibration:
-            warp = self._warp = TankWarp(cam.calibration, self.config.tank, px_per_m=self._px_per_m)
-        raster = warp.apply(np.asarray(cam.frame.image))
+        if warp is None or warp.calibration is not calibration:
+            warp = self._warp = TankWarp(calibration, self.config.tank, px_per_m=self._px_per_m)
+        raster = warp.apply(np.asarray(frame.image))
         rgb = cv2.cvtColor(raster, cv2.COLOR_BGR2RGB)
         colour = cam.vision.mode == "colour"
         preview, counts = mask_preview(raster, cam.vision) if colour else (None, {})
@@ -823,7 +823,7 @@ class HardwareView:
         self.update_ms.append((time.perf_counter() - t0) * 1000.0)
         del self.update_ms[:-200]
 
-    def _draw_marks(self, detections: Mapping[str, Any]) -> None:
+    def _draw_marks(self, detections: Mapping[str, Detection]) -> None:
         for target, mark in self.marks.items():
             det = detections.get(target)
             label = self.labels[target]
@@ -866,8 +866,8 @@ class HardwareView:
                 continue
             try:
                 self._show_range(op, self._range_of(op))
-            except Exception:  # a browser that just left
-                pass
+            except Exception:  # one browser's failure must not stop the others' updates
+                logger.exception("syncing the thresholds of client %d", op.client.client_id)
 
     def _status(self, snap: Snapshot) -> str:
         cam = snap.camera
@@ -883,20 +883,17 @@ class HardwareView:
             )
         h = cam.health
         frame = cam.frame
-        parts = [f"**Camera** {getattr(h, 'camera', '?')}"]
+        parts = [f"**Camera** {h.camera if h is not None else '?'}"]
         if frame is not None:
             parts.append(f"frame {frame.number}")
-        age = getattr(h, "frame_age_s", math.nan)
-        if isinstance(age, float) and math.isfinite(age):
-            parts.append(f"{age * 1000:.0f} ms old")
-        vms = getattr(h, "vision_ms", math.nan)
-        if isinstance(vms, float) and math.isfinite(vms):
-            parts.append(f"vision {vms:.1f} ms")
+        if h is not None and math.isfinite(h.frame_age_s):
+            parts.append(f"{h.frame_age_s * 1000:.0f} ms old")
+        if h is not None and math.isfinite(h.vision_ms):
+            parts.append(f"vision {h.vision_ms:.1f} ms")
         parts.append(f"mode {cam.vision.mode}")
-        link = getattr(h, "link", "")
-        if link:
-            parts.append(f"radio {link}")
-        stop = getattr(h, "stop_reason", "")
+        if h is not None and h.link:
+            parts.append(f"radio {h.link}")
+        stop = h.stop_reason if h is not None else ""
         lines = [" · ".join(parts)]
         if stop:
             lines.append(f"Fish stopped: {stop}")

@@ -24,7 +24,7 @@ they are all defined here:
 ``/trails/fish0``          trails of the fish and ``/trails/box``
 =========================  ==========================================================
 
-Everything drawn comes from the :class:`~console.session.Snapshot` (the decision,
+Everything drawn comes from the :class:`~console.snapshot.Snapshot` (the decision,
 the poses, the trails); this module only samples circles and arcs into line
 segments. :meth:`TankScene.draw` updates the existing node handles in place inside
 ``server.atomic()`` (so drag bindings survive and a frame costs well under 1 ms).
@@ -47,7 +47,7 @@ import numpy as np
 import viser
 from viser import _messages as _viser_messages
 
-from console.session import Snapshot
+from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, Role, Situation
 from core.geometry import Arc, Circle, Line, Path, Pose
@@ -751,7 +751,7 @@ class TankScene:
         )
 
     # --- drawing ----------------------------------------------------------------------
-    def _set(self, handle: Any, prop: str, value: Any) -> None:
+    def _set(self, handle: viser.SceneNodeHandle, prop: str, value: Any) -> None:
         """Assign a node property only when it changed (viser's own check is slower)."""
         key = (id(handle), prop)
         if self._props.get(key) == value:
@@ -762,7 +762,9 @@ class TankScene:
         else:
             setattr(handle, prop, value)
 
-    def _set_near(self, handle: Any, prop: str, value: tuple[float, ...], tol: float) -> None:
+    def _set_near(
+        self, handle: viser.SceneNodeHandle, prop: str, value: tuple[float, ...], tol: float
+    ) -> None:
         """Like :meth:`_set`, but ignore changes smaller than ``tol`` in every component."""
         key = (id(handle), prop)
         old = self._props.get(key)
@@ -771,7 +773,7 @@ class TankScene:
         self._props[key] = value
         write_pose(handle, prop, value)
 
-    def _set_array(self, handle: Any, prop: str, value: np.ndarray) -> None:
+    def _set_array(self, handle: viser.SceneNodeHandle, prop: str, value: np.ndarray) -> None:
         self._props.pop((id(handle), prop), None)
         setattr(handle, prop, value)
 

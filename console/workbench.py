@@ -18,7 +18,7 @@ For the synchronising controller (WL, WR -> VL, VR) and the pushing controller
   an Evaluate button scoring the tuning on N seeded random trials against the last saved
   preset (or the paper defaults) on the same seeds.
 
-Every change goes to the running controller as one :class:`~console.session.SetFuzzy`
+Every change goes to the running controller as one :class:`~console.commands.SetFuzzy`
 through :meth:`Panel.submit` (the operator gate), so it takes effect at the next tick
 with no restart. The fuzzy logic stays in core: edits are :class:`~console.tuning.Tuning`
 methods over ``core.fuzzy.replace_*``, which validate them; a refused edit shows core's
@@ -34,32 +34,30 @@ trials in background processes.
 from __future__ import annotations
 
 import html
+import logging
 import math
 import re
 import threading
 import time
-import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.commands import SetFuzzy
 from console.panel import Panel
-from console.scene import PALETTE
-from console.session import Session, SetFuzzy, Snapshot
+from console.session import Session
+from console.snapshot import Snapshot
 from console.tuning import (
     CONTROLLERS,
     DEFUZZ_LABELS,
     TITLES,
-    Comparison,
     ControllerName,
     DisplayUnit,
     EvalStatus,
     Evaluator,
-    Figures,
     Tuning,
     consequent_options,
     format_consequent,
@@ -68,36 +66,36 @@ from console.tuning import (
     structure,
     unit_of,
 )
+from console.workbench_render import (
+    OUTPUT_COLOURS,
+    Surface,
+    compute_surface,
+    curve_data,
+    header_html,
+    membership_data,
+    paper_rules,
+    results_html,
+    rgba,
+    rules_html,
+    set_colours,
+)
 from core.config import (
     Config,
     ConfigError,
     ControllerSpec,
     FuzzyConfig,
     VariableSpec,
-    paper_push_rules,
-    paper_sync_rules,
 )
 from core.decision import FuzzyTrace
-from core.fuzzy import FuzzyController, Variable, surface
+from core.fuzzy import FuzzyController, Variable
 from core.presets import list_presets, load_preset, save_preset
 
-__all__ = [
-    "Heatmap",
-    "Surface",
-    "Workbench",
-    "colormap",
-    "compute_surface",
-    "membership_data",
-    "render_heatmap",
-    "rules_html",
-]
+__all__ = ["Workbench"]
+
+logger = logging.getLogger(__name__)
 
 PLOT_HZ = 4.0
 """Rule viewer and input markers refresh rate [Hz]."""
-SURFACE_GRID = 61
-"""Grid points per input of the WL x WR heat map."""
-CURVE_GRID = 181
-"""Grid points of the theta curves."""
 NO_PRESET = "(no presets yet)"
 _PRESET_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _DEFUZZ_BY_LABEL = {v: k for k, v in DEFUZZ_LABELS.items()}
@@ -109,357 +107,6 @@ _DESCRIPTION = {
     "VR": "right fish speed",
     "theta": "box heading − goal bearing",
 }
-_SET_COLOURS_FEW = ("#2563eb", "#16a34a", "#dc2626", "#9333ea", "#ea580c")
-_SET_COLOURS_MANY = ("#1e3a8a", "#2563eb", "#38bdf8", "#4b5563", "#f59e0b", "#ea580c", "#b91c1c")
-
-
-def _hex(rgb: tuple[int, int, int]) -> str:
-    return "#{:02x}{:02x}{:02x}".format(*rgb)
-
-
-def _rgba(hex_colour: str, alpha: float) -> str:
-    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
-    return f"rgba({r},{g},{b},{alpha})"
-
-
-def set_colours(n: int) -> tuple[str, ...]:
-    """Colours of ``n`` sets, left to right (a diverging scale for many)."""
-    if n <= len(_SET_COLOURS_FEW):
-        return _SET_COLOURS_FEW[:n]
-    idx = np.linspace(0, len(_SET_COLOURS_MANY) - 1, n).round().astype(int)
-    return tuple(_SET_COLOURS_MANY[i] for i in idx)
-
-
-_OUTPUT_COLOURS = {"VL": _hex(PALETTE.left), "VR": _hex(PALETTE.right)}
-
-
-# -------------------------------------------------------------------------- plots
-
-
-def membership_data(
-    var: Variable, unit: DisplayUnit, marker: float | None = None, samples: int = 161
-) -> tuple[np.ndarray, ...]:
-    """uPlot data of a variable: x in the shown unit, each set's membership, and a
-    vertical line at ``marker`` [SI] (NaN elsewhere; clamped into the universe).
-
-    Breakpoints are sampled exactly, with a point just either side, so corners and
-    vertical edges are drawn as they are.
-    """
-    lo, hi = var.universe
-    pts = np.array([p for mf in var.terms.values() for p in mf.points], dtype=np.float64)
-    eps = 1e-9 * (hi - lo)
-    xs = np.unique(
-        np.clip(np.concatenate([np.linspace(lo, hi, samples), pts, pts - eps, pts + eps]), lo, hi)
-    )
-    line = np.full(xs.shape[0] + 2, np.nan)
-    if marker is not None and math.isfinite(marker):
-        m = min(max(float(marker), lo), hi)
-        k = int(np.searchsorted(xs, m))
-        xs = np.insert(xs, k, [m, m])
-        line[k], line[k + 1] = 0.0, 1.0
-    else:
-        line = np.full(xs.shape[0], np.nan)
-    sets = [mf.sample(xs) for mf in var.terms.values()]
-    return (xs * unit.scale, *sets, line)
-
-
-_VIRIDIS = np.array(
-    [
-        (68, 1, 84),
-        (71, 44, 122),
-        (59, 81, 139),
-        (44, 113, 142),
-        (33, 144, 141),
-        (39, 173, 129),
-        (92, 200, 99),
-        (170, 220, 50),
-        (253, 231, 37),
-    ],
-    dtype=np.float64,
-)
-
-
-def colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """RGB uint8 of ``values`` on a viridis-like scale from ``lo`` to ``hi``."""
-    t = np.clip((np.asarray(values, dtype=np.float64) - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
-    pos = t * (len(_VIRIDIS) - 1)
-    i = np.minimum(pos.astype(int), len(_VIRIDIS) - 2)
-    f = (pos - i)[..., None]
-    rgb = _VIRIDIS[i] * (1.0 - f) + _VIRIDIS[i + 1] * f
-    return rgb.round().astype(np.uint8)
-
-
-@dataclass(frozen=True)
-class Heatmap:
-    """A rendered control surface: the RGB image and where its panels are.
-
-    Attributes:
-        image: ``(H, W, 3)`` uint8.
-        panels: per output, the panel's pixel box ``(left, top, size)``.
-        x_range: the horizontal input's universe [SI]; ``y_range`` the vertical one's.
-    """
-
-    image: np.ndarray
-    panels: dict[str, tuple[int, int, int]]
-    x_range: tuple[float, float]
-    y_range: tuple[float, float]
-
-    def pixel(self, output: str, x: float, y: float) -> tuple[int, int]:
-        """Pixel of input point ``(x, y)`` [SI] in ``output``'s panel (clamped)."""
-        left, top, size = self.panels[output]
-        (x0, x1), (y0, y1) = self.x_range, self.y_range
-        u = min(max((x - x0) / (x1 - x0), 0.0), 1.0)
-        v = min(max((y - y0) / (y1 - y0), 0.0), 1.0)
-        return (left + round(u * (size - 1)), top + round((1.0 - v) * (size - 1)))
-
-    def with_marker(self, x: float | None, y: float | None) -> np.ndarray:
-        """The image with a ring at input point ``(x, y)`` [SI] in every panel."""
-        img = self.image
-        if x is None or y is None or not (math.isfinite(x) and math.isfinite(y)):
-            return img
-        img = img.copy()
-        h, w, _ = img.shape
-        yy, xx = np.mgrid[-9:10, -9:10]
-        r = np.hypot(xx, yy)
-        for out in self.panels:
-            px, py = self.pixel(out, x, y)
-            for radius, colour in ((7.5, (255, 255, 255)), (5.5, (17, 24, 39))):
-                ring = np.abs(r - radius) < 1.1
-                ys, xs = yy[ring] + py, xx[ring] + px
-                ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
-                img[ys[ok], xs[ok]] = colour
-        return img
-
-
-def _font(size: int) -> Any:
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1 has only the small bitmap font
-        return ImageFont.load_default()
-
-
-def render_heatmap(
-    xs: np.ndarray,
-    ys: np.ndarray,
-    values: dict[str, np.ndarray],
-    z_range: tuple[float, float],
-    *,
-    names: tuple[str, str],
-    x_unit: DisplayUnit,
-    y_unit: DisplayUnit,
-    z_unit: DisplayUnit,
-    step_z: float | None = None,
-) -> Heatmap:
-    """Draw each output over the (x, y) input plane side by side, with a colour bar.
-
-    Args:
-        xs, ys: the grids of the two inputs [SI].
-        values: per output an array ``[i, j]`` at ``(xs[i], ys[j])`` [SI]
-            (:func:`core.fuzzy.surface`'s layout).
-        z_range: the outputs' universe [SI] (the colour scale, fixed so edits compare).
-        names: the two inputs' names.
-        x_unit, y_unit, z_unit: display units.
-        step_z: iso-lines every ``step_z`` [SI] (None: 8 per range).
-
-    Returns:
-        The image (about 620 px wide: twice the panel's width, for sharp text).
-    """
-    from PIL import Image, ImageDraw
-
-    size, left, top, gap, bar_w = 232, 64, 48, 56, 18
-    outputs = list(values)
-    width = left + len(outputs) * size + (len(outputs) - 1) * gap + 28 + bar_w + 60
-    height = top + size + 70
-    img = np.full((height, width, 3), 255, dtype=np.uint8)
-    zlo, zhi = z_range
-    step = step_z if step_z is not None else (zhi - zlo) / 8.0
-    pick = (np.arange(size) * len(xs) / size).astype(int)
-    pick_y = (np.arange(size) * len(ys) / size).astype(int)
-    panels: dict[str, tuple[int, int, int]] = {}
-    for k, out in enumerate(outputs):
-        z = np.asarray(values[out])[np.ix_(pick, pick_y)]  # [x, y]
-        z = z.T[::-1]  # rows: y from top (high) to bottom (low)
-        rgb = colormap(z, zlo, zhi)
-        band = np.floor((z - zlo) / step)
-        edge = np.zeros_like(band, dtype=bool)
-        edge[:, 1:] |= band[:, 1:] != band[:, :-1]
-        edge[1:, :] |= band[1:, :] != band[:-1, :]
-        rgb[edge] = (rgb[edge] * 0.55).astype(np.uint8)  # iso-lines, darker
-        x0 = left + k * (size + gap)
-        img[top : top + size, x0 : x0 + size] = rgb
-        panels[out] = (x0, top, size)
-    bx = left + len(outputs) * size + (len(outputs) - 1) * gap + 28
-    ramp = np.linspace(zhi, zlo, size)[:, None].repeat(bar_w, axis=1)
-    img[top : top + size, bx : bx + bar_w] = colormap(ramp, zlo, zhi)
-
-    pil = Image.fromarray(img)
-    draw = ImageDraw.Draw(pil)
-    font, small = _font(28), _font(24)
-    ink, grey = (17, 24, 39), (92, 108, 128)
-    xname, yname = names
-    (xlo, xhi), (ylo, yhi) = (float(xs[0]), float(xs[-1])), (float(ys[0]), float(ys[-1]))
-    for out, (x0, y0, s) in panels.items():
-        draw.rectangle((x0 - 1, y0 - 1, x0 + s, y0 + s), outline=ink, width=1)
-        draw.text((x0 + s / 2, y0 - 8), f"{out} [{z_unit.label}]", fill=ink, font=font, anchor="mb")
-        for v in _ticks(xlo, xhi):
-            px = x0 + (v - xlo) / (xhi - xlo) * (s - 1)
-            draw.line((px, y0 + s, px, y0 + s + 5), fill=ink)
-            draw.text((px, y0 + s + 7), _fmt(x_unit.show(v)), fill=grey, font=small, anchor="mt")
-        draw.text(
-            (x0 + s / 2, y0 + s + 36),
-            f"{xname} [{x_unit.label}]",
-            fill=ink,
-            font=small,
-            anchor="mt",
-        )
-        for v in _ticks(ylo, yhi):
-            py = y0 + (1.0 - (v - ylo) / (yhi - ylo)) * (s - 1)
-            draw.line((x0 - 6, py, x0 - 1, py), fill=ink)
-            draw.text((x0 - 8, py), _fmt(y_unit.show(v)), fill=grey, font=small, anchor="rm")
-        draw.text((x0 - 8, y0 - 8), yname, fill=ink, font=small, anchor="rb")
-    draw.rectangle((bx - 1, top - 1, bx + bar_w, top + size), outline=ink, width=1)
-    for v in _ticks(zlo, zhi):
-        py = top + (1.0 - (v - zlo) / (zhi - zlo)) * (size - 1)
-        draw.line((bx + bar_w, py, bx + bar_w + 5, py), fill=ink)
-        draw.text((bx + bar_w + 7, py), _fmt(z_unit.show(v)), fill=grey, font=small, anchor="lm")
-    return Heatmap(np.asarray(pil), panels, (xlo, xhi), (ylo, yhi))
-
-
-def _ticks(lo: float, hi: float, n: int = 4) -> list[float]:
-    """About ``n`` round tick values in [lo, hi]."""
-    span = hi - lo
-    raw = span / n
-    mag = 10.0 ** math.floor(math.log10(raw))
-    step = min((m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw), default=mag)
-    first = math.ceil(lo / step - 1e-9) * step
-    out, v = [], first
-    while v <= hi + 1e-9 * span:
-        out.append(round(v, 12))
-        v += step
-    return out
-
-
-def _fmt(v: float) -> str:
-    return f"{v:.0f}" if abs(v) >= 10 or float(v).is_integer() else f"{v:.1f}"
-
-
-@dataclass(frozen=True)
-class Surface:
-    """A controller's outputs over a grid of its inputs (compute), and its drawing.
-
-    Attributes:
-        grid: per input, its grid over the universe [SI].
-        values: per output, :func:`core.fuzzy.surface` on that grid [SI].
-        heatmap: the drawing, for a controller with two inputs (else None).
-    """
-
-    grid: dict[str, np.ndarray]
-    values: dict[str, np.ndarray]
-    heatmap: Heatmap | None = None
-
-
-def compute_surface(
-    ctrl: FuzzyController, *, grid2: int = SURFACE_GRID, grid1: int = CURVE_GRID
-) -> Surface:
-    """The control surface of ``ctrl``: a heat map over two inputs, curves over one."""
-    names = ctrl.inputs
-    n = grid2 if len(names) == 2 else grid1
-    grid = {v: np.linspace(*ctrl.variable(v).universe, n) for v in names}
-    values = surface(ctrl, grid) if len(names) <= 2 else {}
-    heatmap = None
-    if len(names) == 2:
-        outs = list(ctrl.outputs)
-        zlo = min(ctrl.variable(o).universe[0] for o in outs)
-        zhi = max(ctrl.variable(o).universe[1] for o in outs)
-        heatmap = render_heatmap(
-            grid[names[0]],
-            grid[names[1]],
-            values,
-            (zlo, zhi),
-            names=(names[0], names[1]),
-            x_unit=unit_of(names[0]),
-            y_unit=unit_of(names[1]),
-            z_unit=unit_of(outs[0]),
-        )
-    return Surface(grid, values, heatmap)
-
-
-# ---------------------------------------------------------------------- rule viewer
-
-
-def rules_html(
-    name: str,
-    spec: ControllerSpec,
-    paper: Sequence[Any],
-    trace: FuzzyTrace | None,
-    *,
-    note: str = "",
-) -> str:
-    """The rule table with each rule's firing strength as a bar.
-
-    Args:
-        name: the controller (``sync`` or ``push``), for the table's data attribute.
-        spec: the controller's spec in force (antecedents and consequents).
-        paper: the paper's rules (consequents that differ are marked as edited).
-        trace: the latest evaluation (inputs, outputs, firing), None before any.
-        note: shown after the inputs and outputs (e.g. "preview").
-    """
-    inputs, outputs = list(spec.inputs), list(spec.outputs)
-    firing = trace.firing if trace is not None and len(trace.firing) == len(spec.rules) else None
-    top = max(firing) if firing else 0.0
-    head = "".join(f"<th>{html.escape(n)}</th>" for n in inputs)
-    head += "".join(
-        f"<th>{'→ ' if i == 0 else ''}{html.escape(n)}</th>" for i, n in enumerate(outputs)
-    )
-    rows = []
-    for k, rule in enumerate(spec.rules):
-        w = firing[k] if firing is not None else 0.0
-        cells = "".join(f"<td>{html.escape(rule.when.get(n, '·'))}</td>" for n in inputs)
-        for o in outputs:
-            label = rule.then.get(o, "?")
-            edited = k < len(paper) and paper[k].when == rule.when and paper[k].then.get(o) != label
-            style = f' class="ed" title="edited (paper: {paper[k].then.get(o)})"' if edited else ""
-            cells += f"<td{style}>{html.escape(label)}</td>"
-        hot = " hot" if firing is not None and w > 0 and w == top else ""
-        rows.append(
-            f'<tr class="wbr{hot}" data-rule="{k}" data-firing="{w:.4f}"><td>{k + 1}</td>{cells}'
-            f'<td class="wbf"><div class="wbb"><div style="width:{100.0 * w:.1f}%"></div></div>'
-            f"<span>{w:.2f}</span></td></tr>"
-        )
-    if trace is not None:
-        ins = " · ".join(f"{n} {_shown(n, v)}" for n, v in trace.inputs.items())
-        outs = " · ".join(f"{n} {_shown(n, v)}" for n, v in trace.outputs.items())
-        io = (
-            f'<div class="wbio" data-controller="{html.escape(trace.controller)}">'
-            f"{ins} → <b>{outs}</b></div>"
-        )
-    else:
-        io = '<div class="wbio">not evaluated yet</div>'
-    extra = f'<div class="wbn">{html.escape(note)}</div>' if note else ""
-    return (
-        "<style>.wbt{width:100%;border-collapse:collapse;font-size:0.8em}"
-        ".wbt th{color:#5c6c80;font-weight:600;text-align:left;padding:0 3px}"
-        ".wbt td{padding:0 3px;line-height:1.35}.wbt .ed{color:#c2410c;font-weight:700}"
-        ".wbt .hot td{background:#ecfdf5}.wbf{width:44%;white-space:nowrap}"
-        ".wbb{display:inline-block;width:70%;height:8px;background:#e5e7eb;border-radius:2px;"
-        "vertical-align:middle;margin-right:4px}.wbb div{height:8px;background:#16a34a;"
-        "border-radius:2px}.wbio{font-size:0.82em;margin-top:3px}"
-        ".wbn{font-size:0.78em;color:#5c6c80}</style>"
-        f'<table class="wbt" data-controller="{html.escape(name)}">'
-        f"<tr><th>#</th>{head}<th>firing</th></tr>{''.join(rows)}</table>"
-        f"{io}{extra}"
-    )
-
-
-def _shown(variable: str, si: float) -> str:
-    u = unit_of(variable)
-    v = u.show(si)
-    digits = 2 if u.label == "m" else 0 if u.label == "mm/s" else 1
-    return f"{v:.{digits}f} {u.label}".strip()
-
-
 # ------------------------------------------------------------------- per browser
 
 
@@ -470,22 +117,27 @@ class _VarEditor:
     controller: ControllerName
     variable: str
     unit: DisplayUnit
-    folder: Any
-    universe: Any
-    sliders: dict[str, Any]
-    pick: Any
-    points: list[Any]
-    message: Any
+    folder: viser.GuiFolderHandle
+    universe: viser.GuiVector2Handle
+    sliders: dict[str, viser.GuiMultiSliderHandle[float]]
+    """One multi-handle slider per set: its breakpoints."""
+    pick: viser.GuiDropdownHandle[str]
+    """The set whose breakpoints ``points`` shows."""
+    points: list[viser.GuiNumberHandle[float]]
+    """The picked set's breakpoints a-d as numbers (unused ones hidden)."""
+    message: viser.GuiMarkdownHandle
     synced_universe: tuple[float, float] | None = None
     synced_points: tuple[str, tuple[float, ...]] | None = None
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class _RuleEditor:
-    folder: Any
-    rules: list[Any]
-    reset: Any
-    message: Any
+    """One controller's rule consequents in one operator's browser."""
+
+    folder: viser.GuiFolderHandle
+    rules: list[viser.GuiDropdownHandle[str]]
+    reset: viser.GuiButtonHandle
+    message: viser.GuiMarkdownHandle
 
 
 @dataclass
@@ -493,16 +145,17 @@ class _Editor:
     """The workbench controls of one operator's browser."""
 
     client: viser.ClientHandle
-    tools: Any = None
-    defuzz: Any = None
-    presets: Any = None
-    name: Any = None
-    message: Any = None
-    trials: Any = None
-    seed: Any = None
-    evaluate: Any = None
-    cancel: Any = None
-    eval_message: Any = None
+    tools: viser.GuiFolderHandle
+    defuzz: viser.GuiDropdownHandle[str]
+    presets: viser.GuiDropdownHandle[str]
+    name: viser.GuiTextHandle
+    """The preset name to save as."""
+    message: viser.GuiMarkdownHandle
+    trials: viser.GuiNumberHandle[int]
+    seed: viser.GuiNumberHandle[int]
+    evaluate: viser.GuiButtonHandle
+    cancel: viser.GuiButtonHandle
+    eval_message: viser.GuiMarkdownHandle
     variables: dict[tuple[str, str], _VarEditor] = field(default_factory=dict)
     rules: dict[str, _RuleEditor] = field(default_factory=dict)
     shown: int = -1
@@ -514,11 +167,16 @@ class _Editor:
 class _ControllerUI:
     """The shared (every browser) part of one controller's folder."""
 
-    folder: Any
-    plots: dict[str, Any]
-    rules: Any
-    surface: Any
-    caption: Any
+    folder: viser.GuiFolderHandle
+    plots: dict[str, viser.GuiUplotHandle]
+    """Each variable's membership functions."""
+    rules: viser.GuiHtmlHandle
+    """The rule viewer."""
+    heatmap: viser.GuiImageHandle | None
+    """The control surface of a controller with two inputs."""
+    curves: viser.GuiUplotHandle | None
+    """The control curves of a controller with one input."""
+    caption: viser.GuiMarkdownHandle
 
 
 # -------------------------------------------------------------------------- workbench
@@ -570,21 +228,23 @@ class Workbench:
         self._gui_lock = threading.RLock()
         """Guards the GUI structure (editors being built, rebuilds)."""
         self._editors: dict[int, _Editor] = {}
-        self._visitor_notes: dict[int, Any] = {}
+        self._visitor_notes: dict[int, viser.GuiMarkdownHandle] = {}
         self._ui: dict[str, _ControllerUI] = {}
         self._structure = structure(config.fuzzy)
         self._structure_rev = self._tuning.revision
         self._presets_serial = 0
         self._closing = threading.Event()
         # render-thread state
-        self._header_key: Any = None
+        self._header_key: tuple[int, str | None, bool] | None = None
         self._last_plot = 0.0
-        self._plot_key: dict[str, Any] = {}
+        self._plot_key: dict[str, tuple[int, float | None]] = {}
         self._rules_key: dict[str, str] = {}
         self._eval_serial = -1
-        self._surface: dict[str, Any] = {}
+        self._surface: dict[str, tuple[int, Surface]] = {}
+        """Per controller: (tuning revision, its surface), written by the worker."""
         self._surface_rev = -1
-        self._surface_shown: dict[str, Any] = {}
+        self._surface_shown: dict[str, tuple[int, object]] = {}
+        """Per controller: (revision, marker) drawn last (a pixel, or a rounded input)."""
         self._surface_due = threading.Event()
         self._controllers = self._tuning.controllers()
 
@@ -623,11 +283,11 @@ class Workbench:
     def _build_shared(self) -> None:
         gui = self.server.gui
         with self.panel.fuzzy_tab:
-            self.header = gui.add_html(self._header_html(self._tuning), order=1)
+            self.header = gui.add_html(header_html(self._tuning), order=1)
             self.score = gui.add_folder("Score this tuning", order=3, expand_by_default=True)
             with self.score:
                 self.progress = gui.add_progress_bar(0.0, order=3.5, visible=False)
-                self.results = gui.add_html(self._results_html(EvalStatus()), order=3.6)
+                self.results = gui.add_html(results_html(EvalStatus()), order=3.6)
         for k, name in enumerate(CONTROLLERS):
             self._ui[name] = self._build_controller(name, 10.0 + k)
 
@@ -638,25 +298,26 @@ class Workbench:
         title = f"{TITLES[name]}: {', '.join(spec.inputs)} → {', '.join(spec.outputs)}"
         with self.panel.fuzzy_tab:
             folder = gui.add_folder(title, order=order, expand_by_default=name == "sync")
-        plots: dict[str, Any] = {}
+        plots: dict[str, viser.GuiUplotHandle] = {}
+        heatmap: viser.GuiImageHandle | None = None
+        curves: viser.GuiUplotHandle | None = None
         with folder:
             for k, v in enumerate([*spec.inputs, *spec.outputs]):
                 plots[v] = self._add_membership_plot(ctrl.variable(v), 10.0 * k + 1.0)
-            rules = gui.add_html(rules_html(name, spec, _paper(name), None), order=100.0)
+            rules = gui.add_html(rules_html(name, spec, paper_rules(name), None), order=100.0)
             caption = gui.add_markdown("", order=199.0)
-            surface_handle: Any = None
             if len(spec.inputs) == 2:
                 blank = np.full((10, 10, 3), 255, dtype=np.uint8)
-                surface_handle = gui.add_image(blank, format="png", order=200.0)
+                heatmap = gui.add_image(blank, format="png", order=200.0)
                 caption.content = (
                     f"**Control surface** over {' × '.join(spec.inputs)} (ring: the current inputs)"
                 )
             elif len(spec.inputs) == 1:
-                surface_handle = self._add_curves(name, spec, 200.0)
+                curves = self._add_curves(name, spec, 200.0)
                 caption.content = f"**Control curves** against {next(iter(spec.inputs))}"
-        return _ControllerUI(folder, plots, rules, surface_handle, caption)
+        return _ControllerUI(folder, plots, rules, heatmap, curves, caption)
 
-    def _add_membership_plot(self, var: Variable, order: float) -> Any:
+    def _add_membership_plot(self, var: Variable, order: float) -> viser.GuiUplotHandle:
         unit = unit_of(var.name)
         colours = set_colours(len(var.terms))
         series = [uplot.Series(label=f"{var.name} [{unit.label}]")]
@@ -665,7 +326,7 @@ class Workbench:
                 uplot.Series(
                     label=label,
                     stroke=colour,
-                    fill=_rgba(colour, 0.08),
+                    fill=rgba(colour, 0.08),
                     width=2,
                     points={"show": False},
                 )
@@ -690,7 +351,9 @@ class Workbench:
             order=order,
         )
 
-    def _add_curves(self, name: ControllerName, spec: ControllerSpec, order: float) -> Any:
+    def _add_curves(
+        self, name: ControllerName, spec: ControllerSpec, order: float
+    ) -> viser.GuiUplotHandle:
         (x_name,) = spec.inputs
         xu = unit_of(x_name)
         lo, hi = spec.inputs[x_name].universe
@@ -700,7 +363,7 @@ class Workbench:
             series.append(
                 uplot.Series(
                     label=o,
-                    stroke=_OUTPUT_COLOURS.get(o, "#334155"),
+                    stroke=OUTPUT_COLOURS.get(o, "#334155"),
                     width=2,
                     points={"show": False},
                 )
@@ -753,18 +416,13 @@ class Workbench:
                 return
             note = self._visitor_notes.pop(client.client_id, None)
             if note is not None:
-                try:
-                    note.remove()
-                except Exception:
-                    pass
-            ed = _Editor(client=client)
+                note.remove()
+            # built whole, then published (the render thread takes the same lock); a
+            # failure is logged at the panel's operator-hook boundary
+            ed = self._build_tools(client)
+            for name in CONTROLLERS:
+                self._build_controller_editors(ed, name)
             self._editors[client.client_id] = ed
-            try:
-                self._build_tools(ed)
-                for name in CONTROLLERS:
-                    self._build_controller_editors(ed, name)
-            except Exception:  # a browser that left while being built
-                traceback.print_exc()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._gui_lock:
@@ -772,13 +430,15 @@ class Workbench:
             self._visitor_notes.pop(client.client_id, None)
 
     # --- operator controls -------------------------------------------------------------
-    def _build_tools(self, ed: _Editor) -> None:
-        gui = ed.client.gui
+    def _build_tools(self, client: viser.ClientHandle) -> _Editor:
+        """One operator's tuning, preset and evaluation controls (its editor, without the
+        variables' and rules' editors yet)."""
+        gui = client.gui
         t = self._tuning
         with self.panel.fuzzy_tab:
-            ed.tools = gui.add_folder("Tuning and presets", order=2, expand_by_default=True)
-        with ed.tools:
-            ed.defuzz = gui.add_dropdown(
+            tools = gui.add_folder("Tuning and presets", order=2, expand_by_default=True)
+        with tools:
+            defuzz = gui.add_dropdown(
                 "Defuzzify",
                 tuple(DEFUZZ_LABELS.values()),
                 initial_value=DEFUZZ_LABELS[t.fuzzy.defuzz],
@@ -787,16 +447,14 @@ class Workbench:
                 order=2.1,
             )
             options = self._preset_options()
-            ed.presets = gui.add_dropdown(
+            presets = gui.add_dropdown(
                 "Preset",
                 options,
                 initial_value=t.preset if t.preset in options else None,
                 order=2.2,
             )
             load = gui.add_button("Load preset", icon=viser.Icon.FOLDER_OPEN, order=2.3)
-            ed.name = gui.add_text(
-                "Save as", t.preset or "", hint="letters, digits, - _ .", order=2.4
-            )
+            name = gui.add_text("Save as", t.preset or "", hint="letters, digits, - _ .", order=2.4)
             save = gui.add_button("Save preset", icon=viser.Icon.DEVICE_FLOPPY, order=2.5)
             paper = gui.add_button(
                 "Reset to paper defaults",
@@ -804,22 +462,36 @@ class Workbench:
                 order=2.6,
                 hint="The paper's sets and rules, eq. (4)",
             )
-            ed.message = gui.add_markdown("", order=2.7)
-        ed.presets_shown = self._presets_serial
+            message = gui.add_markdown("", order=2.7)
         with self.score:
-            ed.trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
-            ed.seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
-            ed.evaluate = gui.add_button(
+            trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
+            seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
+            evaluate = gui.add_button(
                 "Evaluate",
                 icon=viser.Icon.CHART_BAR,
                 order=3.3,
                 hint="N seeded random trials with this tuning and with the last saved preset "
                 "(or the paper defaults), same seeds",
             )
-            ed.cancel = gui.add_button(
+            cancel = gui.add_button(
                 "Cancel evaluation", icon=viser.Icon.X, order=3.4, visible=False
             )
-            ed.eval_message = gui.add_markdown("", order=3.45)
+            eval_message = gui.add_markdown("", order=3.45)
+
+        ed = _Editor(
+            client=client,
+            tools=tools,
+            defuzz=defuzz,
+            presets=presets,
+            name=name,
+            message=message,
+            trials=trials,
+            seed=seed,
+            evaluate=evaluate,
+            cancel=cancel,
+            eval_message=eval_message,
+            presets_shown=self._presets_serial,
+        )
 
         @ed.defuzz.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -854,6 +526,8 @@ class Workbench:
             if self._gate(event.client_id, "cancel an evaluation"):
                 self.evaluator.cancel()
 
+        return ed
+
     def _build_controller_editors(self, ed: _Editor, name: ControllerName) -> None:
         ui = self._ui[name]
         spec = self._tuning.spec(name)
@@ -879,7 +553,7 @@ class Workbench:
                 hint="Breakpoints on an edge follow it",
                 order=0.0,
             )
-            sliders: dict[str, Any] = {}
+            sliders: dict[str, viser.GuiMultiSliderHandle[float]] = {}
             for j, (label, s) in enumerate(var.sets.items()):
                 sliders[label] = gui.add_multi_slider(
                     label,
@@ -893,7 +567,7 @@ class Workbench:
             labels = tuple(var.sets)
             pick = gui.add_dropdown("Set", labels, initial_value=labels[0], order=2.0)
             first = var.sets[labels[0]]
-            points = []
+            points: list[viser.GuiNumberHandle[float]] = []
             for i, letter in enumerate("abcd"):
                 value = _round(unit.show(first.points[i]), unit) if i < len(first.points) else 0.0
                 points.append(
@@ -980,12 +654,14 @@ class Workbench:
 
         return ve
 
-    def _build_rule_editor(self, ed: _Editor, name: ControllerName, spec: ControllerSpec) -> Any:
+    def _build_rule_editor(
+        self, ed: _Editor, name: ControllerName, spec: ControllerSpec
+    ) -> _RuleEditor:
         gui = ed.client.gui
         folder = gui.add_folder("Edit rules", order=101.0, expand_by_default=False)
         options = tuple(format_consequent(c) for c in consequent_options(spec))
         inputs = list(spec.inputs)
-        handles = []
+        handles: list[viser.GuiDropdownHandle[str]] = []
         with folder:
             for k, rule in enumerate(spec.rules):
                 when = " ".join(rule.when.get(n, "·") for n in inputs)
@@ -1030,7 +706,7 @@ class Workbench:
         client_id: int | None,
         edit: Callable[[Tuning], Tuning],
         *,
-        where: Any = None,
+        where: viser.GuiMarkdownHandle | None = None,
         resync: bool = False,
         send_all: bool = False,
     ) -> bool:
@@ -1080,7 +756,9 @@ class Workbench:
         self._surface_due.set()
         return True
 
-    def save(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+    def save(
+        self, client_id: int | None, name: str, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """Save the tuning in force as preset ``name`` (atomic TOML in the presets folder)."""
         if not self._gate(client_id, "save a preset"):
             return False
@@ -1103,7 +781,9 @@ class Workbench:
         self._say(where, f"Saved preset “{name}” ({path}).")
         return True
 
-    def load(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
+    def load(
+        self, client_id: int | None, name: str, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """Load preset ``name``: validated first; a bad file changes nothing."""
         if not self._gate(client_id, "load a preset"):
             return False
@@ -1121,7 +801,9 @@ class Workbench:
             self._say(where, f"Loaded preset “{name}”.")
         return ok
 
-    def reset_to_paper(self, client_id: int | None, *, where: Any = None) -> bool:
+    def reset_to_paper(
+        self, client_id: int | None, *, where: viser.GuiMarkdownHandle | None = None
+    ) -> bool:
         """The paper's sets, rules and eq. (4) (no preset)."""
         ok = self.change(
             client_id, lambda t: t.loaded(None, FuzzyConfig()), where=where, send_all=True
@@ -1131,7 +813,12 @@ class Workbench:
         return ok
 
     def evaluate(
-        self, client_id: int | None, trials: int, seed: int = 0, *, where: Any = None
+        self,
+        client_id: int | None,
+        trials: int,
+        seed: int = 0,
+        *,
+        where: viser.GuiMarkdownHandle | None = None,
     ) -> bool:
         """Score the tuning in force against its baseline on ``trials`` paired trials."""
         if not self._gate(client_id, "evaluate a tuning"):
@@ -1158,7 +845,7 @@ class Workbench:
     # --- helpers ---------------------------------------------------------------------
     def _gate(self, client_id: int | None, what: str) -> bool:
         """The operator check for actions that are not session commands."""
-        return self.panel.allow(client_id, what, client=self._client(client_id))
+        return self.panel.gate.allow(client_id, what, client=self._client(client_id))
 
     def _client(self, client_id: int | None) -> viser.ClientHandle | None:
         if client_id is None:
@@ -1171,7 +858,9 @@ class Workbench:
             ed.shown = -1
 
     @staticmethod
-    def _say(where: Any, text: str, *, error: bool = False) -> None:
+    def _say(where: viser.GuiMarkdownHandle | None, text: str, *, error: bool = False) -> None:
+        """Write an outcome next to the control it is about (a gone browser costs
+        nothing: viser buffers the update)."""
         if where is None:
             return
         content = (
@@ -1179,11 +868,8 @@ class Workbench:
             if error
             else (f'<span style="color:#166534">{html.escape(text)}</span>' if text else "")
         )
-        try:
-            if where.content != content:
-                where.content = content
-        except Exception:  # a browser that just left
-            pass
+        if where.content != content:
+            where.content = content
 
     def _var(self, name: ControllerName, variable: str) -> VariableSpec:
         spec = self._tuning.spec(name)
@@ -1229,12 +915,12 @@ class Workbench:
             key = (t.revision, t.preset, t.dirty)
             if key != self._header_key:
                 self._header_key = key
-                self.header.content = self._header_html(t)
+                self.header.content = header_html(t)
             for ed in list(self._editors.values()):
                 try:
                     self._sync_editor(ed, t)
-                except Exception:  # a browser that just left
-                    pass
+                except Exception:  # one browser's failure must not stop the others' updates
+                    logger.exception("syncing the fuzzy editors of client %d", ed.client.client_id)
             now = time.monotonic()
             if now - self._last_plot >= self._plot_period:
                 self._last_plot = now
@@ -1371,7 +1057,7 @@ class Workbench:
                         "x": uplot.Scale(time=False, auto=False, range=rng),
                         "y": uplot.Scale(auto=False, range=(0.0, 1.05)),
                     }
-            content = rules_html(name, spec, _paper(name), trace, note=note)
+            content = rules_html(name, spec, paper_rules(name), trace, note=note)
             if self._rules_key.get(name) != content:
                 self._rules_key[name] = content
                 ui.rules.content = content
@@ -1380,20 +1066,20 @@ class Workbench:
     def _surface_marker(self, name: str, ui: _ControllerUI, trace: FuzzyTrace | None) -> None:
         """Draw the latest surface with the current inputs marked (when either changed)."""
         got = self._surface.get(name)
-        if got is None or ui.surface is None:
+        if got is None:
             return
         rev, result = got
         point = [trace.inputs.get(v) for v in result.grid] if trace is not None else []
-        if result.heatmap is not None:
+        if result.heatmap is not None and ui.heatmap is not None:
             hm = result.heatmap
             x, y = (point[0], point[1]) if len(point) == 2 else (None, None)
             px = hm.pixel(next(iter(hm.panels)), x, y) if x is not None and y is not None else None
             key = (rev, px)
             if self._surface_shown.get(name) != key:
                 self._surface_shown[name] = key
-                ui.surface.image = hm.with_marker(x, y)
+                ui.heatmap.image = hm.with_marker(x, y)
             return
-        if len(result.grid) != 1:
+        if len(result.grid) != 1 or ui.curves is None:
             return
         ((x_name, xs),) = result.grid.items()
         x = point[0] if point else None
@@ -1401,20 +1087,9 @@ class Workbench:
         if self._surface_shown.get(name) == key:
             return
         self._surface_shown[name] = key
-        curves = result.values
+        ui.curves.data = curve_data(result, x)
         unit_x = unit_of(x_name)
-        ou = unit_of(next(iter(curves))) if curves else unit_x
-        top = max((float(np.max(c)) for c in curves.values()), default=1.0)
-        xx, ys = xs, dict(curves)
-        line = np.full(xs.shape[0], np.nan)
-        if x is not None and math.isfinite(x):
-            m = min(max(x, float(xs[0])), float(xs[-1]))
-            k = int(np.searchsorted(xs, m))
-            xx = np.insert(xs, k, [m, m])
-            ys = {o: np.insert(c, k, [np.interp(m, xs, c)] * 2) for o, c in curves.items()}
-            line = np.full(xx.shape[0], np.nan)
-            line[k], line[k + 1] = 0.0, top
-        ui.surface.data = (xx * unit_x.scale, *(c * ou.scale for c in ys.values()), line * ou.scale)
+        ou = unit_of(next(iter(result.values))) if result.values else unit_x
         spec = self._tuning.spec(name)  # type: ignore[arg-type]
         hi = max((ou.show(v.universe[1]) for v in spec.outputs.values()), default=1.0)
         rng = (unit_x.show(float(xs[0])), unit_x.show(float(xs[-1])))
@@ -1422,8 +1097,8 @@ class Workbench:
             "x": uplot.Scale(time=False, auto=False, range=rng),
             "y": uplot.Scale(auto=False, range=(0.0, 1.05 * hi)),
         }
-        if ui.surface.scales != scales:  # a universe changed
-            ui.surface.scales = scales
+        if ui.curves.scales != scales:  # a universe changed
+            ui.curves.scales = scales
 
     def _surface_loop(self) -> None:
         """Worker: recompute the surfaces of the latest tuning when it changes."""
@@ -1439,102 +1114,18 @@ class Workbench:
                 for name in CONTROLLERS:
                     self._surface[name] = (t.revision, compute_surface(t.controller(name)))
                 self._surface_rev = t.revision
-            except Exception:
-                traceback.print_exc()
+            except Exception:  # the worker must outlive one bad tuning
+                logger.exception("computing the control surfaces of revision %d", t.revision)
 
     # --- header and scores -------------------------------------------------------------
-    @staticmethod
-    def _header_html(t: Tuning) -> str:
-        dirty = (
-            ' <span data-dirty="1" style="color:#c2410c;font-weight:600">+ unsaved changes ●</span>'
-            if t.dirty
-            else ' · <span data-dirty="0" style="color:#15803d">saved</span>'
-        )
-        return (
-            '<div style="font-size:0.9em;line-height:1.4">'
-            f'<div>In force: <b data-preset="{html.escape(t.preset or "")}">'
-            f"{html.escape(t.baseline_label)}</b>{dirty}</div>"
-            f'<div style="color:#5c6c80">defuzzification: '
-            f"{html.escape(DEFUZZ_LABELS[t.fuzzy.defuzz])} · revision {t.revision}</div></div>"
-        )
-
     def _show_status(self, s: EvalStatus) -> None:
         self.progress.visible = s.running or 0 < s.done < s.total
         self.progress.value = round(100.0 * s.fraction, 1)
         self.progress.animated = s.running
-        self.results.content = self._results_html(s)
-
-    @staticmethod
-    def _results_html(s: EvalStatus) -> str:
-        c = s.comparison
-        state = ""
-        if s.running:
-            state = f"running: {s.done}/{s.total} trials · {s.wall_s:.0f} s"
-        elif s.message:
-            state = s.message
-        status = (
-            f'<div class="wbs" style="color:#5c6c80;font-size:0.82em">{html.escape(state)}</div>'
-        )
-        if c is None:
-            if not state:
-                return (
-                    '<div style="font-size:0.82em;color:#5c6c80">Evaluate runs N seeded random '
-                    "trials with the tuning in force and with the last saved preset (or the "
-                    "paper defaults) on the same seeds.</div>"
-                )
-            return status
-        return _comparison_table(c) + status
-
-
-def _comparison_table(c: Comparison) -> str:
-    def pct(f: Figures) -> str:
-        lo, hi = f.success_ci
-        return (
-            f"<b>{100 * f.success_rate:.0f}%</b> <small>({f.successes}/{f.trials}; "
-            f"{100 * lo:.0f}–{100 * hi:.0f}%)</small>"
-        )
-
-    def sec(v: float | None) -> str:
-        return "—" if v is None else f"{v:.1f} s"
-
-    def better(a: float | None, b: float | None, *, higher: bool) -> tuple[str, str]:
-        if a is None or b is None or a == b or c.same:
-            return "", ""
-        good = ' style="color:#15803d;font-weight:600"'
-        win_a = a > b if higher else a < b
-        return (good, "") if win_a else ("", good)
-
-    cur, base = c.current, c.baseline
-    s1, s2 = better(cur.success_rate, base.success_rate, higher=True)
-    t1, t2 = better(cur.median_time_s, base.median_time_s, higher=False)
-    g1, g2 = better(cur.median_sync_gap_s, base.median_sync_gap_s, higher=False)
-    last = c.first_seed + cur.trials - 1
-    paired = (
-        "the tuning in force is the baseline"
-        if c.same
-        else f"{c.only_current} won only by this tuning, {c.only_baseline} only by the baseline"
-    )
-    return (
-        '<table class="wbe" style="width:100%;font-size:0.82em;border-collapse:collapse">'
-        '<tr style="color:#5c6c80"><th></th>'
-        f'<th style="text-align:left">{html.escape(c.current_label)}</th>'
-        f'<th style="text-align:left">{html.escape(c.baseline_label)}</th></tr>'
-        f'<tr data-row="success"><td>success</td><td{s1}>{pct(cur)}</td>'
-        f"<td{s2}>{pct(base)}</td></tr>"
-        f'<tr data-row="time"><td>median time to goal</td><td{t1}>{sec(cur.median_time_s)}</td>'
-        f"<td{t2}>{sec(base.median_time_s)}</td></tr>"
-        f'<tr data-row="gap"><td>median sync gap</td><td{g1}>{sec(cur.median_sync_gap_s)}</td>'
-        f"<td{g2}>{sec(base.median_sync_gap_s)}</td></tr></table>"
-        f'<div style="font-size:0.8em;color:#5c6c80">paired on seeds {c.first_seed}–{last}: '
-        f"{paired}</div>"
-    )
+        self.results.content = results_html(s)
 
 
 # ------------------------------------------------------------------------- helpers
-
-
-def _paper(name: str) -> tuple[Any, ...]:
-    return paper_sync_rules() if name == "sync" else paper_push_rules()
 
 
 def _differs(old: Tuning, new: Tuning, name: ControllerName) -> bool:

@@ -27,7 +27,9 @@ from conftest import VIEWPORT, free_port, new_client, wait_until, world_to_page
 
 from console import hwview as H
 from console.app import Console
-from console.session import HSV_NAMES, RunState, SetHsv, camera_world, vision_value
+from console.commands import HSV_NAMES, SetHsv, vision_value
+from console.session import camera_world
+from console.snapshot import RunState
 from core.config import Config, load_config, write_toml_atomic
 from core.scenarios import paper
 from hw.emulator import open_pty
@@ -359,8 +361,8 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
     # click event goes to the button itself
     page.get_by_role("button", name="Calibrate: click the tank corners").dispatch_event("click")
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")))
-    wait_until(lambda: op.frame is not None, timeout=5.0)
-    frame = op.frame
+    wait_until(lambda: op.clicks.frame is not None, timeout=5.0)
+    frame = op.clicks.frame
     assert frame is not None
     page.get_by_text("lower-left (tank origin)").first.wait_for(timeout=5000)
     tank = console.config.tank
@@ -370,7 +372,7 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
         x = 0.5 * tank.length_m + (u - 0.5 * w) * k
         y = 0.5 * tank.width_m + (0.5 * h - v) * k
         page.mouse.click(*world_to_page(page, client, x, y, H._Z_CALIBRATE))  # noqa: SLF001
-        wait_until(lambda i=i: len(op.corners) == i + 1, timeout=5.0)
+        wait_until(lambda i=i: len(op.clicks.corners) == i + 1, timeout=5.0)
     page.get_by_text("All four corners set").first.wait_for(timeout=5000)
     assert console.session.latest.goal == goal0  # the clicks did not move the goal
     page.get_by_role("button", name="Save calibration").dispatch_event("click")
@@ -410,7 +412,7 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     assert cal.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank)) < 0.01
     assert "saved [camera] corners_px" in snap.camera.note  # type: ignore[union-attr]
     wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")) is None)
-    assert op.frame is None
+    assert op.clicks.frame is None
     assert client.client_id not in console.panel._click_claims  # noqa: SLF001 (goal clicks back)
 
 
@@ -440,9 +442,9 @@ def test_an_uncalibrated_lab_calibrates_in_the_console_then_opens_the_tank(
         assert all(math.dist(a, b) < 3.0 for a, b in zip(cfg.camera.corners_px, TRUE_CORNERS))
         # now the tank opens, from the World dropdown, with the new calibration
         view = c.panel.view_of(client.client_id)
-        assert view is not None
+        assert view is not None and view.controls is not None
         page.get_by_role("tab", name="Run").click()
-        page.locator(f"[id='{view.world._impl.uuid}']").click()  # noqa: SLF001
+        page.locator(f"[id='{view.controls.world._impl.uuid}']").click()  # noqa: SLF001
         page.get_by_role("option", name="Hardware (tank)").click()
         snap = c.session.wait_for(
             lambda s: s.world_kind == "hw" and s.camera is not None
@@ -494,7 +496,7 @@ def test_visitors_can_neither_retune_nor_calibrate(
     snap = c.session.latest
     assert snap.camera is not None and snap.camera.vision == vision0
     assert snap.camera.camera.corners_px == corners0
-    assert op.frame is None
+    assert op.clicks.frame is None
     assert lab.path.read_text() == text0
     # the same message from the operator's own browser does retune (not vacuous)
     name = c.hwview._range_of(op)  # noqa: SLF001
@@ -663,7 +665,8 @@ def _mask_src(page: Any) -> str | None:
 def test_start_releases_the_tanks_latched_stop_in_the_hil_world() -> None:
     """The tank latches every stop (reset, pause, STOP) until resumed: the console's
     Start must release it, or the fish never move on the tank."""
-    from console.session import Session, Start, StopAll
+    from console.commands import Start, StopAll
+    from console.session import Session
     from hw.hil import HilWorld
     from hw.sim.world import SimWorld
 

@@ -16,7 +16,8 @@ import pytest
 from conftest import free_port, make_console
 
 from console.app import Console
-from console.session import Reset, RunState
+from console.commands import Reset
+from console.snapshot import RunState
 from console.tuning import (
     Comparison,
     Evaluator,
@@ -26,7 +27,7 @@ from console.tuning import (
     refusal,
     unit_of,
 )
-from console.workbench import colormap, compute_surface, membership_data, rules_html
+from console.workbench_render import colormap, compute_surface, membership_data, rules_html
 from core.config import Config, ConfigError, FuzzyConfig, paper_sync_rules
 from core.decision import FuzzyTrace
 from core.fuzzy import Variable
