@@ -20,7 +20,8 @@ from console.cmd_plan import load_run_config, scenario_observation
 from core.config import Config
 from core.controller import Controller
 from core.decision import Role
-from core.fuzzy import push_controller, skfuzzy_reference, sync_controller
+from core.fuzzy import push_controller, sync_controller
+from core.fuzzy_reference import skfuzzy_reference
 from core.paths import semi_feasible_paths
 from core.regions import attack_side
 from core.scenarios import paper, random_scenario

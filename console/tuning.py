@@ -35,19 +35,14 @@ from typing import Any, Literal
 
 import numpy as np
 
-from core.config import (
-    Config,
-    ConfigError,
+from core.config import Config, ConfigError, FuzzyConfig
+from core.fuzzy import DEFUZZ_METHODS, FuzzyController
+from core.fuzzy_spec import (
     ControllerSpec,
-    FuzzyConfig,
     SetSpec,
     VariableSpec,
     paper_push_rules,
     paper_sync_rules,
-)
-from core.fuzzy import (
-    DEFUZZ_METHODS,
-    FuzzyController,
     replace_consequent,
     replace_set,
     replace_universe,

@@ -79,15 +79,10 @@ from console.workbench_render import (
     rules_html,
     set_colours,
 )
-from core.config import (
-    Config,
-    ConfigError,
-    ControllerSpec,
-    FuzzyConfig,
-    VariableSpec,
-)
+from core.config import Config, ConfigError, FuzzyConfig
 from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable
+from core.fuzzy_spec import ControllerSpec, VariableSpec
 from core.presets import list_presets, load_preset, save_preset
 
 __all__ = ["Workbench"]

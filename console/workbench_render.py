@@ -30,9 +30,9 @@ from console.tuning import (
     Tuning,
     unit_of,
 )
-from core.config import ControllerSpec, RuleSpec, paper_push_rules, paper_sync_rules
 from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable, surface
+from core.fuzzy_spec import ControllerSpec, RuleSpec, paper_push_rules, paper_sync_rules
 
 if TYPE_CHECKING:
     from PIL import ImageFont

@@ -48,7 +48,6 @@ from numpy.typing import NDArray
 
 from core.config import Config, ConfigError
 from core.decision import FuzzyTrace
-from core.fuzzy_reference import skfuzzy_reference
 from core.fuzzy_spec import (
     POINT_COUNT,
     ControllerSpec,
@@ -57,9 +56,6 @@ from core.fuzzy_spec import (
     as_trapezoid,
     copy_spec,
     dotted_key,
-    replace_consequent,
-    replace_set,
-    replace_universe,
     trapezoid_membership,
     validate_spec,
 )
@@ -73,13 +69,6 @@ __all__ = [
     "push_controller",
     "surface",
     "sync_controller",
-    # re-exported from core.fuzzy_spec (console.tuning imports them from here)
-    "replace_consequent",
-    "replace_set",
-    "replace_universe",
-    "validate_spec",
-    # re-exported from core.fuzzy_reference until console.cmd_bench imports it there
-    "skfuzzy_reference",
 ]
 
 Defuzz = Literal["centre_average", "centroid"]

@@ -30,8 +30,9 @@ from console.app import Console
 from console.commands import HSV_NAMES, SetHsv, vision_value
 from console.session import camera_world
 from console.snapshot import RunState
-from core.config import Config, load_config, write_toml_atomic
+from core.config import Config, load_config
 from core.scenarios import paper
+from core.tomlfile import write_toml_atomic
 from hw.emulator import open_pty
 from hw.vision.calibration import Calibration, tank_corners_m
 from hw.vision.detect import fish_key

@@ -295,8 +295,7 @@ def test_snapshots_are_frozen() -> None:
 
 def test_fuzzy_tuning_is_replaced_between_ticks(session: Session) -> None:
     from console.commands import SetFuzzy
-    from core.config import SetSpec
-    from core.fuzzy import replace_set
+    from core.fuzzy_spec import SetSpec, replace_set
 
     controller = session._controller  # noqa: SLF001 (owned by the session thread)
     assert controller is not None

@@ -28,9 +28,10 @@ from console.tuning import (
     unit_of,
 )
 from console.workbench_render import colormap, compute_surface, membership_data, rules_html
-from core.config import Config, ConfigError, FuzzyConfig, paper_sync_rules
+from core.config import Config, ConfigError, FuzzyConfig
 from core.decision import FuzzyTrace
 from core.fuzzy import Variable
+from core.fuzzy_spec import paper_sync_rules
 from core.presets import save_preset
 
 PAPER = Tuning(FuzzyConfig())
@@ -347,7 +348,7 @@ def test_console_preset_starts_with_the_preset_in_force(tmp_path: Path) -> None:
 
 def test_a_preset_with_other_sets_rebuilds_the_plots(bench: Console, tmp_path: Path) -> None:
     """Five theta sets instead of seven: new plots, rule table and curves."""
-    from core.config import ControllerSpec, RuleSpec, SetSpec, VariableSpec
+    from core.fuzzy_spec import ControllerSpec, RuleSpec, SetSpec, VariableSpec
 
     pi = math.pi
     theta = VariableSpec(
