@@ -109,11 +109,19 @@ class Capture:
         return self
 
     def close(self) -> None:
+        """Stop reading and release the source.
+
+        The reader thread owns the source once started and releases it as it ends:
+        releasing it from here while the thread is still inside ``read()`` aborts the
+        process in FFmpeg (seen as "Fatal Python error: Aborted" in a test run). A read
+        that has not returned within the join leaves the release to the thread.
+        """
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout=2.0)
             self._thread = None
-        if self._cap is not None:
+        elif self._cap is not None:
             self._cap.release()
             self._cap = None
         self._set_status("closed")
@@ -188,6 +196,14 @@ class Capture:
         self._stop.wait(self._reconnect_s)
 
     def _run(self) -> None:
+        try:
+            self._read_until_stopped()
+        finally:
+            if self._cap is not None:  # the thread owns the source: see close()
+                self._cap.release()
+                self._cap = None
+
+    def _read_until_stopped(self) -> None:
         src = self._source
         if callable(src):
             while not self._stop.is_set():

@@ -329,3 +329,38 @@ def test_bench_vision_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> 
     assert out["control_step_us"] > 0.0 and out["build"]
     assert set(out["vision"]) == {"aruco", "colour"}
     assert out["vision"]["aruco"]["tracking_ms_median"] > 0.0
+
+
+def test_close_never_releases_the_source_while_the_reader_is_inside_read(monkeypatch) -> None:
+    # releasing a cv2.VideoCapture from another thread during read() aborts the process
+    inside, leave = threading.Event(), threading.Event()
+    events: list[str] = []
+
+    class SlowSource:
+        def isOpened(self) -> bool:  # noqa: N802 (cv2's name)
+            return True
+
+        def get(self, prop: int) -> float:
+            return 0.0
+
+        def read(self) -> tuple[bool, np.ndarray]:
+            events.append("read")
+            inside.set()
+            leave.wait(10.0)
+            events.append("read done")
+            return True, np.zeros((4, 4, 3), np.uint8)
+
+        def release(self) -> None:
+            events.append("release")
+
+    monkeypatch.setattr(Capture, "_open", lambda self: SlowSource())
+    cap = Capture("rtsp://slow.example/stream").start()
+    reader = cap._thread  # noqa: SLF001 (the test follows the reader thread)
+    assert reader is not None and inside.wait(10.0)
+    cap.close()  # the read has not returned: close gives up waiting for the reader ...
+    assert cap.status == "closed"
+    assert "release" not in events  # ... and leaves the release to it
+    leave.set()
+    reader.join(10.0)
+    assert not reader.is_alive()
+    assert events.count("release") == 1 and events.index("release") > events.index("read done")
