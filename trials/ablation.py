@@ -238,14 +238,19 @@ def deviations_markdown(
             label = {"defaults": "**defaults**", "paper": "**the paper's method**"}.get(
                 name, f"`{name}` = {_value(row['paper_value'])}"
             )
-            lines.append(
-                f"| {label} | {_pct(row['success_rate'])} ({_pct(lo)}–{_pct(hi)}) | {pair} | "
-                f"{p} | {med:.1f} | {tc} |\n"
-                if med is not None
-                else f"| {label} | {_pct(row['success_rate'])} ({_pct(lo)}–{_pct(hi)}) | {pair} | "
-                f"{p} | – | {tc} |\n"
-            )
+            median = f"{med:.1f}" if med is not None else "–"
+            rate = f"{_pct(row['success_rate'])} ({_pct(lo)}–{_pct(hi)})"
+            lines.append(f"| {label} | {rate} | {pair} | {p} | {median} | {tc} |\n")
         lines.append("\n")
+        known = {e.key for e in exts}
+        gone = [(n, r) for n, r in variants.items() if r.get("key") and r["key"] not in known]
+        if gone:
+            lines.append(
+                "Removed from the schema after this ablation (they did not pay for "
+                "themselves; the code now does what the paper does):\n\n"
+            )
+            lines.extend(f"- `{n}`: {_contribution(r, defaults)}\n" for n, r in gone)
+            lines.append("\n")
     lines.append(
         "## The keys\n\n| key | paper | default | why | measured |\n|---|---|---|---|---|\n"
     )
