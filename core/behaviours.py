@@ -17,17 +17,12 @@ from core.paths import Obstacles, nearest_obstacle
 from core.world import STOP, MotionCommand
 
 __all__ = [
-    "arrival_speed",
     "avoid",
     "follow_path",
-    "head_to",
-    "head_to_head",
     "leave_region",
     "limit",
     "pursuit_curvature",
     "push",
-    "run_in",
-    "lined_up",
     "wait",
 ]
 
@@ -77,56 +72,8 @@ def follow_path(
         extra = ld - path.length
         target = (end.x + extra * math.cos(end.heading), end.y + extra * math.sin(end.heading))
     kappa = pursuit_curvature(fish, target)
-    # the sharpest curvature ahead (the segment under the fish and the one after it)
-    k_path = max(abs(path.curvature_at(0.0)), abs(path.curvature_at(min(ld, path.length))))
-    factor = config.control.curve_speed_factor
-    if k_path > 1e-9 and factor > 0.0:
-        v_curve = factor * config.fish.max_turn_rate_rad_s / k_path
-        speed = min(speed, max(v_curve, config.control.approach_speed_min_m_s))
     moving = max(speed, swimming)
     return limit(speed, moving * kappa, config, moving)
-
-
-def arrival_speed(fish: Pose, side: AttackSide, speed: float, config: Config) -> float:
-    """The run-in's speed [m/s]: ``speed``, but at most ``control.arrive_speed_m_s`` +
-    ``control.arrive_gain`` per metre the head is behind the attacking point, so the
-    fish reaches the face slowly instead of shoving the box (unchanged with the gain 0)."""
-    cc = config.control
-    if cc.arrive_gain <= 0.0:
-        return speed
-    along, _lateral = side.point.to_local(fish.x, fish.y)
-    return min(speed, cc.arrive_speed_m_s + cc.arrive_gain * max(0.0, -along))
-
-
-def run_in(fish: Pose, side: AttackSide, speed: float, config: Config) -> MotionCommand:
-    """B_FP's last stretch (and B_NFP's, that close), lined up behind the attacking
-    point: pure pursuit of a point on the line through the attacking point along the
-    box heading, a look-ahead in front of the head (and at least at the point), so the
-    fish homes on where the point is now even while the box drifts."""
-    along, _lateral = side.point.to_local(fish.x, fish.y)
-    u = min(along + config.control.lookahead_m, 0.0)
-    u = max(u, along + 0.5 * config.control.lookahead_m)
-    return head_to(fish, side.point.to_world(u, 0.0), speed, config)
-
-
-def head_to_head(fish: Pose, other: Pose, distance: float) -> bool:
-    """Whether ``other``'s head is within ``distance`` [m] of this fish's head and ahead
-    of it (in front of the line through the head across the heading)."""
-    if fish.distance_to(other.x, other.y) >= distance:
-        return False
-    along, _lateral = fish.to_local(other.x, other.y)
-    return along > 0.0
-
-
-def lined_up(fish: Pose, side: AttackSide, depth: float, width: float, angle: float) -> bool:
-    """Whether the head is within ``depth`` behind the attacking point, ``width`` of
-    its line and ``angle`` [rad] of the box heading."""
-    along, lateral = side.point.to_local(fish.x, fish.y)
-    return (
-        -depth <= along <= 0.0
-        and abs(lateral) <= width
-        and abs(wrap_angle(fish.heading - side.point.heading)) <= angle
-    )
 
 
 def push(
@@ -136,36 +83,21 @@ def push(
     speed: float,
     config: Config,
     swimming: float = 0.0,
-    theta: float = 0.0,
 ) -> MotionCommand:
-    """B_SYN: push at ``speed`` while turning the head toward the box heading and back
-    onto the attacking point's line.
-
-    The head aims ``control.push_line_gain`` rad per metre it is off the line back
-    toward it (at most ``control.push_line_max_deg``), and turns toward its aim at
-    ``control.heading_gain``: a head that has slid along the face to the centre pushes
-    through the box's centre, and the speeds of the push controller no longer turn the
-    box.
-
-    For a turn it also aims ``control.push_angle_gain`` times ``theta`` (at most
-    ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
-    to the right (theta > 0), to the left. It then pushes the stern sideways as well as
-    forward, and the box turns the way the speeds turn it, on about half the radius.
+    """B_SYN: push at ``speed`` while turning the head toward the box heading (at
+    ``control.heading_gain``), and keep contact: a head that has fallen behind the rear
+    face (the box turns, the slower fish lags) speeds up by ``control.contact_gain`` per
+    metre of lag.
 
     The turn is capped for the larger of ``speed`` and ``swimming`` (the speed seen
     [m/s]): the slower fish of a turn is carried along by the box faster than its
     command.
     """
     cc = config.control
-    # offset of the head from the attacking point in the box frame: along (negative =
-    # behind the rear face) and lateral (+ = left)
-    along, lateral = side.point.to_local(fish.x, fish.y)
-    line_max = math.radians(cc.push_line_max_deg)
-    back = max(-line_max, min(line_max, cc.push_line_gain * lateral))
-    cap = math.radians(cc.push_angle_max_deg)
-    aim = max(-cap, min(cap, cc.push_angle_gain * theta))
-    heading_err = wrap_angle(box.heading + aim - back - fish.heading)
-    # keep contact: a fish that has fallen behind the face closes the gap
+    # offset of the head behind the attacking point along the box heading (negative =
+    # behind the rear face)
+    along, _lateral = side.point.to_local(fish.x, fish.y)
+    heading_err = wrap_angle(box.heading - fish.heading)
     speed = speed + cc.contact_gain * max(0.0, -along)
     return limit(speed, cc.heading_gain * heading_err, config, swimming)
 
@@ -176,11 +108,6 @@ def leave_region(fish: Pose, side: AttackSide, box: Pose, config: Config) -> Mot
     err = wrap_angle(away - fish.heading)
     v = config.control.nfad_speed_m_s
     return limit(v, math.copysign(config.fish.max_turn_rate_rad_s, err), config)
-
-
-def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Config) -> MotionCommand:
-    """Swim toward a point by pure pursuit at ``speed`` [m/s]."""
-    return limit(speed, speed * pursuit_curvature(fish, target), config)
 
 
 def wait(fish: Pose, side: AttackSide, config: Config) -> MotionCommand:

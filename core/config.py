@@ -266,22 +266,6 @@ class CCAConfig:
     [m]."""
     feasible_angle_deg: float = 45.0
     """FAD: fish heading within this of the box heading (criterion 2; the paper: 45)."""
-    via_paths: bool = extension(
-        True,
-        paper=False,
-        why="when every semi-feasible path meets the box or a wall, go round through a via pose",
-    )
-    """The shortest free chain of two semi-feasible paths through a via pose on a ring
-    round the box is the feasible path (the paper follows the blocked path and avoids
-    obstacles as they come)."""
-    prefer_clear_path: bool = extension(
-        True,
-        paper=False,
-        why="in NFP follow a path only the other fish (which moves on) blocks before one "
-        "through a wall or the box",
-    )
-    """B_NFP follows the shortest semi-feasible path that keeps clear of the walls and
-    the box, when there is one (the paper: the shortest semi-feasible path)."""
     obstacle_near_m: float = extension(
         0.30, paper=NOT_IN_PAPER, why="the paper's r: B_NFP avoids obstacles nearer than r"
     )
@@ -295,23 +279,10 @@ class CCAConfig:
     )
     """Clearance kept from the other fish's body in the free test [m] (beyond a fish
     width between the two centre lines)."""
-    formation_m: float = extension(
-        0.35,
-        paper=0.0,
-        why="two synchronised fish finish their approaches side by side, a box width apart",
-    )
-    """The last this-many metres of an approach are not tested against the other fish
-    [m]."""
     k: float = extension(0.2, paper=NOT_IN_PAPER, why="eq. (3)'s positive constant k")
     """Weight of the total approach cost in eq. (3)."""
     C: float = extension(1.0, paper=NOT_IN_PAPER, why="eq. (3)'s positive constant C")
     """Penalty of an obstructed planned path in eq. (3) [m]."""
-    role_margin_m: float = extension(
-        0.3,
-        paper=0.0,
-        why="eq. (3)'s C jumps whenever the partner blocks a path; a swap sends both round",
-    )
-    """A new assignment replaces the current one only when cheaper by this [m]."""
     keep_engaged_roles: bool = extension(
         True,
         paper=False,
@@ -346,9 +317,8 @@ class CCAConfig:
         requires="cca.push_faces",
     )
     """Another face is taken only when it scores better by this much [deg] (|theta|
-    plus penalties for a goal out of reach (``reach_penalty``), no room behind it or a
-    wall ahead), by twice this while a fish is engaged (in FAD, or within
-    ``role_lock_m`` of its point)."""
+    plus penalties for no room behind it or a wall ahead), by twice this while a fish
+    is engaged (in FAD, or within ``role_lock_m`` of its point)."""
     wall_block_m: float = extension(
         0.04,
         paper=NOT_IN_PAPER,
@@ -357,21 +327,6 @@ class CCAConfig:
     )
     """A push is blocked when a front corner of the box is this close to a wall and the
     push points into that wall (nearer its normal than along it) [m]."""
-    box_turn_curvature_per_m: float = extension(
-        1.0,
-        paper=NOT_IN_PAPER,
-        why="how sharply two pushers turn the box in the simulator",
-        requires="cca.reach_penalty",
-    )
-    """How sharply two pushers turn the box [1/m]: the face score compares the
-    curvature of the arc from the box to the goal, 2 sin|theta| / d, with this."""
-    reach_penalty: float = extension(
-        0.5,
-        paper=0.0,
-        why="near the goal, a face the box cannot be turned to the goal from in time loses",
-    )
-    """Face score penalty [rad] per 1/m by which the arc from the box to the goal is
-    sharper than ``box_turn_curvature_per_m``; 0 = off (|theta| alone)."""
 
     @property
     def feasible_angle(self) -> float:
@@ -387,18 +342,14 @@ class CCAConfig:
         _nonneg(key, "obstacle_near_m", self.obstacle_near_m)
         _nonneg(key, "obstacle_margin_m", self.obstacle_margin_m)
         _nonneg(key, "fish_clearance_m", self.fish_clearance_m)
-        _nonneg(key, "formation_m", self.formation_m)
         _positive(key, "k", self.k)
         _positive(key, "C", self.C)
-        _nonneg(key, "role_margin_m", self.role_margin_m)
         _nonneg(key, "role_lock_m", self.role_lock_m)
         _positive(key, "goal_radius_m", self.goal_radius_m)
         if self.push_faces not in (1, 2, 4):
             raise ConfigError(f"{key}.push_faces", "must be 1, 2 or 4")
         _nonneg(key, "face_switch_margin_deg", self.face_switch_margin_deg)
         _nonneg(key, "wall_block_m", self.wall_block_m)
-        _positive(key, "box_turn_curvature_per_m", self.box_turn_curvature_per_m)
-        _nonneg(key, "reach_penalty", self.reach_penalty)
 
 
 @dataclass(frozen=True)
@@ -451,37 +402,6 @@ class ControlConfig:
     )
     """A fish turns for the speed it is seen to swim (the tracker's velocity along its
     heading) when that is more than its command: path following, the turn-rate cap."""
-    push_angle_gain: float = extension(
-        0.5,
-        paper=0.0,
-        why="for a turn, pushers aim away from it, like a tug swinging a stern",
-    )
-    """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
-    to the side away from the turn, up to ``push_angle_max_deg``; 0 = along the box
-    heading."""
-    push_angle_max_deg: float = extension(
-        20.0,
-        paper=NOT_IN_PAPER,
-        why="friction at the face holds a head up to about atan(friction) off its normal",
-        requires="control.push_angle_gain",
-    )
-    """The most a pushing fish aims off the box heading for the turn [deg]."""
-    push_line_gain: float = extension(
-        4.0,
-        paper=0.0,
-        why="a head that slides along the face to the centre pushes through the box's "
-        "centre and no longer turns it",
-    )
-    """B_SYN: a pushing head aims this many rad per metre it is off its attacking
-    point's line back toward it (at most ``push_line_max_deg``) [rad/m]; 0 = no
-    correction."""
-    push_line_max_deg: float = extension(
-        40.0,
-        paper=NOT_IN_PAPER,
-        why="the most a head turns off the box heading to regain its line",
-        requires="control.push_line_gain",
-    )
-    """B_SYN aims at most this far off the box heading to get back onto the line [deg]."""
     contact_gain: float = extension(
         1.0,
         paper=0.0,
@@ -523,63 +443,6 @@ class ControlConfig:
     the ``replan_*`` tolerances, or whose path now meets the other fish, keeps the rest
     while every fresh plan costs more than the rest + ``cca.C``; 0 = off (needs
     ``keep_paths``)."""
-    run_in_m: float = extension(
-        0.3,
-        paper=0.0,
-        why="lined up behind its point, a fish homes on where the point is now, not where "
-        "it was planned",
-    )
-    """B_FP: a fish lined up within this of the attacking point (behind it, within
-    ``run_in_width_m`` of its line and the FAD angle of the box heading) homes on the
-    point [m]; 0 = off."""
-    run_in_blocked_m: float = extension(
-        0.2,
-        paper=0.0,
-        why="that close, every comfortable-circle path is a loop that meets the box (NFP)",
-    )
-    """B_NFP runs in the same way when lined up within this of the point [m]; 0 = off."""
-    run_in_width_m: float = extension(
-        0.10,
-        paper=NOT_IN_PAPER,
-        why="how far off its point's line a fish still counts as lined up",
-        requires="control.run_in_m",
-    )
-    """A run-in needs the head within this of the point's line [m]."""
-    arrive_gain: float = extension(
-        0.5,
-        paper=0.0,
-        why="a fish coming in fast shoves the box off the other fish's point",
-    )
-    """The run-in slows as the head nears its point: at most ``arrive_speed_m_s`` + this
-    per metre the head is behind the point [1/s]; 0 = off."""
-    arrive_speed_m_s: float = extension(
-        0.03,
-        paper=NOT_IN_PAPER,
-        why="the run-in's speed at the point",
-        requires="control.arrive_gain",
-    )
-    """... and never slower than this at the point [m/s]."""
-    curve_speed_factor: float = extension(
-        0.8,
-        paper=0.0,
-        why="faster than its sharpest turn allows, a fish cannot hold an arc",
-    )
-    """On an arc the speed is capped at this fraction of what the sharpest turn can
-    follow (v <= factor * max_turn_rate * radius); 0 = no cap."""
-    give_way_m: float = extension(
-        0.06,
-        paper=0.0,
-        why="two fish swimming nose to nose turn about their touching heads and stay locked",
-    )
-    """An approaching fish whose head is within this of the other fish's head, the other
-    ahead of it, stops if it has the longer way to go (eq. 3's W; any approaching fish
-    gives way to one in its attacking region), until they part [m]; 0 = off."""
-    make_room: bool = extension(
-        True,
-        paper=False,
-        why="a fish at a wall whose every path meets a wall cannot swim its circles there",
-    )
-    """B_NFP: such a fish heads for open water behind its attacking point first."""
     avoid_angle_deg: float = extension(
         60.0,
         paper=NOT_IN_PAPER,
@@ -595,18 +458,6 @@ class ControlConfig:
         _nonneg(key, "approach_speed_min_m_s", self.approach_speed_min_m_s)
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
         _nonneg(key, "contact_gain", self.contact_gain)
-        _nonneg(key, "push_line_gain", self.push_line_gain)
-        if not 0.0 <= self.push_line_max_deg <= 90.0:
-            raise ConfigError(f"{key}.push_line_max_deg", "must be in [0, 90]")
-        _nonneg(key, "push_angle_gain", self.push_angle_gain)
-        if not 0.0 <= self.push_angle_max_deg < 90.0:
-            raise ConfigError(f"{key}.push_angle_max_deg", "must be in [0, 90)")
-        _nonneg(key, "run_in_m", self.run_in_m)
-        _nonneg(key, "run_in_blocked_m", self.run_in_blocked_m)
-        _nonneg(key, "run_in_width_m", self.run_in_width_m)
-        _nonneg(key, "arrive_gain", self.arrive_gain)
-        _positive(key, "arrive_speed_m_s", self.arrive_speed_m_s)
-        _nonneg(key, "give_way_m", self.give_way_m)
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)
         _positive(key, "replan_target_m", self.replan_target_m)
@@ -614,8 +465,6 @@ class ControlConfig:
         _nonneg(key, "keep_factor", self.keep_factor)
         if 0.0 < self.keep_factor < 1.0:
             raise ConfigError(f"{key}.keep_factor", "must be 0 (off) or >= 1")
-        if not 0.0 <= self.curve_speed_factor <= 1.0:
-            raise ConfigError(f"{key}.curve_speed_factor", "must be in [0, 1] (0 = no cap)")
         if not 0.0 <= self.avoid_angle_deg <= 90.0:
             raise ConfigError(f"{key}.avoid_angle_deg", "must be in [0, 90]")
 
@@ -1091,6 +940,35 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
 
 MOVED_KEYS: dict[str, str] = {"sim.time_limit_s": "episode.time_limit_s"}
 """Keys that have moved: an old file that still sets one is told where it went."""
+REMOVED_KEYS: frozenset[str] = frozenset(
+    {
+        # at the paper's or an identity value, so never more than a knob
+        "cca.fish_horizon_m",
+        "control.hold_gain",
+        "control.push_speed_scale",
+        # extensions that did not pay for themselves on held-out seeds (the ablation of
+        # docs/experiments/2026-12-17-ablation.md): the code does what the paper does
+        "cca.via_paths",
+        "cca.prefer_clear_path",
+        "cca.formation_m",
+        "cca.role_margin_m",
+        "cca.reach_penalty",
+        "cca.box_turn_curvature_per_m",
+        "control.push_angle_gain",
+        "control.push_angle_max_deg",
+        "control.push_line_gain",
+        "control.push_line_max_deg",
+        "control.run_in_m",
+        "control.run_in_blocked_m",
+        "control.run_in_width_m",
+        "control.arrive_gain",
+        "control.arrive_speed_m_s",
+        "control.curve_speed_factor",
+        "control.give_way_m",
+        "control.make_room",
+    }
+)
+"""Keys that are gone: an old file that still sets one is told so, and why."""
 
 
 def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) -> Any:
@@ -1101,6 +979,10 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) ->
             where = f"{prefix}.{k}" if prefix else k
             if where in MOVED_KEYS:
                 raise ConfigError(where, f"moved to {MOVED_KEYS[where]}")
+            if where in REMOVED_KEYS:
+                raise ConfigError(
+                    where, "removed: the paper's behaviour is used (see docs/deviations.md)"
+                )
             raise ConfigError(where, f"unknown key (known: {', '.join(sorted(names))})")
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(cls):

@@ -1,8 +1,8 @@
 """The controller: one observation in, one decision out.
 
 Per tick: task regions from the box; W for every (fish, role) with its CCA plan (eq.
-3); the role assignment, kept while an approach is under way unless a new one is
-cheaper by ``role_margin_m``; each fish's situation (the decision tree); the fuzzy
+3); the role assignment that minimises eq. (3), kept while a fish is engaged at its
+point (``cca.keep_engaged_roles``); each fish's situation (the decision tree); the fuzzy
 synchronisation of the approach speeds and, when both fish push, the fuzzy pushing
 controller; each situation's behaviour turned into a motion command.
 
@@ -22,14 +22,13 @@ from core import behaviours
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
-from core.geometry import LEFT, RIGHT, Line, Path, Pose, comfortable_circle, wrap_angle
+from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
 from core.paths import (
     Obstacles,
     Plan,
     is_free,
     obstacles_for,
     plan_path,
-    via_poses,
     word_lengths,
 )
 from core.regions import TaskRegions, in_region, task_regions
@@ -37,7 +36,7 @@ from core.roles import Assignment, best_assignment, eq3
 from core.situations import Classification, classify_in_region, in_fad
 from core.world import STOP, MotionCommand, Observation, Tracked
 
-__all__ = ["Controller", "goal_bearing", "box_theta", "reach_penalty", "swimming_speed"]
+__all__ = ["Controller", "goal_bearing", "box_theta", "swimming_speed"]
 
 
 def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
@@ -48,27 +47,6 @@ def goal_bearing(box: Pose, goal: tuple[float, float]) -> float:
 def box_theta(box: Pose, goal: tuple[float, float]) -> float:
     """theta of Section III-D-2: box heading minus goal bearing, wrapped [rad]."""
     return wrap_angle(box.heading - goal_bearing(box, goal))
-
-
-def reach_penalty(box: Pose, goal: tuple[float, float], config: Config) -> float:
-    """The face-score penalty [rad] for a goal the pushed box cannot be turned to in time.
-
-    The arc that leaves the box along its heading and ends at the goal has curvature
-    2 sin|theta| / d (d the distance to the goal); two pushers turn the box on about
-    ``cca.box_turn_curvature_per_m``. Every 1/m the arc is sharper than that costs
-    ``cca.reach_penalty``: a box pushed on from there passes beside the goal and, the
-    face being kept while the fish are engaged, on into whatever lies beyond. (The
-    curvature is :func:`core.behaviours.pursuit_curvature`'s, but with theta capped at
-    90 deg, so a goal behind the box counts as the sharpest turn, and d floored at twice
-    the goal radius: nearer, the box is about to reach the goal radius, and 2 sin|theta|
-    / d would swamp every face.)
-    """
-    cca = config.cca
-    if cca.reach_penalty <= 0.0:
-        return 0.0
-    th = min(abs(box_theta(box, goal)), math.pi / 2.0)
-    d = max(box.distance_to(*goal), 2.0 * cca.goal_radius_m)
-    return cca.reach_penalty * max(0.0, 2.0 * math.sin(th) / d - cca.box_turn_curvature_per_m)
 
 
 def swimming_speed(seen: Tracked) -> float:
@@ -230,21 +208,11 @@ class Controller:
             return o
 
         plans: dict[tuple[int, Role], Plan] = {}
-        vias: list[tuple[Pose, ...]] = []  # built on the first plan that needs them
 
         def plan(i: int, role: Role) -> Plan:
             key = (i, role)
             if key not in plans:
-                if not vias:
-                    vias.append(via_poses(box, cfg) if cfg.cca.via_paths else ())
-                plans[key] = plan_path(
-                    fish[i],
-                    regions.side(role),
-                    obstacles(i),
-                    rc,
-                    vias[0],
-                    prefer_clear=cfg.cca.prefer_clear_path,
-                )
+                plans[key] = plan_path(fish[i], regions.side(role), obstacles(i), rc)
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -308,16 +276,16 @@ class Controller:
             chosen = now
             if not pushing:
                 # plan the swap only if its estimate from the shortest words (numbers
-                # only: a planned path is rarely shorter than its shortest word, and C
-                # only adds) could beat the margin
+                # only: a planned path is never shorter than its shortest word, and C
+                # only adds) could be cheaper
                 swl_est = word_lengths(fish[now.right], regions.left, rc)[0].length
                 swr_est = word_lengths(fish[now.left], regions.right, rc)[0].length
                 bound = eq3(swl_est, swr_est, k)
-                if bound < now.cost - cfg.cca.role_margin_m:
+                if bound < now.cost:
                     swl = cost(now.right, Role.LEFT)
                     swr = cost(now.left, Role.RIGHT)
                     swapped = Assignment(now.right, now.left, swl, swr, eq3(swl, swr, k))
-                    if swapped.cost < now.cost - cfg.cca.role_margin_m:
+                    if swapped.cost < now.cost:
                         chosen = swapped
                         role_changes += 1
         roles = (chosen.role_of(0), chosen.role_of(1))
@@ -351,10 +319,9 @@ class Controller:
             c = cls[i]
             out_key = "VL" if role is Role.LEFT else "VR"
             cmd: MotionCommand
-            shown = c.path  # the path the decision reports (drawn, logged)
             if c.situation is Situation.SYN:
                 v = (push_out or sync.outputs)[out_key]
-                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i], theta)
+                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i])
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
                 cmd = behaviours.wait(fish[i], side, cfg)
@@ -367,49 +334,16 @@ class Controller:
                 v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
                 cmd = behaviours.follow_path(fish[i], c.path, v, cfg, swimming[i])
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
-                # lined up behind the point: home on it (B_FP's last stretch; in NFP
-                # too when that close, where every planned path is a loop round the box)
-                depth = (
-                    cfg.control.run_in_m
-                    if c.situation is Situation.FP
-                    else cfg.control.run_in_blocked_m
-                )
-                running_in = depth > 0.0 and behaviours.lined_up(
-                    fish[i], side, depth, cfg.control.run_in_width_m, cfg.cca.feasible_angle
-                )
-                if running_in:
-                    v = behaviours.arrival_speed(fish[i], side, v, cfg)
-                    cmd = behaviours.run_in(fish[i], side, v, cfg)
-                    what = "run in to the attacking point"
-                    # what it swims now is the line to the point, not the planned path
-                    # (in NFP a loop round the box it does not take)
-                    p = side.point
-                    shown = Path((Line(fish[i].xy, p.xy),), fish[i], p, "run-in")
-                elif c.situation is Situation.NFP:
+                if c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
-                    if (
-                        cfg.control.make_room
-                        and c.plan is not None
-                        and c.plan.clear is None
-                        and self._cornered(fish[i])
-                    ):
-                        # every path meets a wall and the fish is at one: it cannot
-                        # swim its circles here, so head for open water behind the
-                        # attacking point and let avoidance keep it off things
-                        ahead = self._staging_point(side)
-                        cmd = behaviours.head_to(fish[i], ahead, v, cfg)
-                        what = "make room: head behind the box"
                     cmd = behaviours.avoid(fish[i], cmd, obstacles(i), cfg, toward=ahead)
                     what += " avoiding obstacles"
-                if self._gives_way(i, fish, cls, roles, costs):
-                    cmd = STOP
-                    what = "give way: head to head with the other fish"
             decisions.append(
                 FishDecision(
                     index=i,
                     role=role,
                     situation=c.situation,
-                    path=shown,
+                    path=c.path,
                     comfortable=(
                         comfortable_circle(fish[i], rc, LEFT),
                         comfortable_circle(fish[i], rc, RIGHT),
@@ -443,27 +377,6 @@ class Controller:
             note=note,
             face=face,
         )
-
-    def _gives_way(
-        self,
-        i: int,
-        fish: tuple[Pose, Pose],
-        cls: list[Classification],
-        roles: tuple[Role, Role],
-        costs: dict[tuple[int, Role], float],
-    ) -> bool:
-        """Whether approaching fish ``i`` stops for the other one (``control.give_way_m``):
-        their heads touch, the other ahead, and fish ``i`` has the longer way to go (the
-        other is in its attacking region, or has the smaller W; fish 1 on a tie)."""
-        gap = self.config.control.give_way_m
-        j = 1 - i
-        if gap <= 0.0 or not behaviours.head_to_head(fish[i], fish[j], gap):
-            return False
-        if cls[j].in_region:
-            return True
-        # W of both chosen roles is always known (eq. 3 chose them)
-        mine, theirs = costs[(i, roles[i])], costs[(j, roles[j])]
-        return mine > theirs or (mine == theirs and i == 1)
 
     def _choose_face(
         self, seen: Pose, fish: tuple[Pose, Pose], goal: tuple[float, float], face: int
@@ -526,22 +439,6 @@ class Controller:
         p = side.point
         return fish.distance_to(p.x, p.y) < cfg.cca.role_lock_m or in_fad(fish, side, box, cfg)
 
-    def _cornered(self, fish: Pose) -> bool:
-        """Whether a comfortable circle of the fish would cross a wall (margin included)."""
-        cfg = self.config
-        reach = cfg.comfortable_radius + cfg.tank.wall_margin_m
-        t = cfg.tank
-        return min(fish.x, fish.y, t.length_m - fish.x, t.width_m - fish.y) < reach
-
-    def _staging_point(self, side: AttackSide) -> tuple[float, float]:
-        """A point two comfortable radii behind an attacking point, kept inside the
-        tank by two comfortable radii where it fits [m]."""
-        cfg = self.config
-        d = 2.0 * cfg.comfortable_radius
-        x, y = side.point.to_world(-d, 0.0)
-        m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
-        return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
-
     @staticmethod
     def _blocked(box: Pose, cfg: Config, factor: float = 1.0) -> bool:
         """Whether pushing along ``box.heading`` would drive the box into a wall: a front
@@ -571,10 +468,9 @@ class Controller:
         current: bool,
         blocked: bool | None = None,
     ) -> float:
-        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus
-        :func:`reach_penalty` when the box could not be turned to the goal in time,
-        plus pi/2 when there is no room behind the pushed face for a fish to turn onto
-        its attacking point (two comfortable radii to the wall), plus pi when the push
+        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
+        when there is no room behind the pushed face for a fish to turn onto its
+        attacking point (two comfortable radii to the wall), plus pi when the push
         would drive the box into a wall. The tests are looser for the ``current`` face,
         so a box jittering at a threshold does not flip the face back and forth.
         ``blocked`` is that wall test when the caller has already made it."""
@@ -583,7 +479,7 @@ class Controller:
         rx, ry = box.to_world(-cfg.box.length_m / 2.0, 0.0)
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius * (0.9 if current else 1.0)
-        score = abs(box_theta(box, goal)) + reach_penalty(box, goal, cfg)
+        score = abs(box_theta(box, goal))
         if room < needed:
             score += math.pi / 2.0
         if blocked is None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from core.config import Config, ConfigError, config_from_dict, config_to_dict
+from core.config import REMOVED_KEYS, Config, ConfigError, config_from_dict, config_to_dict
 from core.decision import Decision, Role, Situation
 from core.geometry import Pose
 from core.world import GroundTruth, MotionCommand, Observation, Scenario, Tracked
@@ -418,9 +418,19 @@ def _scenario(value: Any) -> Scenario:
 
 def _migrated(config: Any) -> Any:
     """A logged config as this version reads it: logs written before the time limit
-    moved to ``episode.time_limit_s`` hold it as ``sim.time_limit_s``."""
+    moved to ``episode.time_limit_s`` hold it as ``sim.time_limit_s``, and keys since
+    removed (``core.config.REMOVED_KEYS``) are dropped: the run is re-decided with the
+    code as it is now, and any difference shows as a mismatch."""
     if not isinstance(config, Mapping):
         return config
+    config = {
+        name: (
+            {k: v for k, v in section.items() if f"{name}.{k}" not in REMOVED_KEYS}
+            if isinstance(section, Mapping)
+            else section
+        )
+        for name, section in config.items()
+    }
     sim = config.get("sim")
     if isinstance(sim, Mapping) and "time_limit_s" in sim:
         sim = dict(sim)

@@ -68,7 +68,7 @@ def test_the_controller_reads_the_swimming_speed_from_the_camera() -> None:
     # swimming fast along its heading it turns harder than seen still; seen swimming
     # sideways or backwards (a tracker's noise) counts as still
     box = Pose(1.6, 1.1, 0.0)
-    fish = (Pose(0.5, 0.4, math.pi / 2.0), Pose(0.5, 1.8, 0.0))
+    fish = (Pose(0.9, 0.6, math.pi / 2.0), Pose(0.5, 1.8, 0.0))
 
     def turn(vel: tuple[float, float]) -> float:
         o = Observation(
@@ -92,83 +92,31 @@ def _pushing(lateral: float, heading: float = 0.0):
     return box, side, head
 
 
-def test_a_pushing_head_off_its_line_aims_back_onto_it() -> None:
+def test_a_pushing_head_turns_toward_the_box_heading_and_keeps_contact() -> None:
     cc = CFG.control
-    box, side, head = _pushing(0.06)
-    # hand-solved: aim 4 rad/m * 0.06 m = 0.24 rad to the right, turn at 1.5 / s
+    # hand-solved: 10 deg to the left of the box heading, it turns right at 1.5 / s
+    box, side, head = _pushing(0.0, math.radians(10.0))
     cmd = behaviours.push(head, side, box, 0.1, CFG)
     assert cmd.speed == pytest.approx(0.1)
-    assert cmd.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
-    # on the line, it only turns toward the box heading
-    box, side, head = _pushing(0.0, math.radians(10.0))
-    assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(
-        -cc.heading_gain * math.radians(10.0)
+    assert cmd.turn_rate == pytest.approx(-cc.heading_gain * math.radians(10.0))
+    # off its point's line it keeps to the box heading (the paper's B_SYN)
+    box, side, head = _pushing(0.06)
+    assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(0.0)
+    # fallen 5 cm behind the face, it closes the gap at contact_gain
+    behind = Pose(*side.point.to_world(-0.05, 0.0), 0.0)
+    assert behaviours.push(behind, side, box, 0.1, CFG).speed == pytest.approx(
+        0.1 + cc.contact_gain * 0.05
     )
-    # half a metre off, the aim is capped at 40 deg: a head already 30 deg to the right
-    # turns 10 deg further (uncapped it would aim 115 deg off and turn its hardest)
-    box, side, head = _pushing(0.5, math.radians(-30.0))
-    far = behaviours.push(head, side, box, 0.3, CFG)
-    assert far.turn_rate == pytest.approx(-cc.heading_gain * math.radians(10.0))
 
 
 def test_the_slow_pusher_turns_for_the_speed_the_box_carries_it_at() -> None:
     cc = CFG.control
-    box, side, head = _pushing(0.06)
+    box, side, head = _pushing(0.0, math.radians(15.0))
     slow = behaviours.push(head, side, box, 0.01, CFG)
     carried = behaviours.push(head, side, box, 0.01, CFG, swimming=0.1)
     assert slow.turn_rate == pytest.approx(-0.01 / CFG.fish.min_turn_radius_m)
-    assert carried.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
+    assert carried.turn_rate == pytest.approx(-cc.heading_gain * math.radians(15.0))
     assert carried.speed == slow.speed == pytest.approx(0.01)
-
-
-def test_for_a_turn_the_pushers_aim_away_from_it() -> None:
-    cc = CFG.control
-    box, side, head = _pushing(0.0)
-    # goal 0.2 rad to the right: aim 0.5 * 0.2 = 0.1 rad to the left of the box heading
-    assert behaviours.push(head, side, box, 0.14, CFG, theta=0.2).turn_rate == pytest.approx(
-        cc.heading_gain * cc.push_angle_gain * 0.2
-    )
-    assert behaviours.push(head, side, box, 0.14, CFG, theta=-0.2).turn_rate == pytest.approx(
-        -cc.heading_gain * cc.push_angle_gain * 0.2
-    )
-    # capped at push_angle_max_deg
-    assert behaviours.push(head, side, box, 0.14, CFG, theta=1.5).turn_rate == pytest.approx(
-        cc.heading_gain * math.radians(cc.push_angle_max_deg)
-    )
-    off = _control(push_angle_gain=0.0)
-    assert behaviours.push(head, side, box, 0.14, off, theta=0.5).turn_rate == pytest.approx(0.0)
-
-
-def test_the_run_in_slows_to_the_point() -> None:
-    cc = CFG.control
-    box = Pose(1.5, 1.0, 0.0)
-    side = task_regions(box, CFG).left
-
-    def at(behind: float) -> Pose:
-        return Pose(*side.point.to_world(-behind, 0.0), side.point.heading)
-
-    # hand-solved: 0.03 m/s + 0.5 /s * 0.2 m = 0.13 m/s, so a fish 20 cm behind keeps
-    # the sync speed of 0.12 m/s; at 6 cm it is down to 0.06 m/s, at the face 0.03
-    assert behaviours.arrival_speed(at(0.2), side, 0.12, CFG) == pytest.approx(0.12)
-    assert behaviours.arrival_speed(at(0.06), side, 0.12, CFG) == pytest.approx(
-        cc.arrive_speed_m_s + cc.arrive_gain * 0.06
-    )
-    assert behaviours.arrival_speed(at(-0.01), side, 0.12, CFG) == pytest.approx(0.03)
-    # never faster than asked
-    assert behaviours.arrival_speed(at(0.06), side, 0.02, CFG) == pytest.approx(0.02)
-    off = _control(arrive_gain=0.0)
-    assert behaviours.arrival_speed(at(0.06), side, 0.12, off) == pytest.approx(0.12)
-
-    # the controller: lined up 10 cm behind its point and 5 cm to the left of its line,
-    # a fish has only loops round the box (NFP, W = a loop + C, so the sync controller
-    # says F) and runs in; it does so at 0.03 + 0.5 * 0.1 m/s instead of F
-    x, y = side.point.to_world(-0.1, 0.05)
-    fish = (Pose(x, y, 0.0), Pose(0.4, 0.4, 0.0))
-    o = _seen(box, fish, (2.8, 1.0))
-    d = Controller(CFG).step(o).fish[0]
-    assert d.behaviour == "run in to the attacking point"
-    assert d.command.speed == pytest.approx(0.03 + 0.5 * 0.1)
-    assert Controller(off).step(o).fish[0].command.speed > 0.15
 
 
 def test_an_approaching_fish_swims_no_slower_than_the_floor() -> None:

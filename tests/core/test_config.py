@@ -140,6 +140,8 @@ def test_a_config_error_survives_a_worker_process() -> None:
     import pickle
 
     e = pickle.loads(pickle.dumps(ConfigError("cca.k", "must be a positive number")))
-    assert isinstance(e, ConfigError) and e.key == "cca.k" and str(e) == (
-        "cca.k: must be a positive number"
+    assert (
+        isinstance(e, ConfigError)
+        and e.key == "cca.k"
+        and str(e) == ("cca.k: must be a positive number")
     )

@@ -1,6 +1,6 @@
-"""What the controller adds to the paper for random layouts: any face of the box, paths
-round the box through via poses, roles and faces kept near the box, a waiting fish
-holding station, a lined-up fish homing on the point, turning away from a wall."""
+"""What the controller adds to the paper for random layouts: any face of the box, roles
+and faces kept near the box, the paths kept while a fish strays a little, turning away
+from a wall; and the paper's wait."""
 
 from __future__ import annotations
 
@@ -8,22 +8,17 @@ import dataclasses
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from core import behaviours
 from core.config import Config
-from core.controller import Controller, _Track, reach_penalty
+from core.controller import Controller, _Track
 from core.decision import Role, Situation
-from core.geometry import Arc, Line, Pose, wrap_angle
+from core.geometry import Line, Pose, wrap_angle
 from core.paths import (
     clearance,
     is_free,
     obstacles_for,
     plan_path,
-    via_path,
-    via_poses,
-    word_lengths,
 )
 from core.regions import attack_side, task_regions
 from core.world import STOP, Observation, Tracked
@@ -155,60 +150,6 @@ def _joined(path) -> bool:
     return math.hypot(end[0] - path.end.x, end[1] - path.end.y) < 1e-6
 
 
-def test_via_path_goes_round_the_box() -> None:
-    box = Pose(1.6, 1.1, 0.0)
-    side = attack_side(box, Role.LEFT, CFG)
-    fish = Pose(2.1, 1.15, math.pi)  # in front of the box, facing it
-    o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
-    rc = CFG.comfortable_radius
-    direct = plan_path(fish, side, o, rc)
-    assert direct.clear is None  # every direct path meets the box
-    plan = plan_path(fish, side, o, rc, via_poses(box, CFG))
-    p = plan.feasible
-    assert p is not None and "+" in p.kind
-    assert clearance(p, o) == (True, True)
-    assert _joined(p)
-    assert p.end.xy == pytest.approx(side.point.xy)
-    assert wrap_angle(p.pose_at(p.length).heading - box.heading) == pytest.approx(0.0, abs=1e-9)
-    assert p.length == pytest.approx(sum(s.length for s in p.segments))
-
-
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    st.floats(0.8, 2.4),
-    st.floats(0.8, 1.4),
-    st.floats(-math.pi, math.pi),
-    st.floats(-math.pi, math.pi),
-    st.floats(0.45, 0.9),
-    st.floats(-math.pi, math.pi),
-)
-def test_via_paths_are_free_joined_and_end_at_the_point(bx, by, bh, a, r, fh) -> None:
-    box = Pose(bx, by, bh)
-    fish = Pose(bx + r * math.cos(a), by + r * math.sin(a), fh)
-    side = attack_side(box, Role.RIGHT, CFG)
-    o = obstacles_for(fish, (Pose(0.1, 0.1, 0.0),), box, CFG)
-    p = via_path(fish, side, o, CFG.comfortable_radius, via_poses(box, CFG))
-    if p is not None:
-        assert clearance(p, o)[1]
-        assert _joined(p)
-        assert all(isinstance(s, Arc | Line) for s in p.segments)
-
-
-def test_via_poses_ring_the_box_inside_the_tank() -> None:
-    box = Pose(1.6, 1.1, 0.3)
-    vias = via_poses(box, CFG)
-    assert len(vias) == 16
-    r = 0.5 * math.hypot(CFG.box.length_m, CFG.box.width_m) + CFG.comfortable_radius
-    for v in vias:
-        assert math.hypot(v.x - box.x, v.y - box.y) == pytest.approx(r)
-        radial = math.atan2(v.y - box.y, v.x - box.x)
-        assert abs(wrap_angle(v.heading - radial)) == pytest.approx(math.pi / 2)
-    near_wall = via_poses(Pose(0.7, 0.7, 0.0), CFG)
-    m = CFG.tank.wall_margin_m + CFG.comfortable_radius
-    assert 0 < len(near_wall) < 16
-    assert all(v.x >= m and v.y >= m for v in near_wall)
-
-
 def test_a_waiting_fish_stops_wherever_its_head_is() -> None:
     # B_NSYN as in the paper: the fish in position stops to wait for the other
     box = Pose(1.6, 1.1, 0.0)
@@ -216,20 +157,6 @@ def test_a_waiting_fish_stops_wherever_its_head_is() -> None:
     for behind_m in (0.005, 0.05, 0.5):
         head = Pose(*side.point.to_world(-behind_m, 0.0), 0.0)
         assert behaviours.wait(head, side, CFG) == STOP
-
-
-def test_run_in_homes_on_the_line_through_the_point() -> None:
-    box = Pose(1.6, 1.1, 0.0)
-    side = attack_side(box, Role.LEFT, CFG)
-    left_of_line = Pose(*side.point.to_world(-0.2, 0.05), 0.0)
-    right_of_line = Pose(*side.point.to_world(-0.2, -0.05), 0.0)
-    assert behaviours.run_in(left_of_line, side, 0.1, CFG).turn_rate < 0.0
-    assert behaviours.run_in(right_of_line, side, 0.1, CFG).turn_rate > 0.0
-    on_line = Pose(*side.point.to_world(-0.2, 0.0), 0.0)
-    assert behaviours.run_in(on_line, side, 0.1, CFG).turn_rate == pytest.approx(0.0, abs=1e-9)
-    assert behaviours.lined_up(on_line, side, 0.3, 0.1, math.radians(45))
-    assert not behaviours.lined_up(Pose(*side.point.to_world(0.05, 0.0), 0.0), side, 0.3, 0.1, 1.0)
-    assert not behaviours.lined_up(Pose(on_line.x, on_line.y, math.pi), side, 0.3, 0.1, 1.0)
 
 
 def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
@@ -240,91 +167,11 @@ def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
     side = attack_side(box, Role.LEFT, CFG)
     o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
     plan = plan_path(fish, side, o, CFG.comfortable_radius)
-    assert plan.clear is not None and plan.clear.kind.startswith("L")
-    # but a path that swings further into the wall than the fish already is is refused
-    assert all(p.kind.startswith("L") for p in plan.paths if clearance(p, o)[0])
-
-
-def test_a_fish_close_behind_its_point_runs_in_when_every_path_is_a_loop() -> None:
-    # 11 cm behind the left point, on its line, 15 deg off the box heading: no arc of a
-    # comfortable circle takes that out in 11 cm, so every semi-feasible path is a loop
-    # of about 1.8 m round the box and the tree says NFP
-    box = Pose(1.6, 1.1, 0.0)
-    side = attack_side(box, Role.LEFT, CFG)
-    fish = Pose(*side.point.to_world(-0.11, 0.0), math.radians(-15.0))
-    assert min(w.length for w in word_lengths(fish, side, CFG.comfortable_radius)) > 1.7
-    o = obs(box, (fish, FAR[1]), (2.9, 1.1))
-    d = Controller(CFG).step(o)
-    f = d.fish[0]
-    assert f.role is Role.LEFT and f.situation is Situation.NFP
-    assert f.behaviour == "run in to the attacking point"
-    # it swims on and turns back towards the box heading (left)
-    assert f.command.speed > 0.0 and f.command.turn_rate > 0.0
-    # and the decision shows the line it swims, not the loop it does not take
-    assert f.path is not None and f.path.kind == "run-in"
-    assert f.path.length == pytest.approx(0.11, abs=1e-6)
-    assert f.path.end == side.point
-    # with the blocked run-in off it swims the loop
-    off = _control(run_in_blocked_m=0.0)
-    f_off = Controller(off).step(o).fish[0]
-    assert f_off.situation is Situation.NFP and f_off.behaviour.startswith("follow")
-    # farther back than run_in_blocked_m it is not lined up for the blocked run-in
-    far_back = Pose(*side.point.to_world(-0.25, 0.0), math.radians(-15.0))
-    a = CFG.cca.feasible_angle
-    assert not behaviours.lined_up(far_back, side, CFG.control.run_in_blocked_m, 0.1, a)
-    assert behaviours.lined_up(far_back, side, CFG.control.run_in_m, 0.1, a)
-
-
-def test_reach_penalty_hand_solved() -> None:
-    box = Pose(0.0, 0.0, 0.0)
-    k, p = CFG.cca.box_turn_curvature_per_m, CFG.cca.reach_penalty
-    # goal 60 deg to the left, 0.6 m away: the arc to it has curvature 2 sin 60 / 0.6
-    g = (0.6 * math.cos(math.radians(60)), 0.6 * math.sin(math.radians(60)))
-    want = p * (2.0 * math.sin(math.radians(60)) / 0.6 - k)
-    assert reach_penalty(box, g, CFG) == pytest.approx(want)
-    assert reach_penalty(box, (0.6 * math.cos(-1.0472), 0.6 * math.sin(-1.0472)), CFG) == (
-        pytest.approx(want, rel=1e-4)
-    )
-    # straight ahead, or far enough for the box's own turning: nothing
-    assert reach_penalty(box, (0.8, 0.0), CFG) == 0.0
-    assert reach_penalty(box, (2.0 * math.cos(0.5), 2.0 * math.sin(0.5)), CFG) == 0.0
-    # behind the box counts as 90 deg; nearer than 0.3 m as 0.3 m
-    assert reach_penalty(box, (-0.6, 0.0001), CFG) == pytest.approx(p * (2.0 / 0.6 - k), rel=1e-3)
-    assert reach_penalty(box, (0.0, 0.1), CFG) == pytest.approx(p * (2.0 / 0.3 - k))
-    off = _with(reach_penalty=0.0)
-    assert reach_penalty(box, g, off) == 0.0
-
-
-@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    st.floats(-math.pi, math.pi),
-    st.floats(0.05, 3.0),
-    st.floats(0.05, 3.0),
-)
-def test_reach_penalty_grows_as_the_goal_comes_nearer(bearing: float, d1: float, d2: float) -> None:
-    box = Pose(1.0, 1.0, 0.3)
-    near, far = sorted((d1, d2))
-
-    def at(d: float) -> tuple[float, float]:
-        a = box.heading + bearing
-        return (box.x + d * math.cos(a), box.y + d * math.sin(a))
-
-    p_near, p_far = reach_penalty(box, at(near), CFG), reach_penalty(box, at(far), CFG)
-    assert p_far >= 0.0
-    assert p_near >= p_far - 1e-12
-
-
-def test_near_the_goal_an_engaged_face_gives_way_to_one_the_box_can_turn_to_in_time() -> None:
-    # goal 55 deg off the pushing heading, 0.5 m away: the box, turning on ~1 m, would
-    # pass beside it. |theta| alone keeps the face (55 < 35 + 2 x 20 margin while the
-    # fish push); with the reach penalty the side face takes over.
-    box = Pose(1.6, 1.1, 0.0)
-    fish = _engaged(box)
-    g = (1.6 + 0.5 * math.cos(math.radians(55)), 1.1 + 0.5 * math.sin(math.radians(55)))
-    d = Controller(_with(reach_penalty=0.0)).step(obs(box, fish, g))
-    assert d.box is not None and d.box.heading == pytest.approx(0.0)
-    d = Controller(CFG).step(obs(box, fish, g))
-    assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
+    clear = [p for p in plan.paths if clearance(p, o)[0]]
+    # a path that turns away from the wall keeps clear of it (the first arc may graze
+    # the margin), but one that swings further into the wall than the fish already is
+    # is refused
+    assert clear and all(p.kind.startswith("L") for p in clear)
 
 
 def _short_way_to_the_right_point(box: Pose):
@@ -397,47 +244,3 @@ def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_m
     off = _control(keep_factor=0.0)
     c, _ = Controller(off)._follow(on, side, lambda: long_free, track, blocked)
     assert c.situation is Situation.FP and c.path is by_length[-1]
-
-
-def test_head_to_head_is_the_other_head_close_and_ahead() -> None:
-    me = Pose(1.0, 1.0, 0.0)
-    assert behaviours.head_to_head(me, Pose(1.03, 1.01, math.pi), 0.06)
-    assert not behaviours.head_to_head(me, Pose(0.97, 1.0, 0.0), 0.06)  # behind
-    assert not behaviours.head_to_head(me, Pose(1.07, 1.0, math.pi), 0.06)  # too far
-    assert not behaviours.head_to_head(me, Pose(1.03, 1.0, math.pi), 0.0)
-
-
-def test_nose_to_nose_the_fish_with_the_longer_way_gives_way() -> None:
-    # two approaching fish meet nose to nose well behind the box: pushing on, they
-    # would turn about their touching heads together and stay locked
-    box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
-    a = Pose(0.8, 0.6, 0.0)
-    b = Pose(0.83, 0.6, math.pi)
-    d = Controller(CFG).step(obs(box, (a, b), goal))
-    assert all(f.situation in (Situation.FP, Situation.NFP) for f in d.fish)
-    longer = max((0, 1), key=lambda i: d.fish[i].cost)
-    assert d.fish[longer].cost > d.fish[1 - longer].cost
-    assert d.fish[longer].behaviour.startswith("give way")
-    assert d.fish[longer].command.speed == 0.0
-    assert not d.fish[1 - longer].behaviour.startswith("give way")
-    assert d.fish[1 - longer].command.speed > 0.0
-    # switched off, both swim on
-    off = _control(give_way_m=0.0)
-    d_off = Controller(off).step(obs(box, (a, b), goal))
-    assert all(f.command.speed > 0.0 for f in d_off.fish)
-
-
-def test_an_approaching_fish_gives_way_to_one_at_its_point() -> None:
-    box, goal = Pose(1.6, 1.1, 0.0), (2.9, 1.1)
-    side = attack_side(box, Role.LEFT, CFG)
-    waiting = Pose(*side.point.to_world(-0.02, 0.0), 0.0)  # in FAD at the left point
-    c = Controller(CFG)
-    first = c.step(obs(box, (waiting, FAR[0]), goal))
-    assert first.fish[0].role is Role.LEFT and first.fish[0].situation is Situation.NSYN
-    # the other fish (going for the right point) comes from the left, nose to its head
-    comer = Pose(*side.point.to_world(-0.02, 0.045), -math.pi / 2.0)
-    d = c.step(obs(box, (waiting, comer), goal, 0.1))
-    assert d.fish[0].situation is Situation.NSYN
-    assert d.fish[1].role is Role.RIGHT
-    assert d.fish[1].situation in (Situation.FP, Situation.NFP)
-    assert d.fish[1].behaviour.startswith("give way") and d.fish[1].command.speed == 0.0

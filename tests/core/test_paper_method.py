@@ -25,10 +25,7 @@ from core.config import (
     with_paper_method,
 )
 from core.controller import Controller
-from core.decision import Role
 from core.geometry import Pose
-from core.paths import obstacles_for, plan_path
-from core.regions import attack_side
 from core.world import Observation, Tracked
 
 PAPER_PARAMETERS = {
@@ -76,7 +73,7 @@ def test_paper_sets_every_key_with_a_paper_value_and_keeps_the_rest() -> None:
             changed += value != e.default
         else:
             assert e.paper is NOT_IN_PAPER and value == e.default, e.key
-    assert changed >= 10  # the paper is not the defaults
+    assert changed >= 5  # the paper is not the defaults
     assert paper.cca.push_faces == 1 and not paper.control.keep_paths
     # the world, the fish and the fuzzy sets are the same: only the method differs
     assert (paper.tank, paper.fish, paper.sim, paper.fuzzy) == (
@@ -86,10 +83,10 @@ def test_paper_sets_every_key_with_a_paper_value_and_keeps_the_rest() -> None:
 
 def test_a_config_file_applies_over_the_methods_base(tmp_path: Path) -> None:
     lab = tmp_path / "lab.toml"
-    lab.write_text("[control]\nrun_in_m = 0.25\n[tank]\nlength_m = 3.0\n")
+    lab.write_text("[control]\ncontact_gain = 0.5\n[tank]\nlength_m = 3.0\n")
     c = load_config(lab, method_config("paper"))
-    assert c.control.run_in_m == 0.25 and c.tank.length_m == 3.0  # the file's keys
-    assert c.cca.push_faces == 1 and c.control.give_way_m == 0.0  # the paper's
+    assert c.control.contact_gain == 0.5 and c.tank.length_m == 3.0  # the file's keys
+    assert c.cca.push_faces == 1 and not c.control.keep_paths  # the paper's
     assert method_config("defaults") == Config.default()
     with pytest.raises(ConfigError, match="unknown method 'fast'"):
         method_config("fast")
@@ -97,13 +94,13 @@ def test_a_config_file_applies_over_the_methods_base(tmp_path: Path) -> None:
 
 def test_with_key_names_what_is_wrong() -> None:
     c = Config.default()
-    assert with_key(c, "control.run_in_m", 0.0).control.run_in_m == 0.0
+    assert with_key(c, "control.contact_gain", 0.0).control.contact_gain == 0.0
     for key in ("control.nope", "nosuch.key", "control", "control."):
         with pytest.raises(ConfigError) as e:
             with_key(c, key, 1.0)
         assert e.value.key == key
-    with pytest.raises(ConfigError, match=r"control\.run_in_m"):
-        with_key(c, "control.run_in_m", -1.0)
+    with pytest.raises(ConfigError, match=r"control\.contact_gain"):
+        with_key(c, "control.contact_gain", -1.0)
 
 
 def test_the_cli_runs_the_papers_method(tmp_path: Path) -> None:
@@ -123,21 +120,13 @@ def _seen(pose: Pose, velocity: tuple[float, float] = (0.0, 0.0)) -> Tracked:
     return Tracked(pose, 1.0, velocity)
 
 
-def test_without_a_preference_the_blocked_fish_follows_the_shortest_semi_feasible_path() -> None:
-    cfg = Config.default()
-    box = Pose(1.6, 1.1, 0.0)
-    side = attack_side(box, Role.LEFT, cfg)
-    # beside the box with the other fish in the way: no path is free; the shortest
-    # meets the box, a longer one meets only the other fish
-    fish, other = Pose(2.23, 1.56, -0.99), Pose(1.85, 1.49, -0.76)
-    obs = obstacles_for(fish, (other,), box, cfg)
-    rc = cfg.comfortable_radius
-    preferring = plan_path(fish, side, obs, rc, prefer_clear=True)
-    paper = plan_path(fish, side, obs, rc, prefer_clear=False)
-    assert paper.feasible is None and paper.clear is not None and paper.semi is not None
-    assert paper.path is paper.semi  # the paper's B_NFP: the shortest semi-feasible path
-    assert preferring.path is preferring.clear
-    assert paper.semi.length < preferring.clear.length
+def test_a_removed_extension_is_refused_with_a_reason(tmp_path: Path) -> None:
+    lab = tmp_path / "old.toml"
+    lab.write_text("[control]\nrun_in_m = 0.3\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(lab)
+    assert e.value.key == "control.run_in_m"
+    assert "removed" in str(e.value) and "old.toml" in str(e.value)
 
 
 def _obs(fish: tuple[Pose, Pose], box: Pose, goal: tuple[float, float], t: float) -> Observation:
@@ -152,7 +141,14 @@ def test_without_path_keeping_the_fish_replans_every_tick() -> None:
     first = [c.step(_obs(fish, box, goal, 0.0)) for c in (kept, fresh)]
     # one tick later, a few centimetres off the path: kept follows the rest of its path,
     # the paper's fish takes the shortest path from where it is now
-    moved = tuple(Pose(f.x + 0.03 * math.cos(f.heading + 1.0), f.y + 0.03 * math.sin(f.heading + 1.0), f.heading) for f in fish)  # noqa: E501
+    moved = tuple(
+        Pose(
+            f.x + 0.03 * math.cos(f.heading + 1.0),
+            f.y + 0.03 * math.sin(f.heading + 1.0),
+            f.heading,
+        )
+        for f in fish
+    )  # noqa: E501
     second = [c.step(_obs(moved, box, goal, 0.1)) for c in (kept, fresh)]
     for i in (0, 1):
         was, k, p = first[0].fish[i].path, second[0].fish[i].path, second[1].fish[i].path

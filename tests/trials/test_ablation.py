@@ -63,16 +63,16 @@ def test_the_variants_are_the_defaults_the_paper_and_one_per_key() -> None:
 
 def test_a_small_ablation_runs_and_reports() -> None:
     out = run_ablation(
-        Config.default(), seed=20000, trials=2, keys=["control.give_way_m"],
+        Config.default(), seed=20000, trials=2, keys=["control.contact_gain"],
         workers=1, time_limit_s=4.0,
     )  # fmt: skip
     assert out["seeds"] == [20000, 20001] and out["time_limit_s"] == 4.0
-    assert list(out["variants"]) == [DEFAULTS, PAPER, "control.give_way_m"]
+    assert list(out["variants"]) == [DEFAULTS, PAPER, "control.contact_gain"]
     assert all(len(rows) == 2 for rows in out["per_trial"].values())
     json.dumps(out)  # JSON-ready
     md = deviations_markdown(out, record="experiments/x.json")
     assert ablation_record(md) == "experiments/x.json"
-    assert "`control.give_way_m` = 0" in md
+    assert "`control.contact_gain` = 0" in md
 
 
 def test_the_document_lists_every_extension() -> None:
