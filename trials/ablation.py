@@ -164,14 +164,14 @@ def _p(p: float) -> str:
 
 
 def _contribution(row: Mapping[str, Any], defaults: Mapping[str, Any]) -> str:
-    """What the key is worth, from its ablation row: the success points lost (or won)
-    at the paper value, the discordant pairs, the McNemar p, and the time change."""
+    """What the key is worth, from its ablation row: the change of the success rate at
+    the paper value, the discordant pairs with the McNemar p, and which was faster."""
     delta = row["success_rate"] - defaults["success_rate"]
-    t = row["median_time_change_s"]
-    time = f"; {t:+.1f} s (p {_p(row['p_time'])})" if t is not None else ""
     return (
-        f"{_pct(delta)} pts at the paper value ({row['only_defaults']}/{row['only_variant']}, "
-        f"p {_p(row['p_success'])}){time}"
+        f"at the paper value {100.0 * delta:+.1f} pts (only the defaults "
+        f"{row['only_defaults']} / only the paper value {row['only_variant']}, "
+        f"p {_p(row['p_success'])}); faster {row['defaults_faster']} / "
+        f"{row['variant_faster']} (p {_p(row['p_time'])})"
     )
 
 
@@ -189,6 +189,11 @@ numbers the paper's figures do not give and whose pushing speeds are the project
 own — are described in [method.md](method.md).
 
 """
+
+
+def _md(record: str) -> str:
+    """The experiment record (``.md``) that describes a JSON record of the same name."""
+    return record[: -len(".json")] + ".md" if record.endswith(".json") else record
 
 
 def deviations_markdown(
@@ -213,28 +218,29 @@ def deviations_markdown(
         first, last = ablation["seeds"]
         lines.append(
             f"## The ablation\n\nSeeds {first}–{last} ({ablation['trials']} random layouts, "
-            f"never used to choose anything), time limit {ablation['time_limit_s']:g} s"
-            + (f"; the record: [{record}]({record})" if record else "")
+            f"never used to choose anything), time limit {ablation['time_limit_s']:g} s, "
+            f"the defaults of commit {str(ablation.get('commit', '?'))[:7]}"
+            + (f"; the record: [{_md(record)}]({_md(record)})" if record else "")
             + ". Each row is the defaults with that one key at its paper value, paired "
             "with the defaults on the same seeds: success rate with its 95 % Wilson "
             "interval, the discordant pairs (only the defaults / only the variant "
-            "succeeded) with the exact McNemar p-value, and on the seeds both succeeded "
-            "the median change of the time to the goal with the sign test's p-value.\n\n"
+            "succeeded) with the exact McNemar p-value, the median time to the goal over "
+            "its successes, and on the seeds both succeeded which was faster (the "
+            "defaults / the variant) with the sign test's p-value.\n\n"
         )
         lines.append(
             "| variant | success % (95 % CI) | only defaults / only variant | p | "
-            "median time s | time change s (p) |\n|---|---|---|---|---|---|\n"
+            "median time s | faster: defaults / variant (p) |\n|---|---|---|---|---|---|\n"
         )
         for name, row in variants.items():
             lo, hi = row["success_ci"]
             med = row["median_time_s"]
-            t = row["median_time_change_s"]
             if name == DEFAULTS:
                 pair, p, tc = "–", "–", "–"
             else:
                 pair = f"{row['only_defaults']} / {row['only_variant']}"
                 p = _p(row["p_success"])
-                tc = f"{t:+.1f} ({_p(row['p_time'])})" if t is not None else "–"
+                tc = f"{row['defaults_faster']} / {row['variant_faster']} ({_p(row['p_time'])})"
             label = {"defaults": "**defaults**", "paper": "**the paper's method**"}.get(
                 name, f"`{name}` = {_value(row['paper_value'])}"
             )
