@@ -79,7 +79,7 @@ def test_a_build_is_used_only_while_its_stamp_matches_the_sources(fake_root, mon
         f"{importlib.machinery.EXTENSION_SUFFIXES[0]} (run `make native`)"
     )
     path = fake_root / "core" / "paths.py"
-    path.write_bytes(path.read_bytes().replace(b"0.5", b"0.6", 1))
+    path.write_bytes(path.read_bytes() + b"\n# an edit\n")
     assert _native._load() == (
         "pure: the sources changed since the compiled build (run `make native`)"
     )
@@ -101,7 +101,7 @@ def test_the_build_depends_on_the_modules_it_was_compiled_against(fake_root):
     )
     real = _native.fingerprint(files)
     config = fake_root / "core" / "config.py"
-    config.write_bytes(config.read_bytes().replace(b"0.15", b"0.16", 1))  # not compiled itself
+    config.write_bytes(config.read_bytes() + b"\n# an edit\n")  # not compiled itself
     assert _native.fingerprint(files) != real
     assert _native.stamp_problem() == (
         "the sources changed since the compiled build (run `make native`)"
