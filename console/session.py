@@ -6,8 +6,12 @@ queue with :meth:`Session.submit`. The session thread drains the queue and runs 
 episode — :class:`trials.episode.Episode`, the one runner ``boxfish trial`` uses, so
 success and the time limit are judged as there — one control period at a time,
 advancing the world in as many pieces as it draws frames at the chosen speed (paced on
-``time.monotonic``), and publishes a frozen :class:`~console.snapshot.Snapshot`.
-Rendering reads :attr:`Session.latest` and draws it.
+its clock, ``time.monotonic`` unless one is given), and publishes a frozen
+:class:`~console.snapshot.Snapshot`. Rendering reads :attr:`Session.latest` and draws it.
+:meth:`Session.wait_for` blocks until a published snapshot satisfies a condition, and
+:meth:`Session.flush` until every command submitted before it has been applied (the
+snapshot published after them is returned): scripts and tests wait on these, not on
+time.
 
 An error in the world, the controller or a command stops every fish
 (``world.stop_all``) and is reported in the snapshot; the thread keeps running so an
@@ -113,6 +117,17 @@ COAST_LIMIT_S = 10.0
 # ------------------------------------------------------------------------ helpers
 
 
+class _Flush:
+    """A marker on the command queue (:meth:`Session.flush`): set once the session
+    thread has applied every command before it and published a snapshot."""
+
+    __slots__ = ("done", "snapshot")
+
+    def __init__(self) -> None:
+        self.done = threading.Event()
+        self.snapshot: Snapshot | None = None
+
+
 class _Ring:
     """Fixed-capacity ring of float rows (written by the session thread only)."""
 
@@ -198,6 +213,8 @@ class Session:
         seed: seed of the random scenario and of the simulator.
         world_factory: builds a world (tests inject their own).
         controller_factory: builds a controller.
+        clock: the wall clock that paces the world at 1x-10x [s] (tests pass one they
+            move by hand); :meth:`wait_for` and :meth:`flush` time out on the real one.
     """
 
     def __init__(
@@ -209,9 +226,11 @@ class Session:
         seed: int = 0,
         world_factory: WorldFactory = default_world_factory,
         controller_factory: ControllerFactory = default_controller,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config
-        self._queue: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._clock = clock
+        self._queue: queue.SimpleQueue[Command | _Flush] = queue.SimpleQueue()
         self._world_factory = world_factory
         self._controller_factory = controller_factory
         self._cond = threading.Condition()
@@ -251,6 +270,7 @@ class Session:
         self._rate_world0 = 0.0
         self._rtf = 0.0
         self._last_publish = 0.0
+        self._flushes: list[_Flush] = []
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -309,6 +329,28 @@ class Session:
                 self._cond.wait(left)
             return self._latest
 
+    def flush(self, timeout: float = 5.0) -> Snapshot:
+        """Block until the session thread has applied every command submitted before
+        this call, and return the snapshot it published after them [s of timeout].
+
+        A barrier for callers that must know their commands took effect (or that a
+        command did not), without waiting on time: commands are applied in the order
+        they were submitted.
+
+        Raises:
+            TimeoutError: with the last snapshot's state when the thread does not get
+                there (it is not running, or hangs).
+        """
+        marker = _Flush()
+        self._queue.put(marker)
+        if not marker.done.wait(timeout) or marker.snapshot is None:
+            s = self._latest
+            raise TimeoutError(
+                f"session: queued commands not applied in {timeout} s "
+                f"(state {s.state.value}, t={s.time_s:.2f} s, {s.message!r})"
+            )
+        return marker.snapshot
+
     def close(self, timeout: float = 5.0) -> None:
         """Stop the fish, close the world and end the thread."""
         self._closing.set()
@@ -320,20 +362,20 @@ class Session:
     def _run(self) -> None:
         self._guard(self._open_world, self._world_kind, self._scenario_name, self._seed)
         self._publish()
-        next_due = time.monotonic()
+        next_due = self._clock()
         while not self._closing.is_set():
             active = self._active()
             watching = not active and camera_world(self._world) is not None
             if active:
-                timeout = max(0.0, next_due - time.monotonic())
+                timeout = max(0.0, next_due - self._clock())
             elif watching:
-                timeout = max(0.0, next_due - time.monotonic())
+                timeout = max(0.0, next_due - self._clock())
             else:
                 timeout = 0.5
             changed = self._drain(timeout)
             if self._closing.is_set():
                 break
-            now = time.monotonic()
+            now = self._clock()
             active = self._active()
             if active and now >= next_due:
                 n, wall_dt = self._pacing()
@@ -350,9 +392,11 @@ class Session:
                 changed = self._watch() or changed
                 next_due = max(next_due + 1.0 / self.config.control.rate_hz, now - 0.25)
             elif not active:
-                next_due = time.monotonic()
+                next_due = self._clock()
             if changed:
                 self._publish_throttled()
+            if self._flushes:
+                self._release_flushes()
         self._shutdown()
 
     def _drain(self, timeout: float) -> bool:
@@ -363,8 +407,11 @@ class Session:
         except queue.Empty:
             return False
         while True:
-            self._guard(self._apply, cmd)
-            changed = True
+            if isinstance(cmd, _Flush):
+                self._flushes.append(cmd)  # released once this iteration has published
+            else:
+                self._guard(self._apply, cmd)
+                changed = True
             try:
                 cmd = self._queue.get_nowait()
             except queue.Empty:
@@ -652,7 +699,7 @@ class Session:
             return False
         self._watched_frame = number
         self._obs = obs
-        now = time.monotonic()
+        now = self._clock()
         if self._controller is not None and now - self._watch_preview_s >= 0.5:
             self._watch_preview_s = now  # what the controller would do, twice a second
             self._decision = self._controller.preview(obs)
@@ -830,14 +877,14 @@ class Session:
         return (out[0], out[1])
 
     def _mark_rate(self) -> None:
-        self._rate_wall0 = time.monotonic()
+        self._rate_wall0 = self._clock()
         self._rate_world0 = self._world.time_s if self._world is not None else 0.0
 
     def _measure_rate(self, world_time: float) -> None:
-        wall = time.monotonic() - self._rate_wall0
+        wall = self._clock() - self._rate_wall0
         if wall >= 2.0:
             self._rtf = (world_time - self._rate_world0) / wall
-            self._rate_wall0 = time.monotonic()
+            self._rate_wall0 = self._clock()
             self._rate_world0 = world_time
 
     # --- publishing ------------------------------------------------------------------------
@@ -845,7 +892,7 @@ class Session:
         # As fast as possible the loop ticks thousands of times a second; copying
         # the telemetry each time would dominate, and nobody renders faster than
         # render_hz anyway.
-        now = time.monotonic()
+        now = self._clock()
         if (
             self._state is RunState.RUNNING
             and now - self._last_publish < 0.5 / self.config.console.render_hz
@@ -931,12 +978,23 @@ class Session:
             self._latest = snap
             self._cond.notify_all()
 
+    def _release_flushes(self) -> None:
+        """Publish (not throttled) and tell every waiting :meth:`flush` it is done."""
+        self._publish()
+        snap = self._latest
+        flushes, self._flushes = self._flushes, []
+        for f in flushes:
+            f.snapshot = snap
+            f.done.set()
+
     def _shutdown(self) -> None:
         self._stop_fish("console closed")
         self._state = RunState.STOPPED
         self._message = "closed"
         try:
             self._publish()
+            if self._flushes:
+                self._release_flushes()
         finally:
             if self._world is not None:
                 try:
