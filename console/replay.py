@@ -430,6 +430,8 @@ class Replayer:
         log: the replay to show from the start, or None (show the live run).
         live: the console has a live run (:class:`ReplayLeave` goes back to it).
         controller_factory: re-decides opened logs (default ``core.controller.Controller``).
+        clock: the wall clock playing follows [s] (tests pass one they move by hand);
+            :meth:`wait_for` times out on the real one.
     """
 
     def __init__(
@@ -439,7 +441,9 @@ class Replayer:
         log: ReplayLog | None = None,
         live: bool = True,
         controller_factory: ControllerFactory | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        self._clock = clock
         self._render_period = 1.0 / config.console.render_hz
         self._queue: queue.SimpleQueue[ReplayCommand] = queue.SimpleQueue()
         self._controller_factory = controller_factory
@@ -533,7 +537,7 @@ class Replayer:
             return 0.5
         wall0, t0 = self._anchor
         due = wall0 + (log.ticks[self._index + 1].time_s - t0) / self._speed.factor
-        return max(due - time.monotonic(), self._render_period)
+        return max(due - self._clock(), self._render_period)
 
     def _advance(self) -> bool:
         log = self._log
@@ -541,7 +545,7 @@ class Replayer:
             self._playing = False
             return True
         wall0, t0 = self._anchor
-        target = t0 + (time.monotonic() - wall0) * self._speed.factor
+        target = t0 + (self._clock() - wall0) * self._speed.factor
         last = len(log.ticks) - 1
         index = log.index_at(target)
         if index >= last:
@@ -553,7 +557,7 @@ class Replayer:
 
     def _reanchor(self) -> None:
         if self._log is not None:
-            self._anchor = (time.monotonic(), self._log.ticks[self._index].time_s)
+            self._anchor = (self._clock(), self._log.ticks[self._index].time_s)
 
     def _apply(self, cmd: ReplayCommand) -> None:
         log = self._log
