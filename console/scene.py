@@ -22,12 +22,27 @@ they are all defined here:
                            its planned path (likewise ``fish1``)
 ``/labels/fish0``          viser label: ``"Fish 0 · Left · FP"``; ``/labels/box``
 ``/trails/fish0``          trails of the fish and ``/trails/box``
+``/shown``                 an invisible label that says which snapshot the scene
+                           shows (:func:`shown_text`); see below
 =========================  ==========================================================
 
 Everything drawn comes from the :class:`~console.snapshot.Snapshot` (the decision,
 the poses, the trails); this module only samples circles and arcs into line
 segments. :meth:`TankScene.draw` updates the existing node handles in place inside
 ``server.atomic()`` (so drag bindings survive and a frame costs well under 1 ms).
+
+``/shown`` is the scene's published state for scripts and tests: the last thing
+:meth:`TankScene.draw` sends for a snapshot, inside the same ``server.atomic()``, is
+this label's text, a JSON object ``{"seq": ..., "ticks": ..., "time_s": ...,
+"state": ...}`` of the snapshot drawn. viser delivers a server's scene messages in
+the order they were queued and a page applies them in that order (the poses in the
+same frame as the props), so a page whose ``/shown`` text (read as
+``window.__viserSceneTree.getState()['/shown'].message.props.text``) has ``seq`` N
+already holds every node as drawn from snapshot N or later: wait for that instead of
+for time. ``seq`` is :attr:`Snapshot.seq <console.snapshot.Snapshot.seq>` of the
+session until a replay is first shown, then the console's own count
+(:meth:`console.replay_view.ReplayControls.shown`). The label is never visible; nothing
+changes for an operator.
 
 Layers are per browser: hiding a layer for one client adds an invisible
 client-scoped frame under each of the layer's node names, which shadows the shared
@@ -36,6 +51,7 @@ node for that client only (viser's scope rule).
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -76,10 +92,12 @@ __all__ = [
     "TANK_WATER",
     "TRAIL_BOX",
     "TRAILS",
+    "SHOWN",
     "TankScene",
     "comfortable_node",
     "label_text",
     "path_node",
+    "shown_text",
     "side_node",
     "top_view",
 ]
@@ -104,6 +122,7 @@ LABELS = ("/labels/fish0", "/labels/fish1")
 LABEL_BOX = "/labels/box"
 TRAILS = ("/trails/fish0", "/trails/fish1")
 TRAIL_BOX = "/trails/box"
+SHOWN = "/shown"
 
 _SIDE = {Role.LEFT: "left", Role.RIGHT: "right"}
 
@@ -391,6 +410,15 @@ def label_text(index: int, fish: FishDecision | None) -> str:
     if fish is None:
         return f"Fish {index}"
     return f"Fish {index} · {fish.role.value} · {fish.situation.value}"
+
+
+def shown_text(snap: Snapshot | None) -> str:
+    """The ``/shown`` label's text: which snapshot the scene shows, as JSON."""
+    if snap is None:
+        return json.dumps({"seq": -1, "ticks": 0, "time_s": 0.0, "state": ""})
+    return json.dumps(
+        {"seq": snap.seq, "ticks": snap.ticks, "time_s": snap.time_s, "state": snap.state.value}
+    )
 
 
 def top_view(aspect: float, config: Config, *, fov_deg: float = 12.0, margin_m: float = 0.15):
@@ -724,6 +752,9 @@ class TankScene:
             visible=False,
         )
 
+        # the published state (module docstring): never shown
+        self._shown = sc.add_label(SHOWN, shown_text(None), visible=False)
+
         # New clients start with the top view already.
         pos, look, fov = top_view(4.0 / 3.0, cfg)
         ic = self.server.initial_camera
@@ -790,6 +821,7 @@ class TankScene:
                     self._last_decision = snap.decision
                 self._draw_labels(snap)
                 self._draw_trails(snap)
+                self._shown.text = shown_text(snap)  # last: see the module docstring
             return True
 
     def _draw_world(self, snap: Snapshot) -> None:
