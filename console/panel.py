@@ -177,6 +177,7 @@ class Panel:
         """Called with a browser's client when it becomes an operator (on connect, or on
         the passphrase): other tabs add their operator controls (see console.hwview)."""
         self._click_claims: dict[int, Callable[[viser.SceneClickEvent], None]] = {}
+        self._drags_ended: dict[int, int] = {}
         self._build_shared()
         self._bind_scene()
         server.on_client_connect(self._on_connect)
@@ -278,25 +279,28 @@ class Panel:
     def _bind_scene(self) -> None:
         goal = self.scene.goal
 
+        # (async: viser runs them in order on its event loop, so a gesture's commands
+        # are queued in the order the page sent them, before its end is counted)
         @goal.on_drag
         async def _(event: viser.SceneNodeDragEvent) -> None:
-            if event.phase == "start" and not self.gate.allow(
-                event.client_id, "move the goal", client=event.client
-            ):
-                return
-            if event.phase in ("update", "end"):
+            if event.phase == "start":
+                self.gate.allow(event.client_id, "move the goal", client=event.client)
+            elif event.phase in ("update", "end"):
                 x, y, _z = event.end_position
                 self.submit(event.client_id, SetGoal(float(x), float(y)), client=event.client)
+            self._count_drag_end(event)
 
         box = self.scene.box
 
         @box.on_drag
         async def _(event: viser.SceneNodeDragEvent) -> None:
             self._drag_pose(event, "box", rotate=False)
+            self._count_drag_end(event)
 
         @box.on_drag("left", modifier="shift")
         async def _(event: viser.SceneNodeDragEvent) -> None:
             self._drag_pose(event, "box", rotate=True)
+            self._count_drag_end(event)
 
         for i, fish in enumerate(self.scene.fish):
             target: Literal[0, 1] = 0 if i == 0 else 1
@@ -304,10 +308,18 @@ class Panel:
             @fish.on_drag
             async def _(event: viser.SceneNodeDragEvent, target: Literal[0, 1] = target) -> None:
                 self._drag_pose(event, target, rotate=False)
+                self._count_drag_end(event)
 
             @fish.on_drag("left", modifier="shift")
             async def _(event: viser.SceneNodeDragEvent, target: Literal[0, 1] = target) -> None:
                 self._drag_pose(event, target, rotate=True)
+                self._count_drag_end(event)
+
+    def _count_drag_end(self, event: viser.SceneNodeDragEvent) -> None:
+        if event.phase == "end":
+            with self._views_lock:
+                n = self._drags_ended.get(event.client_id, 0)
+                self._drags_ended[event.client_id] = n + 1
 
     def _drag_pose(
         self, event: viser.SceneNodeDragEvent, target: Literal["box", 0, 1], *, rotate: bool
@@ -395,6 +407,7 @@ class Panel:
         with self._views_lock:
             self._views.pop(client.client_id, None)
             self._click_claims.pop(client.client_id, None)
+            self._drags_ended.pop(client.client_id, None)
         self.access.forget(client.client_id)
         self.scene.forget_client(client.client_id)
 
@@ -745,6 +758,15 @@ class Panel:
     def view_of(self, client_id: int) -> _ClientView | None:
         with self._views_lock:
             return self._views.get(client_id)
+
+    def drags_ended(self, client_id: int) -> int:
+        """How many drags (of the goal, the box or a fish) this browser has ended: the
+        server has handled the gesture's last event, so whatever it moved is queued on
+        the session (:meth:`Session.flush <console.session.Session.flush>` then waits
+        for it to be applied). The published state a script or test waits on after a
+        drag, instead of waiting for time."""
+        with self._views_lock:
+            return self._drags_ended.get(client_id, 0)
 
     def operator_ids(self) -> list[int]:
         with self._views_lock:
