@@ -9,7 +9,9 @@ For the synchronising controller (WL, WR -> VL, VR) and the pushing controller
   the universe bounds;
 - rule table and rule viewer: each rule's firing strength for the current inputs as a
   bar, the inputs and outputs; operators edit the consequents (one dropdown per rule)
-  and can reset them to the paper's;
+  and can reset them to the paper's; each table names the snapshot it shows in its
+  ``data-seq`` attribute (``table.wbt[data-controller=sync]``), the state a test of the
+  viewer waits for;
 - control surface: VL and VR over WL x WR as heat maps (a colormap written here with
   numpy), VL and VR against theta as curves; recomputed on a worker thread after each
   change;
@@ -1052,7 +1054,7 @@ class Workbench:
                         "x": uplot.Scale(time=False, auto=False, range=rng),
                         "y": uplot.Scale(auto=False, range=(0.0, 1.05)),
                     }
-            content = rules_html(name, spec, paper_rules(name), trace, note=note)
+            content = rules_html(name, spec, paper_rules(name), trace, note=note, seq=snap.seq)
             if self._rules_key.get(name) != content:
                 self._rules_key[name] = content
                 ui.rules.content = content

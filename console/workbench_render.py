@@ -343,6 +343,7 @@ def rules_html(
     trace: FuzzyTrace | None,
     *,
     note: str = "",
+    seq: int | None = None,
 ) -> str:
     """The rule table with each rule's firing strength as a bar.
 
@@ -352,6 +353,9 @@ def rules_html(
         paper: the paper's rules (consequents that differ are marked as edited).
         trace: the latest evaluation (inputs, outputs, firing), None before any.
         note: shown after the inputs and outputs (e.g. "preview").
+        seq: the :attr:`~console.snapshot.Snapshot.seq` of the snapshot ``trace`` came
+            from, as the table's ``data-seq`` (the page's published state: a test
+            waits for the table of a snapshot, then checks its firing against it).
     """
     inputs, outputs = list(spec.inputs), list(spec.outputs)
     firing = trace.firing if trace is not None and len(trace.firing) == len(spec.rules) else None
@@ -385,6 +389,7 @@ def rules_html(
     else:
         io = '<div class="wbio">not evaluated yet</div>'
     extra = f'<div class="wbn">{html.escape(note)}</div>' if note else ""
+    seq_attr = "" if seq is None else f' data-seq="{int(seq)}"'
     return (
         "<style>.wbt{width:100%;border-collapse:collapse;font-size:0.8em}"
         ".wbt th{color:#5c6c80;font-weight:600;text-align:left;padding:0 3px}"
@@ -394,7 +399,7 @@ def rules_html(
         "vertical-align:middle;margin-right:4px}.wbb div{height:8px;background:#16a34a;"
         "border-radius:2px}.wbio{font-size:0.82em;margin-top:3px}"
         ".wbn{font-size:0.78em;color:#5c6c80}</style>"
-        f'<table class="wbt" data-controller="{html.escape(name)}">'
+        f'<table class="wbt" data-controller="{html.escape(name)}"{seq_attr}>'
         f"<tr><th>#</th>{head}<th>firing</th></tr>{''.join(rows)}</table>"
         f"{io}{extra}"
     )
