@@ -1,18 +1,28 @@
-"""Fixtures for the console tests: consoles on free ports, one headless Chromium per module."""
+"""Fixtures for the console tests: consoles on free ports, one headless Chromium per module,
+and the waits every console test uses.
+
+Every wait here ends as soon as the state it waits for is published: by the session
+(:meth:`Session.wait_for`, :meth:`Session.flush`), by the console's server-side state, or
+by the page (the scene's ``/shown`` label, a node, a text, a ``data-`` attribute).
+:data:`GUARD_S` only bounds a hang; nothing here waits for time, and a failure says what
+was expected and what was seen instead.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
 import viser.transforms as tf
 
+from console import scene as S
 from console.app import Console
 from core.config import Config
 
@@ -26,11 +36,25 @@ LAUNCH_ARGS = [
     "--no-first-run",
 ]
 VIEWPORT = {"width": 800, "height": 600}
+GUARD_S = 60.0
+"""Hang guard of every wait in the console tests [s]. A guard, not a speed expectation:
+each wait returns when its state is published, however busy the machine is; only a
+console that never publishes it (broken, or hung) runs into this."""
+GUARD_MS = GUARD_S * 1000.0
+"""The same guard for Playwright's waits [ms]."""
 SCENE_READY_JS = """() => {
   const m = window.__viserMutable;
   return !!(m && m.nodeRefFromName && m.nodeRefFromName['/fish/1']
             && m.nodeRefFromName['/tank/water'] && m.nodeRefFromName['/box']);
 }"""
+SHOWN_JS = f"""() => {{
+  const t = window.__viserSceneTree?.getState()['{S.SHOWN}']?.message?.props?.text;
+  return t ? JSON.parse(t) : null;
+}}"""
+"""What the page's ``/shown`` label says (:func:`console.scene.shown_text`), or null."""
+NODE_POSITION_JS = """(n) => window.__viserMutable.nodeRefFromName[n]?.position.toArray() ?? null"""
+
+T = TypeVar("T")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -47,7 +71,7 @@ def make_console(*, host: str = "127.0.0.1", passphrase: str = "", **kwargs: Any
         )
     )
     console = Console(cfg, **kwargs)
-    console.session.wait_for(lambda s: s.decision is not None, timeout=20.0)
+    snapshot(console.session, lambda s: s.decision is not None, "the first decision")
     return console
 
 
@@ -63,27 +87,213 @@ def browser() -> Iterator[Any]:
         b.close()
 
 
-def wait_until(pred: Callable[[], Any], timeout: float = 10.0, every: float = 0.05) -> Any:
-    """Poll ``pred`` until it returns something truthy [s of timeout]."""
+class HandClock:
+    """A wall clock for a session or a replayer that only moves when the test moves it [s]."""
+
+    def __init__(self) -> None:
+        self._t = 1000.0
+        self._lock = threading.Lock()
+
+    def __call__(self) -> float:
+        with self._lock:
+            return self._t
+
+    def advance(self, dt: float) -> None:
+        with self._lock:
+            self._t += dt
+
+
+# ---------------------------------------------------------------------------- waits
+
+
+def wait_until(
+    pred: Callable[[], T],
+    what: str = "the condition",
+    *,
+    seen: Callable[[], object] | None = None,
+    timeout: float = GUARD_S,
+    every: float = 0.05,
+) -> T:
+    """Poll ``pred`` until it returns something truthy, and return that.
+
+    Args:
+        pred: the state waited for.
+        what: that state, in words (for the failure message).
+        seen: what to report instead when it never comes (default: ``pred``'s last value).
+        timeout: the hang guard [s].
+        every: polling period [s].
+    """
     deadline = time.monotonic() + timeout
     while True:
         value = pred()
         if value:
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"condition not met within {timeout} s")
+            shown = seen() if seen is not None else value
+            raise AssertionError(f"waited {timeout:g} s (hang guard) for {what}; saw {shown!r}")
         time.sleep(every)
 
 
+def snapshot(source: Any, pred: Callable[[Any], bool], what: str) -> Any:
+    """The first state ``source`` (a session or a replayer) publishes that satisfies
+    ``pred`` (``what``, in words), within the hang guard."""
+    try:
+        return source.wait_for(pred, timeout=GUARD_S)
+    except TimeoutError as e:
+        raise AssertionError(f"waited {GUARD_S:g} s (hang guard) for {what}; {e}") from None
+
+
+def summary(snap: Any) -> str:
+    """A snapshot in one line, for failure messages."""
+    return (
+        f"seq {snap.seq}, {snap.state.value}, t={snap.time_s:.2f} s, tick {snap.ticks}, "
+        f"goal ({snap.goal[0]:.3f}, {snap.goal[1]:.3f}), {snap.message!r}"
+    )
+
+
+def page_seen(page: Any) -> str:
+    """What a page shows, for failure messages: its ``/shown`` label and its text."""
+    try:
+        shown = page.evaluate(SHOWN_JS)
+        text = " ".join(page.locator("body").inner_text(timeout=2000).split())
+    except Exception as e:  # the page itself is what failed: say so
+        return f"(page unreadable: {e})"
+    return f"/shown {shown}; page text {text[:600]!r}"
+
+
+def wait_js(page: Any, js: str, what: str, arg: Any = None) -> Any:
+    """Wait until the page function ``js`` (given ``arg``) returns something truthy."""
+    try:
+        return page.wait_for_function(js, arg=arg, timeout=GUARD_MS, polling=50).json_value()
+    except Exception as e:
+        if type(e).__name__ != "TimeoutError":
+            raise
+        raise AssertionError(
+            f"waited {GUARD_S:g} s (hang guard) for the page to show {what}; "
+            f"it shows {page_seen(page)}"
+        ) from None
+
+
+def wait_text(page: Any, text: str, what: str | None = None, *, exact: bool = False) -> None:
+    """Wait until ``text`` is visible in the page."""
+    wait_shown_locator(page, page.get_by_text(text, exact=exact).first, what or repr(text))
+
+
+def wait_shown_locator(page: Any, locator: Any, what: str, state: str = "visible") -> None:
+    """Wait until a Playwright locator is in ``state``."""
+    try:
+        locator.wait_for(state=state, timeout=GUARD_MS)
+    except Exception as e:
+        if type(e).__name__ != "TimeoutError":
+            raise
+        raise AssertionError(
+            f"waited {GUARD_S:g} s (hang guard) for the page to show {what} ({state}); "
+            f"it shows {page_seen(page)}"
+        ) from None
+
+
+def shown(page: Any) -> dict[str, Any] | None:
+    """What the page's ``/shown`` label says: the snapshot its scene shows."""
+    return page.evaluate(SHOWN_JS)
+
+
+def wait_shown(page: Any, seq: int, what: str = "") -> dict[str, Any]:
+    """Wait until the page's scene shows snapshot ``seq`` or a later one."""
+    js = f"""(seq) => {{ const s = ({SHOWN_JS})(); return s && s.seq >= seq ? s : null; }}"""
+    return wait_js(page, js, what or f"the scene of snapshot {seq} or later", seq)
+
+
+def caught_up(console: Console, *pages: Any) -> Any:
+    """Every command submitted so far applied, and each page's scene showing the
+    snapshot published after them; that snapshot."""
+    snap = console.session.flush(GUARD_S)
+    for page in pages:
+        wait_shown(page, snap.seq, f"the scene of snapshot {snap.seq} ({summary(snap)})")
+    return snap
+
+
+def node_position(page: Any, name: str) -> tuple[float, float, float] | None:
+    got = page.evaluate(NODE_POSITION_JS, name)
+    return None if got is None else (float(got[0]), float(got[1]), float(got[2]))
+
+
+def sent_through(page: Any, field: Any) -> None:
+    """Wait until the server has handled every message ``page`` sent so far.
+
+    ``field`` is one of this page's own text inputs that nothing reads until a button
+    is pressed (a visitor's passphrase field): a value for it is sent on the page's
+    websocket, behind everything sent before, and the server sets it on its event loop
+    in that order, so once the server's handle has it, everything before it has been
+    looked at too.
+    """
+    token = f"sync-{time.monotonic_ns()}"
+    page.evaluate(
+        """([uuid, value]) => window.__viserMutable.sendMessage(
+            {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: value}})""",
+        [field._impl.uuid, token],  # noqa: SLF001
+    )
+    wait_until(lambda: field.value == token, f"the server to get {token!r} from the page",
+               seen=lambda: field.value)  # fmt: skip
+    page.evaluate(
+        """([uuid]) => window.__viserMutable.sendMessage(
+            {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: ''}})""",
+        [field._impl.uuid],  # noqa: SLF001
+    )
+    wait_until(lambda: field.value == "", "the server to clear the field again",
+               seen=lambda: field.value)  # fmt: skip
+
+
+# -------------------------------------------------------------------------- pages
+
+
 def new_client(console: Console, open_page: Callable[[], Any]) -> tuple[Any, Any]:
-    """Open a page and return it with the server's handle of its client."""
+    """Open a page and return it with the server's handle of its client, once its
+    camera is the console's top view and its scene shows the latest snapshot."""
     before = set(console.server.get_clients())
     page = open_page()
-    cid = wait_until(lambda: set(console.server.get_clients()) - before, timeout=15.0)
+    cid = wait_until(
+        lambda: set(console.server.get_clients()) - before,
+        "the page's client on the server",
+        seen=lambda: sorted(console.server.get_clients()),
+    )
     client = console.server.get_clients()[next(iter(cid))]
     # the console fits the camera on connect; wait for the browser to echo it
-    wait_until(lambda: abs(client.camera.look_at[0] - 1.6) < 1e-3 and client.camera.fov < 0.5)
+    wait_until(
+        lambda: abs(client.camera.look_at[0] - 1.6) < 1e-3 and client.camera.fov < 0.5,
+        "the page's camera to be the top view (look-at x 1.6 m, fov < 0.5 rad)",
+        seen=lambda: (tuple(client.camera.look_at), client.camera.fov),
+    )
     return page, client
+
+
+def unlock(
+    page: Any, console: Console, client: Any, passphrase: str, *, granted: bool = True
+) -> None:
+    """Enter ``passphrase`` in a visitor's page (Run tab) and press Unlock; when it is
+    the right one, wait until the console has made the page's client an operator and
+    the page shows the run controls."""
+    view = console.panel.view_of(client.client_id)
+    assert view is not None and view.access is not None, "not a visitor's page"
+    handle = view.access.passphrase
+    page.get_by_role("tab", name="Run").click()
+    # viser's text input is not tied to its <label>; find it through the label's row
+    row = page.locator("label:text-is('Passphrase')").locator("xpath=ancestor::div[2]")
+    field = row.locator("input")
+    if not field.is_visible():
+        page.get_by_text("Operator access").first.click()  # the folder starts collapsed
+    field.fill(passphrase)
+    # the button reads the server's copy of the field: it must have what was typed
+    wait_until(lambda: handle.value == passphrase, "the typed passphrase on the server",
+               seen=lambda: handle.value)  # fmt: skip
+    page.get_by_role("button", name="Unlock controls", exact=True).click()
+    if not granted:
+        return
+    wait_until(
+        lambda: console.panel.access.is_operator(client.client_id),
+        "the console to make the page's client an operator",
+        seen=lambda: page_seen(page),
+    )
+    wait_shown_locator(page, page.get_by_role("button", name="Start", exact=True), "Start")
 
 
 def world_to_page(
@@ -99,3 +309,20 @@ def world_to_page(
     u = 0.5 * box["width"] + f * pc[0] / pc[2]
     v = 0.5 * box["height"] + f * pc[1] / pc[2]
     return (box["x"] + float(u), box["y"] + float(v))
+
+
+def drag(page: Any, start: tuple[float, float], end: tuple[float, float], steps: int = 8) -> None:
+    """Drag a scene node from page point ``start`` to ``end`` with the mouse.
+
+    The page must already show the node where ``start`` is (:func:`caught_up`). The
+    mouse moves on only once the page has taken the press as a drag of a node (its
+    pointer controller's camera lock), so a press it missed fails here, by name.
+    """
+    page.mouse.move(*start)
+    page.mouse.down()
+    mid = ((start[0] + end[0]) / 2, (start[1] + end[1]) / 2)
+    page.mouse.move(*mid, steps=steps)
+    wait_js(page, "() => window.__viserPointer?.cameraLockReasons().includes('node-drag')",
+            "a node being dragged (camera lock 'node-drag')")  # fmt: skip
+    page.mouse.move(*end, steps=steps)
+    page.mouse.up()
