@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import socket
 from collections.abc import Iterator
@@ -9,9 +11,17 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import viser
+from conftest import snapshot as wait_snapshot
 
 from console import scene as S
-from console.scene import TankScene, fish_outline, label_text, sample_path, top_view
+from console.scene import (
+    TankScene,
+    fish_outline,
+    label_text,
+    sample_path,
+    shown_text,
+    top_view,
+)
 from console.session import Session
 from console.snapshot import Snapshot
 from core.config import Config
@@ -39,7 +49,7 @@ def snapshot() -> Snapshot:
     s = Session(CONFIG)
     s.start()
     try:
-        return s.wait_for(lambda snap: snap.decision is not None, timeout=20.0)
+        return wait_snapshot(s, lambda snap: snap.decision is not None, "the first decision")
     finally:
         s.close()
 
@@ -70,6 +80,7 @@ def test_every_named_node_exists(server: viser.ViserServer, tank: TankScene) -> 
         S.LABEL_BOX,
         *S.TRAILS,
         S.TRAIL_BOX,
+        S.SHOWN,
     }
     for layer_nodes in S.LAYERS.values():
         required.update(layer_nodes)
@@ -124,6 +135,39 @@ def test_draw_places_bodies_and_overlays_from_the_snapshot(
     pushed = wrap_angle(d.box.heading - box.heading)
     assert abs(pushed) == pytest.approx(math.pi / 2, abs=0.05)
     assert wrap_angle(2 * math.atan2(z, w) - pushed) == pytest.approx(0.0, abs=0.05)
+
+
+def test_the_shown_label_is_the_last_thing_a_frame_sends(
+    server: viser.ViserServer, tank: TankScene, snapshot: Snapshot
+) -> None:
+    """``/shown`` names the snapshot drawn, and is queued after every node update of the
+    frame (a page that has it has the frame): the state browser tests wait on."""
+    buffer = server._websock_server.get_message_buffer()  # noqa: SLF001 (what is sent)
+    moved = snapshot.box_pose
+    assert moved is not None
+    frame = dataclasses.replace(
+        snapshot,
+        seq=snapshot.seq + 1000,
+        truth=(dataclasses.replace(moved, x=moved.x + 0.3), *(snapshot.truth or ())[1:]),
+    )
+    before = buffer.message_counter
+    assert tank.draw(frame) is True
+    with buffer.buffer_lock:
+        sent = [m for i, m in sorted(buffer.message_from_id.items()) if i >= before]
+    assert sent, "the frame sent nothing"
+    last = sent[-1]
+    assert type(last).__name__ == "SceneNodeUpdateMessage" and last.name == S.SHOWN
+    assert last.updates == {"text": shown_text(frame)}
+    assert any(getattr(m, "name", None) == S.BOX for m in sent[:-1])  # the box moved before
+    shown = json.loads(tank._shown.text)  # noqa: SLF001
+    assert shown == {
+        "seq": frame.seq,
+        "ticks": frame.ticks,
+        "time_s": frame.time_s,
+        "state": frame.state.value,
+    }
+    assert not tank._shown.visible  # noqa: SLF001 (never seen by an operator)
+    assert json.loads(shown_text(None))["seq"] == -1
 
 
 def test_sample_path_keeps_its_ends_and_length() -> None:
