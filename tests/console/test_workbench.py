@@ -6,14 +6,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import free_port, make_console
+from conftest import GUARD_S, free_port, make_console, snapshot, wait_until
 
 from console.app import Console
 from console.commands import Reset
@@ -160,6 +159,10 @@ def test_rule_viewer_shows_each_rules_firing() -> None:
     blank = FuzzyTrace("sync", {"WL": 0.0, "WR": 0.0}, {"VL": 0.0, "VR": 0.0}, ())
     assert 'data-firing="0.0000"' in rules_html("sync", PAPER.spec("sync"), paper_sync_rules(),
                                                 blank)  # fmt: skip
+    # the table names the snapshot it shows (what a browser test waits for), if told
+    assert "data-seq" not in page
+    named = rules_html("sync", PAPER.spec("sync"), paper_sync_rules(), trace, seq=41)
+    assert '<table class="wbt" data-controller="sync" data-seq="41">' in named
 
 
 @pytest.mark.parametrize("defuzz", ["centre_average", "centroid"])
@@ -208,7 +211,7 @@ def bench(console: Console, tmp_path: Path) -> Console:
     console.workbench.presets_dir = str(tmp_path)
     assert console.workbench.reset_to_paper(_operator(console))
     console.session.submit(Reset("paper", 0))
-    console.session.wait_for(lambda s: s.state is RunState.READY and s.time_s == 0.0)
+    snapshot(console.session, lambda s: s.state is RunState.READY and s.time_s == 0.0, "the reset")
     return console
 
 
@@ -223,9 +226,10 @@ def _in_force(console: Console) -> tuple[Any, Any]:
     workbench sent last."""
     sent = console.workbench.controllers
     ctrl = console.session._controller  # noqa: SLF001 (what the loop steps)
-    deadline = time.monotonic() + 5.0
-    while (ctrl.sync, ctrl.push) != sent and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(
+        lambda: (ctrl.sync, ctrl.push) == sent,
+        "the session stepping with the controllers the workbench sent",
+    )
     assert ctrl.sync is sent[0] and ctrl.push is sent[1]
     return ctrl.sync, ctrl.push
 
@@ -337,7 +341,8 @@ def test_console_preset_starts_with_the_preset_in_force(tmp_path: Path) -> None:
     try:
         t = c.workbench.tuning
         assert t.preset == "lab-1" and not t.dirty and t.fuzzy == tuned.fuzzy
-        ctrl = c.session.wait_for(lambda s: s.decision is not None, 20.0) and c.session._controller  # noqa: SLF001
+        snapshot(c.session, lambda s: s.decision is not None, "the first decision")
+        ctrl = c.session._controller  # noqa: SLF001
         assert ctrl.push.spec == tuned.spec("push") and ctrl.sync.defuzz == "centroid"
         assert (
             "lab-1" in c.workbench.header.content and 'data-dirty="0"' in c.workbench.header.content
@@ -372,11 +377,14 @@ def test_a_preset_with_other_sets_rebuilds_the_plots(bench: Console, tmp_path: P
     save_preset(dataclasses.replace(paper, push=push), "five", tmp_path)
     wb = bench.workbench
     assert wb.load(_operator(bench), "five")
-    wait_for(lambda: len(wb._ui["push"].plots["theta"].series) == 7)  # noqa: SLF001
+    wait_until(
+        lambda: len(wb._ui["push"].plots["theta"].series) == 7,  # noqa: SLF001
+        "the theta plot rebuilt with five sets",
+    )
     plot = wb._ui["push"].plots["theta"]  # noqa: SLF001
     assert [s["label"] for s in plot.series[1:-1]] == list(theta.sets)
     ui = wb._ui["push"]  # noqa: SLF001
-    wait_for(lambda: ui.rules.content.count('class="wbr') == 5)
+    wait_until(lambda: ui.rules.content.count('class="wbr') == 5, "the five-rule table")
     _in_force(bench)
     assert bench.session._controller.push.spec == push  # noqa: SLF001
     # and the paper's rules do not apply to these sets
@@ -387,16 +395,6 @@ def test_a_preset_with_other_sets_rebuilds_the_plots(bench: Console, tmp_path: P
 
 class _Where:
     content = ""
-
-
-def wait_for(pred: Any, timeout: float = 5.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = pred()
-        if got:
-            return got
-        time.sleep(0.02)
-    raise AssertionError("condition not met")
 
 
 def test_a_visitor_cannot_change_the_tuning() -> None:
@@ -413,7 +411,7 @@ def test_a_visitor_cannot_change_the_tuning() -> None:
         assert not wb.load(visitor, "anything")
         assert not wb.evaluate(visitor, 4)
         assert wb.tuning is before and not wb.evaluator.running
-        time.sleep(0.2)
+        c.session.flush(GUARD_S)  # whatever reached the session is applied
         assert c.session._controller.sync is sync_before  # noqa: SLF001
         refused = [what for cid, what in c.panel.refused if cid == visitor]
         assert (
@@ -446,7 +444,7 @@ class _FakeBatch:
 
     def __call__(self, config: Any, trials: int, seed: int, workers: int, progress: Any,
                  time_limit_s: float | None) -> Any:  # fmt: skip
-        self.go.wait(10.0)
+        assert self.go.wait(GUARD_S), "the test never let the trials run"
         tag = config.fuzzy.defuzz
         with self.lock:
             self.calls.append((tag, seed, trials))
@@ -475,7 +473,7 @@ def test_evaluator_pairs_the_seeds_caches_the_baseline_and_reports_progress() ->
     )
     assert ev.running and not ev.start(current, baseline, trials=10)  # one at a time
     batch.go.set()
-    s = ev.wait(10.0)
+    s = ev.wait(GUARD_S)
     assert not s.running and s.done == s.total == 20 and s.error is None
     c = s.comparison
     assert c is not None and c.first_seed == 3 and c.current.trials == c.baseline.trials == 10
@@ -497,12 +495,12 @@ def test_evaluator_pairs_the_seeds_caches_the_baseline_and_reports_progress() ->
     batch.calls.clear()
     other = FuzzyConfig(defuzz="centroid", centroid_resolution=51)
     assert ev.start(other, baseline, trials=10, seed=3)
-    s = ev.wait(10.0)
+    s = ev.wait(GUARD_S)
     assert {tag for tag, _, _ in batch.calls} == {"centroid"} and s.done == 20
     # evaluating the baseline itself is one run, counted for both
     batch.calls.clear()
     assert ev.start(baseline, baseline, trials=6, seed=100)
-    s = ev.wait(10.0)
+    s = ev.wait(GUARD_S)
     assert s.comparison is not None and s.comparison.same and s.total == 6
     assert s.comparison.current == s.comparison.baseline
 
@@ -513,7 +511,7 @@ def test_cancel_stops_after_the_chunk_under_way() -> None:
     assert ev.start(FuzzyConfig(defuzz="centroid"), FuzzyConfig(), trials=20, seed=0)
     ev.cancel()
     batch.go.set()
-    s = ev.wait(10.0)
+    s = ev.wait(GUARD_S)
     assert not s.running and "cancelled" in s.message
     assert len(batch.calls) == 1 and s.done == 4  # the chunk under way finished
     assert s.comparison is None or s.comparison.current.trials <= 4
