@@ -18,6 +18,8 @@ operator pressed STOP, and it names the reason.
 
 from __future__ import annotations
 
+import os
+import select
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -39,6 +41,7 @@ __all__ = [
     "RadioFrame",
     "Watchdog",
     "open_serial",
+    "write_all",
 ]
 
 ALL_FISH = 255
@@ -194,9 +197,10 @@ class DefaultDecoder:
 def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.2) -> Any:
     """Open ``port`` with :func:`serial.serial_for_url` (non-blocking reads).
 
-    ``write_timeout_s`` must not be tight: pyserial checks the timeout even after a
-    write completed, so a thread descheduled for that long on a loaded machine gets a
-    ``SerialTimeoutException`` for bytes that went out (seen at 50 ms under load).
+    pyserial checks ``write_timeout_s`` even after a write completed, so a thread
+    descheduled for that long on a loaded machine gets a ``SerialTimeoutException`` for
+    bytes that went out; :class:`Radio` therefore writes to a POSIX port's descriptor
+    itself (:func:`write_all`) and uses pyserial's write only where there is none.
 
     Raises:
         HardwareError: the port does not exist or cannot be opened; names the port.
@@ -209,13 +213,50 @@ def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.2) -> An
         raise HardwareError(f"cannot open radio port {port!r}: {e}") from None
 
 
+def write_all(port: Any, data: bytes, timeout_s: float) -> int:
+    """Write ``data`` to an open serial port; how many bytes went out.
+
+    A POSIX port (one with a descriptor, which pyserial keeps non-blocking) is written
+    directly, waiting for room at most ``timeout_s`` in all: the timeout counts only
+    while the port has no room, never after the bytes are out, so a loaded machine
+    cannot turn a complete write into a timeout (pyserial's own write does, when the
+    writer is descheduled past its ``write_timeout``). Ports without a descriptor
+    (``loop://``) go through pyserial's write.
+
+    Raises:
+        serial.SerialException, OSError: the port failed.
+    """
+    try:
+        fd = port.fileno()
+    except (AttributeError, OSError, ValueError):
+        fd = None
+    if not isinstance(fd, int):
+        port.write(data)
+        return len(data)
+    view = memoryview(data)
+    done = 0
+    deadline = time.monotonic() + timeout_s
+    while done < len(view):
+        try:
+            done += os.write(fd, view[done:])
+            continue
+        except BlockingIOError:
+            pass  # no room now: wait for some, within the timeout
+        left = deadline - time.monotonic()
+        if left <= 0 or not select.select([], [fd], [], left)[1]:
+            break
+    return done
+
+
 class Radio:
     """The serial link to the fish: one frame per fish per tick, stop bursts, reconnect.
 
-    A write that fails (``SerialException``/``OSError``, a write timeout) takes the link
-    down and records why; later calls try to reopen the port with exponential backoff
-    and, once it is back, send stop frames to every fish before anything else (the fish
-    may have kept swimming on their last command while the link was down).
+    A write that fails (``SerialException``/``OSError``, or no room on the port for
+    ``write_timeout_s``) takes the link down and records why, and only the frames that
+    went out whole count in :attr:`frames_sent`; later calls try to reopen the port with
+    exponential backoff and, once it is back, send stop frames to every fish before
+    anything else (the fish may have kept swimming on their last command while the link
+    was down).
 
     Not thread-safe: one session thread owns it.
 
@@ -344,15 +385,28 @@ class Radio:
         return self._write_stops()
 
     # --------------------------------------------------------------------- sending
-    def _write(self, data: bytes, n_frames: int) -> bool:
+    def _write(self, frames: Sequence[bytes]) -> bool:
         if self._port is None:
             return False
+        data = b"".join(frames)
         try:
-            self._port.write(data)
+            written = write_all(self._port, data, self._config.write_timeout_s)
         except (serial.SerialException, OSError) as e:
             self._fail(f"radio link failed on {self._config.port!r}: {e}")
             return False
-        self._frames_sent += n_frames
+        whole, end = 0, 0
+        for f in frames:  # the frames that went out whole
+            end += len(f)
+            if end > written:
+                break
+            whole += 1
+        self._frames_sent += whole
+        if written < len(data):
+            self._fail(
+                f"radio link failed on {self._config.port!r}: no room to write for "
+                f"{self._config.write_timeout_s:g} s ({written} of {len(data)} bytes went out)"
+            )
+            return False
         self._last_write_s = self._clock()
         return True
 
@@ -368,7 +422,7 @@ class Radio:
             for _ in range(self._config.stop_repeat)
             for fid in self._config.fish_ids
         ]
-        return self._write(b"".join(frames), len(frames))
+        return self._write(frames)
 
     def send(self, gears: Sequence[Gears]) -> bool:
         """Send one frame per fish (in ``config.fish_ids`` order) in a single write.
@@ -382,8 +436,7 @@ class Radio:
         if not self.ensure_link():
             return False
         pairs = zip(self._config.fish_ids, gears, strict=True)
-        data = b"".join(self._frame(fid, g) for fid, g in pairs)
-        return self._write(data, len(gears))
+        return self._write([self._frame(fid, g) for fid, g in pairs])
 
     def stop_all(self, reason: str = "stop") -> bool:
         """Send stop frames (speed 0, direction 7, mode 0) ``stop_repeat`` times per fish.

@@ -228,6 +228,59 @@ def test_radio_over_a_real_pty() -> None:
         os.close(slave)
 
 
+def test_a_write_that_went_out_counts_however_late_its_writer_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A loaded machine can deschedule the writer past ``write_timeout_s`` right after
+    the bytes went out (pyserial's own write then raises a timeout): the frames still
+    count as sent and the link stays up, so the fish's frames and the count agree."""
+    import time
+
+    import serial
+
+    master, slave = os.openpty()
+    try:
+        radio = Radio(_cfg(os.ttyname(slave), write_timeout_s=0.2)).open()
+        real = time.monotonic
+        late = [0.0]
+
+        def descheduled() -> float:  # every look at the clock is a second later
+            late[0] += 1.0
+            return real() + late[0]
+
+        monkeypatch.setattr(time, "monotonic", descheduled)
+        monkeypatch.setattr(serial.serialutil.Timeout, "TIME", staticmethod(descheduled))
+        for k in range(20):
+            assert radio.send([Gears(k % 16, 7, 0), Gears(3, 7, 0)]), radio.link_reason
+        assert radio.stop_all("test"), radio.link_reason
+        monkeypatch.undo()
+        got = CODEC.decoder().feed(_read_all(master))
+        assert radio.link_up and radio.frames_sent == len(got) == 40 + 10
+        radio.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_with_no_room_takes_the_link_down_and_counts_only_whole_frames() -> None:
+    """Nobody reads the pty: once its buffer is full the write waits ``write_timeout_s``
+    for room, then the link goes down; what was counted is what the far end can read."""
+    master, slave = os.openpty()
+    try:
+        radio = Radio(_cfg(os.ttyname(slave), write_timeout_s=0.05)).open()
+        burst = [Gears(5, 7, 0)] * 2
+        for _ in range(100_000):  # a pty holds a few kB: this ends long before
+            if not radio.send(burst):
+                break
+        assert not radio.link_up and "no room to write for 0.05 s" in radio.link_reason
+        got = CODEC.decoder().feed(_read_all(master))
+        assert radio.frames_sent == len(got) > 0
+        radio.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def test_missing_port_is_a_hardware_error_naming_the_port() -> None:
     with pytest.raises(HardwareError, match="/dev/no-such-radio"):
         Radio(_cfg("/dev/no-such-radio")).open()
