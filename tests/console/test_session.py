@@ -166,12 +166,17 @@ def test_max_speed_does_not_wait_for_the_clock(clocked: tuple[Session, HandClock
     assert snap.speed is Speed.MAX and snap.state in (RunState.RUNNING, RunState.SUCCESS)
 
 
-def test_step_advances_exactly_one_control_period(session: Session) -> None:
-    session.submit(Step())
-    snap = snapshot(session, lambda s: s.ticks == 1 and s.state is RunState.PAUSED, "one step done")
-    assert snap.time_s == pytest.approx(1.0 / CONFIG.control.rate_hz, abs=1e-6)
-    for _ in range(3):  # the loop comes round again and again; no further tick
-        assert session.flush(GUARD_S).ticks == 1
+def test_step_advances_exactly_one_control_period(clocked: tuple[Session, HandClock]) -> None:
+    s, clock = clocked
+    period = 1.0 / CONFIG.control.rate_hz
+    s.submit(Step())
+    clock.advance(period)  # the period's display steps fall due
+    snap = snapshot(s, lambda x: x.ticks == 1 and x.state is RunState.PAUSED, "one step done")
+    assert snap.time_s == pytest.approx(period, abs=1e-6)
+    for _ in range(3):  # the clock moves on: no further tick, no further time
+        clock.advance(2 * period)
+        held = _caught_up(s, "the loop round again")
+        assert held == snap.time_s and s.latest.ticks == 1
 
 
 def test_flush_returns_once_every_command_before_it_is_applied(session: Session) -> None:
