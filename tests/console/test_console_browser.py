@@ -2,13 +2,15 @@
 
 One browser per module; one loopback console shared by the operator tests (each
 resets it) and one console on 127.0.0.2 (beyond loopback: passphrase) for visitors.
+Every wait is for a state the console or the page publishes (conftest.py); how fast a
+page appears is not measured here.
 """
 
 from __future__ import annotations
 
 import io
 import math
-import time
+import re
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -17,8 +19,19 @@ import pytest
 from conftest import (
     SCENE_READY_JS,
     VIEWPORT,
+    caught_up,
+    drag,
     make_console,
     new_client,
+    node_position,
+    sent_through,
+    snapshot,
+    summary,
+    unlock,
+    wait_js,
+    wait_shown,
+    wait_shown_locator,
+    wait_text,
     wait_until,
     world_to_page,
 )
@@ -46,21 +59,17 @@ def fresh(console: Console) -> Console:
     """The shared console, reset to the paper scenario at 1x."""
     console.session.submit(SetSpeed(Speed.X1))
     console.session.submit(Reset("paper", 0))
-    console.session.wait_for(
+    snapshot(
+        console.session,
         lambda s: (
             s.state is RunState.READY
             and s.time_s == 0.0
             and s.decision is not None
             and s.goal == paper().goal
         ),
-        timeout=5.0,
+        "the paper scenario reset and ready at 1x",
     )
     return console
-
-
-PAGE_LOAD_MS = 30000
-"""Upper bound on a page reaching its scene. Every open page keeps rendering (WebGL on
-the CPU, no GPU here), so on two loaded cores a new one took over 15 s once."""
 
 
 def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
@@ -69,7 +78,7 @@ def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
         pages.append(ctx)
         page = ctx.new_page()
         page.goto(url)
-        page.wait_for_function(SCENE_READY_JS, timeout=PAGE_LOAD_MS)
+        wait_js(page, SCENE_READY_JS, "the fish, the water and the box in its scene")
         return page
 
     return open_page
@@ -85,22 +94,16 @@ def pages() -> Iterator[list[Any]]:
 
 
 @pytest.fixture(scope="module")
-def timed_page(console: Console, browser: Any, pages: list[Any]) -> tuple[float, Any, Any]:
-    """The operator page the loopback tests share, with its time to scene [s]."""
-    elapsed, page, client = time_to_scene(console, browser, pages)
-    for _ in range(2):  # retries: other jobs share these two CPUs
-        if elapsed < 5.0:
-            break
-        print(f"page load took {elapsed:.2f} s; measuring again")
-        page.context.close()  # a page left open keeps rendering and loads the CPUs
-        pages.remove(page.context)
-        elapsed, page, client = time_to_scene(console, browser, pages)
-    return elapsed, page, client
+def main_page(console: Console, browser: Any, pages: list[Any]) -> tuple[Any, Any]:
+    """The operator page the loopback tests share, and the server's client of it."""
+    return new_client(console, opener(browser, console.url, pages))
 
 
 @pytest.fixture
-def main(timed_page: tuple[float, Any, Any], fresh: Console) -> tuple[Any, Any]:
-    return timed_page[1], timed_page[2]
+def main(main_page: tuple[Any, Any], fresh: Console) -> tuple[Any, Any]:
+    """The shared page, showing the freshly reset scenario."""
+    caught_up(fresh, main_page[0])
+    return main_page
 
 
 def decode(png: bytes) -> np.ndarray:
@@ -144,48 +147,14 @@ def click_button(page: Any, name: str) -> None:
     page.get_by_role("button", name=name, exact=True).click()
 
 
-def time_to_scene(console: Console, browser: Any, pages: list[Any]) -> tuple[float, Any, Any]:
-    """Seconds from opening the page until its canvas shows the tank's water, with the
-    page and the server's handle of its client."""
-    ctx = browser.new_context(viewport=VIEWPORT)
-    pages.append(ctx)
-    page = ctx.new_page()
-    before = set(console.server.get_clients())
-    t0 = time.monotonic()
-    page.goto(console.url)
-    page.wait_for_function(SCENE_READY_JS, timeout=PAGE_LOAD_MS, polling=20)
-    box = page.locator("canvas[data-engine]").bounding_box()
-    assert box is not None
-    # where the top view puts the tank point (3.0, 0.25) on this canvas
-    (cx, cy, cz), _look, fov = S.top_view(box["width"] / box["height"], console.config)
-    f = 0.5 * box["height"] / math.tan(0.5 * fov)
-    x = box["x"] + 0.5 * box["width"] + f * (3.0 - cx) / cz
-    y = box["y"] + 0.5 * box["height"] - f * (0.25 - cy) / cz
-
-    def water() -> bool:
-        shot = page.screenshot(clip={"x": x - 1, "y": y - 1, "width": 3, "height": 3})
-        return any(is_water(p) for p in decode(shot).reshape(-1, 3))
-
-    wait_until(water, timeout=15.0, every=0.02)
-    elapsed = time.monotonic() - t0
-    cid = wait_until(lambda: set(console.server.get_clients()) - before, timeout=15.0)
-    client = console.server.get_clients()[next(iter(cid))]
-    wait_until(lambda: abs(client.camera.look_at[0] - 1.6) < 1e-3 and client.camera.fov < 0.5)
-    return elapsed, page, client
-
-
 # ------------------------------------------------------------------------------ tests
 
 
-def test_page_renders_the_tank_and_both_fish(
-    timed_page: tuple[float, Any, Any], fresh: Console
-) -> None:
-    elapsed, page, client = timed_page
-    # The 5 s target is a benchmark figure, quoted from quiet runs (2.3-4.7 s); here
-    # the page only has to appear while the other worker loads the machine.
-    print(f"time to scene in headless Chromium: {elapsed:.2f} s")
-    assert elapsed < 30.0
-    snap = fresh.session.latest
+def test_page_renders_the_tank_and_both_fish(main: tuple[Any, Any], fresh: Console) -> None:
+    page, client = main
+    # the scene shows this snapshot: every pose and visibility in it is applied (the
+    # run is at rest, so nothing newer is drawn)
+    snap = caught_up(fresh, page)
     img = screenshot(page)
     # not blank: the canvas has many colours
     canvas = page.locator("canvas[data-engine]").bounding_box()
@@ -236,36 +205,25 @@ def test_start_makes_time_advance_and_the_box_move(fresh: Console, main: tuple[A
     # speed from the page's own dropdown, then Start
     page.locator(f"[id='{view.controls.speed._impl.uuid}']").click()  # noqa: SLF001
     page.get_by_role("option", name="max").click()
-    fresh.session.wait_for(lambda s: s.speed is Speed.MAX, timeout=5.0)
+    snapshot(fresh.session, lambda s: s.speed is Speed.MAX, "speed max, picked in the page")
     click_button(page, "Start")
-    snap = fresh.session.wait_for(
+    snap = snapshot(
+        fresh.session,
         lambda s: (
             s.time_s > 20.0
             and s.box_pose is not None
             and math.hypot(s.box_pose.x - box0.x, s.box_pose.y - box0.y) > 0.05
         ),
-        timeout=30.0,
+        "20 s of the run and the box 5 cm from where it was",
     )
     assert snap.state in (RunState.RUNNING, RunState.SUCCESS)
-    # and the browser shows it: the /box node has moved
-    moved = page.evaluate("() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()")
-    wait_until(
-        lambda: (
-            math.hypot(
-                *np.subtract(
-                    page.evaluate(
-                        "() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()"
-                    )[:2],
-                    box0.xy,
-                )
-            )
-            > 0.04
-        ),
-        timeout=5.0,
-    )
-    assert moved is not None
-    status = page.locator("body").inner_text()
-    assert "RUNNING" in status or "SUCCESS" in status
+    # and the browser shows it: once its scene shows that snapshot (or a later one of
+    # the same push), its /box node has moved too
+    wait_shown(page, snap.seq)
+    box = node_position(page, S.BOX)
+    assert box is not None and math.dist(box[:2], box0.xy) > 0.04, (box, box0)
+    wait_shown_locator(page, page.get_by_text(re.compile("RUNNING|SUCCESS")).first,
+                       "the run's state (RUNNING or SUCCESS)")  # fmt: skip
 
 
 def test_dragging_the_goal_moves_the_controllers_goal(
@@ -273,47 +231,30 @@ def test_dragging_the_goal_moves_the_controllers_goal(
 ) -> None:
     page, client = main
     target = (1.2, 1.5)
-
-    def drag() -> None:
-        g0 = fresh.session.latest.goal
-        start = world_to_page(page, client, g0[0], g0[1], 0.006)
-        end = world_to_page(page, client, *target, 0.006)
-        page.mouse.move(*start)
-        page.mouse.down()
-        page.mouse.move((start[0] + end[0]) / 2, (start[1] + end[1]) / 2, steps=8)
-        page.mouse.move(*end, steps=8)
-        time.sleep(0.2)
-        page.mouse.up()
-
-    def moved(s) -> bool:
-        return math.hypot(s.goal[0] - target[0], s.goal[1] - target[1]) < 0.06
-
-    drag()
-    try:
-        snap = fresh.session.wait_for(moved, timeout=10.0)
-    except TimeoutError:
-        # under heavy load the page has once missed the pointer-down of a gesture (a
-        # clean-clone run with the other worker busy): the operator would drag again
-        drag()
-        snap = fresh.session.wait_for(moved, timeout=10.0)
+    g0 = fresh.session.latest.goal  # where the page shows it (the fixture caught up)
+    ended = fresh.panel.drags_ended(client.client_id)
+    drag(
+        page,
+        world_to_page(page, client, g0[0], g0[1], 0.006),
+        world_to_page(page, client, *target, 0.006),
+    )
+    # the server has handled the gesture's end, so every goal it moved is queued (and
+    # nothing of it can land after the next test's reset); then they are applied
+    wait_until(
+        lambda: fresh.panel.drags_ended(client.client_id) > ended,
+        "the server to handle the end of the page's drag",
+        seen=lambda: summary(fresh.session.latest),
+    )
+    snap = fresh.session.flush()
+    assert math.dist(snap.goal, target) < 0.06, summary(snap)
     # the controller plans for the new goal at once (a preview while not running) ...
     assert snap.decision is not None
     assert math.hypot(snap.decision.goal[0] - target[0], snap.decision.goal[1] - target[1]) < 0.06
     # ... and uses it on its next tick
     fresh.session.submit(Start())
-    ticked = fresh.session.wait_for(lambda s: s.ticks >= 1, timeout=5.0)
+    ticked = snapshot(fresh.session, lambda s: s.ticks >= 1, "the first tick after Start")
     assert ticked.decision is not None and ticked.decision.goal == pytest.approx(snap.goal)
     assert ticked.observation is not None and ticked.observation.goal == pytest.approx(snap.goal)
-    # let the gesture's last drag events land before the next test resets the goal
-    last = [fresh.session.latest.goal, time.monotonic()]
-
-    def settled() -> bool:
-        g = fresh.session.latest.goal
-        if g != last[0]:
-            last[:] = [g, time.monotonic()]
-        return time.monotonic() - last[1] > 0.5
-
-    wait_until(settled, timeout=5.0)
 
 
 def test_goal_typed_in_the_panel_is_clamped_on_the_server(
@@ -328,36 +269,46 @@ def test_goal_typed_in_the_panel_is_clamped_on_the_server(
     # session's goal (late drag events of an earlier test can move it after the reset)
     y_input = x_input.locator("xpath=following::input[1]")
 
-    def shown() -> tuple[float, float] | None:
-        g = fresh.session.latest.goal
-        xy = (float(x_input.input_value()), float(y_input.input_value()))
-        return g if xy == pytest.approx(g, abs=1e-3) else None
+    def fields() -> tuple[float, float]:
+        return (float(x_input.input_value()), float(y_input.input_value()))
 
-    goal = wait_until(shown, timeout=5.0)
+    def shows_goal() -> tuple[float, float] | None:
+        g = fresh.session.latest.goal
+        return g if fields() == pytest.approx(g, abs=1e-3) else None
+
+    goal = wait_until(
+        shows_goal,
+        "the goal fields to show the session's goal",
+        seen=lambda: (fields(), fresh.session.latest.goal),
+    )
     x_input.fill("9")
     x_input.press("Enter")
     m = fresh.config.console.goal_margin_m
-    snap = fresh.session.wait_for(
-        lambda s: s.goal[0] == pytest.approx(fresh.config.tank.length_m - m), timeout=5.0
+    snap = snapshot(
+        fresh.session,
+        lambda s: s.goal[0] == pytest.approx(fresh.config.tank.length_m - m),
+        "the goal's x clamped to the tank",
     )
     assert snap.goal[1] == pytest.approx(goal[1], abs=1e-3)
-    page.get_by_text("clamped").first.wait_for(timeout=5000)  # refused-as-given, in that browser
+    wait_text(page, "clamped", "the clamp notice")  # refused-as-given, in that browser
 
 
 def test_stop_stops_every_fish(fresh: Console, main: tuple[Any, Any]) -> None:
     page, _client = main
     click_button(page, "Start")
-    fresh.session.wait_for(lambda s: max(c.speed for c in s.commands) > 0.02, timeout=10.0)
+    snapshot(
+        fresh.session, lambda s: max(c.speed for c in s.commands) > 0.02, "a fish told to swim"
+    )
     click_button(page, "STOP ALL FISH")
-    snap = fresh.session.wait_for(lambda s: s.state is RunState.STOPPED, timeout=3.0)
+    snap = snapshot(fresh.session, lambda s: s.state is RunState.STOPPED, "STOPPED")
     assert all(c.speed == 0.0 and c.turn_rate == 0.0 for c in snap.commands)
     world = fresh.session._world  # noqa: SLF001 (the simulator, to check what it was told)
     assert world is not None
     assert world.stop_reason == "STOP pressed"
     assert all(g.speed_gear == 0 for g in world.gears)
-    rest = fresh.session.wait_for(lambda s: "at rest" in s.message, timeout=10.0)
+    rest = snapshot(fresh.session, lambda s: "at rest" in s.message, "the fish at rest")
     assert all(abs(v) < 0.01 for v in rest.actual_speed)
-    page.get_by_text("STOPPED").first.wait_for(timeout=5000)
+    wait_text(page, "STOPPED")
 
 
 @pytest.fixture
@@ -371,30 +322,24 @@ def others(console: Console, browser: Any) -> Iterator[list[tuple[Any, Any]]]:
         ctx.close()
 
 
-def test_every_browser_sees_the_same_run_and_the_sim_keeps_its_speed(
+def test_every_browser_sees_the_same_run(
     fresh: Console, main: tuple[Any, Any], others: list[tuple[Any, Any]]
 ) -> None:
+    # (the run's pace is tested on the session: tests/console/test_session.py)
     page1 = main[0]
     (page2, _), (page3, _) = others
     click_button(page1, "Start")
-    fresh.session.wait_for(lambda s: s.running and s.time_s > 0.3, timeout=5.0)
-    w0, t0 = time.monotonic(), fresh.session.latest.time_s
-    time.sleep(2.5)
-    w1, t1 = time.monotonic(), fresh.session.latest.time_s
-    speed = (t1 - t0) / (w1 - w0)
-    print(f"simulated seconds per wall second at 1x with three browsers: {speed:.2f}")
-    # paced by the wall clock: 1x within a loose band (the exact figure is printed; a
-    # loaded CI machine must not decide it)
-    assert speed == pytest.approx(1.0, abs=0.4)
+    snapshot(fresh.session, lambda s: s.running and s.time_s > 0.3, "0.3 s of the run")
     click_button(page2, "Pause")  # any operator steers the same run
-    paused = fresh.session.wait_for(lambda s: s.state is RunState.PAUSED, timeout=3.0)
+    snapshot(fresh.session, lambda s: s.state is RunState.PAUSED, "PAUSED")
+    paused = caught_up(fresh, page1, page2, page3)
     box = paused.box_pose
     assert box is not None
-    js = "() => window.__viserMutable.nodeRefFromName['/box'].position.toArray()"
     for page in (page1, page2, page3):
-        wait_until(lambda page=page: math.hypot(*np.subtract(page.evaluate(js)[:2], box.xy)) < 2e-3)
-        page.get_by_text("PAUSED").first.wait_for(timeout=5000)
-        page.get_by_text(f"{paused.time_s:.1f} s").first.wait_for(timeout=5000)
+        shown_box = node_position(page, S.BOX)
+        assert shown_box is not None and math.dist(shown_box[:2], box.xy) < 2e-3, shown_box
+        wait_text(page, "PAUSED")
+        wait_text(page, f"{paused.time_s:.1f} s", f"the paused time {paused.time_s:.1f} s")
 
 
 def test_layers_are_toggled_per_browser(
@@ -406,11 +351,17 @@ def test_layers_are_toggled_per_browser(
     node = S.side_node(S.Role.LEFT, "forbidden") + "/0"
     assert page1.evaluate(js, node) is not False and page2.evaluate(js, node) is not False
     page1.get_by_role("checkbox", name="Circles").uncheck()
-    wait_until(lambda: S.LAYERS["circles"][0] in fresh.scene.hidden_nodes(client1.client_id))
-    wait_until(lambda: page1.evaluate(js, node) is False)
-    assert page2.evaluate(js, node) is not False  # the other browser keeps its layers
+    wait_until(
+        lambda: S.LAYERS["circles"][0] in fresh.scene.hidden_nodes(client1.client_id),
+        "the circles hidden for the first browser",
+        seen=lambda: fresh.scene.hidden_nodes(client1.client_id),
+    )
+    wait_js(page1, f"() => ({js})({node!r}) === false", f"{node} hidden")
+    # the other browser has everything the server sent before, and keeps its layers
+    caught_up(fresh, page2)
+    assert page2.evaluate(js, node) is not False
     page1.get_by_role("checkbox", name="Circles").check()
-    wait_until(lambda: page1.evaluate(js, node) is not False)
+    wait_js(page1, f"() => ({js})({node!r}) !== false", f"{node} shown again")
 
 
 # ---------------------------------------------------------------- beyond loopback
@@ -441,22 +392,15 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     visitor, vclient = new_client(shared, open_page)
     operator, oclient = new_client(shared, open_page)
     for page in (visitor, operator):
-        page.get_by_text("Operator access").first.wait_for(timeout=15000)
+        wait_text(page, "Operator access")
         assert page.get_by_role("button", name="Start", exact=True).count() == 0
         assert page.get_by_role("button", name="STOP ALL FISH").count() == 0
-        page.get_by_text("READY").first.wait_for(timeout=15000)  # but they see the run
+        wait_text(page, "READY")  # but they see the run
     # a wrong passphrase is refused in that browser; the right one unlocks the controls
-    operator.get_by_text("Operator access").first.click()  # the folder starts collapsed
-    # viser's text input is not tied to its <label>; find it through the label's row
-    field = operator.locator("label:text-is('Passphrase')").locator("xpath=ancestor::div[2]")
-    field = field.locator("input")
-    field.fill("guess")
-    click_button(operator, "Unlock controls")
-    operator.get_by_text("Wrong passphrase").first.wait_for(timeout=15000)
-    field.fill(PASSPHRASE)
-    click_button(operator, "Unlock controls")
-    operator.get_by_role("button", name="Start", exact=True).wait_for(timeout=15000)
-    assert shared.panel.access.is_operator(oclient.client_id)
+    unlock(operator, shared, oclient, "guess", granted=False)
+    wait_text(operator, "Wrong passphrase")
+    assert not shared.panel.access.is_operator(oclient.client_id)
+    unlock(operator, shared, oclient, PASSPHRASE)
     assert not shared.panel.access.is_operator(vclient.client_id)
     assert visitor.get_by_role("button", name="Start", exact=True).count() == 0
 
@@ -467,51 +411,68 @@ def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     send = """(uuid) => window.__viserMutable.sendMessage(
         {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: true}})"""
     visitor.evaluate(send, start_uuid)
-    time.sleep(1.0)
-    snap = shared.session.latest
-    assert snap.state is RunState.READY and snap.time_s == 0.0
     # a visitor dragging the goal reaches the server check and is refused
-    g0 = snap.goal
-    a = world_to_page(visitor, vclient, g0[0], g0[1], 0.006)
-    b = world_to_page(visitor, vclient, 1.5, 1.0, 0.006)
-    visitor.mouse.move(*a)
-    visitor.mouse.down()
-    visitor.mouse.move(*b, steps=10)
-    visitor.mouse.up()
-    visitor.get_by_text("view-only").first.wait_for(timeout=15000)
-    assert shared.session.latest.goal == g0
+    g0 = shared.session.latest.goal
+    caught_up(shared, visitor)  # the page shows the goal where the drag starts
+    ended = shared.panel.drags_ended(vclient.client_id)
+    drag(
+        visitor,
+        world_to_page(visitor, vclient, g0[0], g0[1], 0.006),
+        world_to_page(visitor, vclient, 1.5, 1.0, 0.006),
+        steps=10,
+    )
+    wait_text(visitor, "view-only", "the view-only notice")
+    wait_until(
+        lambda: shared.panel.drags_ended(vclient.client_id) > ended,
+        "the server to handle the end of the visitor's drag",
+    )
     assert any(cid == vclient.client_id for cid, _ in shared.panel.refused)
     # nor can any client open a public share tunnel
     visitor.evaluate("() => window.__viserMutable.sendMessage({type: 'ShareUrlRequest'})")
-    wait_until(lambda: shared.server.refused_share_requests >= 1, timeout=15.0)
+    wait_until(
+        lambda: shared.server.refused_share_requests >= 1,
+        "the share request refused",
+        seen=lambda: shared.server.refused_share_requests,
+    )
     assert shared.server._share_tunnel is None  # noqa: SLF001
+    # everything the visitor sent has been handled, and whatever it queued applied:
+    # nothing started, nothing moved
+    view = shared.panel.view_of(vclient.client_id)
+    assert view is not None and view.access is not None
+    sent_through(visitor, view.access.passphrase)
+    snap = shared.session.flush()
+    assert snap.state is RunState.READY and snap.time_s == 0.0, summary(snap)
+    assert snap.goal == g0, summary(snap)
 
     # The same message from the operator's browser does start the run (the check above
     # is not vacuous: the message is well-formed).
     operator.evaluate(send, start_uuid)
-    shared.session.wait_for(lambda s: s.running and s.time_s > 0.2, timeout=15.0)
+    snapshot(shared.session, lambda s: s.running and s.time_s > 0.2, "the run started")
 
 
 def test_dragging_the_box_while_paused_places_it_in_the_simulator(
     fresh: Console, main: tuple[Any, Any]
 ) -> None:
     page, client = main
-    box0 = fresh.session.latest.box_pose
+    box0 = fresh.session.latest.box_pose  # where the page shows it (the fixture caught up)
     assert box0 is not None
-    start = world_to_page(page, client, box0.x, box0.y, 0.03)
     target = (box0.x + 0.4, box0.y - 0.2)
-    end = world_to_page(page, client, *target, 0.03)
-    page.mouse.move(*start)
-    page.mouse.down()
-    page.mouse.move(*end, steps=12)
-    time.sleep(0.2)
-    page.mouse.up()
-    snap = fresh.session.wait_for(
-        lambda s: (
-            s.box_pose is not None
-            and math.hypot(s.box_pose.x - target[0], s.box_pose.y - target[1]) < 0.05
-        ),
-        timeout=5.0,
+    ended = fresh.panel.drags_ended(client.client_id)
+    drag(
+        page,
+        world_to_page(page, client, box0.x, box0.y, 0.03),
+        world_to_page(page, client, *target, 0.03),
+        steps=6,
+    )
+    wait_until(
+        lambda: fresh.panel.drags_ended(client.client_id) > ended,
+        "the server to handle the end of the page's drag",
+        seen=lambda: summary(fresh.session.latest),
+    )
+    snap = fresh.session.flush()  # every pose the gesture sent, applied
+    assert snap.box_pose is not None, summary(snap)
+    assert math.hypot(snap.box_pose.x - target[0], snap.box_pose.y - target[1]) < 0.05, summary(
+        snap
     )
     assert snap.truth is not None  # the simulator's box itself moved, heading kept
     assert snap.truth[0].heading == pytest.approx(box0.heading, abs=1e-6)
