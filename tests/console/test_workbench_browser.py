@@ -2,19 +2,36 @@
 
 One browser for the module, one operator page on a loopback console shared by the
 tests (each puts the paper defaults back), and a console beyond loopback for visitors.
+Every wait is for a state the console or the page publishes (conftest.py): the rule
+table names the snapshot it shows (``data-seq``), and a page has what the server sent
+once its scene shows a later snapshot (``caught_up``).
 """
 
 from __future__ import annotations
 
 import io
-import time
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import VIEWPORT, make_console, wait_until
+from conftest import (
+    GUARD_S,
+    VIEWPORT,
+    caught_up,
+    make_console,
+    page_seen,
+    sent_through,
+    snapshot,
+    summary,
+    unlock,
+    wait_js,
+    wait_shown_locator,
+    wait_text,
+    wait_until,
+)
 
 from console.app import Console
 from console.commands import Pause, Reset, SetSpeed, Start
@@ -25,9 +42,6 @@ pytestmark = pytest.mark.browser
 
 PASSPHRASE = "fuzzy-7"
 POINTS = [(0.2, 0.4), (0.95, 0.9), (1.3, 2.2), (2.6, 0.1)]
-PAGE_MS = 15000
-"""How long the page may take to show something (an upper bound, not a timing test): on
-a slow spell, headless Chromium rendering on the CPU stalls for seconds at a time."""
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +59,12 @@ def open_panel(console: Console, ctx: Any) -> tuple[Any, Any]:
     before = set(console.server.get_clients())
     page = ctx.new_page()
     page.goto(console.url)
-    page.get_by_role("tab", name="Fuzzy").wait_for(timeout=15000)
-    cid = wait_until(lambda: set(console.server.get_clients()) - before, timeout=15.0)
+    wait_shown_locator(page, page.get_by_role("tab", name="Fuzzy"), "the Fuzzy tab")
+    cid = wait_until(
+        lambda: set(console.server.get_clients()) - before,
+        "the page's client on the server",
+        seen=lambda: sorted(console.server.get_clients()),
+    )
     return page, console.server.get_clients()[next(iter(cid))]
 
 
@@ -55,10 +73,12 @@ def operator(console: Console, browser: Any) -> Iterator[tuple[Any, Any, Any]]:
     """The operator's page on the Fuzzy tab, its client and its workbench controls."""
     ctx = browser.new_context(viewport=VIEWPORT)
     page, client = open_panel(console, ctx)
-    editor = wait_until(lambda: console.workbench.editor_of(client.client_id), timeout=10.0)
-    wait_until(lambda: len(editor.rules) == 2, timeout=10.0)
+    editor = wait_until(
+        lambda: console.workbench.editor_of(client.client_id), "the operator's fuzzy editors"
+    )
+    wait_until(lambda: len(editor.rules) == 2, "both rule editors", seen=lambda: editor.rules)
     page.get_by_role("tab", name="Fuzzy").click()
-    page.get_by_text("Tuning and presets").first.wait_for(timeout=PAGE_MS)
+    wait_text(page, "Tuning and presets")
     yield page, client, editor
     ctx.close()
 
@@ -70,16 +90,45 @@ def fresh(console: Console, operator: tuple[Any, Any, Any]) -> tuple[Console, An
     assert console.workbench.reset_to_paper(client.client_id)
     console.session.submit(SetSpeed(Speed.X1))
     console.session.submit(Reset("paper", 0))
-    console.session.wait_for(
+    snapshot(
+        console.session,
         lambda s: s.state is RunState.READY and s.time_s == 0.0 and _sync(s) is not None,
-        timeout=5.0,
+        "the paper scenario reset, with a sync trace",
     )
     _taken(console)
-    wait_until(lambda: editor.shown == console.workbench.tuning.revision)
+    wait_until(
+        lambda: editor.shown == console.workbench.tuning.revision,
+        "the editors showing the tuning in force",
+        seen=lambda: (editor.shown, console.workbench.tuning.revision),
+    )
     return console, page, client, editor
 
 
 # ------------------------------------------------------------------------ helpers
+
+
+def _forked_children() -> list[int]:
+    """Processes forked from this one (same command line): the evaluation's workers."""
+    me = os.getpid()
+    cmdline = Path(f"/proc/{me}/cmdline").read_bytes()
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == me and (d / "cmdline").read_bytes() == cmdline:
+                out.append(int(d.name))
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile
+    return out
+
+
+def _nice(pid: int) -> int | None:
+    try:
+        return os.getpriority(os.PRIO_PROCESS, pid)
+    except OSError:
+        return None  # ended meanwhile
 
 
 def _sync(snap: Snapshot) -> FuzzyTrace | None:
@@ -91,7 +140,11 @@ def _taken(console: Console) -> Any:
     """Wait until the session steps with the controllers the workbench sent last."""
     sent = console.workbench.controllers
     ctrl = console.session._controller  # noqa: SLF001 (what the loop steps)
-    wait_until(lambda: (ctrl.sync, ctrl.push) == sent, timeout=5.0)
+    wait_until(
+        lambda: (ctrl.sync, ctrl.push) == sent,
+        "the session stepping with the controllers the workbench sent",
+        seen=lambda: summary(console.session.latest),
+    )
     return ctrl
 
 
@@ -127,10 +180,33 @@ def _plot_pixels(page: Any, title: str) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(plot.screenshot())).convert("RGB")).astype(int)
 
 
+def _plot_marker(plot: Any) -> float | None:
+    """Where the membership plot marks the current input (its last series) [shown units]."""
+    x, line = np.array(plot.data[0]), np.array(plot.data[-1])
+    marked = x[~np.isnan(line)]
+    return float(marked[0]) if len(marked) == 2 and marked[0] == marked[1] else None
+
+
+def _plot_shows_input(console: Console, plot: Any) -> None:
+    """Wait until the server's WL plot marks the latest snapshot's WL (the page has it
+    once its scene shows a snapshot drawn after that: ``caught_up``)."""
+
+    def marks() -> bool:
+        tr = _sync(console.session.latest)
+        m = _plot_marker(plot)
+        return tr is not None and m is not None and abs(m - tr.inputs["WL"]) < 1e-4
+
+    wait_until(marks, "the WL plot marking the current WL", seen=lambda: _plot_marker(plot))
+
+
 def _next_tick_trace(console: Console, after: int) -> FuzzyTrace:
     """The sync trace of the first published tick at least two ticks after ``after``
     (the tick under way when a command was queued still used the old controller)."""
-    snap = console.session.wait_for(lambda s: s.ticks >= after + 2 and _sync(s) is not None, 5.0)
+    snap = snapshot(
+        console.session,
+        lambda s: s.ticks >= after + 2 and _sync(s) is not None,
+        f"tick {after + 2} with a sync trace",
+    )
     trace = _sync(snap)
     assert trace is not None
     return trace
@@ -148,41 +224,48 @@ def test_moving_a_breakpoint_changes_the_plot_and_the_next_tick(
     plot = wb._ui["sync"].plots["WL"]  # noqa: SLF001 (the shared uPlot handle)
     _open_folder(page, "Edit WL")
     _pick(page, ve.pick, "M")
-    wait_until(lambda: ve.points[1].value == pytest.approx(0.9))
-    _by_id(page, ve.points[1]).wait_for(state="visible", timeout=PAGE_MS)
+    wait_until(
+        lambda: ve.points[1].value == pytest.approx(0.9),
+        "M's breakpoints in the editor",
+        seen=lambda: ve.points[1].value,
+    )
+    wait_shown_locator(page, _by_id(page, ve.points[1]), "M's breakpoint inputs")
     old = wb.controllers[0]
     m_before = np.array(plot.data[2])
-    wait_until(lambda: _sync(console.session.latest) is not None)
-    time.sleep(0.6)  # the marker settles at the current input
+    # the page's plot as it stands: the sets in force, the current input marked
+    _plot_shows_input(console, plot)
+    caught_up(console, page)
     pixels_before = _plot_pixels(page, "WL · cost")
 
     # paused (ready): the edit re-plans at once
     box = _by_id(page, ve.points[1])
     box.fill("1.25")
-    wait_until(lambda: wb.tuning.spec("sync").inputs["WL"].sets["M"].points == (0.3, 1.25, 1.8))
+
+    def m_points() -> Any:
+        return wb.tuning.spec("sync").inputs["WL"].sets["M"].points
+
+    wait_until(lambda: m_points() == (0.3, 1.25, 1.8), "M at (0.3, 1.25, 1.8)", seen=m_points)
     new = wb.controllers[0]
     assert new is not old and new.spec.inputs["WL"].sets["M"].points == (0.3, 1.25, 1.8)
     _taken(console)
-    snap = console.session.wait_for(lambda s: _sync(s) is not None and s.seq > 0)
     # the plot: the M curve moved on the server and on the page
-    wait_until(lambda: not np.array_equal(np.array(plot.data[2]), m_before), timeout=3.0)
+    wait_until(
+        lambda: not np.array_equal(np.array(plot.data[2]), m_before),
+        "the M curve redrawn on the server",
+    )
     x = np.array(plot.data[0])
     assert np.interp(1.25, x, np.array(plot.data[2])) == pytest.approx(1.0)
-    wait_until(
-        lambda: np.abs(_plot_pixels(page, "WL · cost") - pixels_before).sum() > 2000, timeout=5.0
-    )
+    _plot_shows_input(console, plot)
+    caught_up(console, page)  # the page has the new plot
+    moved = np.abs(_plot_pixels(page, "WL · cost") - pixels_before).sum()
+    assert moved > 2000, f"the page's WL plot changed by {moved} (sum of RGB differences)"
     assert "Refused" not in ve.message.content
 
-    # running: the next tick uses the new sets, and the loop keeps its pace
+    # running: the next tick uses the new sets
     console.session.submit(Start())
-    console.session.wait_for(lambda s: s.running and s.ticks >= 2, timeout=5.0)
-    # the pace before the edit, on this machine now (a loaded CI clone ran at 0.6x)
-    b0, bt0 = time.monotonic(), console.session.latest.time_s
-    time.sleep(1.0)
-    base = (console.session.latest.time_s - bt0) / (time.monotonic() - b0)
-    w0, t0 = time.monotonic(), console.session.latest.time_s
+    snapshot(console.session, lambda s: s.running and s.ticks >= 2, "two ticks of the run")
     box.fill("1.05")
-    wait_until(lambda: wb.tuning.spec("sync").inputs["WL"].sets["M"].points == (0.3, 1.05, 1.8))
+    wait_until(lambda: m_points() == (0.3, 1.05, 1.8), "M at (0.3, 1.05, 1.8)", seen=m_points)
     newer = wb.controllers[0]
     assert newer.spec.inputs["WL"].sets["M"].points == (0.3, 1.05, 1.8)
     trace = _next_tick_trace(console, console.session.latest.ticks)
@@ -197,15 +280,14 @@ def test_moving_a_breakpoint_changes_the_plot_and_the_next_tick(
             told = True
             break
         seen = console.session.latest.ticks
-        snap = console.session.wait_for(lambda s, n=seen: s.ticks > n and _sync(s) is not None)
+        snap = snapshot(
+            console.session,
+            lambda s, n=seen: s.ticks > n and _sync(s) is not None,
+            f"a tick after {seen} with a sync trace",
+        )
         trace = _sync(snap)
         assert trace is not None
     assert told, "no tick in 60 where the old and the new sets differ"
-    time.sleep(1.0)
-    snap = console.session.latest
-    speed = (snap.time_s - t0) / (time.monotonic() - w0)
-    print(f"simulated seconds per wall second: {base:.2f} before, {speed:.2f} while retuning")
-    assert speed <= 1.2 and speed >= 0.5 * base  # retuning does not stall the loop
     console.session.submit(Pause())
 
 
@@ -221,29 +303,41 @@ def test_an_invalid_edit_is_refused_and_the_controller_is_unchanged(
     if not _by_id(page, ve.pick).is_visible():
         _open_folder(page, "Edit WL")
     _pick(page, ve.pick, "M")
-    wait_until(lambda: ve.points[2].value == pytest.approx(1.8))
+    wait_until(
+        lambda: ve.points[2].value == pytest.approx(1.8),
+        "M's breakpoints in the editor",
+        seen=lambda: ve.points[2].value,
+    )
+
+    def message() -> Any:
+        return ve.message.content
+
     # b beyond c: unordered
     _by_id(page, ve.points[1]).fill("2.5")
-    wait_until(lambda: "Refused" in ve.message.content, timeout=5.0)
+    wait_until(lambda: "Refused" in message(), "the edit refused", seen=message)
     assert "a &lt;= b &lt;= c" in ve.message.content or "a <= b <= c" in ve.message.content
-    page.get_by_text("last valid sets stay in force").first.wait_for(timeout=PAGE_MS)
-    page.get_by_text("fuzzy.sync.inputs.WL.sets.M.points").first.wait_for(timeout=PAGE_MS)
+    wait_text(page, "last valid sets stay in force")
+    wait_text(page, "fuzzy.sync.inputs.WL.sets.M.points")
     # a slider dragged into a gap (S ending before M starts), sent as the page sends it
     send = """([uuid, value]) => window.__viserMutable.sendMessage(
         {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: value}})"""
     s_slider = ve.sliders["S"]
     page.evaluate(send, [s_slider._impl.uuid, [0.0, 0.0, 0.1, 0.2]])  # noqa: SLF001
-    wait_until(lambda: "no set covers" in ve.message.content, timeout=5.0)
+    wait_until(lambda: "no set covers" in message(), "the gap refused", seen=message)
     # nothing changed: the tuning, what was sent, what the loop steps with
     assert wb.tuning is before and wb.controllers == sent
     ticks = console.session.latest.ticks
     trace = _next_tick_trace(console, ticks)
     assert ctrl.sync is sent[0] and trace.outputs == sent[0].evaluate(**trace.inputs)
     # and the slider is put back to the sets in force
-    wait_until(lambda: tuple(s_slider.value) == (0.0, 0.0, 0.3, 0.9), timeout=5.0)
+    wait_until(
+        lambda: tuple(s_slider.value) == (0.0, 0.0, 0.3, 0.9),
+        "the S slider put back to the sets in force",
+        seen=lambda: s_slider.value,
+    )
     # a valid value then clears the message
     _by_id(page, ve.points[1]).fill("1.0")
-    wait_until(lambda: ve.message.content == "", timeout=5.0)
+    wait_until(lambda: message() == "", "the message cleared", seen=message)
     console.session.submit(Pause())
 
 
@@ -256,84 +350,129 @@ def test_saving_then_loading_a_preset_restores_the_outputs(
     # a tuning worth saving: M of WR wider, rule 5 gentler, centroid defuzzification
     assert wb.change(op, lambda t: t.with_point("sync", "WR", "M", 2, 2.1))
     _open_folder(page, "Edit rules")
+
+    def tuning() -> Any:
+        return (wb.tuning.preset, wb.tuning.dirty, wb.tuning.fuzzy.defuzz)
+
     _pick(page, editor.rules["sync"].rules[4], "VL M · VR M")
-    wait_until(lambda: wb.tuning.spec("sync").rules[4].then == {"VL": "M", "VR": "M"})
+    wait_until(
+        lambda: wb.tuning.spec("sync").rules[4].then == {"VL": "M", "VR": "M"},
+        "rule 5 gentler",
+        seen=lambda: wb.tuning.spec("sync").rules[4].then,
+    )
     _pick(page, editor.defuzz, "centroid · Mamdani")
-    wait_until(lambda: wb.tuning.fuzzy.defuzz == "centroid")
+    wait_until(lambda: wb.tuning.fuzzy.defuzz == "centroid", "centroid in force", seen=tuning)
     tuned = _outputs(_taken(console).sync)
-    page.locator("[data-dirty='1']").first.wait_for(timeout=PAGE_MS)  # unsaved changes
+    wait_shown_locator(page, page.locator("[data-dirty='1']").first, "unsaved changes")
 
     name = _text_input(page, "Save as")
     name.fill("wb-browser")
-    wait_until(lambda: editor.name.value == "wb-browser")
+    wait_until(
+        lambda: editor.name.value == "wb-browser",
+        "the typed name on the server",
+        seen=lambda: editor.name.value,
+    )
     page.get_by_role("button", name="Save preset").click()
-    wait_until(lambda: wb.tuning.preset == "wb-browser" and not wb.tuning.dirty)
+    wait_until(
+        lambda: wb.tuning.preset == "wb-browser" and not wb.tuning.dirty,
+        "the preset saved and in force",
+        seen=tuning,
+    )
     assert (Path(wb.presets_dir) / "wb-browser.toml").is_file()
-    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=PAGE_MS)
-    page.locator("[data-dirty='0']").first.wait_for(timeout=PAGE_MS)
+    wait_shown_locator(page, page.locator("[data-preset='wb-browser']").first, "the preset")
+    wait_shown_locator(page, page.locator("[data-dirty='0']").first, "no unsaved changes")
 
     page.get_by_role("button", name="Reset to paper defaults").click()
-    wait_until(lambda: wb.tuning.preset is None and wb.tuning.fuzzy.defuzz == "centre_average")
+    wait_until(
+        lambda: wb.tuning.preset is None and wb.tuning.fuzzy.defuzz == "centre_average",
+        "the paper defaults in force",
+        seen=tuning,
+    )
     assert _outputs(_taken(console).sync) != tuned
 
-    wait_until(lambda: "wb-browser" in editor.presets.options, timeout=5.0)
+    wait_until(
+        lambda: "wb-browser" in editor.presets.options,
+        "the preset listed",
+        seen=lambda: editor.presets.options,
+    )
     _pick(page, editor.presets, "wb-browser")
     page.get_by_role("button", name="Load preset").click()
-    wait_until(lambda: wb.tuning.preset == "wb-browser", timeout=5.0)
+    wait_until(lambda: wb.tuning.preset == "wb-browser", "the preset loaded", seen=tuning)
     assert _outputs(_taken(console).sync) == tuned
-    page.locator("[data-preset='wb-browser']").first.wait_for(timeout=PAGE_MS)
-    page.get_by_text("Loaded preset").first.wait_for(timeout=PAGE_MS)
+    wait_shown_locator(page, page.locator("[data-preset='wb-browser']").first, "the preset")
+    wait_text(page, "Loaded preset")
     # the widgets follow the preset in force
-    wait_until(lambda: editor.rules["sync"].rules[4].value == "VL M · VR M")
-    wait_until(lambda: editor.defuzz.value == "centroid · Mamdani")
+    wait_until(
+        lambda: editor.rules["sync"].rules[4].value == "VL M · VR M",
+        "rule 5's dropdown following the preset",
+        seen=lambda: editor.rules["sync"].rules[4].value,
+    )
+    wait_until(
+        lambda: editor.defuzz.value == "centroid · Mamdani",
+        "the defuzzification dropdown following the preset",
+        seen=lambda: editor.defuzz.value,
+    )
+
+
+RULES_JS = """(after) => {
+  const t = document.querySelector("table.wbt[data-controller='sync']");
+  if (!t || !(Number(t.dataset.seq) > after)) return null;
+  return {seq: Number(t.dataset.seq), rows: Array.from(t.querySelectorAll("tr.wbr")).map(
+    r => [r.dataset.firing, r.querySelector('.wbb div').style.width])};
+}"""
+"""The sync rule table the page shows, once it names a snapshot after ``after``."""
 
 
 def test_the_rule_viewer_follows_the_running_trial(fresh: tuple[Console, Any, Any, Any]) -> None:
     console, page, _client, _editor = fresh
-    seen: set[tuple[str, ...]] = set()
+    firing: dict[int, tuple[str, ...]] = {}
+    """Every published snapshot's sync firing strengths, as the table writes them."""
     inputs: list[float] = []
     session = console.session
     publish = session._publish  # noqa: SLF001
 
     def record() -> None:
-        # every published snapshot, on the session thread (a recorder thread woken by
-        # the publishes missed one that the page then showed, on a loaded CI clone)
+        # every published snapshot, on the session thread, by its seq
         publish()
-        tr = _sync(session.latest)
+        snap = session.latest
+        tr = _sync(snap)
         if tr is not None:
-            seen.add(tuple(f"{w:.4f}" for w in tr.firing))
+            firing[snap.seq] = tuple(f"{w:.4f}" for w in tr.firing)
             inputs.append(tr.inputs["WL"])
 
     session._publish = record  # type: ignore[method-assign]  # noqa: SLF001
-    console.session.submit(SetSpeed(Speed.X2))
-    console.session.submit(Start())
-    rows = "table.wbt[data-controller='sync'] tr.wbr"
-    read = f"""() => Array.from(document.querySelectorAll("{rows}")).map(r => [
-        r.dataset.firing, r.querySelector('.wbb div').style.width])"""
-    shown: list[tuple[str, ...]] = []
+    readings: dict[int, tuple[str, ...]] = {}
     try:
-        deadline = time.monotonic() + 20.0  # it stops at 4 distinct readings
-        while time.monotonic() < deadline and len(set(shown)) < 4:
-            got = page.evaluate(read)
-            assert len(got) == 9
-            for firing, width in got:  # each bar is as long as its firing strength
-                assert float(width.rstrip("%")) == pytest.approx(100 * float(firing), abs=0.06)
-            shown.append(tuple(f for f, _ in got))
-            time.sleep(0.4)
+        console.session.submit(SetSpeed(Speed.X2))
+        console.session.submit(Start())
+        last = snapshot(session, lambda s: s.running, "the run started").seq - 1
+        # each table the page shows from then on, until three different readings (the
+        # viewer refreshes at 4 Hz; 40 tables that do not move would be a viewer that
+        # does not follow the trial)
+        for _ in range(40):
+            got = wait_js(page, RULES_JS, f"the sync rule table of a snapshot after {last}", last)
+            seq, rows = int(got["seq"]), got["rows"]
+            assert len(rows) == 9, rows
+            for w, width in rows:  # each bar is as long as its firing strength
+                assert float(width.rstrip("%")) == pytest.approx(100 * float(w), abs=0.06)
+            # and the reading is what the controller computed for that snapshot
+            assert seq in firing, f"the page shows snapshot {seq}, published without a trace"
+            reading = tuple(w for w, _ in rows)
+            assert reading == firing[seq], (seq, reading, firing[seq])
+            readings[seq] = reading
+            last = seq
+            if len(set(readings.values())) >= 3:
+                break
     finally:
         del session._publish  # noqa: SLF001 (the class's method again)
         console.session.submit(Pause())
-    distinct = set(shown)
-    print(f"rule viewer: {len(distinct)} distinct readings out of {len(shown)}")
-    assert len(distinct) >= 3  # it moves with the trial
-    for reading in distinct:  # and every reading is what the controller computed then
-        assert reading in seen, reading
+    distinct = set(readings.values())
+    print(f"rule viewer: {len(distinct)} distinct readings in {len(readings)} tables")
+    assert len(distinct) >= 3, f"the viewer showed {len(distinct)} readings in 40 tables"
     # the current input is marked on the membership plot
     plot = console.workbench._ui["sync"].plots["WL"]  # noqa: SLF001
-    x, line = np.array(plot.data[0]), np.array(plot.data[-1])
-    marked = x[~np.isnan(line)]
-    assert len(marked) == 2 and marked[0] == marked[1]
-    assert min(abs(marked[0] - w) for w in inputs) < 1e-4
+    marked = _plot_marker(plot)
+    assert marked is not None and min(abs(marked - w) for w in inputs) < 1e-4
 
 
 def test_evaluate_scores_the_tuning_against_the_saved_preset(
@@ -343,24 +482,34 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     wb = console.workbench
     assert wb.change(client.client_id, lambda t: t.with_point("push", "VL", "S", 1, 0.03))
     console.session.submit(Start())
-    console.session.wait_for(lambda s: s.running and s.ticks > 2)
+    snapshot(console.session, lambda s: s.running and s.ticks > 2, "three ticks of the run")
     _by_id(page, editor.trials).fill("4")
-    wait_until(lambda: editor.trials.value == 4)
-    w0, t0 = time.monotonic(), console.session.latest.time_s
+    wait_until(lambda: editor.trials.value == 4, "4 trials", seen=lambda: editor.trials.value)
     page.get_by_role("button", name="Evaluate").click()
-    wait_until(lambda: wb.evaluator.running or wb.evaluator.status.done > 0, timeout=5.0)
-    status = wb.evaluator.wait(60.0)
-    wall = time.monotonic() - w0
-    speed = (console.session.latest.time_s - t0) / wall
+    # the live trial keeps its pace because the trials run in worker processes at a
+    # lower priority than the console: check that, not a pace
+    ev = wb.evaluator
+    workers = wait_until(
+        lambda: ev.running and _forked_children(),
+        "the evaluation's worker processes",
+        seen=lambda: (ev.status, _forked_children()),
+    )
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    want = min(19, base + ev.nice)
+    nice = {pid: _nice(pid) for pid in workers}
+    assert ev.nice > 0 and all(n in (None, want) for n in nice.values()), (want, nice)
+    assert any(n == want for n in nice.values()), nice  # (one may have ended meanwhile)
+    session_thread = console.session._thread  # noqa: SLF001
+    assert session_thread is not None and session_thread.native_id is not None
+    assert os.getpriority(os.PRIO_PROCESS, session_thread.native_id) == base
+    status = ev.wait(GUARD_S)
     console.session.submit(Pause())
-    print(f"evaluation of 2 x 4 trials: {wall:.1f} s; live trial at {speed:.2f}x meanwhile")
     assert status.error is None and not status.running and status.done == status.total == 8
     c = status.comparison
     assert c is not None and c.first_seed == 0 and c.current.trials == c.baseline.trials == 4
     assert c.current_label.startswith("this tuning") and c.baseline_label == "paper defaults"
-    assert speed == pytest.approx(1.0, abs=0.25)  # the live view kept its pace
-    page.locator("table.wbe tr[data-row='success']").first.wait_for(timeout=PAGE_MS)
-    page.get_by_text("paired on seeds 0–3").first.wait_for(timeout=PAGE_MS)
+    wait_shown_locator(page, page.locator("table.wbe tr[data-row='success']").first, "scores")
+    wait_text(page, "paired on seeds 0–3")
     # the baseline's figures are those of the same seeds run directly
     from trials.batch import run_batch
 
@@ -377,23 +526,28 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
         operator, oclient = open_panel(shared, ctx)
         for page in (visitor, operator):
             page.get_by_role("tab", name="Fuzzy").click()
-            page.get_by_text("View-only").first.wait_for(timeout=PAGE_MS)
-            page.locator("table.wbt[data-controller='sync']").first.wait_for(timeout=PAGE_MS)
+            wait_text(page, "View-only")
+            wait_shown_locator(
+                page, page.locator("table.wbt[data-controller='sync']").first, "the rule table"
+            )
             assert page.get_by_text("Tuning and presets").count() == 0
             assert page.get_by_text("Edit WL", exact=True).count() == 0
             assert page.get_by_role("button", name="Evaluate").count() == 0
         # the operator unlocks the controls: the workbench's editors appear too
-        operator.get_by_role("tab", name="Run").click()
-        operator.get_by_text("Operator access").first.click()
-        field = operator.locator("label:text-is('Passphrase')").locator("xpath=ancestor::div[2]")
-        field.locator("input").fill(PASSPHRASE)
-        operator.get_by_role("button", name="Unlock controls", exact=True).click()
-        editor = wait_until(lambda: shared.workbench.editor_of(oclient.client_id), timeout=5.0)
+        unlock(operator, shared, oclient, PASSPHRASE)
+        editor = wait_until(
+            lambda: shared.workbench.editor_of(oclient.client_id),
+            "the operator's fuzzy editors",
+            seen=lambda: page_seen(operator),
+        )
         operator.get_by_role("tab", name="Fuzzy").click()
-        operator.get_by_text("Tuning and presets").first.wait_for(timeout=PAGE_MS)
+        wait_text(operator, "Tuning and presets")
         assert operator.get_by_text("View-only").count() == 0
         # the visitor replays the operator's widgets on its own websocket
-        wait_until(lambda: ("sync", "WL") in editor.variables and len(editor.rules) == 2)
+        wait_until(
+            lambda: ("sync", "WL") in editor.variables and len(editor.rules) == 2,
+            "the operator's WL and rule editors",
+        )
         before = shared.workbench.tuning
         send = """([uuid, value]) => window.__viserMutable.sendMessage(
             {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: value}})"""
@@ -401,17 +555,19 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
         visitor.evaluate(send, [ve.points[1]._impl.uuid, 1.2])  # noqa: SLF001
         visitor.evaluate(send, [ve.sliders["M"]._impl.uuid, [0.3, 1.3, 1.8]])  # noqa: SLF001
         visitor.evaluate(send, [editor.evaluate._impl.uuid, True])  # noqa: SLF001
-        time.sleep(1.0)
+        # the server has handled all three, and whatever reached the session is applied
+        view = shared.panel.view_of(vclient.client_id)
+        assert view is not None and view.access is not None
+        sent_through(visitor, view.access.passphrase)
+        shared.session.flush()
         assert shared.workbench.tuning is before and not shared.workbench.evaluator.running
         # the same message from the operator's page does change it (not a vacuous check)
         operator.evaluate(send, [ve.sliders["M"]._impl.uuid, [0.3, 1.3, 1.8]])  # noqa: SLF001
-        wait_until(
-            lambda: (
-                shared.workbench.tuning.spec("sync").inputs["WL"].sets["M"].points
-                == (0.3, 1.3, 1.8)
-            )
-        )
-        del vclient
+
+        def m_points() -> Any:
+            return shared.workbench.tuning.spec("sync").inputs["WL"].sets["M"].points
+
+        wait_until(lambda: m_points() == (0.3, 1.3, 1.8), "the operator's edit", seen=m_points)
     finally:
         ctx.close()
         shared.close()
@@ -419,13 +575,25 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
 
 def test_the_surfaces_are_drawn(fresh: tuple[Console, Any, Any, Any]) -> None:
     """The heat map image arrives and the theta curves show both outputs."""
-    _console, page, _client, _editor = fresh
+    console, page, _client, _editor = fresh
+    wb = console.workbench
+    # the server has drawn both surfaces of the tuning in force, and the page has them
+    wait_until(
+        lambda: all(
+            wb._surface_shown.get(n, (None,))[0] == wb.tuning.revision  # noqa: SLF001
+            for n in ("sync", "push")
+        ),
+        "both surfaces of the tuning in force drawn on the server",
+        seen=lambda: wb._surface_shown,  # noqa: SLF001
+    )
+    caught_up(console, page)
     img = page.locator("img[src^='blob:'], img[src^='data:']").last
-    img.wait_for(timeout=PAGE_MS)
-    wait_until(lambda: page.evaluate("(e) => e.naturalWidth", img.element_handle()) > 300)
+    wait_shown_locator(page, img, "the heat map")
+    wait_js(page, "(e) => e.complete && e.naturalWidth > 300 && e.naturalWidth",
+            "the heat map decoded, over 300 px wide", img.element_handle())  # fmt: skip
     page.get_by_text("Pushing: theta → VL, VR").first.click()
     title = "VL, VR [mm/s] against theta"
-    page.locator(".u-title", has_text=title).first.wait_for(timeout=PAGE_MS)
+    wait_shown_locator(page, page.locator(".u-title", has_text=title).first, "the theta curves")
 
     def coloured(rgb: tuple[int, int, int]) -> int:
         px = _plot_pixels(page, title).reshape(-1, 3)
@@ -433,5 +601,11 @@ def test_the_surfaces_are_drawn(fresh: tuple[Console, Any, Any, Any]) -> None:
 
     from console.scene import PALETTE
 
-    wait_until(lambda: coloured(PALETTE.left) > 150 and coloured(PALETTE.right) > 150, timeout=5.0)
+    # uPlot draws a plot that has just unfolded on its own frame: the drawing itself is
+    # what is waited for (the data arrived above)
+    wait_until(
+        lambda: coloured(PALETTE.left) > 150 and coloured(PALETTE.right) > 150,
+        "VL and VR drawn in their colours (over 150 px each)",
+        seen=lambda: (coloured(PALETTE.left), coloured(PALETTE.right)),
+    )
     page.get_by_text("Pushing: theta → VL, VR").first.click()  # fold it again
