@@ -15,7 +15,6 @@ import math
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,21 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from conftest import VIEWPORT, free_port, new_client, wait_until, world_to_page
+from conftest import (
+    GUARD_S,
+    VIEWPORT,
+    caught_up,
+    free_port,
+    new_client,
+    page_seen,
+    sent_through,
+    snapshot,
+    unlock,
+    wait_js,
+    wait_text,
+    wait_until,
+    world_to_page,
+)
 
 from console import hwview as H
 from console.app import Console
@@ -47,6 +60,14 @@ CAMERA_READY_JS = """() => {
   const m = window.__viserMutable;
   return !!(m && m.nodeRefFromName && m.nodeRefFromName['/camera/image']
             && m.nodeRefFromName['/tank/water'] && m.nodeRefFromName['/fish/1']);
+}"""
+CAMERA_TEXTURE_JS = """(n) => {
+  // the camera image node's texture, once the page has decoded a frame into it
+  const g = window.__viserMutable.nodeRefFromName[n];
+  let map = null;
+  g?.traverse((o) => { if (o.material?.map) map = o.material.map; });
+  const im = map?.image;
+  return im && (im.width || im.naturalWidth) > 0 ? [im.width || im.naturalWidth, map.uuid] : null;
 }"""
 
 
@@ -117,11 +138,12 @@ def open_console(lab: Lab, *, host: str = "127.0.0.2", passphrase: str = PASSPHR
         )
     )
     console = Console(config, world="hw", config_path=str(lab.path))
-    console.session.wait_for(
+    snapshot(
+        console.session,
         lambda s: (
             s.camera is not None and s.camera.frame is not None and len(s.camera.detections) == 3
         ),
-        timeout=20.0,
+        "a camera frame with the box and both fish detected",
     )
     return console
 
@@ -160,7 +182,7 @@ def open_page(console: Console, context: Any) -> tuple[Any, Any]:
     def load() -> Any:
         page = context.new_page()
         page.goto(console.url)
-        page.wait_for_function(CAMERA_READY_JS, timeout=15000)
+        wait_js(page, CAMERA_READY_JS, "the camera image, the water and the fish in its scene")
         return page
 
     page, client = new_client(console, load)
@@ -170,15 +192,17 @@ def open_page(console: Console, context: Any) -> tuple[Any, Any]:
 
 @pytest.fixture(scope="module")
 def page_client(console: Console, context: Any) -> tuple[Any, Any]:
-    """The operator's page (unlocked with the passphrase)."""
+    """The operator's page (unlocked with the passphrase), on its Camera tab with the
+    operator's controls there."""
     page, client = open_page(console, context)
-    page.get_by_role("tab", name="Run").click()
-    page.get_by_text("Operator access").first.click()
-    field = page.locator("label:text-is('Passphrase')").locator("xpath=ancestor::div[2]")
-    field.locator("input").fill(PASSPHRASE)
-    page.get_by_role("button", name="Unlock controls", exact=True).click()
-    wait_until(lambda: console.hwview.operator(client.client_id), timeout=5.0)
+    unlock(page, console, client, PASSPHRASE)
+    wait_until(
+        lambda: console.hwview.operator(client.client_id),
+        "the Camera tab's operator controls built on the server",
+        seen=lambda: page_seen(page),
+    )
     page.get_by_role("tab", name="Camera").click()
+    wait_text(page, "Calibrate: click the tank corners", "the Calibrate button")
     return page, client
 
 
@@ -243,7 +267,8 @@ def test_the_warped_camera_image_lies_under_the_overlays_with_detections_marked(
     snap = console.session.latest
     assert snap.world_kind == "hw" and snap.camera is not None and snap.camera.live
     # the scene has the image, shown, just below the water plane (which it replaces)
-    wait_until(lambda: page.evaluate(node_js(H.CAMERA_IMAGE, "effectiveVisibility")) is True)
+    wait_js(page, f"() => ({node_js(H.CAMERA_IMAGE, 'effectiveVisibility')})() === true",
+            "the camera image shown")  # fmt: skip
     z = page.evaluate(f"() => window.__viserMutable.nodeRefFromName['{H.CAMERA_IMAGE}']"
                       ".position.toArray()")  # fmt: skip
     assert -0.01 < z[2] < 0.0
@@ -253,9 +278,12 @@ def test_the_warped_camera_image_lies_under_the_overlays_with_detections_marked(
     # the image sent is the frame warped into the tank frame (row 0 = y 0)
     shown = console.hwview.image.image
     assert shown is not None and shown.shape == (550, 800, 3)
-    # what the page draws at a bare tank point is the camera's water, not the schematic's
-    wait_until(lambda: console.hwview.update_ms, timeout=5.0)
-    time.sleep(0.5)
+    # what the page draws at a bare tank point is the camera's water, not the schematic's:
+    # once the server has sent an image and the page has decoded one into the node's
+    # texture (the frames differ only by the renderer's noise)
+    wait_until(lambda: console.hwview.update_ms, "a camera image sent")
+    caught_up(console, page)
+    wait_js(page, CAMERA_TEXTURE_JS, "a camera frame decoded into the image node", H.CAMERA_IMAGE)
     img = _screenshot(page)
     for x, y in ((0.85, 1.45), (3.05, 1.65), (2.25, 0.25)):  # clear of overlays and grid
         px = _pixels(img, world_to_page(page, client, x, y, 0.0))
@@ -265,9 +293,10 @@ def test_the_warped_camera_image_lies_under_the_overlays_with_detections_marked(
         assert not (b > 170 and b > r + 25), "the schematic water shows through"
     # each detection is marked at its pose, labelled with its confidence
     dets = console.session.latest.camera.detections  # type: ignore[union-attr]
+    caught_up(console, page)  # the page shows the marks of the frame detected now
     for target, det in dets.items():
         node = H.detection_node(target)
-        wait_until(lambda node=node: page.evaluate(node_js(node, "effectiveVisibility")))
+        assert page.evaluate(node_js(node, "effectiveVisibility")), node
         pos = page.evaluate(f"() => window.__viserMutable.nodeRefFromName['{node}']"
                             ".position.toArray()")  # fmt: skip
         assert math.hypot(pos[0] - det.pose.x, pos[1] - det.pose.y) < 0.01
@@ -283,7 +312,7 @@ def test_the_warped_camera_image_lies_under_the_overlays_with_detections_marked(
     truth = {"box": paper().box, "fish0": paper().fish[0], "fish1": paper().fish[1]}
     for target, det in dets.items():
         assert math.hypot(det.pose.x - truth[target].x, det.pose.y - truth[target].y) < 0.06
-    page.get_by_text("Detected: box").first.wait_for(timeout=5000)
+    wait_text(page, "Detected: box")
     cost = console.hwview.update_ms
     print(f"camera image update: median {np.median(cost):.2f} ms, max {max(cost):.2f} ms "
           f"over {len(cost)} updates")  # fmt: skip
@@ -300,49 +329,67 @@ def test_an_hsv_slider_changes_the_mask_preview_and_the_detection_in_force(
     cam0 = console.session.latest.camera
     assert cam0 is not None and fish_key(0) in cam0.detections
     before = vision_value(cam0.vision, name)
-    wait_until(lambda: console.hwview.mask_counts.get(name, 0) > 0)
+
+    def counts() -> Any:
+        return console.hwview.mask_counts
+
+    wait_until(lambda: counts().get(name, 0) > 0, f"{name} caught in the mask", seen=counts)
     preview0 = console.hwview.mask.image.copy()
-    src0 = wait_until(lambda: _mask_src(page))
+    src0 = wait_until(lambda: _mask_src(page), "the mask preview in the page")
+
+    def sliders() -> Any:
+        return tuple(int(s.value) for s in op.sliders)
+
     # pick the range in the page: the sliders show it
     page.locator(f"[id='{op.range._impl.uuid}']").click()  # noqa: SLF001
     page.get_by_role("option", name=H.HSV_LABELS[name]).click()
-    wait_until(lambda: tuple(int(s.value) for s in op.sliders) == before, timeout=5.0)
+    wait_until(lambda: sliders() == before, f"the sliders showing {name}", seen=sliders)
     # the page's own inputs: H high 100, then H low 90 (a hue no mark has)
     fields = [
         page.locator(f"[id='{s._impl.uuid}']").locator("xpath=following-sibling::div//input")  # noqa: SLF001
         for s in op.sliders
     ]
+
     # (first the page shows the range picked: typing into a field the server is
     # rewriting would mix the two)
-    wait_until(lambda: tuple(int(f.input_value()) for f in fields) == before, timeout=5.0)
+    def shown() -> Any:
+        return tuple(int(f.input_value()) for f in fields)
+
+    wait_until(lambda: shown() == before, f"the page's fields showing {name}", seen=shown)
     for k, value in ((3, "100"), (0, "90")):
         fields[k].fill(value)
         fields[k].press("Enter")
     want = (90, before[1], before[2], 100, before[4], before[5])
-    snap = console.session.wait_for(
+    snap = snapshot(
+        console.session,
         lambda s: s.camera is not None and vision_value(s.camera.vision, name) == want,
-        timeout=5.0,
+        f"{name} = {want} in force",
     )
     # in force: the tank's detector uses it (the newest frame detected again) ...
     world = camera_world(console.session._world)  # noqa: SLF001
     assert world is not None and vision_value(world.config.vision, name) == want
-    snap = console.session.wait_for(
-        lambda s: s.camera is not None and fish_key(0) not in s.camera.detections, timeout=5.0
+    snap = snapshot(
+        console.session,
+        lambda s: s.camera is not None and fish_key(0) not in s.camera.detections,
+        "fish 0 no longer detected",
     )
     assert fish_key(1) in snap.camera.detections  # type: ignore[union-attr]
     # ... the preview shows it catching nothing, in the page too ...
-    wait_until(lambda: console.hwview.mask_counts.get(name) == 0, timeout=5.0)
+    wait_until(lambda: counts().get(name) == 0, f"{name} catching nothing", seen=counts)
     assert not np.array_equal(console.hwview.mask.image, preview0)
-    wait_until(lambda: _mask_src(page) != src0, timeout=5.0)
+    wait_until(lambda: _mask_src(page) != src0, "a new mask preview in the page")
     # ... and fish 0's marker is gone from the scene
     node = H.detection_node(fish_key(0))
-    wait_until(lambda: page.evaluate(node_js(node, "effectiveVisibility")) is False, timeout=5.0)
+    wait_js(page, f"() => ({node_js(node, 'effectiveVisibility')})() === false",
+            f"{node} hidden")  # fmt: skip
     # back to the file's range (through the same server-side path)
     assert console.hwview.set_hsv(client.client_id, name, before)
-    console.session.wait_for(
-        lambda s: s.camera is not None and fish_key(0) in s.camera.detections, timeout=5.0
+    snapshot(
+        console.session,
+        lambda s: s.camera is not None and fish_key(0) in s.camera.detections,
+        "fish 0 detected again",
     )
-    wait_until(lambda: tuple(int(s.value) for s in op.sliders) == before, timeout=5.0)
+    wait_until(lambda: sliders() == before, f"the sliders back at {before}", seen=sliders)
     # bad values never reach the session
     assert not console.hwview.set_hsv(client.client_id, name, (0, 0, 0, 200, 255, 255))
     assert not console.hwview.set_hsv(client.client_id, "fish_fin_hsv", before)
@@ -361,11 +408,13 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
     # (CI: "<div ... mantine-Paper-root> intercepts pointer events" for 30 s), so the
     # click event goes to the button itself
     page.get_by_role("button", name="Calibrate: click the tank corners").dispatch_event("click")
-    wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")))
-    wait_until(lambda: op.clicks.frame is not None, timeout=5.0)
+    wait_until(lambda: op.clicks.frame is not None, "a frame grabbed for the corner clicks")
     frame = op.clicks.frame
     assert frame is not None
-    page.get_by_text("lower-left (tank origin)").first.wait_for(timeout=5000)
+    wait_js(page, f"() => ({node_js(H.CALIBRATE_FRAME, 'effectiveVisibility')})() === true",
+            "the grabbed frame shown")  # fmt: skip
+    caught_up(console, page)  # where it lies, applied
+    wait_text(page, "lower-left (tank origin)")
     tank = console.config.tank
     h, w = frame.shape[:2]
     k = min((tank.length_m + 0.3) / w, (tank.width_m + 0.3) / h)
@@ -373,8 +422,12 @@ def click_corners(console: Console, page: Any, client: Any) -> None:
         x = 0.5 * tank.length_m + (u - 0.5 * w) * k
         y = 0.5 * tank.width_m + (0.5 * h - v) * k
         page.mouse.click(*world_to_page(page, client, x, y, H._Z_CALIBRATE))  # noqa: SLF001
-        wait_until(lambda i=i: len(op.clicks.corners) == i + 1, timeout=5.0)
-    page.get_by_text("All four corners set").first.wait_for(timeout=5000)
+        wait_until(
+            lambda i=i: len(op.clicks.corners) == i + 1,
+            f"corner {i + 1} of 4 clicked",
+            seen=lambda: op.clicks.corners,
+        )
+    wait_text(page, "All four corners set")
     assert console.session.latest.goal == goal0  # the clicks did not move the goal
     page.get_by_role("button", name="Save calibration").dispatch_event("click")
 
@@ -394,7 +447,7 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
         c = cfg.camera.corners_px
         return cfg if c and math.dist(c[0], OFF_CORNERS[0]) > 5.0 else None
 
-    cfg = wait_until(saved, timeout=5.0)
+    cfg = wait_until(saved, "the clicked corners saved in the lab file")
     for got, want in zip(cfg.camera.corners_px, TRUE_CORNERS, strict=True):
         assert math.dist(got, want) < 3.0  # a page pixel is ~2.7 image pixels here
     assert cfg.vision.mode == "colour" and cfg.radio.port == pty[1]  # other tables kept
@@ -405,14 +458,16 @@ def test_clicking_four_corners_saves_a_calibration_that_loads(
     old = Calibration.from_points(np.array(OFF_CORNERS), tank_corners_m(cfg.tank))
     assert old.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank)) > 0.02
     # the console re-calibrated in force: the tank maps the true corners onto the tank
-    snap = console.session.wait_for(
+    snap = snapshot(
+        console.session,
         lambda s: s.camera is not None and s.camera.camera.corners_px == cfg.camera.corners_px,
-        timeout=5.0,
+        "the saved corners in force",
     )
     cal = snap.camera.calibration  # type: ignore[union-attr]
     assert cal.reprojection_error_m(np.array(TRUE_CORNERS), tank_corners_m(cfg.tank)) < 0.01
     assert "saved [camera] corners_px" in snap.camera.note  # type: ignore[union-attr]
-    wait_until(lambda: page.evaluate(node_js(H.CALIBRATE_FRAME, "effectiveVisibility")) is None)
+    wait_js(page, f"() => ({node_js(H.CALIBRATE_FRAME, 'effectiveVisibility')})() === undefined",
+            "the grabbed frame removed")  # fmt: skip
     assert op.clicks.frame is None
     assert client.client_id not in console.panel._click_claims  # noqa: SLF001 (goal clicks back)
 
@@ -434,12 +489,17 @@ def test_an_uncalibrated_lab_calibrates_in_the_console_then_opens_the_tank(
     config = config.replace(console=dataclasses.replace(config.console, port=free_port()))
     c = Console(config, world="hw", config_path=str(path))
     try:
-        snap = c.session.wait_for(lambda s: s.decision is not None and bool(s.error), 20.0)
+        snap = snapshot(
+            c.session, lambda s: s.decision is not None and bool(s.error), "the tank refused"
+        )
         assert snap.world_kind == "sim" and "corners_px is not set" in (snap.error or "")
         page, client = open_page(c, context)
-        page.get_by_text("Hardware unavailable").first.wait_for(timeout=5000)
+        wait_text(page, "Hardware unavailable")
         click_corners(c, page, client)
-        cfg = wait_until(lambda: load_config(path).camera.corners_px and load_config(path), 5.0)
+        cfg = wait_until(
+            lambda: load_config(path).camera.corners_px and load_config(path),
+            "the clicked corners saved in the new lab file",
+        )
         assert all(math.dist(a, b) < 3.0 for a, b in zip(cfg.camera.corners_px, TRUE_CORNERS))
         # now the tank opens, from the World dropdown, with the new calibration
         view = c.panel.view_of(client.client_id)
@@ -447,13 +507,14 @@ def test_an_uncalibrated_lab_calibrates_in_the_console_then_opens_the_tank(
         page.get_by_role("tab", name="Run").click()
         page.locator(f"[id='{view.controls.world._impl.uuid}']").click()  # noqa: SLF001
         page.get_by_role("option", name="Hardware (tank)").click()
-        snap = c.session.wait_for(
+        snap = snapshot(
+            c.session,
             lambda s: s.world_kind == "hw" and s.camera is not None
             and len(s.camera.detections) == 3,
-            timeout=20.0,
+            "the tank open, the box and both fish detected",
         )  # fmt: skip
         assert snap.camera is not None and snap.camera.camera.corners_px == cfg.camera.corners_px
-        wait_until(lambda: c.hwview.update_ms, timeout=5.0)
+        wait_until(lambda: c.hwview.update_ms, "a camera image sent")
     finally:
         c.close()
         drain.close()
@@ -469,7 +530,7 @@ def test_visitors_can_neither_retune_nor_calibrate(
     op = c.hwview.operator(oclient.client_id)
     assert op is not None
     visitor, vclient = open_page(c, context)
-    visitor.get_by_text("Colour masks of the thresholds in force").first.wait_for(timeout=5000)
+    wait_text(visitor, "Colour masks of the thresholds in force")
     assert visitor.get_by_role("button", name="Calibrate: click the tank corners").count() == 0
     assert visitor.get_by_text("H low").count() == 0
     assert c.hwview.operator(vclient.client_id) is None
@@ -485,7 +546,7 @@ def test_visitors_can_neither_retune_nor_calibrate(
     assert not c.hwview.begin_calibration(vid, client=vclient)
     assert c.hwview.click_corner(vid, (1.6, 1.1, 15.0), (0.0, 0.0, -1.0)) is None
     assert not c.hwview.save_calibration(vid, client=vclient)
-    visitor.get_by_text("view-only").first.wait_for(timeout=5000)
+    wait_text(visitor, "view-only", "the view-only notice")
     assert [cid for cid, _ in c.panel.refused].count(vid) == n0 + 6
     # the operator's slider, Save and Calibrate, replayed from the visitor's websocket
     send = """([uuid, v]) => window.__viserMutable.sendMessage(
@@ -493,8 +554,11 @@ def test_visitors_can_neither_retune_nor_calibrate(
     visitor.evaluate(send, [op.sliders[0]._impl.uuid, 90])  # noqa: SLF001
     visitor.evaluate(send, [op.save_vision._impl.uuid, True])  # noqa: SLF001
     visitor.evaluate(send, [op.calibrate._impl.uuid, True])  # noqa: SLF001
-    time.sleep(1.0)
-    snap = c.session.latest
+    # the server has handled all three, and whatever reached the session is applied
+    view = c.panel.view_of(vid)
+    assert view is not None and view.access is not None
+    sent_through(visitor, view.access.passphrase)
+    snap = c.session.flush(GUARD_S)
     assert snap.camera is not None and snap.camera.vision == vision0
     assert snap.camera.camera.corners_px == corners0
     assert op.clicks.frame is None
@@ -503,12 +567,15 @@ def test_visitors_can_neither_retune_nor_calibrate(
     name = c.hwview._range_of(op)  # noqa: SLF001
     low0 = vision_value(vision0, name)[0]
     operator.evaluate(send, [op.sliders[0]._impl.uuid, low0 + 1])  # noqa: SLF001
-    c.session.wait_for(
+    snapshot(
+        c.session,
         lambda s: s.camera is not None and vision_value(s.camera.vision, name)[0] == low0 + 1,
-        timeout=5.0,
+        "the operator's slider in force",
     )
     assert c.hwview.set_hsv(oclient.client_id, name, vision_value(vision0, name))
-    c.session.wait_for(lambda s: s.camera is not None and s.camera.vision == vision0, 5.0)
+    snapshot(
+        c.session, lambda s: s.camera is not None and s.camera.vision == vision0, "back as it was"
+    )
     assert c.session.latest.state is RunState.READY
 
 
@@ -527,13 +594,19 @@ def test_a_missing_port_or_camera_is_one_line_and_the_ui_says_so(tmp_path: Path,
         config_path=str(bad),
     )
     try:
-        snap = c.session.wait_for(lambda s: s.decision is not None and bool(s.error), 20.0)
+        snap = snapshot(
+            c.session, lambda s: s.decision is not None and bool(s.error), "the tank refused"
+        )
         assert snap.world_kind == "sim" and snap.camera is not None and not snap.camera.live
         assert snap.error is not None and "\n" not in snap.error
         assert snap.error.startswith(
             "hardware world unavailable: cannot open radio port '/dev/ttyBOXFISH-NONE'"
         )
-        wait_until(lambda: "Hardware unavailable" in c.hwview.status.content, timeout=5.0)
+        wait_until(
+            lambda: "Hardware unavailable" in c.hwview.status.content,
+            "the Camera tab saying the hardware is unavailable",
+            seen=lambda: c.hwview.status.content,
+        )
         assert "/dev/ttyBOXFISH-NONE" in c.hwview.status.content
         assert not c.hwview.image.visible
     finally:
@@ -552,16 +625,12 @@ def test_a_missing_port_or_camera_is_one_line_and_the_ui_says_so(tmp_path: Path,
         )  # fmt: skip
         lines = []
         assert proc.stdout is not None
-        deadline = time.monotonic() + 40.0
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
+        for line in proc.stdout:  # until it serves (or exits)
             lines.append(line.strip())
             if "Ctrl-C to quit" in line:
                 break
         proc.terminate()
-        _, err = proc.communicate(timeout=15.0)
+        _, err = proc.communicate(timeout=GUARD_S)
     finally:
         pty3.close()
     said = [s for s in lines if s.startswith("boxfish console:")]
@@ -614,24 +683,33 @@ def test_ctrl_c_as_soon_as_the_console_serves_stops_the_fish(lab: Lab, tmp_path:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         cwd=Path(__file__).resolve().parents[2],
     )  # fmt: skip
+
+    def last_gears() -> dict[int, Any]:
+        last: dict[int, Any] = {}
+        for f in list(frames):
+            last[f.fish_id] = f.gears
+        return last
+
     try:
-        wait_until(lambda: proc.poll() is not None or answers(), timeout=40.0, every=0.02)
+        wait_until(lambda: proc.poll() is not None or answers(), "the console serving", every=0.02)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30.0)
-        time.sleep(0.2)  # the last stop burst through the pty
+        out, err = proc.communicate(timeout=GUARD_S)
+        assert proc.returncode == 0, (out, err)
+        # the last stop burst may still be on its way through the pty: what the reader
+        # has decoded last for every fish must come to speed gear 0
+        wait_until(
+            lambda: all(g.speed_gear == 0 for g in last_gears().values()),
+            "speed gear 0 as the last word to every fish",
+            seen=last_gears,
+        )
     finally:
         if proc.poll() is None:
             proc.kill()
         done.set()
         reader.join(1.0)
         master.close()
-    assert proc.returncode == 0, (out, err)
     assert "boxfish console: stopping the fish and shutting down" in out, out
     assert "Traceback" not in err, err
-    last: dict[int, Any] = {}
-    for f in frames:
-        last[f.fish_id] = f.gears
-    assert all(g.speed_gear == 0 for g in last.values()), last
 
 
 # ------------------------------------------------------------------------- helpers
@@ -677,7 +755,9 @@ def test_start_releases_the_tanks_latched_stop_in_the_hil_world() -> None:
     session = Session(Config.default(), world="hw", world_factory=factory)
     session.start()
     try:
-        snap = session.wait_for(lambda s: s.camera is not None and s.camera.frame is not None, 30)
+        snap = snapshot(
+            session, lambda s: s.camera is not None and s.camera.frame is not None, "a frame"
+        )
         assert snap.world_kind == "hw" and snap.camera is not None and snap.camera.live
         assert set(snap.camera.detections) == {"box", "fish0", "fish1"}
         world = session._world  # noqa: SLF001 (the HIL world, to see what the fish got)
@@ -686,12 +766,12 @@ def test_start_releases_the_tanks_latched_stop_in_the_hil_world() -> None:
         start = [f.pose for f in world.truth().fish]
         for _ in range(2):  # and again after an operator's STOP
             session.submit(Start())
-            ticks = session.latest.ticks
-            session.wait_for(lambda s, n=ticks: s.ticks >= n + 10, 30)
+            ticks = session.flush(GUARD_S).ticks  # (counted from Start on)
+            snapshot(session, lambda s, n=ticks: s.ticks >= n + 10, f"tick {ticks + 10}")
             assert world.tank.status == ""
             assert any(g.speed_gear > 0 for g in world.emulator.stats.gears)
             session.submit(StopAll("STOP pressed"))
-            session.wait_for(lambda s: s.state is RunState.STOPPED, 10)
+            snapshot(session, lambda s: s.state is RunState.STOPPED, "STOPPED")
             assert world.tank.status == "STOP pressed"
             assert all(g.speed_gear == 0 for g in world.emulator.stats.gears)
         moved = [math.dist(a.xy, f.pose.xy) for a, f in zip(start, world.truth().fish)]
