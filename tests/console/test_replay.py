@@ -9,14 +9,25 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SCENE_READY_JS, VIEWPORT, make_console, new_client, wait_until
+from conftest import (
+    SCENE_READY_JS,
+    VIEWPORT,
+    HandClock,
+    make_console,
+    new_client,
+    snapshot,
+    summary,
+    wait_js,
+    wait_shown_locator,
+    wait_text,
+    wait_until,
+)
 
 from console import scene as S
 from console.app import Console
@@ -237,35 +248,46 @@ def test_snapshots_replay_the_telemetry_and_trails(log: ReplayLog) -> None:
     np.testing.assert_array_equal(snap.trails.fish[1], fish1)
 
 
+def _barrier(player: Replayer) -> Any:
+    """The state the player publishes after every command submitted so far (a speed
+    it already has is one more command, published when applied)."""
+    seq = player.latest.seq
+    player.submit(ReplaySpeed(player.latest.speed))
+    return snapshot(player, lambda s: s.seq > seq, "the player to apply the commands queued")
+
+
 def test_the_player_plays_steps_seeks_and_stops_at_the_end(log: ReplayLog) -> None:
-    player = Replayer(Config.default(), log=log, live=False)
+    clock = HandClock()  # the player's wall clock: it moves only when this test moves it
+    player = Replayer(Config.default(), log=log, live=False, clock=clock)
     player.start()
     try:
         assert player.latest.index == 0 and not player.latest.playing
         player.submit(ReplaySpeed(Speed.X10))
-        w0 = time.monotonic()  # before the player can anchor its clock
         player.submit(ReplayPlay())
-        st = player.wait_for(lambda s: s.time_s >= 2.0, timeout=20.0)
-        rate = st.time_s / (time.monotonic() - w0)
+        st = snapshot(player, lambda s: s.playing, "playing")
+        assert st.index == 0 and _barrier(player).index == 0  # the clock has not moved
+        # 0.2 s of the clock at 10x: 2 s of the log, and no further
+        clock.advance(0.2)
+        st = snapshot(player, lambda s: s.time_s >= 2.0 - 1e-9, "2 s of the log played")
+        assert st.time_s == pytest.approx(2.0)
         assert st.playing and st.snapshot is not None and st.snapshot.state is RunState.RUNNING
-        # 10 log seconds per wall second at most; faster than real time even when the
-        # machine is loaded
-        assert 1.0 < rate <= 10.0 + 1e-6, rate
-        st = player.wait_for(lambda s: not s.playing, timeout=30.0)  # the end stops it
+        assert _barrier(player).index == st.index
+        clock.advance(1.0)  # 10 s more: past the end, which stops it
+        st = snapshot(player, lambda s: not s.playing, "the end of the log")
         assert st.index == len(log.ticks) - 1
         assert st.snapshot is not None and st.snapshot.state is RunState.TIMEOUT  # its result
         player.submit(ReplaySeek(3.05))
-        st = player.wait_for(lambda s: s.index == 30)
+        st = snapshot(player, lambda s: s.index == 30, "tick 30")
         assert st.time_s == pytest.approx(3.0)
         player.submit(ReplayStep(-1))
-        player.wait_for(lambda s: s.index == 29)
+        snapshot(player, lambda s: s.index == 29, "tick 29")
         player.submit(ReplayStep(-100))
-        player.wait_for(lambda s: s.index == 0)
+        snapshot(player, lambda s: s.index == 0, "tick 0")
         player.submit(ReplaySpeed(Speed.MAX))  # not a replay speed
-        st = player.wait_for(lambda s: "refused" in s.note)
+        st = snapshot(player, lambda s: "refused" in s.note, "max refused")
         assert st.speed is Speed.X10
         player.submit(ReplayLeave())  # a replay-only console has no live run
-        st = player.wait_for(lambda s: "no live run" in s.note)
+        st = snapshot(player, lambda s: "no live run" in s.note, "no live run to go back to")
         assert st.showing
         player.submit(ReplayPause())
     finally:
@@ -281,7 +303,7 @@ def open_page(browser: Any, url: str, contexts: list[Any]) -> Callable[[], Any]:
         contexts.append(ctx)
         page = ctx.new_page()
         page.goto(url)
-        page.wait_for_function(SCENE_READY_JS, timeout=15000)
+        wait_js(page, SCENE_READY_JS, "the fish, the water and the box in its scene")
         return page
 
     return opener
@@ -306,7 +328,7 @@ def replaying(log: ReplayLog) -> Iterator[Console]:
 @pytest.fixture(scope="module")
 def replay_page(replaying: Console, browser: Any, contexts: list[Any]) -> tuple[Any, Any]:
     page, client = new_client(replaying, open_page(browser, replaying.url, contexts))
-    page.get_by_role("button", name="Play", exact=True).wait_for(timeout=10000)
+    wait_shown_locator(page, page.get_by_role("button", name="Play", exact=True), "Play")
     return page, client
 
 
@@ -314,7 +336,11 @@ def replay_page(replaying: Console, browser: Any, contexts: list[Any]) -> tuple[
 def paused(replaying: Console) -> Console:
     replaying.replay.replayer.submit(ReplayPause())
     replaying.replay.replayer.submit(ReplaySpeed(Speed.X1))
-    replaying.replay.replayer.wait_for(lambda s: not s.playing and s.speed is Speed.X1)
+    snapshot(
+        replaying.replay.replayer,
+        lambda s: not s.playing and s.speed is Speed.X1,
+        "the replay paused at 1x",
+    )
     return replaying
 
 
@@ -343,10 +369,8 @@ def test_the_replay_console_has_no_live_controls_and_reports_the_check(
     assert page.get_by_role("button", name="Start", exact=True).count() == 0
     assert page.get_by_role("button", name="Back to live", exact=True).count() == 0
     n = len(log.ticks)
-    page.get_by_text(f"recomputed decisions match the log at all {n} ticks").first.wait_for(
-        timeout=10000
-    )
-    page.get_by_text("Logged result: no success at 8.0 s").first.wait_for(timeout=10000)
+    wait_text(page, f"recomputed decisions match the log at all {n} ticks")
+    wait_text(page, "Logged result: no success at 8.0 s")
 
 
 @pytest.mark.browser
@@ -354,29 +378,28 @@ def test_scrubbing_shows_the_logged_box_pose_at_that_time(
     replay_page: tuple[Any, Any], paused: Console, log: ReplayLog
 ) -> None:
     page, client = replay_page
+    player = paused.replay.replayer
     for t, k in ((5.3, 53), (1.2, 12)):
         box = slider_input(page, paused, client)
         box.fill(str(t))
         box.press("Enter")
-        try:
-            st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=7.5)
-        except TimeoutError:
-            # a loaded CI clone once never got there in 15 s (tick 53 only at the end):
-            # like an operator, type the time again
-            box = slider_input(page, paused, client)
-            box.fill(str(t))
-            box.press("Enter")
-            st = paused.replay.replayer.wait_for(lambda s, k=k: s.index == k, timeout=15.0)
+        st = snapshot(player, lambda s, k=k: s.index == k, f"the replay at tick {k} ({t} s)")
         assert st.time_s == pytest.approx(t)
         logged = log.ticks[k].truth[0]  # type: ignore[index]
         wait_until(
-            lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3, timeout=20.0
+            lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3,
+            f"the page's box where the log has it at tick {k}, {logged.xy}",
+            seen=lambda: box_in_page(page),
         )
         # the fish's labels carry the recomputed decision, equal to the logged one
         for i, f in enumerate(log.ticks[k].fish):
             want = f"Fish {i} · {f.role.value} · {f.situation.value}"
-            wait_until(lambda i=i, want=want: page.evaluate(LABEL_JS, S.LABELS[i]) == want)
-        page.get_by_text(f"tick {k + 1}/{len(log.ticks)}").first.wait_for(timeout=10000)
+            wait_until(
+                lambda i=i, want=want: page.evaluate(LABEL_JS, S.LABELS[i]) == want,
+                f"label {want!r}",
+                seen=lambda i=i: page.evaluate(LABEL_JS, S.LABELS[i]),
+            )
+        wait_text(page, f"tick {k + 1}/{len(log.ticks)}")
 
 
 @pytest.mark.browser
@@ -386,29 +409,39 @@ def test_play_advances_time_and_pause_holds_it(
     page, _client = replay_page
     player = paused.replay.replayer
     player.submit(ReplaySeek(0.0))
-    player.wait_for(lambda s: s.index == 0)
+    snapshot(player, lambda s: s.index == 0, "tick 0")
+    log0 = player.latest.snapshot
+    assert log0 is not None and log0.box_pose is not None
+    wait_until(
+        lambda: math.dist(box_in_page(page), log0.box_pose.xy) < 2e-3,  # type: ignore[union-attr]
+        "the page's box at tick 0",
+        seen=lambda: box_in_page(page),
+    )
     box0 = box_in_page(page)
     click(page, "Play")
-    st = player.wait_for(lambda s: s.playing and s.time_s >= 1.0, timeout=5.0)
-    page.get_by_text("RUNNING").first.wait_for(timeout=10000)
-    wait_until(lambda: math.dist(box_in_page(page), box0) > 1e-3, timeout=5.0)
+    st = snapshot(player, lambda s: s.playing and s.time_s >= 1.0, "1 s of the replay played")
+    wait_text(page, "RUNNING")
+    wait_until(
+        lambda: math.dist(box_in_page(page), box0) > 1e-3,
+        "the page's box moving",
+        seen=lambda: box_in_page(page),
+    )
     click(page, "Pause replay")
-    st = player.wait_for(lambda s: not s.playing, timeout=5.0)
-    time.sleep(0.5)
-    assert player.latest.index == st.index
-    page.get_by_text("PAUSED").first.wait_for(timeout=10000)
+    st = snapshot(player, lambda s: not s.playing, "the replay paused")
+    assert _barrier(player).index == st.index  # a later command applied, no tick further
+    wait_text(page, "PAUSED")
     # one tick forward and back, from the page
     click(page, "Forward one tick")
-    player.wait_for(lambda s: s.index == st.index + 1, timeout=5.0)
+    snapshot(player, lambda s: s.index == st.index + 1, f"tick {st.index + 1}")
     click(page, "Back one tick")
     click(page, "Back one tick")
-    player.wait_for(lambda s: s.index == st.index - 1, timeout=5.0)
+    snapshot(player, lambda s: s.index == st.index - 1, f"tick {st.index - 1}")
     # the speed from the page's own dropdown
     op = paused.replay.operator(_client.client_id)
     assert op is not None
     page.locator(f"[id='{op.speed._impl.uuid}']").click()  # noqa: SLF001
     page.get_by_role("option", name="10x").click()
-    player.wait_for(lambda s: s.speed is Speed.X10, timeout=5.0)
+    snapshot(player, lambda s: s.speed is Speed.X10, "10x, picked in the page")
 
 
 @pytest.mark.browser
@@ -418,8 +451,8 @@ def test_visitors_watch_the_replay_without_its_controls(
     c = make_console(host="127.0.0.2", passphrase="fish-42", replay=log)
     try:
         page, _client = new_client(c, open_page(browser, c.url, contexts))
-        page.get_by_text("recomputed decisions match").first.wait_for(timeout=10000)
-        page.get_by_text("Operator access").first.wait_for(timeout=10000)
+        wait_text(page, "recomputed decisions match")
+        wait_text(page, "Operator access")
         assert page.get_by_role("button", name="Play", exact=True).count() == 0
         assert page.get_by_role("button", name="Open replay", exact=True).count() == 0
     finally:
@@ -443,51 +476,68 @@ def test_a_live_console_opens_a_crashed_log_and_goes_back_to_live(
     contexts: list[Any],
 ) -> None:
     live.session.submit(Reset("paper", 0))
-    live.session.wait_for(lambda s: s.state is RunState.READY and s.decision is not None)
+    snapshot(live.session, lambda s: s.state is RunState.READY and s.decision is not None, "READY")
     page, client = new_client(live, open_page(browser, live.url, contexts))
     # the client's replay controls are built on its connect callback, which a loaded
     # machine may not have run yet when the page is up (a CI clone: None)
-    op = wait_until(lambda: live.replay.operator(client.client_id), timeout=5.0)
+    op = wait_until(lambda: live.replay.operator(client.client_id), "the page's replay controls")
     assert op is not None
+
+    def path() -> Any:
+        return op.path.value
+
     # viser's text input is not tied to its <label>; find it through the label's row
     field = page.locator("label:text-is('Log file')").locator("xpath=ancestor::div[2]")
     field = field.locator("input")
     # a malformed file: the message names the file and the line, in that browser
     field.fill(str(bad_path))
-    wait_until(lambda: op.path.value == str(bad_path))  # the typed path reached the server
+    wait_until(lambda: path() == str(bad_path), "the typed path on the server", seen=path)
     click(page, "Open replay")
-    page.get_by_text(f"cannot replay {bad_path}:3: not JSON").first.wait_for(timeout=10000)
+    wait_text(page, f"cannot replay {bad_path}:3: not JSON")
     assert not live.replay.replayer.latest.showing
     assert page.get_by_role("button", name="Play", exact=True).is_hidden()
     # the crashed run's log replays up to its last complete line
     field.fill(str(truncated_path))
-    wait_until(lambda: op.path.value == str(truncated_path))
+    wait_until(lambda: path() == str(truncated_path), "the typed path on the server", seen=path)
     click(page, "Open replay")
-    st = live.replay.replayer.wait_for(lambda s: s.showing, timeout=10.0)
+    st = snapshot(live.replay.replayer, lambda s: s.showing, "the crashed log shown")
     assert st.log is not None and len(st.log.ticks) == len(log.ticks) - 1
-    page.get_by_text("is incomplete (the run stopped while writing it)").first.wait_for(
-        timeout=10000
-    )
-    page.get_by_text("paper (replay)").first.wait_for(timeout=10000)
+    wait_text(page, "is incomplete (the run stopped while writing it)")
+    wait_text(page, "paper (replay)")
     slider = page.get_by_role("slider")  # its range follows the log opened
-    wait_until(lambda: slider.get_attribute("aria-valuemax") == f"{st.log.ticks[-1].time_s:g}")
+    top = f"{st.log.ticks[-1].time_s:g}"
+    wait_until(
+        lambda: slider.get_attribute("aria-valuemax") == top,
+        f"the time slider's range up to {top} s",
+        seen=lambda: slider.get_attribute("aria-valuemax"),
+    )
     live.replay.replayer.submit(ReplaySeek(99.0))  # past the end: its last tick
-    last = live.replay.replayer.wait_for(lambda s: s.index == len(log.ticks) - 2)
+    last = snapshot(
+        live.replay.replayer, lambda s: s.index == len(log.ticks) - 2, "the log's last tick"
+    )
     logged = last.log.ticks[-1].truth[0]  # type: ignore[union-attr, index]
-    wait_until(lambda: math.dist(box_in_page(page), logged.xy) < 2e-3)
+    wait_until(
+        lambda: math.dist(box_in_page(page), logged.xy) < 2e-3,
+        f"the page's box at the last logged pose {logged.xy}",
+        seen=lambda: box_in_page(page),
+    )
     # while the replay shows, the live run's commands are held
     click(page, "Start")
-    page.get_by_text("A replay is showing").first.wait_for(timeout=10000)
-    time.sleep(0.3)
-    assert live.session.latest.state is RunState.READY
+    wait_text(page, "A replay is showing", "the notice that the Start is held")
+    held = live.session.flush()  # (had the Start been let through, it would be applied)
+    assert held.state is RunState.READY, summary(held)
     # back to live: the live scene and controls again
     click(page, "Back to live")
-    live.replay.replayer.wait_for(lambda s: not s.showing, timeout=5.0)
+    snapshot(live.replay.replayer, lambda s: not s.showing, "the live run shown again")
     box0 = live.session.latest.box_pose
     assert box0 is not None
-    wait_until(lambda: math.dist(box_in_page(page), box0.xy) < 2e-3)
-    page.get_by_text("paper (seed 0)").first.wait_for(timeout=10000)
+    wait_until(
+        lambda: math.dist(box_in_page(page), box0.xy) < 2e-3,
+        f"the page's box at the live box {box0.xy}",
+        seen=lambda: box_in_page(page),
+    )
+    wait_text(page, "paper (seed 0)")
     assert page.get_by_role("button", name="Play", exact=True).is_hidden()
     click(page, "Start")
-    live.session.wait_for(lambda s: s.running, timeout=5.0)
+    snapshot(live.session, lambda s: s.running, "the live run started")
     live.session.submit(Reset("paper", 0))
