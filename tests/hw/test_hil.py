@@ -184,6 +184,28 @@ def test_calibrate_writes_corners_into_the_config(tmp_path: Path) -> None:
     assert run_calibrate(args) == 2  # too few corners: a message, not a traceback
 
 
+PAGE_GUARD_MS = 60_000
+"""Hang guard of the calibration page's waits [ms]: each returns when the page shows
+what it waits for; only a page that never does runs into it."""
+FRAME_CLICKS_JS = """([local, clicks]) => {
+  // how far (page px) the page's camera puts each image point from where the test will
+  // click it: the image lies in the /frame node's plane, centred, 100 px per unit
+  const m = window.__viserMutable;
+  const cam = m?.camera, frame = m?.nodeRefFromName?.['/frame'], canvas = m?.canvas;
+  if (!cam || !frame || !canvas) return null;
+  frame.updateWorldMatrix(true, false);
+  const r = canvas.getBoundingClientRect();
+  let worst = 0;
+  for (let k = 0; k < local.length; k++) {
+    const v = frame.localToWorld(cam.position.clone().set(local[k][0], local[k][1], 0));
+    v.project(cam);
+    const x = r.left + (v.x + 1) / 2 * r.width, y = r.top + (1 - v.y) / 2 * r.height;
+    worst = Math.max(worst, Math.hypot(x - clicks[k][0], y - clicks[k][1]));
+  }
+  return worst;
+}"""
+
+
 @pytest.mark.browser
 def test_calibrate_by_clicking_the_corners_in_a_browser(tmp_path: Path) -> None:
     if not os.path.exists("/usr/bin/chromium"):
@@ -230,21 +252,38 @@ def test_calibrate_by_clicking_the_corners_in_a_browser(tmp_path: Path) -> None:
             page = browser.new_page(viewport={"width": 800, "height": 900})
             page.goto(f"http://127.0.0.1:{port}")
             page.wait_for_function(
-                "() => !!(window.__viserMutable?.nodeRefFromName?.['/frame'])", timeout=60_000
+                "() => !!(window.__viserMutable?.nodeRefFromName?.['/frame'])",
+                timeout=PAGE_GUARD_MS,
             )
-            page.get_by_text("(0/4 done)").wait_for(timeout=30_000)
-            time.sleep(1.0)  # the camera pose set on connect reaches the canvas
-            # the page's camera shows 1.68 image px per screen px, centred on the image
+            page.get_by_text("(0/4 done)").wait_for(timeout=PAGE_GUARD_MS)
+            # the camera set on connect shows 1.68 image px per screen px, centred on the
+            # image: wait until the page's camera puts the corners where they will be clicked
             scale = 1.05 * 0.5 * max(720, 1280 / (800 / 900)) / 450
-            for k, (u, v) in enumerate(default_corners_px(1280, 720)):
-                page.mouse.click(400 + (u - 640) / scale, 450 + (v - 360) / scale)
+            corners = default_corners_px(1280, 720)
+            clicks = [(400 + (u - 640) / scale, 450 + (v - 360) / scale) for u, v in corners]
+            local = [((u - 640) / 100.0, (360 - v) / 100.0) for u, v in corners]
+            try:
+                page.wait_for_function(
+                    f"(a) => {{ const e = ({FRAME_CLICKS_JS})(a); return e !== null && e < 1.5; }}",
+                    arg=[local, clicks],
+                    timeout=PAGE_GUARD_MS,
+                    polling=50,
+                )
+            except Exception as e:  # say what the page's camera does instead
+                worst = page.evaluate(FRAME_CLICKS_JS, [local, clicks])
+                raise AssertionError(
+                    f"the page's camera never put the corners where they are clicked "
+                    f"(worst {worst} px off)"
+                ) from e
+            for k, (u, v) in enumerate(clicks):
+                page.mouse.click(u, v)
                 page.get_by_text(f"({k + 1}/4 done)" if k < 3 else "press Save").wait_for(
-                    timeout=30_000
+                    timeout=PAGE_GUARD_MS
                 )
             page.get_by_role("button", name="Save").click()
-            proc.wait(timeout=30)
+            proc.wait(timeout=PAGE_GUARD_MS / 1000)
             browser.close()
-        out_text, err = proc.communicate(timeout=10)
+        out_text, err = proc.communicate(timeout=PAGE_GUARD_MS / 1000)
     finally:
         if proc.poll() is None:
             proc.kill()
