@@ -108,7 +108,7 @@ class HandClock:
 
 def wait_until(
     pred: Callable[[], T],
-    what: str = "the condition",
+    what: str,
     *,
     seen: Callable[[], object] | None = None,
     timeout: float = GUARD_S,
