@@ -246,6 +246,14 @@ def sent_through(page: Any, field: Any) -> None:
 # -------------------------------------------------------------------------- pages
 
 
+def new_context(browser: Any) -> Any:
+    """A browser context at the tests' viewport whose actions (click, fill, ...) wait
+    for their element within the hang guard, like every other wait here."""
+    ctx = browser.new_context(viewport=VIEWPORT)
+    ctx.set_default_timeout(GUARD_MS)
+    return ctx
+
+
 def new_client(console: Console, open_page: Callable[[], Any]) -> tuple[Any, Any]:
     """Open a page and return it with the server's handle of its client, once its
     camera is the console's top view and its scene shows the latest snapshot."""

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from conftest import (
     SCENE_READY_JS,
-    VIEWPORT,
     caught_up,
     drag,
     make_console,
     new_client,
+    new_context,
     node_position,
     sent_through,
     snapshot,
@@ -74,7 +74,7 @@ def fresh(console: Console) -> Console:
 
 def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
     def open_page() -> Any:
-        ctx = browser.new_context(viewport=VIEWPORT)
+        ctx = new_context(browser)
         pages.append(ctx)
         page = ctx.new_page()
         page.goto(url)

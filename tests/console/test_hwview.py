@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from conftest import (
     GUARD_S,
-    VIEWPORT,
     caught_up,
     free_port,
     new_client,
+    new_context,
     page_seen,
     sent_through,
     snapshot,
@@ -171,7 +171,7 @@ def console(lab: Lab) -> Iterator[Console]:
 
 @pytest.fixture(scope="module")
 def context(browser: Any) -> Iterator[Any]:
-    ctx = browser.new_context(viewport=VIEWPORT)
+    ctx = new_context(browser)
     yield ctx
     ctx.close()
 

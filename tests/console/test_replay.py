@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from conftest import (
     SCENE_READY_JS,
-    VIEWPORT,
     HandClock,
     make_console,
     new_client,
+    new_context,
     snapshot,
     summary,
     wait_js,
@@ -299,7 +299,7 @@ def test_the_player_plays_steps_seeks_and_stops_at_the_end(log: ReplayLog) -> No
 
 def open_page(browser: Any, url: str, contexts: list[Any]) -> Callable[[], Any]:
     def opener() -> Any:
-        ctx = browser.new_context(viewport=VIEWPORT)
+        ctx = new_context(browser)
         contexts.append(ctx)
         page = ctx.new_page()
         page.goto(url)
