@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from conftest import (
     GUARD_S,
-    VIEWPORT,
     caught_up,
     make_console,
+    new_context,
     page_seen,
     sent_through,
     snapshot,
@@ -71,7 +71,7 @@ def open_panel(console: Console, ctx: Any) -> tuple[Any, Any]:
 @pytest.fixture(scope="module")
 def operator(console: Console, browser: Any) -> Iterator[tuple[Any, Any, Any]]:
     """The operator's page on the Fuzzy tab, its client and its workbench controls."""
-    ctx = browser.new_context(viewport=VIEWPORT)
+    ctx = new_context(browser)
     page, client = open_panel(console, ctx)
     editor = wait_until(
         lambda: console.workbench.editor_of(client.client_id), "the operator's fuzzy editors"
@@ -489,16 +489,19 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     # the live trial keeps its pace because the trials run in worker processes at a
     # lower priority than the console: check that, not a pace
     ev = wb.evaluator
-    workers = wait_until(
-        lambda: ev.running and _forked_children(),
+
+    def workers_nice() -> dict[int, int]:
+        """The niceness of each worker process running now (one that ends is left out)."""
+        return {pid: n for pid in _forked_children() if (n := _nice(pid)) is not None}
+
+    nice = wait_until(
+        lambda: ev.running and workers_nice(),
         "the evaluation's worker processes",
         seen=lambda: (ev.status, _forked_children()),
     )
     base = os.getpriority(os.PRIO_PROCESS, 0)
     want = min(19, base + ev.nice)
-    nice = {pid: _nice(pid) for pid in workers}
-    assert ev.nice > 0 and all(n in (None, want) for n in nice.values()), (want, nice)
-    assert any(n == want for n in nice.values()), nice  # (one may have ended meanwhile)
+    assert ev.nice > 0 and set(nice.values()) == {want}, (want, nice)
     session_thread = console.session._thread  # noqa: SLF001
     assert session_thread is not None and session_thread.native_id is not None
     assert os.getpriority(os.PRIO_PROCESS, session_thread.native_id) == base
@@ -520,7 +523,7 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
 
 def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> None:
     shared = make_console(host="127.0.0.2", passphrase=PASSPHRASE)
-    ctx = browser.new_context(viewport=VIEWPORT)
+    ctx = new_context(browser)
     try:
         visitor, vclient = open_panel(shared, ctx)
         operator, oclient = open_panel(shared, ctx)
