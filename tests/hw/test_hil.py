@@ -250,6 +250,7 @@ def test_calibrate_by_clicking_the_corners_in_a_browser(tmp_path: Path) -> None:
             )
             # tall enough that the picture's top lies below the panel and the notices
             page = browser.new_page(viewport={"width": 800, "height": 900})
+            page.set_default_timeout(PAGE_GUARD_MS)  # its clicks wait within the guard too
             page.goto(f"http://127.0.0.1:{port}")
             page.wait_for_function(
                 "() => !!(window.__viserMutable?.nodeRefFromName?.['/frame'])",
