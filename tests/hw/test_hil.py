@@ -139,7 +139,12 @@ def test_emulate_fish_command_on_a_new_pty() -> None:
             radio.send([Gears(8, 7, 0), Gears(8, 7, 0)])
             time.sleep(0.06)
         radio.port.write(b"\xaa\x55\x00\x01\x02\x03\x04\x05")  # bad checksum
-        time.sleep(1.2)  # at least one status line
+        # the emulator's status lines publish what it has seen: wait for the one that
+        # counts the malformed frame (readline returns "" only if the process ended)
+        seen: list[str] = []
+        while not seen or "malformed 1" not in seen[-1]:
+            seen.append(proc.stdout.readline())
+            assert seen[-1], f"the emulator ended; it printed {seen[:-1]}"
         radio.close()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=10)
@@ -147,7 +152,7 @@ def test_emulate_fish_command_on_a_new_pty() -> None:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
-    assert "gears 8/7/0" in out
+    assert "gears 8/7/0" in "".join(seen)
     assert "stopped: 40 frames, 1 malformed" in out
 
 
