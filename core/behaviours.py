@@ -19,6 +19,7 @@ from core.world import STOP, MotionCommand
 __all__ = [
     "avoid",
     "follow_path",
+    "head_to",
     "leave_region",
     "limit",
     "pursuit_curvature",
@@ -83,21 +84,36 @@ def push(
     speed: float,
     config: Config,
     swimming: float = 0.0,
+    theta: float = 0.0,
 ) -> MotionCommand:
-    """B_SYN: push at ``speed`` while turning the head toward the box heading (at
-    ``control.heading_gain``), and keep contact: a head that has fallen behind the rear
-    face (the box turns, the slower fish lags) speeds up by ``control.contact_gain`` per
-    metre of lag.
+    """B_SYN: push at ``speed`` while turning the head toward the box heading and back
+    onto the attacking point's line.
+
+    The head aims ``control.push_line_gain`` rad per metre it is off the line back
+    toward it (at most ``control.push_line_max_deg``), and turns toward its aim at
+    ``control.heading_gain``: a head that has slid along the face to the centre pushes
+    through the box's centre, and the speeds of the push controller no longer turn the
+    box.
+
+    For a turn it also aims ``control.push_angle_gain`` times ``theta`` (at most
+    ``control.push_angle_max_deg``) off the box heading, away from the turn: for a goal
+    to the right (theta > 0), to the left. It then pushes the stern sideways as well as
+    forward, and the box turns the way the speeds turn it, on about half the radius.
 
     The turn is capped for the larger of ``speed`` and ``swimming`` (the speed seen
     [m/s]): the slower fish of a turn is carried along by the box faster than its
     command.
     """
     cc = config.control
-    # offset of the head behind the attacking point along the box heading (negative =
-    # behind the rear face)
-    along, _lateral = side.point.to_local(fish.x, fish.y)
-    heading_err = wrap_angle(box.heading - fish.heading)
+    # offset of the head from the attacking point in the box frame: along (negative =
+    # behind the rear face) and lateral (+ = left)
+    along, lateral = side.point.to_local(fish.x, fish.y)
+    line_max = math.radians(cc.push_line_max_deg)
+    back = max(-line_max, min(line_max, cc.push_line_gain * lateral))
+    cap = math.radians(cc.push_angle_max_deg)
+    aim = max(-cap, min(cap, cc.push_angle_gain * theta))
+    heading_err = wrap_angle(box.heading + aim - back - fish.heading)
+    # keep contact: a fish that has fallen behind the face closes the gap
     speed = speed + cc.contact_gain * max(0.0, -along)
     return limit(speed, cc.heading_gain * heading_err, config, swimming)
 
@@ -108,6 +124,11 @@ def leave_region(fish: Pose, side: AttackSide, box: Pose, config: Config) -> Mot
     err = wrap_angle(away - fish.heading)
     v = config.control.nfad_speed_m_s
     return limit(v, math.copysign(config.fish.max_turn_rate_rad_s, err), config)
+
+
+def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Config) -> MotionCommand:
+    """Swim toward a point by pure pursuit at ``speed`` [m/s]."""
+    return limit(speed, speed * pursuit_curvature(fish, target), config)
 
 
 def wait(fish: Pose, side: AttackSide, config: Config) -> MotionCommand:

@@ -266,6 +266,22 @@ class CCAConfig:
     [m]."""
     feasible_angle_deg: float = 45.0
     """FAD: fish heading within this of the box heading (criterion 2; the paper: 45)."""
+    via_paths: bool = extension(
+        True,
+        paper=False,
+        why="when every semi-feasible path meets the box or a wall, go round through a via pose",
+    )
+    """The shortest free chain of two semi-feasible paths through a via pose on a ring
+    round the box is the feasible path (the paper follows the blocked path and avoids
+    obstacles as they come)."""
+    prefer_clear_path: bool = extension(
+        True,
+        paper=False,
+        why="in NFP follow a path only the other fish (which moves on) blocks before one "
+        "through a wall or the box",
+    )
+    """B_NFP follows the shortest semi-feasible path that keeps clear of the walls and
+    the box, when there is one (the paper: the shortest semi-feasible path)."""
     obstacle_near_m: float = extension(
         0.30, paper=NOT_IN_PAPER, why="the paper's r: B_NFP avoids obstacles nearer than r"
     )
@@ -402,6 +418,37 @@ class ControlConfig:
     )
     """A fish turns for the speed it is seen to swim (the tracker's velocity along its
     heading) when that is more than its command: path following, the turn-rate cap."""
+    push_angle_gain: float = extension(
+        0.5,
+        paper=0.0,
+        why="for a turn, pushers aim away from it, like a tug swinging a stern",
+    )
+    """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
+    to the side away from the turn, up to ``push_angle_max_deg``; 0 = along the box
+    heading."""
+    push_angle_max_deg: float = extension(
+        20.0,
+        paper=NOT_IN_PAPER,
+        why="friction at the face holds a head up to about atan(friction) off its normal",
+        requires="control.push_angle_gain",
+    )
+    """The most a pushing fish aims off the box heading for the turn [deg]."""
+    push_line_gain: float = extension(
+        4.0,
+        paper=0.0,
+        why="a head that slides along the face to the centre pushes through the box's "
+        "centre and no longer turns it",
+    )
+    """B_SYN: a pushing head aims this many rad per metre it is off its attacking
+    point's line back toward it (at most ``push_line_max_deg``) [rad/m]; 0 = no
+    correction."""
+    push_line_max_deg: float = extension(
+        40.0,
+        paper=NOT_IN_PAPER,
+        why="the most a head turns off the box heading to regain its line",
+        requires="control.push_line_gain",
+    )
+    """B_SYN aims at most this far off the box heading to get back onto the line [deg]."""
     contact_gain: float = extension(
         1.0,
         paper=0.0,
@@ -443,6 +490,12 @@ class ControlConfig:
     the ``replan_*`` tolerances, or whose path now meets the other fish, keeps the rest
     while every fresh plan costs more than the rest + ``cca.C``; 0 = off (needs
     ``keep_paths``)."""
+    make_room: bool = extension(
+        True,
+        paper=False,
+        why="a fish at a wall whose every path meets a wall cannot swim its circles there",
+    )
+    """B_NFP: such a fish heads for open water behind its attacking point first."""
     avoid_angle_deg: float = extension(
         60.0,
         paper=NOT_IN_PAPER,
@@ -458,6 +511,12 @@ class ControlConfig:
         _nonneg(key, "approach_speed_min_m_s", self.approach_speed_min_m_s)
         _positive(key, "nfad_speed_m_s", self.nfad_speed_m_s)
         _nonneg(key, "contact_gain", self.contact_gain)
+        _nonneg(key, "push_line_gain", self.push_line_gain)
+        if not 0.0 <= self.push_line_max_deg <= 90.0:
+            raise ConfigError(f"{key}.push_line_max_deg", "must be in [0, 90]")
+        _nonneg(key, "push_angle_gain", self.push_angle_gain)
+        if not 0.0 <= self.push_angle_max_deg < 90.0:
+            raise ConfigError(f"{key}.push_angle_max_deg", "must be in [0, 90)")
         _positive(key, "replan_distance_m", self.replan_distance_m)
         _positive(key, "replan_heading_deg", self.replan_heading_deg)
         _positive(key, "replan_target_m", self.replan_target_m)
@@ -751,7 +810,7 @@ class Extension:
     """One key that goes beyond the paper, as the schema declares it.
 
     Attributes:
-        key: the dotted key (``control.run_in_m``).
+        key: the dotted key (``control.contact_gain``).
         default: the project's value.
         paper: the paper's value, or :data:`NOT_IN_PAPER`.
         why: why the project differs.
@@ -946,26 +1005,15 @@ REMOVED_KEYS: frozenset[str] = frozenset(
         "cca.fish_horizon_m",
         "control.hold_gain",
         "control.push_speed_scale",
-        # extensions that did not pay for themselves on held-out seeds (the ablation of
-        # docs/experiments/2026-12-17-ablation.md): the code does what the paper does
-        "cca.via_paths",
-        "cca.prefer_clear_path",
+        # extensions that did not pay for themselves (docs/experiments/
+        # 2026-12-17-ablation.md): the code does what the paper does there
         "cca.formation_m",
         "cca.role_margin_m",
         "cca.reach_penalty",
         "cca.box_turn_curvature_per_m",
-        "control.push_angle_gain",
-        "control.push_angle_max_deg",
-        "control.push_line_gain",
-        "control.push_line_max_deg",
-        "control.run_in_m",
-        "control.run_in_blocked_m",
-        "control.run_in_width_m",
-        "control.arrive_gain",
-        "control.arrive_speed_m_s",
         "control.curve_speed_factor",
         "control.give_way_m",
-        "control.make_room",
+        # FINAL#
     }
 )
 """Keys that are gone: an old file that still sets one is told so, and why."""

@@ -29,6 +29,7 @@ from core.paths import (
     is_free,
     obstacles_for,
     plan_path,
+    via_poses,
     word_lengths,
 )
 from core.regions import TaskRegions, in_region, task_regions
@@ -208,11 +209,21 @@ class Controller:
             return o
 
         plans: dict[tuple[int, Role], Plan] = {}
+        vias: list[tuple[Pose, ...]] = []  # built on the first plan that needs them
 
         def plan(i: int, role: Role) -> Plan:
             key = (i, role)
             if key not in plans:
-                plans[key] = plan_path(fish[i], regions.side(role), obstacles(i), rc)
+                if not vias:
+                    vias.append(via_poses(box, cfg) if cfg.cca.via_paths else ())
+                plans[key] = plan_path(
+                    fish[i],
+                    regions.side(role),
+                    obstacles(i),
+                    rc,
+                    vias[0],
+                    prefer_clear=cfg.cca.prefer_clear_path,
+                )
             return plans[key]
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
@@ -321,7 +332,7 @@ class Controller:
             cmd: MotionCommand
             if c.situation is Situation.SYN:
                 v = (push_out or sync.outputs)[out_key]
-                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i])
+                cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i], theta)
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
                 cmd = behaviours.wait(fish[i], side, cfg)
@@ -336,6 +347,18 @@ class Controller:
                 what = f"follow {c.path.kind} path ({c.path.length:.2f} m)"
                 if c.situation is Situation.NFP:
                     ahead = c.path.point_at(min(cfg.control.lookahead_m * 2, c.path.length))
+                    if (
+                        cfg.control.make_room
+                        and c.plan is not None
+                        and c.plan.clear is None
+                        and self._cornered(fish[i])
+                    ):
+                        # every path meets a wall and the fish is at one: it cannot
+                        # swim its circles here, so head for open water behind the
+                        # attacking point and let avoidance keep it off things
+                        ahead = self._staging_point(side)
+                        cmd = behaviours.head_to(fish[i], ahead, v, cfg)
+                        what = "make room: head behind the box"
                     cmd = behaviours.avoid(fish[i], cmd, obstacles(i), cfg, toward=ahead)
                     what += " avoiding obstacles"
             decisions.append(
@@ -438,6 +461,22 @@ class Controller:
         role and the face it is arriving at are kept."""
         p = side.point
         return fish.distance_to(p.x, p.y) < cfg.cca.role_lock_m or in_fad(fish, side, box, cfg)
+
+    def _cornered(self, fish: Pose) -> bool:
+        """Whether a comfortable circle of the fish would cross a wall (margin included)."""
+        cfg = self.config
+        reach = cfg.comfortable_radius + cfg.tank.wall_margin_m
+        t = cfg.tank
+        return min(fish.x, fish.y, t.length_m - fish.x, t.width_m - fish.y) < reach
+
+    def _staging_point(self, side: AttackSide) -> tuple[float, float]:
+        """A point two comfortable radii behind an attacking point, kept inside the
+        tank by two comfortable radii where it fits [m]."""
+        cfg = self.config
+        d = 2.0 * cfg.comfortable_radius
+        x, y = side.point.to_world(-d, 0.0)
+        m = min(d, cfg.tank.length_m / 2.0, cfg.tank.width_m / 2.0)
+        return (min(max(x, m), cfg.tank.length_m - m), min(max(y, m), cfg.tank.width_m - m))
 
     @staticmethod
     def _blocked(box: Pose, cfg: Config, factor: float = 1.0) -> bool:

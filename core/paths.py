@@ -10,12 +10,13 @@ its head to its tail) and of the tank walls (with a margin).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from core.config import Config
-from core.decision import AttackSide
+from core.decision import AttackSide, Role
 from core.geometry import (
     LEFT,
     RIGHT,
@@ -31,6 +32,7 @@ from core.geometry import (
     segment_bounds,
     segment_distance,
     segment_within,
+    wrap_angle,
 )
 from core.regions import box_corners, in_box
 
@@ -47,6 +49,8 @@ __all__ = [
     "obstacles_for",
     "truncate",
     "nearest_obstacle",
+    "via_path",
+    "via_poses",
 ]
 
 _KINDS: tuple[tuple[Turn, Turn, str], ...] = (
@@ -339,8 +343,12 @@ class Plan:
     """The CCA plan from one fish to one attacking point.
 
     ``feasible`` is the shortest free path (None if none is free); ``semi`` the
-    shortest semi-feasible path; ``path`` what the fish follows: the feasible path,
-    else the shortest semi-feasible one (the paper's B_FP and B_NFP).
+    shortest semi-feasible path; ``clear`` the shortest semi-feasible path that keeps
+    clear of the walls and the box, obstructed only by the other fish (None if every
+    one meets a wall or the box); ``path`` what the fish follows: feasible, else
+    (with ``prefer_clear``) clear, else semi. The paper's B_NFP follows "the shortest
+    semi-feasible path"; with ``cca.prefer_clear_path`` a path blocked only by the other
+    fish (which moves) is followed before one through a wall or the box.
     """
 
     fish: Pose
@@ -349,6 +357,8 @@ class Plan:
     words: tuple[Word, ...]
     feasible: Path | None
     semi: Path | None
+    clear: Path | None = None
+    prefer_clear: bool = True
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -357,7 +367,11 @@ class Plan:
 
     @property
     def path(self) -> Path | None:
-        return self.feasible if self.feasible is not None else self.semi
+        if self.feasible is not None:
+            return self.feasible
+        if self.prefer_clear and self.clear is not None:
+            return self.clear
+        return self.semi
 
     @property
     def obstructed(self) -> bool:
@@ -370,22 +384,118 @@ class Plan:
         return p.length if p is not None else math.inf
 
 
-def plan_path(fish: Pose, side: AttackSide, obs: Obstacles, radius: float) -> Plan:
+def plan_path(
+    fish: Pose,
+    side: AttackSide,
+    obs: Obstacles,
+    radius: float,
+    vias: Sequence[Pose] = (),
+    *,
+    prefer_clear: bool = True,
+) -> Plan:
     """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
 
     Paths are built and tested for freedom shortest first, so usually only one is.
+    When every one meets the box or a wall and ``vias`` are given, the shortest free
+    chain of two semi-feasible paths through one of the via poses (see
+    :func:`via_path`) is the feasible path. ``prefer_clear``: see :class:`Plan`.
     """
     words = word_lengths(fish, side, radius)
     semi: Path | None = None
     feasible: Path | None = None
+    clear: Path | None = None
     for i, word in enumerate(words):
         p = build_path(fish, side, radius, word)
         if i == 0:
             semi = p
-        if clearance(p, obs)[1]:
+        c_ok, f_ok = clearance(p, obs)
+        if c_ok and clear is None:
+            clear = p
+        if f_ok:
             feasible = p
             break
-    return Plan(fish, side, radius, tuple(words), feasible, semi)
+    if clear is None and vias:
+        # every direct path meets the box or a wall (not just the other fish, which
+        # moves on): go round
+        feasible = via_path(fish, side, obs, radius, vias)
+    return Plan(fish, side, radius, tuple(words), feasible, semi, clear, prefer_clear)
+
+
+def _as_target(pose: Pose, radius: float) -> AttackSide:
+    """A pose as the target of a semi-feasible path (its two circles)."""
+    circles = (comfortable_circle(pose, radius, LEFT), comfortable_circle(pose, radius, RIGHT))
+    return AttackSide(role=Role.LEFT, point=pose, region_radius=0.0, forbidden=circles)
+
+
+def via_path(
+    fish: Pose, side: AttackSide, obs: Obstacles, radius: float, vias: Sequence[Pose]
+) -> Path | None:
+    """The shortest free chain fish -> via -> attacking point of two semi-feasible paths.
+
+    Where the box (or a wall, or the other fish) stands in the way of every direct
+    path, the fish goes round it: first to a via pose beside the box, then on to the
+    point. Candidates are ordered by their exact lengths (numbers only) and built
+    and tested shortest first; each leg is built and tested once.
+    """
+    first_obs = dataclasses.replace(obs, trim_end=0.0)
+    # the second leg starts at the via, not at the fish: no wall allowance there
+    second_obs = dataclasses.replace(obs, first_bounds=None)
+    combos: list[tuple[float, int, Word, Word]] = []
+    for k, via in enumerate(vias):
+        w2s = word_lengths(via, side, radius)
+        if not w2s:
+            continue
+        for w1 in word_lengths(fish, _as_target(via, radius), radius):
+            for w2 in w2s:
+                combos.append((w1.length + w2.length, k, w1, w2))
+    combos.sort(key=lambda c: c[0])
+    legs: dict[tuple[int, int, str], Path | None] = {}
+
+    def leg(n: int, k: int, word: Word) -> Path | None:
+        key = (n, k, word.kind)
+        if key not in legs:
+            via = vias[k]
+            if n == 1:
+                p = build_path(fish, _as_target(via, radius), radius, word)
+                free = clearance(p, first_obs)[1]
+            else:
+                p = build_path(via, side, radius, word)
+                free = clearance(p, second_obs)[1]
+            legs[key] = p if free else None
+        return legs[key]
+
+    for _total, k, w1, w2 in combos[:_VIA_TRIES]:
+        p2 = leg(2, k, w2)
+        if p2 is None:
+            continue
+        p1 = leg(1, k, w1)
+        if p1 is None:
+            continue
+        return Path(p1.segments + p2.segments, fish, side.point, f"{w1.kind}+{w2.kind}")
+    return None
+
+
+_VIA_TRIES = 48
+"""At most this many via chains are tested per plan (shortest first)."""
+
+
+def via_poses(box: Pose, config: Config) -> tuple[Pose, ...]:
+    """Via poses on a ring round the box: every 45 deg at the box's half-diagonal plus
+    a comfortable radius from its centre, heading round the box either way, kept
+    inside the tank's margins."""
+    rc = config.comfortable_radius
+    r = 0.5 * math.hypot(config.box.length_m, config.box.width_m) + rc
+    t = config.tank
+    m = t.wall_margin_m + rc
+    out: list[Pose] = []
+    for j in range(8):
+        a = box.heading + j * math.pi / 4.0
+        x, y = box.x + r * math.cos(a), box.y + r * math.sin(a)
+        if not (m <= x <= t.length_m - m and m <= y <= t.width_m - m):
+            continue
+        out.append(Pose(x, y, wrap_angle(a + math.pi / 2.0)))
+        out.append(Pose(x, y, wrap_angle(a - math.pi / 2.0)))
+    return tuple(out)
 
 
 def nearest_obstacle(

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from core.config import Config
 from core.decision import AttackSide, Role
 from core.geometry import Pose
-from core.paths import Plan, obstacles_for, plan_path
+from core.paths import Plan, obstacles_for, plan_path, via_poses
 from core.regions import TaskRegions, task_regions
 from core.situations import in_fad
 
@@ -69,6 +69,7 @@ def assign_roles(fish: Sequence[Pose], box: Pose, config: Config) -> Assignment:
     if len(fish) != 2:
         raise ValueError(f"assign_roles needs exactly two fish, got {len(fish)}")
     regions: TaskRegions = task_regions(box, config)
+    vias = via_poses(box, config) if config.cca.via_paths else ()
     costs: dict[tuple[int, Role], float] = {}
     for i in (0, 1):
         obs = obstacles_for(fish[i], (fish[1 - i],), box, config)
@@ -78,7 +79,15 @@ def assign_roles(fish: Sequence[Pose], box: Pose, config: Config) -> Assignment:
             costs[(i, role)] = approach_cost(
                 f,
                 side,
-                functools.partial(plan_path, f, side, obs, config.comfortable_radius),
+                functools.partial(
+                    plan_path,
+                    f,
+                    side,
+                    obs,
+                    config.comfortable_radius,
+                    vias,
+                    prefer_clear=config.cca.prefer_clear_path,
+                ),
                 box,
                 config,
             )

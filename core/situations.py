@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from core.config import Config
 from core.decision import AttackSide, Role, Situation
 from core.geometry import Path, Pose
-from core.paths import Plan, obstacles_for, plan_path
+from core.paths import Plan, obstacles_for, plan_path, via_poses
 from core.regions import attack_side, feasible_direction, in_region
 
 __all__ = [
@@ -31,8 +31,9 @@ __all__ = [
 class Classification:
     situation: Situation
     path: Path | None
-    """The path the fish would follow (FP: the shortest feasible; NFP: the shortest
-    semi-feasible); None in the attacking region."""
+    """The path the fish would follow (FP: the shortest feasible; NFP:
+    :attr:`core.paths.Plan.path`, the shortest semi-feasible or, with
+    ``cca.prefer_clear_path``, the shortest clear one); None in the attacking region."""
     plan: Plan | None
     in_region: bool
     fad: bool
@@ -86,11 +87,19 @@ def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> 
     other_side = attack_side(box, role.other, config)
     other_fad = in_fad(other, other_side, box, config)
     obs = obstacles_for(fish, (other,), box, config)
+    vias = via_poses(box, config) if config.cca.via_paths else ()
     return classify_with(
         fish,
         side,
         other_fad,
         box,
-        lambda: plan_path(fish, side, obs, config.comfortable_radius),
+        lambda: plan_path(
+            fish,
+            side,
+            obs,
+            config.comfortable_radius,
+            vias,
+            prefer_clear=config.cca.prefer_clear_path,
+        ),
         config,
     )

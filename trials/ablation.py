@@ -34,6 +34,7 @@ __all__ = [
     "ablation_variants",
     "compare",
     "deviations_markdown",
+    "records",
     "run_ablation",
 ]
 
@@ -178,7 +179,7 @@ def _contribution(row: Mapping[str, Any], defaults: Mapping[str, Any]) -> str:
 HEADER = """# Where boxfish goes beyond the paper
 
 Generated from the schema (`core/config.py`: every key declared with `extension(...)`)
-and the recorded ablation named in the comment above; do not edit by hand: `make
+and the recorded experiments named in the comments above; do not edit by hand: `make
 deviations` writes it again, and `tests/trials/test_ablation.py` fails when it is stale.
 
 `Config.paper()` (`boxfish trial|batch|console --method paper`) sets every key below
@@ -189,6 +190,117 @@ numbers the paper's figures do not give and whose pushing speeds are the project
 own — are described in [method.md](method.md).
 
 """
+
+_COLUMNS = (
+    "success % (95 % CI) | only {ref} / only variant | p | median time s | "
+    "faster: {ref} / variant (p)"
+)
+
+
+def _row(label: str, row: Mapping[str, Any], reference: bool = False) -> str:
+    """One table row: success with its Wilson interval, the discordant pairs with the
+    McNemar p, the median time, and the sign test on the seeds both succeeded."""
+    lo, hi = row["success_ci"]
+    med = row["median_time_s"]
+    if reference:
+        pair, p, tc = "–", "–", "–"
+    else:
+        pair = f"{row['only_defaults']} / {row['only_variant']}"
+        p = _p(row["p_success"])
+        tc = f"{row['defaults_faster']} / {row['variant_faster']} ({_p(row['p_time'])})"
+    median = f"{med:.1f}" if med is not None else "–"
+    rate = f"{_pct(row['success_rate'])} ({_pct(lo)}–{_pct(hi)})"
+    return f"| {label} | {rate} | {pair} | {p} | {median} | {tc} |\n"
+
+
+def _table(ref: str, rows: Sequence[str]) -> str:
+    head = f"| variant | {_COLUMNS.format(ref=ref)} |\n|---|---|---|---|---|---|\n"
+    return head + "".join(rows) + "\n"
+
+
+def _seeds(block: Mapping[str, Any]) -> str:
+    first, last = block["seeds"]
+    return f"seeds {first}–{last}"
+
+
+def _pruning_section(
+    pruning: Mapping[str, Any],
+    variants: Mapping[str, Any],
+    defaults: Mapping[str, Any],
+    known: set[str],
+    record: str,
+) -> list[str]:
+    """``## Removing them together``: the pruning record (which groups of the
+    extensions that did not pay on their own the defaults need back, judged on fresh
+    seeds) and the keys removed from the schema."""
+    groups: Mapping[str, Sequence[str]] = pruning["groups"]
+    together = pruning["removed_together"]
+    ref = together["reference"]
+    (name, row), *_ = together["variants"].items()
+    out = [
+        "## Removing them together\n\n"
+        "The rows above are one key at a time. The keys of the groups below did not pay "
+        f"on their own, but with all of them at their paper values (*{name}*) the "
+        f"success rate moved by {100.0 * (row['success_rate'] - _rate(pruning, ref)):+.1f}"
+        f" pts against the {ref} on fresh {_seeds(together)}"
+        + (f" (the record: [{_md(record)}]({_md(record)}))" if record else "")
+        + ": single-key removals miss how the extensions work together. So they were "
+        f"added back in groups to the {name} defaults and paired with them, then judged "
+        "on seeds never used to choose, by a rule fixed before that run.\n\n",
+        _table(ref, [_row(f"**{ref}**", _reference_row(pruning, ref), True), _row(name, row)]),
+        "The groups: "
+        + "; ".join(f"*{g}* ({', '.join(f'`{k}`' for k in keys)})" for g, keys in groups.items())
+        + ".\n\n",
+    ]
+    for i, rnd in enumerate(pruning["rounds"], 1):
+        out.append(f"Round {i}, {_seeds(rnd)}, each paired with {rnd['reference']}:\n\n")
+        out.append(_table(rnd["reference"], [_row(n, r) for n, r in rnd["variants"].items()]))
+    judged = pruning["judgement"]
+    out.append(f"The rule: {pruning['rule']}. The judgement, {_seeds(judged)}:\n\n")
+    out.append(_table(judged["reference"], [_row(n, r) for n, r in judged["variants"].items()]))
+    out.append(
+        "Kept: "
+        + ", ".join(f"*{g}*" for g in pruning["kept"])
+        + ". Removed: "
+        + ", ".join(f"*{g}*" for g in pruning["removed"])
+        + ".\n\n"
+    )
+    gone = [(n, r) for n, r in variants.items() if r.get("key") and r["key"] not in known]
+    if gone:
+        group_of = {k: g for g, keys in groups.items() for k in keys}
+        out.append(
+            "Removed from the schema (the code does what the paper does there), with "
+            "what each was worth on its own:\n\n"
+        )
+        out.extend(
+            f"- `{n}`"
+            + (f" (*{group_of[n]}*)" if n in group_of else "")
+            + f": {_contribution(r, defaults)}\n"
+            for n, r in gone
+        )
+        out.append("\n")
+    return out
+
+
+def _rate(pruning: Mapping[str, Any], ref: str) -> float:
+    return _reference_row(pruning, ref)["success_rate"]
+
+
+def _reference_row(pruning: Mapping[str, Any], ref: str) -> Mapping[str, Any]:
+    """The reference's own figures, from the per-trial record of its block."""
+    rows = pruning["per_trial"][_block(pruning["removed_together"])][ref]
+    wins = sum(1 for ok, _t in rows if ok)
+    times = [t for ok, t in rows if ok]
+    return {
+        "success_rate": wins / len(rows),
+        "success_ci": list(wilson_interval(wins, len(rows))),
+        "median_time_s": statistics.median(times) if times else None,
+    }
+
+
+def _block(block: Mapping[str, Any]) -> str:
+    first, last = block["seeds"]
+    return f"{first}-{last}"
 
 
 def _md(record: str) -> str:
@@ -201,6 +313,8 @@ def deviations_markdown(
     *,
     record: str = "",
     exts: Sequence[Extension] | None = None,
+    pruning: Mapping[str, Any] | None = None,
+    pruning_record: str = "",
 ) -> str:
     """``docs/deviations.md``: per key its paper value, default, why, and (from a
     recorded ``boxfish ablate --json``) its measured contribution.
@@ -209,11 +323,19 @@ def deviations_markdown(
         ablation: the ablation's JSON (:func:`run_ablation`), or None.
         record: the experiment record the ablation comes from (a relative link).
         exts: the extensions to list (default: the schema's).
+        pruning: the record of removing the extensions that did not pay, in groups
+            (``docs/experiments/2026-12-17-pruning.json``), or None.
+        pruning_record: where that record is (a relative link).
     """
     exts = list(exts if exts is not None else extensions())
-    lines = [f"<!-- ablation: {record} -->\n" if record else "", HEADER]
+    lines = [f"<!-- ablation: {record} -->\n" if record else ""]
+    if pruning_record:
+        lines.append(f"<!-- pruning: {pruning_record} -->\n")
+    lines.append(HEADER)
     variants: Mapping[str, Any] = ablation["variants"] if ablation else {}
     defaults = variants.get(DEFAULTS)
+    known = {e.key for e in exts}
+    kept: dict[str, str] = {}
     if ablation and defaults is not None:
         first, last = ablation["seeds"]
         lines.append(
@@ -228,35 +350,16 @@ def deviations_markdown(
             "its successes, and on the seeds both succeeded which was faster (the "
             "defaults / the variant) with the sign test's p-value.\n\n"
         )
-        lines.append(
-            "| variant | success % (95 % CI) | only defaults / only variant | p | "
-            "median time s | faster: defaults / variant (p) |\n|---|---|---|---|---|---|\n"
-        )
+        rows = []
         for name, row in variants.items():
-            lo, hi = row["success_ci"]
-            med = row["median_time_s"]
-            if name == DEFAULTS:
-                pair, p, tc = "–", "–", "–"
-            else:
-                pair = f"{row['only_defaults']} / {row['only_variant']}"
-                p = _p(row["p_success"])
-                tc = f"{row['defaults_faster']} / {row['variant_faster']} ({_p(row['p_time'])})"
             label = {"defaults": "**defaults**", "paper": "**the paper's method**"}.get(
                 name, f"`{name}` = {_value(row['paper_value'])}"
             )
-            median = f"{med:.1f}" if med is not None else "–"
-            rate = f"{_pct(row['success_rate'])} ({_pct(lo)}–{_pct(hi)})"
-            lines.append(f"| {label} | {rate} | {pair} | {p} | {median} | {tc} |\n")
-        lines.append("\n")
-        known = {e.key for e in exts}
-        gone = [(n, r) for n, r in variants.items() if r.get("key") and r["key"] not in known]
-        if gone:
-            lines.append(
-                "Removed from the schema after this ablation (they did not pay for "
-                "themselves; the code now does what the paper does):\n\n"
-            )
-            lines.extend(f"- `{n}`: {_contribution(r, defaults)}\n" for n, r in gone)
-            lines.append("\n")
+            rows.append(_row(label, row, reference=name == DEFAULTS))
+        lines.append(_table("defaults", rows))
+        if pruning is not None:
+            lines.extend(_pruning_section(pruning, variants, defaults, known, pruning_record))
+            kept = {k: g for g in pruning["kept"] for k in pruning["groups"][g]}
     lines.append(
         "## The keys\n\n| key | paper | default | why | measured |\n|---|---|---|---|---|\n"
     )
@@ -266,6 +369,8 @@ def deviations_markdown(
         row = variants.get(e.key)
         if row is not None and defaults is not None:
             measured = _contribution(row, defaults)
+            if e.key in kept:
+                measured += f"; kept with its group *{kept[e.key]}* (removing them together)"
         elif e.has_paper_value:
             measured = "not measured"
         else:
@@ -274,11 +379,19 @@ def deviations_markdown(
     return "".join(lines)
 
 
+def records(markdown: str) -> dict[str, str]:
+    """The experiment records a generated ``docs/deviations.md`` was made from (its
+    leading ``<!-- name: path -->`` comments), relative to ``docs/``."""
+    out: dict[str, str] = {}
+    for line in markdown.splitlines():
+        if not (line.startswith("<!-- ") and line.endswith(" -->") and ": " in line):
+            break
+        name, _, path = line[len("<!-- ") : -len(" -->")].partition(": ")
+        out[name] = path
+    return out
+
+
 def ablation_record(markdown: str) -> str | None:
     """The ablation record a generated ``docs/deviations.md`` was made from (its first
-    line's comment), relative to ``docs/``; None when it names none."""
-    first = markdown.splitlines()[0] if markdown else ""
-    prefix, suffix = "<!-- ablation: ", " -->"
-    if first.startswith(prefix) and first.endswith(suffix):
-        return first[len(prefix) : -len(suffix)]
-    return None
+    comment), relative to ``docs/``; None when it names none."""
+    return records(markdown).get("ablation")

@@ -92,31 +92,51 @@ def _pushing(lateral: float, heading: float = 0.0):
     return box, side, head
 
 
-def test_a_pushing_head_turns_toward_the_box_heading_and_keeps_contact() -> None:
+def test_a_pushing_head_off_its_line_aims_back_onto_it() -> None:
     cc = CFG.control
-    # hand-solved: 10 deg to the left of the box heading, it turns right at 1.5 / s
-    box, side, head = _pushing(0.0, math.radians(10.0))
+    box, side, head = _pushing(0.06)
+    # hand-solved: aim 4 rad/m * 0.06 m = 0.24 rad to the right, turn at 1.5 / s
     cmd = behaviours.push(head, side, box, 0.1, CFG)
     assert cmd.speed == pytest.approx(0.1)
-    assert cmd.turn_rate == pytest.approx(-cc.heading_gain * math.radians(10.0))
-    # off its point's line it keeps to the box heading (the paper's B_SYN)
-    box, side, head = _pushing(0.06)
-    assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(0.0)
-    # fallen 5 cm behind the face, it closes the gap at contact_gain
-    behind = Pose(*side.point.to_world(-0.05, 0.0), 0.0)
-    assert behaviours.push(behind, side, box, 0.1, CFG).speed == pytest.approx(
-        0.1 + cc.contact_gain * 0.05
+    assert cmd.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
+    # on the line, it only turns toward the box heading
+    box, side, head = _pushing(0.0, math.radians(10.0))
+    assert behaviours.push(head, side, box, 0.1, CFG).turn_rate == pytest.approx(
+        -cc.heading_gain * math.radians(10.0)
     )
+    # half a metre off, the aim is capped at 40 deg: a head already 30 deg to the right
+    # turns 10 deg further (uncapped it would aim 115 deg off and turn its hardest)
+    box, side, head = _pushing(0.5, math.radians(-30.0))
+    far = behaviours.push(head, side, box, 0.3, CFG)
+    assert far.turn_rate == pytest.approx(-cc.heading_gain * math.radians(10.0))
 
 
 def test_the_slow_pusher_turns_for_the_speed_the_box_carries_it_at() -> None:
     cc = CFG.control
-    box, side, head = _pushing(0.0, math.radians(15.0))
+    box, side, head = _pushing(0.06)
     slow = behaviours.push(head, side, box, 0.01, CFG)
     carried = behaviours.push(head, side, box, 0.01, CFG, swimming=0.1)
     assert slow.turn_rate == pytest.approx(-0.01 / CFG.fish.min_turn_radius_m)
-    assert carried.turn_rate == pytest.approx(-cc.heading_gain * math.radians(15.0))
+    assert carried.turn_rate == pytest.approx(-cc.heading_gain * cc.push_line_gain * 0.06)
     assert carried.speed == slow.speed == pytest.approx(0.01)
+
+
+def test_for_a_turn_the_pushers_aim_away_from_it() -> None:
+    cc = CFG.control
+    box, side, head = _pushing(0.0)
+    # goal 0.2 rad to the right: aim 0.5 * 0.2 = 0.1 rad to the left of the box heading
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=0.2).turn_rate == pytest.approx(
+        cc.heading_gain * cc.push_angle_gain * 0.2
+    )
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=-0.2).turn_rate == pytest.approx(
+        -cc.heading_gain * cc.push_angle_gain * 0.2
+    )
+    # capped at push_angle_max_deg
+    assert behaviours.push(head, side, box, 0.14, CFG, theta=1.5).turn_rate == pytest.approx(
+        cc.heading_gain * math.radians(cc.push_angle_max_deg)
+    )
+    off = _control(push_angle_gain=0.0)
+    assert behaviours.push(head, side, box, 0.14, off, theta=0.5).turn_rate == pytest.approx(0.0)
 
 
 def test_an_approaching_fish_swims_no_slower_than_the_floor() -> None:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from core.config import Config
 from core.decision import Role, Situation
 from core.geometry import Pose, wrap_angle
-from core.paths import is_free, obstacles_for, plan_path, semi_feasible_paths
+from core.paths import is_free, obstacles_for, plan_path, semi_feasible_paths, via_poses
 from core.regions import (
     attack_side,
     feasible_direction,
@@ -175,8 +175,9 @@ def test_leaves_are_exclusive_and_complete(state) -> None:
     other_fad = in_attack_region(other.x, other.y, other_side, tol) and feasible_direction(
         other, box, CFG
     )
+    vias = via_poses(box, CFG) if CFG.cca.via_paths else ()  # as the controller plans
     obstacles = obstacles_for(fish, (other,), box, CFG)
-    plan = plan_path(fish, side, obstacles, CFG.comfortable_radius)
+    plan = plan_path(fish, side, obstacles, CFG.comfortable_radius, vias)
     leaves = {
         Situation.SYN: iar and fad and other_fad,
         Situation.NSYN: iar and fad and not other_fad,

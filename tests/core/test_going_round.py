@@ -1,6 +1,6 @@
-"""What the controller adds to the paper for random layouts: any face of the box, roles
-and faces kept near the box, the paths kept while a fish strays a little, turning away
-from a wall; and the paper's wait."""
+"""What the controller adds to the paper for random layouts: any face of the box, paths
+round the box through via poses, roles and faces kept near the box, a waiting fish
+holding station, a lined-up fish homing on the point, turning away from a wall."""
 
 from __future__ import annotations
 
@@ -8,17 +8,21 @@ import dataclasses
 import math
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from core import behaviours
 from core.config import Config
 from core.controller import Controller, _Track
 from core.decision import Role, Situation
-from core.geometry import Line, Pose, wrap_angle
+from core.geometry import Arc, Line, Pose, wrap_angle
 from core.paths import (
     clearance,
     is_free,
     obstacles_for,
     plan_path,
+    via_path,
+    via_poses,
 )
 from core.regions import attack_side, task_regions
 from core.world import STOP, Observation, Tracked
@@ -150,6 +154,60 @@ def _joined(path) -> bool:
     return math.hypot(end[0] - path.end.x, end[1] - path.end.y) < 1e-6
 
 
+def test_via_path_goes_round_the_box() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, CFG)
+    fish = Pose(2.1, 1.15, math.pi)  # in front of the box, facing it
+    o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
+    rc = CFG.comfortable_radius
+    direct = plan_path(fish, side, o, rc)
+    assert direct.clear is None  # every direct path meets the box
+    plan = plan_path(fish, side, o, rc, via_poses(box, CFG))
+    p = plan.feasible
+    assert p is not None and "+" in p.kind
+    assert clearance(p, o) == (True, True)
+    assert _joined(p)
+    assert p.end.xy == pytest.approx(side.point.xy)
+    assert wrap_angle(p.pose_at(p.length).heading - box.heading) == pytest.approx(0.0, abs=1e-9)
+    assert p.length == pytest.approx(sum(s.length for s in p.segments))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.floats(0.8, 2.4),
+    st.floats(0.8, 1.4),
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.45, 0.9),
+    st.floats(-math.pi, math.pi),
+)
+def test_via_paths_are_free_joined_and_end_at_the_point(bx, by, bh, a, r, fh) -> None:
+    box = Pose(bx, by, bh)
+    fish = Pose(bx + r * math.cos(a), by + r * math.sin(a), fh)
+    side = attack_side(box, Role.RIGHT, CFG)
+    o = obstacles_for(fish, (Pose(0.1, 0.1, 0.0),), box, CFG)
+    p = via_path(fish, side, o, CFG.comfortable_radius, via_poses(box, CFG))
+    if p is not None:
+        assert clearance(p, o)[1]
+        assert _joined(p)
+        assert all(isinstance(s, Arc | Line) for s in p.segments)
+
+
+def test_via_poses_ring_the_box_inside_the_tank() -> None:
+    box = Pose(1.6, 1.1, 0.3)
+    vias = via_poses(box, CFG)
+    assert len(vias) == 16
+    r = 0.5 * math.hypot(CFG.box.length_m, CFG.box.width_m) + CFG.comfortable_radius
+    for v in vias:
+        assert math.hypot(v.x - box.x, v.y - box.y) == pytest.approx(r)
+        radial = math.atan2(v.y - box.y, v.x - box.x)
+        assert abs(wrap_angle(v.heading - radial)) == pytest.approx(math.pi / 2)
+    near_wall = via_poses(Pose(0.7, 0.7, 0.0), CFG)
+    m = CFG.tank.wall_margin_m + CFG.comfortable_radius
+    assert 0 < len(near_wall) < 16
+    assert all(v.x >= m and v.y >= m for v in near_wall)
+
+
 def test_a_waiting_fish_stops_wherever_its_head_is() -> None:
     # B_NSYN as in the paper: the fish in position stops to wait for the other
     box = Pose(1.6, 1.1, 0.0)
@@ -167,11 +225,9 @@ def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
     side = attack_side(box, Role.LEFT, CFG)
     o = obstacles_for(fish, (Pose(0.2, 2.0, 0.0),), box, CFG)
     plan = plan_path(fish, side, o, CFG.comfortable_radius)
-    clear = [p for p in plan.paths if clearance(p, o)[0]]
-    # a path that turns away from the wall keeps clear of it (the first arc may graze
-    # the margin), but one that swings further into the wall than the fish already is
-    # is refused
-    assert clear and all(p.kind.startswith("L") for p in clear)
+    assert plan.clear is not None and plan.clear.kind.startswith("L")
+    # but a path that swings further into the wall than the fish already is is refused
+    assert all(p.kind.startswith("L") for p in plan.paths if clearance(p, o)[0])
 
 
 def _short_way_to_the_right_point(box: Pose):

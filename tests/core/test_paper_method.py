@@ -25,7 +25,10 @@ from core.config import (
     with_paper_method,
 )
 from core.controller import Controller
+from core.decision import Role
 from core.geometry import Pose
+from core.paths import obstacles_for, plan_path
+from core.regions import attack_side
 from core.world import Observation, Tracked
 
 PAPER_PARAMETERS = {
@@ -120,12 +123,29 @@ def _seen(pose: Pose, velocity: tuple[float, float] = (0.0, 0.0)) -> Tracked:
     return Tracked(pose, 1.0, velocity)
 
 
+def test_without_a_preference_the_blocked_fish_follows_the_shortest_semi_feasible_path() -> None:
+    cfg = Config.default()
+    box = Pose(1.6, 1.1, 0.0)
+    side = attack_side(box, Role.LEFT, cfg)
+    # beside the box with the other fish in the way: no path is free; the shortest
+    # meets the box, a longer one meets only the other fish
+    fish, other = Pose(2.23, 1.56, -0.99), Pose(1.85, 1.49, -0.76)
+    obs = obstacles_for(fish, (other,), box, cfg)
+    rc = cfg.comfortable_radius
+    preferring = plan_path(fish, side, obs, rc, prefer_clear=True)
+    paper = plan_path(fish, side, obs, rc, prefer_clear=False)
+    assert paper.feasible is None and paper.clear is not None and paper.semi is not None
+    assert paper.path is paper.semi  # the paper's B_NFP: the shortest semi-feasible path
+    assert preferring.path is preferring.clear
+    assert paper.semi.length < preferring.clear.length
+
+
 def test_a_removed_extension_is_refused_with_a_reason(tmp_path: Path) -> None:
     lab = tmp_path / "old.toml"
-    lab.write_text("[control]\nrun_in_m = 0.3\n")
+    lab.write_text("[control]\ngive_way_m = 0.06\n")
     with pytest.raises(ConfigError) as e:
         load_config(lab)
-    assert e.value.key == "control.run_in_m"
+    assert e.value.key == "control.give_way_m"
     assert "removed" in str(e.value) and "old.toml" in str(e.value)
 
 

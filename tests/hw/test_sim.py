@@ -14,8 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from core import behaviours
 from core.config import Config
 from core.geometry import Pose, wrap_angle
+from core.regions import task_regions
 from core.scenarios import paper
 from core.world import STOP, MotionCommand, Observation, Scenario, Tracked, World
 from hw.gears import STOP_GEARS
@@ -232,6 +234,39 @@ def test_one_sided_pushing_turns_the_box_away_from_the_pushing_side(side: float)
     assert box.x > 1.1
     turned = math.degrees(box.heading)
     assert -side * turned > 5.0, turned
+
+
+def _turn_pushed_by_b_syn(gain: float, theta: float, seconds: float = 6.0) -> float:
+    """Degrees the box turns while one fish runs B_SYN at the rear-left point (the
+    other parked), told the goal is ``theta`` to the right and ``control.push_angle_gain``
+    is ``gain``."""
+    cfg = QUIET.replace(control=dataclasses.replace(QUIET.control, push_angle_gain=gain))
+    w = world(cfg)
+    w.reset(
+        Scenario(
+            "tug",
+            Pose(1.0, 1.1, 0.0),
+            (3.0, 1.1),
+            (Pose(1.0 + REAR - 0.002, 1.1 + OFFSET, 0.0), PARK),
+        )
+    )
+    for _ in range(round(seconds / 0.1)):
+        truth = w.truth()
+        side = task_regions(truth.box, cfg).left
+        cmd = behaviours.push(truth.fish_poses[0], side, truth.box, 0.14, cfg, theta=theta)
+        w.act([cmd, STOP])
+        w.advance(0.1)
+    return math.degrees(w.truth().box.heading)
+
+
+def test_b_syn_aimed_away_from_the_turn_turns_the_box_on_a_tighter_radius() -> None:
+    # one pusher off centre turns the box clockwise; aimed 14 deg to the left of the
+    # box heading (theta 0.5 rad, gain 0.5) it also swings the stern: 56 deg against
+    # 35 deg in 6 s for the same push
+    along = _turn_pushed_by_b_syn(0.0, 0.5)
+    aimed = _turn_pushed_by_b_syn(0.5, 0.5)
+    assert along < -10.0
+    assert aimed < 1.3 * along, (along, aimed)
 
 
 def test_the_box_floats_on_and_the_water_stops_it() -> None:

@@ -16,6 +16,7 @@ from trials.ablation import (
     ablation_variants,
     compare,
     deviations_markdown,
+    records,
     run_ablation,
 )
 from trials.results import TrialResult
@@ -85,9 +86,17 @@ def test_the_document_lists_every_extension() -> None:
 def test_docs_deviations_is_generated_from_the_schema_and_its_record() -> None:
     doc = DOCS / "deviations.md"
     text = doc.read_text(encoding="utf-8")
-    record = ablation_record(text)
-    assert record is not None, "docs/deviations.md names no ablation record"
-    ablation = json.loads((DOCS / record).read_text(encoding="utf-8"))
-    assert text == deviations_markdown(ablation, record=record), (
-        "docs/deviations.md is stale: run `make deviations`"
+    named = records(text)
+    assert "ablation" in named, "docs/deviations.md names no ablation record"
+    ablation = json.loads((DOCS / named["ablation"]).read_text(encoding="utf-8"))
+    pruning = json.loads((DOCS / named["pruning"]).read_text(encoding="utf-8"))
+    made = deviations_markdown(
+        ablation, record=named["ablation"], pruning=pruning, pruning_record=named["pruning"]
     )
+    assert text == made, "docs/deviations.md is stale: run `make deviations`"
+    # every key the pruning removed is gone from the schema, every key it kept is there
+    schema = {e.key for e in extensions()}
+    for group in pruning["removed"]:
+        assert not schema & set(pruning["groups"][group]), group
+    for group in pruning["kept"]:
+        assert set(pruning["groups"][group]) <= schema, group
