@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import threading
 import time
@@ -50,6 +51,7 @@ def serve_emulator(
     report_s: float = 1.0,
     duration_s: float | None = None,
     out: Callable[[str], None] = print,
+    stop: threading.Event | None = None,
 ) -> None:
     """Run the emulated fish in real time: poll the port, advance the simulator.
 
@@ -58,12 +60,14 @@ def serve_emulator(
         world: its :class:`hw.sim.world.SimWorld`.
         step_s: simulated (and real) time per loop [s].
         report_s: how often a status line goes to ``out`` [s].
-        duration_s: stop after this long [s]; None runs until Ctrl-C.
+        duration_s: stop after this long [s]; None runs until ``stop`` is set.
+        stop: set to end the loop (``run_emulator`` sets it on Ctrl-C).
     """
+    stop = stop if stop is not None else threading.Event()
     start = time.monotonic()
     next_report = start + report_s
     tick = start
-    while duration_s is None or time.monotonic() - start < duration_s:
+    while not stop.is_set() and (duration_s is None or time.monotonic() - start < duration_s):
         emulator.poll()
         world.advance(step_s)
         tick += step_s
@@ -72,7 +76,7 @@ def serve_emulator(
             next_report += report_s
             out(_status_line(emulator, world))
         if tick > now:
-            time.sleep(tick - now)
+            stop.wait(tick - now)
         elif now - tick > 1.0:
             tick = now  # fell far behind (machine busy): do not race to catch up
 
@@ -118,11 +122,20 @@ def run_emulator(args: argparse.Namespace) -> int:
     world = SimWorld(config, seed=0)
     world.reset(scenario)
     emulator = FishEmulator(config, world, port)
+    # Ctrl-C (and SIGTERM) set a flag the loop reads, whatever SIGINT's inherited
+    # disposition: a KeyboardInterrupt raised wherever the signal lands could land in
+    # the physics engine's collision callbacks, which run under cffi, and cffi prints
+    # and swallows an exception raised there
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda _n, _f: stop.set())
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
-        serve_emulator(emulator, world, out=lambda s: print(s, flush=True))
-    except KeyboardInterrupt:
-        pass
+        serve_emulator(emulator, world, out=lambda s: print(s, flush=True), stop=stop)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         s = emulator.stats
         print(
             f"stopped: {s.frames} frames, {s.malformed} malformed, "

@@ -156,6 +156,31 @@ def test_emulate_fish_command_on_a_new_pty() -> None:
     assert "stopped: 40 frames, 1 malformed" in out
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_emulate_fish_stops_on_a_signal_even_started_with_sigint_ignored(sig) -> None:
+    # a job a script starts in the background inherits SIGINT ignored, so Python's own
+    # KeyboardInterrupt is never raised there; the emulator installs its handlers itself
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console.cli", "emulate-fish", "--port", "pty"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith("emulated fish listening on")
+        assert proc.stdout.readline().startswith("t=")  # serving: a status line
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped: 0 frames" in out
+
+
 def test_emulate_fish_missing_port_is_one_line() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "console.cli", "emulate-fish", "--port", "/dev/ttyNOPE7"],
