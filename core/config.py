@@ -1013,7 +1013,11 @@ REMOVED_KEYS: frozenset[str] = frozenset(
         "cca.box_turn_curvature_per_m",
         "control.curve_speed_factor",
         "control.give_way_m",
-        # FINAL#
+        "control.run_in_m",
+        "control.run_in_blocked_m",
+        "control.run_in_width_m",
+        "control.arrive_gain",
+        "control.arrive_speed_m_s",
     }
 )
 """Keys that are gone: an old file that still sets one is told so, and why."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from core.config import Config, ConfigError, extensions
+from core.config import REMOVED_KEYS, Config, ConfigError, extensions
 from trials.ablation import (
     DEFAULTS,
     PAPER,
@@ -98,5 +98,9 @@ def test_docs_deviations_is_generated_from_the_schema_and_its_record() -> None:
     schema = {e.key for e in extensions()}
     for group in pruning["removed"]:
         assert not schema & set(pruning["groups"][group]), group
+        # and a file or an old log that still sets one is told it was removed
+        assert set(pruning["groups"][group]) <= REMOVED_KEYS, group
+    gone = {r["key"] for r in ablation["variants"].values() if r.get("key")} - schema
+    assert gone <= REMOVED_KEYS, gone - REMOVED_KEYS
     for group in pruning["kept"]:
         assert set(pruning["groups"][group]) <= schema, group
