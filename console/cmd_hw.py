@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from console.cmd_plan import load_run_config
 
@@ -51,7 +51,7 @@ def serve_emulator(
     report_s: float = 1.0,
     duration_s: float | None = None,
     out: Callable[[str], None] = print,
-    stop: threading.Event | None = None,
+    stop: Callable[[], bool] = lambda: False,
 ) -> None:
     """Run the emulated fish in real time: poll the port, advance the simulator.
 
@@ -61,13 +61,13 @@ def serve_emulator(
         step_s: simulated (and real) time per loop [s].
         report_s: how often a status line goes to ``out`` [s].
         duration_s: stop after this long [s]; None runs until ``stop`` is set.
-        stop: set to end the loop (``run_emulator`` sets it on Ctrl-C).
+        stop: asked once a loop; True ends it (``run_emulator``'s answers True after
+            Ctrl-C or SIGTERM).
     """
-    stop = stop if stop is not None else threading.Event()
     start = time.monotonic()
     next_report = start + report_s
     tick = start
-    while not stop.is_set() and (duration_s is None or time.monotonic() - start < duration_s):
+    while not stop() and (duration_s is None or time.monotonic() - start < duration_s):
         emulator.poll()
         world.advance(step_s)
         tick += step_s
@@ -76,7 +76,7 @@ def serve_emulator(
             next_report += report_s
             out(_status_line(emulator, world))
         if tick > now:
-            stop.wait(tick - now)
+            time.sleep(tick - now)
         elif now - tick > 1.0:
             tick = now  # fell far behind (machine busy): do not race to catch up
 
@@ -122,20 +122,28 @@ def run_emulator(args: argparse.Namespace) -> int:
     world = SimWorld(config, seed=0)
     world.reset(scenario)
     emulator = FishEmulator(config, world, port)
-    # Ctrl-C (and SIGTERM) set a flag the loop reads, whatever SIGINT's inherited
+    # Ctrl-C (and SIGTERM) set a plain flag the loop reads, whatever SIGINT's inherited
     # disposition: a KeyboardInterrupt raised wherever the signal lands could land in
     # the physics engine's collision callbacks, which run under cffi, and cffi prints
-    # and swallows an exception raised there
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda _n, _f: stop.set())
-        for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+    # and swallows an exception raised there. The handler takes no lock (a handler
+    # that did could wait forever on one its own thread holds); time.sleep resumes
+    # after it, so the loop sees the flag within a step.
+    stopping = [False]
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stopping[0] = True
+
+    previous: dict[int, Any] = {}
     try:
-        serve_emulator(emulator, world, out=lambda s: print(s, flush=True), stop=stop)
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, on_signal)
+        serve_emulator(
+            emulator, world, out=lambda s: print(s, flush=True), stop=lambda: stopping[0]
+        )
+    except KeyboardInterrupt:
+        pass  # a Ctrl-C before the handlers were in place
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         s = emulator.stats
         print(
             f"stopped: {s.frames} frames, {s.malformed} malformed, "
@@ -146,6 +154,9 @@ def run_emulator(args: argparse.Namespace) -> int:
             pty.close()
         else:
             port.close()
+        for sig, handler in previous.items():
+            if handler is not None:  # None: a handler not installed from Python
+                signal.signal(sig, handler)
     return 0
 
 

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -121,64 +123,103 @@ def test_emulator_counts_missed_sequence_numbers() -> None:
         master.close()
 
 
-def test_emulate_fish_command_on_a_new_pty() -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "console.cli", "emulate-fish", "--port", "pty"],
+GUARD_S = 60.0
+"""How long a test waits for a state the emulator publishes before failing."""
+
+
+class _Lines:
+    """A child's stdout lines, read by a thread, so a wait for the next one is bounded
+    (``readline`` on a silent child would block forever)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None
+        self.seen: list[str] = []
+        self._queue: queue.Queue[str] = queue.Queue()
+        self._thread = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            self._queue.put(line)
+        self._queue.put("")  # the end: the process closed its stdout
+
+    def until(self, what: str, test) -> str:
+        """The first new line for which ``test(line)`` holds."""
+        deadline = time.monotonic() + GUARD_S
+        while True:
+            try:
+                line = self._queue.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(
+                    f"no {what} within {GUARD_S} s; seen {self.seen[-3:]}"
+                ) from None
+            assert line, f"the emulator ended before {what}; it printed {self.seen[-3:]}"
+            self.seen.append(line)
+            if test(line):
+                return line
+
+    def rest(self) -> str:
+        """Everything after the lines read so far, once the process has ended."""
+        self._thread.join(GUARD_S)
+        out = []
+        while not self._queue.empty():
+            out.append(self._queue.get())
+        return "".join(out)
+
+
+def _emulator(*prefix: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*prefix, sys.executable, "-m", "console.cli", "emulate-fish", "--port", "pty"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def test_emulate_fish_command_on_a_new_pty() -> None:
+    proc = _emulator()
     try:
-        assert proc.stdout is not None
-        line = proc.stdout.readline()
+        lines = _Lines(proc)
+        line = lines.until("the listening line", lambda s: True)
         assert line.startswith("emulated fish listening on /dev/pts/"), line
-        path = line.split()[4]
-        radio = _radio_on(path)
+        radio = _radio_on(line.split()[4])
         for _ in range(20):
             radio.send([Gears(8, 7, 0), Gears(8, 7, 0)])
-            time.sleep(0.06)
+            time.sleep(0.06)  # the radio's pace, not a wait
         radio.port.write(b"\xaa\x55\x00\x01\x02\x03\x04\x05")  # bad checksum
-        # the emulator's status lines publish what it has seen: wait for the one that
-        # counts the malformed frame (readline returns "" only if the process ended)
-        seen: list[str] = []
-        while not seen or "malformed 1" not in seen[-1]:
-            seen.append(proc.stdout.readline())
-            assert seen[-1], f"the emulator ended; it printed {seen[:-1]}"
+        # the emulator's status lines publish what it has seen
+        lines.until("a status line counting the malformed frame", lambda s: "malformed 1" in s)
         radio.close()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        proc.wait(timeout=GUARD_S)  # stdout is the reader thread's
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, err
-    assert "gears 8/7/0" in "".join(seen)
-    assert "stopped: 40 frames, 1 malformed" in out
+    assert proc.stderr is not None
+    assert proc.returncode == 0, proc.stderr.read()
+    assert "gears 8/7/0" in "".join(lines.seen)
+    assert "stopped: 40 frames, 1 malformed" in lines.rest()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_emulate_fish_stops_on_a_signal_even_started_with_sigint_ignored(sig) -> None:
-    # a job a script starts in the background inherits SIGINT ignored, so Python's own
-    # KeyboardInterrupt is never raised there; the emulator installs its handlers itself
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "console.cli", "emulate-fish", "--port", "pty"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
-    )
+    # a job a script starts in the background inherits SIGINT ignored (an ignored
+    # signal stays ignored across exec), so Python's own KeyboardInterrupt is never
+    # raised there; the emulator installs its handlers itself
+    proc = _emulator("sh", "-c", "trap '' INT; exec \"$@\"", "sh")
     try:
-        assert proc.stdout is not None
-        assert proc.stdout.readline().startswith("emulated fish listening on")
-        assert proc.stdout.readline().startswith("t=")  # serving: a status line
+        lines = _Lines(proc)
+        lines.until("the listening line", lambda s: s.startswith("emulated fish listening"))
+        lines.until("a status line (serving)", lambda s: s.startswith("t="))
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
+        proc.wait(timeout=GUARD_S)  # stdout is the reader thread's
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, err
-    assert "stopped: 0 frames" in out
+    assert proc.stderr is not None
+    assert proc.returncode == 0, proc.stderr.read()
+    assert "stopped: 0 frames" in lines.rest()
 
 
 def test_emulate_fish_missing_port_is_one_line() -> None:
