@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from core.config import REMOVED_KEYS, Config, ConfigError, extensions
+from core.config import REMOVED_KEYS, Config, ConfigError, config_to_dict, extensions
 from trials.ablation import (
     DEFAULTS,
     PAPER,
@@ -104,3 +104,57 @@ def test_docs_deviations_is_generated_from_the_schema_and_its_record() -> None:
     assert gone <= REMOVED_KEYS, gone - REMOVED_KEYS
     for group in pruning["kept"]:
         assert set(pruning["groups"][group]) <= schema, group
+
+
+def test_the_removed_keys_are_exactly_those_the_pruning_and_the_baseline_removed() -> None:
+    every = {f"{name}.{k}" for name, section in config_to_dict(Config.default()).items()
+             if isinstance(section, dict) for k in section}  # fmt: skip
+    assert not REMOVED_KEYS & every  # a removed key is not read from a log or a file
+    assert REMOVED_KEYS == {
+        # the pruning (docs/experiments/2026-12-17-pruning.md), with the keys they tuned
+        "cca.formation_m", "cca.role_margin_m", "cca.reach_penalty",
+        "cca.box_turn_curvature_per_m", "control.curve_speed_factor", "control.give_way_m",
+        "control.run_in_m", "control.run_in_blocked_m", "control.run_in_width_m",
+        "control.arrive_gain", "control.arrive_speed_m_s",
+        # at the paper's or an identity value (the baseline's commit)
+        "cca.fish_horizon_m", "control.hold_gain", "control.push_speed_scale",
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--pruning", "{tmp}/list.json"], "list.json: not a JSON object"),
+        (["--record", "{tmp}/empty.json"], "empty.json: not an ablation record (no seeds"),
+        (["--pruning", "{tmp}/empty.json"], "empty.json: not a pruning record (no groups"),
+        (["--record", "{tmp}/nope.json"], "cannot read {tmp}/nope.json"),
+        (["--record", "{tmp}/broken.json"], "broken.json and docs/experiments/"),
+        (["--record", "{tmp}/nodefaults.json"], "nodefaults.json: not an ablation record (no var"),
+    ],
+)
+def test_make_deviations_refuses_a_bad_record_in_one_line(tmp_path, args, says) -> None:
+    import subprocess
+    import sys
+
+    (tmp_path / "list.json").write_text("[]")
+    (tmp_path / "empty.json").write_text("{}")
+    head = {"seeds": [0, 1], "trials": 2, "time_limit_s": 1.0}
+    (tmp_path / "broken.json").write_text(json.dumps({**head, "variants": {"defaults": {}}}))
+    (tmp_path / "nodefaults.json").write_text(json.dumps({**head, "variants": {"x": {}}}))
+    doc = DOCS / "deviations.md"
+    before = doc.read_bytes()
+    try:
+        proc = subprocess.run(
+            [sys.executable, str(DOCS.parent / "tools" / "deviations.py")]
+            + [a.format(tmp=tmp_path) for a in args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        written = doc.read_bytes()
+        doc.write_bytes(before)  # a failing case must not leave the checkout changed
+    assert written == before  # nothing written
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and says.format(tmp=tmp_path) in proc.stderr
+    assert "Traceback" not in proc.stderr
