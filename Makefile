@@ -63,10 +63,10 @@ test: lint typecheck pytest
 bench: setup
 	$(BIN)/boxfish bench --json
 
-# docs/deviations.md from the schema and the ablation record it names
-# (RECORD=experiments/<date>-ablation.json to switch to a new one)
+# docs/deviations.md from the schema and the records it names (RECORD=experiments/
+# <date>-ablation.json, PRUNING=experiments/<date>-pruning.json to switch to new ones)
 deviations: setup
-	$(BIN)/python tools/deviations.py $(if $(RECORD),--record $(RECORD))
+	$(BIN)/python tools/deviations.py $(if $(RECORD),--record $(RECORD)) $(if $(PRUNING),--pruning $(PRUNING))
 
 clean:
 	rm -rf $(VENV) build .pytest_cache .ruff_cache

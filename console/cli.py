@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(p)
     p.add_argument("--trials", type=int, default=400, help="random layouts per variant")
-    p.add_argument("--seed", type=int, default=20000, help="first seed (held out: 20000)")
+    p.add_argument("--seed", type=int, default=20000, help="first seed (the record's: 20000)")
     p.add_argument("--keys", default=None, help="comma-separated keys (default: every one)")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--json", action="store_true")

@@ -1005,8 +1005,8 @@ REMOVED_KEYS: frozenset[str] = frozenset(
         "cca.fish_horizon_m",
         "control.hold_gain",
         "control.push_speed_scale",
-        # extensions that did not pay for themselves (docs/experiments/
-        # 2026-12-17-ablation.md): the code does what the paper does there
+        # extensions that did not pay for themselves, with the keys that tuned them
+        # (docs/experiments/2026-12-17-pruning.md): the code does what the paper does
         "cca.formation_m",
         "cca.role_margin_m",
         "cca.reach_penalty",

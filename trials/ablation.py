@@ -241,23 +241,24 @@ def _pruning_section(
         "## Removing them together\n\n"
         "The rows above are one key at a time. The keys of the groups below did not pay "
         f"on their own, but with all of them at their paper values (*{name}*) the "
-        f"success rate moved by {100.0 * (row['success_rate'] - _rate(pruning, ref)):+.1f}"
+        f"success rate moved by "
+        f"{100.0 * (row['success_rate'] - together['reference_figures']['success_rate']):+.1f}"
         f" pts against the {ref} on fresh {_seeds(together)}"
         + (f" (the record: [{_md(record)}]({_md(record)}))" if record else "")
         + ": single-key removals miss how the extensions work together. So they were "
         f"added back in groups to the {name} defaults and paired with them, then judged "
         "on seeds never used to choose, by a rule fixed before that run.\n\n",
-        _table(ref, [_row(f"**{ref}**", _reference_row(pruning, ref), True), _row(name, row)]),
+        _table(ref, [_row(f"**{ref}**", together["reference_figures"], True), _row(name, row)]),
         "The groups: "
         + "; ".join(f"*{g}* ({', '.join(f'`{k}`' for k in keys)})" for g, keys in groups.items())
         + ".\n\n",
     ]
     for i, rnd in enumerate(pruning["rounds"], 1):
         out.append(f"Round {i}, {_seeds(rnd)}, each paired with {rnd['reference']}:\n\n")
-        out.append(_table(rnd["reference"], [_row(n, r) for n, r in rnd["variants"].items()]))
+        out.append(_table(rnd["reference"], _rows(rnd)))
     judged = pruning["judgement"]
     out.append(f"The rule: {pruning['rule']}. The judgement, {_seeds(judged)}:\n\n")
-    out.append(_table(judged["reference"], [_row(n, r) for n, r in judged["variants"].items()]))
+    out.append(_table(judged["reference"], _rows(judged)))
     out.append(
         "Kept: "
         + ", ".join(f"*{g}*" for g in pruning["kept"])
@@ -282,25 +283,12 @@ def _pruning_section(
     return out
 
 
-def _rate(pruning: Mapping[str, Any], ref: str) -> float:
-    return _reference_row(pruning, ref)["success_rate"]
-
-
-def _reference_row(pruning: Mapping[str, Any], ref: str) -> Mapping[str, Any]:
-    """The reference's own figures, from the per-trial record of its block."""
-    rows = pruning["per_trial"][_block(pruning["removed_together"])][ref]
-    wins = sum(1 for ok, _t in rows if ok)
-    times = [t for ok, t in rows if ok]
-    return {
-        "success_rate": wins / len(rows),
-        "success_ci": list(wilson_interval(wins, len(rows))),
-        "median_time_s": statistics.median(times) if times else None,
-    }
-
-
-def _block(block: Mapping[str, Any]) -> str:
-    first, last = block["seeds"]
-    return f"{first}-{last}"
+def _rows(block: Mapping[str, Any]) -> list[str]:
+    """A block's table rows: its reference's own figures first, then each variant
+    paired with it."""
+    ref = block["reference"]
+    rows = [_row(f"**{ref}**", block["reference_figures"], True)]
+    return rows + [_row(n, r) for n, r in block["variants"].items()]
 
 
 def _md(record: str) -> str:
@@ -340,7 +328,8 @@ def deviations_markdown(
         first, last = ablation["seeds"]
         lines.append(
             f"## The ablation\n\nSeeds {first}–{last} ({ablation['trials']} random layouts, "
-            f"never used to choose anything), time limit {ablation['time_limit_s']:g} s, "
+            f"not used to choose anything before it), time limit "
+            f"{ablation['time_limit_s']:g} s, "
             f"the defaults of commit {str(ablation.get('commit', '?'))[:7]}"
             + (f"; the record: [{_md(record)}]({_md(record)})" if record else "")
             + ". Each row is the defaults with that one key at its paper value, paired "

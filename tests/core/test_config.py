@@ -56,6 +56,10 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
         ({"sim": {"drop_probability": 1.5}}, "sim.drop_probability"),
         ({"cca": {"feasible_angle_deg": 200}}, "cca.feasible_angle_deg"),
         ({"fish": {"sharp_turn_factor": True}}, "fish.sharp_turn_factor"),
+        ({"control": {"push_line_max_deg": 91.0}}, "control.push_line_max_deg"),
+        ({"control": {"push_angle_max_deg": 90.0}}, "control.push_angle_max_deg"),
+        ({"control": {"push_line_gain": -1.0}}, "control.push_line_gain"),
+        ({"control": {"give_way_m": 0.06}}, "control.give_way_m"),  # removed
         # HSV ranges on OpenCV's scale: H 0-179, S/V 0-255, S/V low <= high
         ({"vision": {"box_hsv": [40, 80, 60, 300, 255, 255]}}, "vision.box_hsv"),
         ({"vision": {"box_front_hsv": [40, 200, 60, 85, 100, 255]}}, "vision.box_front_hsv"),

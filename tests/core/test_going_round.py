@@ -1,6 +1,6 @@
 """What the controller adds to the paper for random layouts: any face of the box, paths
-round the box through via poses, roles and faces kept near the box, a waiting fish
-holding station, a lined-up fish homing on the point, turning away from a wall."""
+round the box through via poses, roles and faces kept near the box, the paper's wait,
+turning away from a wall, path keeping."""
 
 from __future__ import annotations
 
