@@ -300,3 +300,25 @@ def test_a_path_blocked_by_the_other_fish_is_kept_while_every_fresh_plan_costs_m
     off = _control(keep_factor=0.0)
     c, _ = Controller(off)._follow(on, side, lambda: long_free, track, blocked)
     assert c.situation is Situation.FP and c.path is by_length[-1]
+
+
+def test_a_fish_at_a_wall_with_every_path_blocked_makes_room_first() -> None:
+    # 12 cm from the left wall, facing it, the box beside it: every comfortable-circle
+    # path meets the wall or the box (NFP). With make_room the fish heads for open
+    # water two comfortable radii behind its attacking point; the paper's fish follows
+    # the blocked path and avoids what it meets
+    box = Pose(1.0, 0.6, math.pi / 2.0)
+    fish = (Pose(0.12, 0.6, math.pi), Pose(3.0, 1.8, 0.0))
+    o = obs(box, fish, (3.0, 1.2))
+    d = Controller(CFG).step(o).fish[0]
+    assert d.situation is Situation.NFP
+    assert d.behaviour.startswith("make room: head behind the box")
+    paper = Controller(_control(make_room=False)).step(o).fish[0]
+    assert paper.situation is Situation.NFP and paper.behaviour.startswith("follow")
+    # the staging point is open water: two comfortable radii inside the tank, where a
+    # fish can swim its circles
+    m = 2.0 * CFG.comfortable_radius
+    for role in (Role.LEFT, Role.RIGHT):
+        x, y = Controller(CFG)._staging_point(task_regions(box, CFG).side(role))
+        assert m <= x <= CFG.tank.length_m - m and m <= y <= CFG.tank.width_m - m
+    assert m <= x <= CFG.tank.length_m - m and m <= y <= CFG.tank.width_m - m
