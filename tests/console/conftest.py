@@ -302,6 +302,19 @@ def unlock(
         seen=lambda: page_seen(page),
     )
     wait_shown_locator(page, page.get_by_role("button", name="Start", exact=True), "Start")
+    # close the "Controls unlocked" notification: it covers controls at the top right,
+    # and while the mouse is over it (a click on what lies beneath moves it there) it
+    # does not close by itself
+    # (sent right after the controls; if it has come and gone already, nothing to do)
+    note = page.locator(".mantine-Notification-root", has_text="Controls unlocked")
+    try:
+        note.wait_for(state="visible", timeout=GUARD_MS)
+    except Exception as e:
+        if type(e).__name__ != "TimeoutError":
+            raise
+        return
+    note.locator("button").first.click()
+    wait_shown_locator(page, note, "the notification closed", state="detached")
 
 
 def world_to_page(

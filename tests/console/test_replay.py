@@ -385,6 +385,20 @@ def test_scrubbing_shows_the_logged_box_pose_at_that_time(
         box.press("Enter")
         st = snapshot(player, lambda s, k=k: s.index == k, f"the replay at tick {k} ({t} s)")
         assert st.time_s == pytest.approx(t)
+
+        def typed(box=box) -> float | None:
+            try:
+                return float(box.input_value())
+            except ValueError:
+                return None
+
+        # the next scrub is typed once the page's box shows the server's time (typing
+        # into a field the server is rewriting would mix the two)
+        wait_until(
+            lambda t=t, typed=typed: typed() is not None and abs(typed() - t) < 1e-6,
+            f"the page's time box showing {t} s",
+            seen=typed,
+        )
         logged = log.ticks[k].truth[0]  # type: ignore[index]
         wait_until(
             lambda logged=logged: math.dist(box_in_page(page), logged.xy) < 2e-3,

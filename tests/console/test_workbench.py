@@ -441,9 +441,12 @@ class _FakeBatch:
         self.lock = threading.Lock()
         self.go = threading.Event()
         """Trials wait for this (so a test can look at a running evaluation)."""
+        self.entered = threading.Event()
+        """Set when a chunk has started (the evaluator's thread is inside the batch)."""
 
     def __call__(self, config: Any, trials: int, seed: int, workers: int, progress: Any,
                  time_limit_s: float | None) -> Any:  # fmt: skip
+        self.entered.set()
         assert self.go.wait(GUARD_S), "the test never let the trials run"
         tag = config.fuzzy.defuzz
         with self.lock:
@@ -509,6 +512,8 @@ def test_cancel_stops_after_the_chunk_under_way() -> None:
     batch = _FakeBatch()
     ev = Evaluator(Config.default(), workers=2, chunk=4, batch=batch)
     assert ev.start(FuzzyConfig(defuzz="centroid"), FuzzyConfig(), trials=20, seed=0)
+    # cancel once the first chunk is under way (before that, nothing would finish)
+    assert batch.entered.wait(GUARD_S), "the evaluation never started its first chunk"
     ev.cancel()
     batch.go.set()
     s = ev.wait(GUARD_S)
