@@ -10,6 +10,7 @@ was expected and what was seen instead.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import socket
@@ -161,17 +162,31 @@ def page_seen(page: Any) -> str:
     return f"/shown {shown}; page text {text[:600]!r}"
 
 
-def wait_js(page: Any, js: str, what: str, arg: Any = None) -> Any:
-    """Wait until the page function ``js`` (given ``arg``) returns something truthy."""
+def is_timeout(e: BaseException) -> bool:
+    """Whether ``e`` is Playwright's TimeoutError (its class is not exported alike in
+    the sync and async APIs, so it is told by name)."""
+    return type(e).__name__ == "TimeoutError"
+
+
+@contextlib.contextmanager
+def page_guard(page: Any, what: str) -> Iterator[None]:
+    """Turn a Playwright wait's timeout (at the hang guard) into a failure that says
+    what was expected and what the page shows."""
     try:
-        return page.wait_for_function(js, arg=arg, timeout=GUARD_MS, polling=50).json_value()
+        yield
     except Exception as e:
-        if type(e).__name__ != "TimeoutError":
+        if not is_timeout(e):
             raise
         raise AssertionError(
             f"waited {GUARD_S:g} s (hang guard) for the page to show {what}; "
             f"it shows {page_seen(page)}"
         ) from None
+
+
+def wait_js(page: Any, js: str, what: str, arg: Any = None) -> Any:
+    """Wait until the page function ``js`` (given ``arg``) returns something truthy."""
+    with page_guard(page, what):
+        return page.wait_for_function(js, arg=arg, timeout=GUARD_MS, polling=50).json_value()
 
 
 def wait_text(page: Any, text: str, what: str | None = None, *, exact: bool = False) -> None:
@@ -181,15 +196,8 @@ def wait_text(page: Any, text: str, what: str | None = None, *, exact: bool = Fa
 
 def wait_shown_locator(page: Any, locator: Any, what: str, state: str = "visible") -> None:
     """Wait until a Playwright locator is in ``state``."""
-    try:
+    with page_guard(page, f"{what} ({state})"):
         locator.wait_for(state=state, timeout=GUARD_MS)
-    except Exception as e:
-        if type(e).__name__ != "TimeoutError":
-            raise
-        raise AssertionError(
-            f"waited {GUARD_S:g} s (hang guard) for the page to show {what} ({state}); "
-            f"it shows {page_seen(page)}"
-        ) from None
 
 
 def shown(page: Any) -> dict[str, Any] | None:
@@ -310,7 +318,7 @@ def unlock(
     try:
         note.wait_for(state="visible", timeout=GUARD_MS)
     except Exception as e:
-        if type(e).__name__ != "TimeoutError":
+        if not is_timeout(e):
             raise
         return
     note.locator("button").first.click()

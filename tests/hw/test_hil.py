@@ -177,6 +177,14 @@ def _emulator(*prefix: str) -> subprocess.Popen[str]:
     )
 
 
+def _stop(proc: subprocess.Popen[str], sig: int) -> None:
+    """Send ``sig`` and wait for the emulator to end by itself, with exit status 0."""
+    proc.send_signal(sig)
+    proc.wait(timeout=GUARD_S)  # stdout is the reader thread's
+    assert proc.stderr is not None
+    assert proc.returncode == 0, proc.stderr.read()
+
+
 def test_emulate_fish_command_on_a_new_pty() -> None:
     proc = _emulator()
     try:
@@ -191,13 +199,10 @@ def test_emulate_fish_command_on_a_new_pty() -> None:
         # the emulator's status lines publish what it has seen
         lines.until("a status line counting the malformed frame", lambda s: "malformed 1" in s)
         radio.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=GUARD_S)  # stdout is the reader thread's
+        _stop(proc, signal.SIGINT)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.stderr is not None
-    assert proc.returncode == 0, proc.stderr.read()
     assert "gears 8/7/0" in "".join(lines.seen)
     assert "stopped: 40 frames, 1 malformed" in lines.rest()
 
@@ -212,13 +217,10 @@ def test_emulate_fish_stops_on_a_signal_even_started_with_sigint_ignored(sig) ->
         lines = _Lines(proc)
         lines.until("the listening line", lambda s: s.startswith("emulated fish listening"))
         lines.until("a status line (serving)", lambda s: s.startswith("t="))
-        proc.send_signal(sig)
-        proc.wait(timeout=GUARD_S)  # stdout is the reader thread's
+        _stop(proc, sig)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.stderr is not None
-    assert proc.returncode == 0, proc.stderr.read()
     assert "stopped: 0 frames" in lines.rest()
 
 
