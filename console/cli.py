@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "trial": "console.cmd_trial:run_trial",
     "batch": "console.cmd_trial:run_batch",
     "ablate": "console.cmd_trial:run_ablate",
+    "tune": "console.cmd_tune:run",
     "console": "console.app:run",
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
@@ -44,6 +45,19 @@ def _common(p: argparse.ArgumentParser) -> None:
         default="defaults",
         help="the base configuration: the project's defaults, or the paper's own method "
         "(every extension at its paper value, docs/deviations.md)",
+    )
+
+
+def _cluster(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, help="local worker processes")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run the trials on a Dask cluster (tcp://HOST:PORT) instead of local processes",
+    )
+    p.add_argument(
+        "--scheduler-file", metavar="FILE", default=None, help="a Dask scheduler file instead"
     )
 
 
@@ -96,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--trials", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=None)
+    _cluster(p)
     p.add_argument("--json", action="store_true")
     p.add_argument(
         "--diagnose",
@@ -111,9 +125,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=400, help="random layouts per variant")
     p.add_argument("--seed", type=int, default=20000, help="first seed (the record's: 20000)")
     p.add_argument("--keys", default=None, help="comma-separated keys (default: every one)")
-    p.add_argument("--workers", type=int, default=None)
+    _cluster(p)
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", metavar="JSON", help="also write the JSON here (atomically)")
+
+    p = sub.add_parser(
+        "tune",
+        help="search the fuzzy sets and gains against the simulator; validate on held-out layouts",
+    )
+    _common(p)
+    p.add_argument(
+        "--space",
+        default="fuzzy",
+        metavar="fuzzy|control|all|FILE.toml",
+        help="what to tune (default fuzzy: every breakpoint of both controllers' sets)",
+    )
+    p.add_argument("--budget", type=int, default=48, help="candidates to evaluate (48)")
+    p.add_argument(
+        "--trials-per-candidate", type=int, default=50, metavar="K", help="layouts per candidate"
+    )
+    p.add_argument("--seed", type=int, default=100_000, help="first training seed (100000)")
+    p.add_argument("--holdout", type=int, default=400, metavar="M", help="held-out layouts (400)")
+    p.add_argument(
+        "--holdout-seed", type=int, default=None, help="first held-out seed (default seed+1000000)"
+    )
+    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds per trial")
+    p.add_argument("--study", metavar="DIR", default=None, help="study folder (runs/tune-<date>)")
+    p.add_argument("--storage", metavar="URL", default=None, help="an Optuna storage URL instead")
+    p.add_argument("--resume", action="store_true", help="continue the study in --study")
+    p.add_argument("--name", default=None, help="preset name for the result (tuned-<date>)")
+    p.add_argument("--force", action="store_true", help="replace a preset of that name")
+    p.add_argument("--list-space", action="store_true", help="print the space and exit")
+    _cluster(p)
+    p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("console", help="start the operator console (browser)")
     _common(p)
@@ -156,6 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     module_name, func_name = COMMANDS[args.command].split(":")
     func = getattr(importlib.import_module(module_name), func_name)
     from hw.radio import HardwareError
+    from trials.executor import PoolError
 
     try:
         return int(func(args) or 0)
@@ -164,6 +209,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except HardwareError as e:
         print(f"boxfish: hardware: {e}", file=sys.stderr)
+        return 2
+    except PoolError as e:
+        print(f"boxfish: cluster: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -17,9 +17,10 @@ from core.config import Config
 from core.scenarios import resolve
 
 if TYPE_CHECKING:
+    from trials.executor import TrialPool
     from trials.results import TrialResult
 
-__all__ = ["run_ablate", "run_batch", "run_trial"]
+__all__ = ["run_ablate", "run_batch", "run_trial", "trial_pool"]
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -138,22 +139,41 @@ class _Progress:
         self._stream.flush()
 
 
+def trial_pool(args: argparse.Namespace, *, nice: int = 0) -> TrialPool:
+    """Where a command's trials run: ``--scheduler`` / ``--scheduler-file`` (a Dask
+    cluster) or ``--workers`` local processes.
+
+    Raises:
+        PoolError: the scheduler does not answer, or has no worker (one line).
+    """
+    from trials.executor import TrialPool
+
+    return TrialPool(
+        getattr(args, "workers", None),
+        scheduler=getattr(args, "scheduler", None),
+        scheduler_file=getattr(args, "scheduler_file", None),
+        nice=nice,
+    )
+
+
 def run_batch(args: argparse.Namespace) -> int:
-    """Run ``--trials`` random trials in ``--workers`` processes; print the aggregate."""
+    """Run ``--trials`` random trials in ``--workers`` processes (or on a Dask cluster);
+    print the aggregate."""
     from trials.batch import run_batch as batch
 
     config = _config(args)
     if args.trials < 1:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2
-    result = batch(
-        config,
-        args.trials,
-        seed=args.seed,
-        workers=args.workers,
-        progress=_Progress(sys.stderr),
-        diagnose=bool(args.diagnose),
-    )
+    with trial_pool(args) as pool:
+        result = batch(
+            config,
+            args.trials,
+            seed=args.seed,
+            progress=_Progress(sys.stderr),
+            diagnose=bool(args.diagnose),
+            pool=pool,
+        )
     diag = result.diagnostics(config.cca.goal_radius_m)
     if args.json:
         out = result.to_json()
@@ -196,14 +216,15 @@ def run_ablate(args: argparse.Namespace) -> int:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2
     keys = [k.strip() for k in args.keys.split(",") if k.strip()] if args.keys else None
-    out = run_ablation(
-        config,
-        seed=args.seed,
-        trials=args.trials,
-        keys=keys,
-        workers=args.workers,
-        progress=_Progress(sys.stderr),
-    )
+    with trial_pool(args) as pool:
+        out = run_ablation(
+            config,
+            seed=args.seed,
+            trials=args.trials,
+            keys=keys,
+            progress=_Progress(sys.stderr),
+            pool=pool,
+        )
     out = {"command": " ".join(["boxfish", *sys.argv[1:]]), **out}
     text = json.dumps(out, indent=1)
     if args.out:

@@ -61,6 +61,7 @@ __all__ = [
     "method_config",
     "paper_value",
     "save_config",
+    "tune_range",
     "with_key",
     "with_paper_method",
     # re-exported: ConfigError from core.errors, the fuzzy specs of the schema's [fuzzy]
@@ -92,7 +93,14 @@ NOT_IN_PAPER: Any = _NotInPaper()
 not give), or of a key that only tunes another extension (its ``requires``)."""
 
 
-def extension(default: Any, *, paper: Any, why: str, requires: str | None = None) -> Any:
+def extension(
+    default: Any,
+    *,
+    paper: Any,
+    why: str,
+    requires: str | None = None,
+    tune: tuple[float, float] | None = None,
+) -> Any:
     """A configuration key that goes beyond Section III of the paper.
 
     Args:
@@ -102,8 +110,21 @@ def extension(default: Any, *, paper: Any, why: str, requires: str | None = None
         why: one line: why the project differs (``docs/deviations.md`` lists it).
         requires: the key whose extension this one tunes (it does nothing while that
             one is at its paper value).
+        tune: the range ``boxfish tune`` may search the key in (its ``control`` space,
+            :mod:`trials.space`); None = not tunable. Every value in it is valid.
     """
-    return field(default=default, metadata={"paper": paper, "why": why, "requires": requires})
+    return field(
+        default=default,
+        metadata={"paper": paper, "why": why, "requires": requires, "tune": tune},
+    )
+
+
+def tune_range(section: type, name: str) -> tuple[float, float] | None:
+    """The range ``boxfish tune`` may search ``section.name`` in, or None."""
+    for f in dataclasses.fields(section):
+        if f.name == name:
+            return f.metadata.get("tune")
+    raise KeyError(name)
 
 
 def paper_value(section: type, name: str) -> Any:
@@ -394,21 +415,31 @@ class ControlConfig:
     )
     """Control ticks per second."""
     lookahead_m: float = extension(
-        0.10, paper=NOT_IN_PAPER, why="the paper does not say how a path is tracked"
+        0.10,
+        paper=NOT_IN_PAPER,
+        why="the paper does not say how a path is tracked",
+        tune=(0.05, 0.25),
     )
     """Pure-pursuit look-ahead distance along the planned path [m]."""
     heading_gain: float = extension(
-        1.5, paper=NOT_IN_PAPER, why="B_SYN adjusts the heads toward the box orientation"
+        1.5,
+        paper=NOT_IN_PAPER,
+        why="B_SYN adjusts the heads toward the box orientation",
+        tune=(0.5, 4.0),
     )
     """B_SYN heading correction: turn rate per rad of heading error [1/s]."""
     approach_speed_min_m_s: float = extension(
         0.05,
         paper=0.0,
         why="an approaching fish must keep moving; the sync controller's S set peaks lower",
+        tune=(0.02, 0.08),
     )
     """Slowest speed a fish approaching its point is commanded [m/s]."""
     nfad_speed_m_s: float = extension(
-        0.08, paper=NOT_IN_PAPER, why="B_NFAD swims out of the region at some speed"
+        0.08,
+        paper=NOT_IN_PAPER,
+        why="B_NFAD swims out of the region at some speed",
+        tune=(0.04, 0.15),
     )
     """Speed of B_NFAD while leaving the attacking region [m/s]."""
     turn_for_seen_speed: bool = extension(
@@ -422,6 +453,7 @@ class ControlConfig:
         0.5,
         paper=0.0,
         why="for a turn, pushers aim away from it, like a tug swinging a stern",
+        tune=(0.0, 1.5),
     )
     """B_SYN: both pushing fish aim this many rad per rad of theta off the box heading,
     to the side away from the turn, up to ``push_angle_max_deg``; 0 = along the box
@@ -431,6 +463,7 @@ class ControlConfig:
         paper=NOT_IN_PAPER,
         why="friction at the face holds a head up to about atan(friction) off its normal",
         requires="control.push_angle_gain",
+        tune=(5.0, 40.0),
     )
     """The most a pushing fish aims off the box heading for the turn [deg]."""
     push_line_gain: float = extension(
@@ -438,6 +471,7 @@ class ControlConfig:
         paper=0.0,
         why="a head that slides along the face to the centre pushes through the box's "
         "centre and no longer turns it",
+        tune=(0.0, 10.0),
     )
     """B_SYN: a pushing head aims this many rad per metre it is off its attacking
     point's line back toward it (at most ``push_line_max_deg``) [rad/m]; 0 = no
@@ -447,12 +481,14 @@ class ControlConfig:
         paper=NOT_IN_PAPER,
         why="the most a head turns off the box heading to regain its line",
         requires="control.push_line_gain",
+        tune=(10.0, 80.0),
     )
     """B_SYN aims at most this far off the box heading to get back onto the line [deg]."""
     contact_gain: float = extension(
         1.0,
         paper=0.0,
         why="the slower pusher falls behind the face while the box turns; it catches up",
+        tune=(0.0, 3.0),
     )
     """B_SYN: extra speed per metre a pushing head has fallen behind the rear face
     [1/s]; 0 = none."""

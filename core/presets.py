@@ -1,7 +1,12 @@
-"""Fuzzy-tuning presets: named TOML files holding a ``[fuzzy]`` table.
+"""Tuning presets: named TOML files holding a ``[fuzzy]`` table, and optionally
+``[control]`` keys and a ``[provenance]`` record.
 
-A preset is the fuzzy part of a configuration (defuzzification, sets, rules), saved
-by the console's fuzzy workbench and loaded by ``--preset NAME``. Files are validated
+A preset is the tuning part of a configuration: the fuzzy controllers (defuzzification,
+sets, rules), saved by the console's fuzzy workbench, and the control gains a
+``boxfish tune`` search changed (only those keys; the rest of ``[control]`` stays as the
+config has it). ``--preset NAME`` loads one over the configuration everywhere.
+``[provenance]`` says where a tuned preset came from (space, budget, seeds, train and
+held-out figures, p-value, commit); it is carried, never applied. Files are validated
 with the one config schema before anything uses them and written atomically.
 """
 
@@ -10,9 +15,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
-from core.config import Config, ConfigError, FuzzyConfig, _build, config_to_dict
+from core.config import Config, ConfigError, FuzzyConfig, _build, config_from_dict, config_to_dict
 from core.tomlfile import in_file, read_toml, write_toml_atomic
 
 __all__ = [
@@ -21,6 +28,7 @@ __all__ = [
     "list_presets",
     "load_run_config",
     "load_preset",
+    "load_provenance",
     "preset_path",
     "save_preset",
 ]
@@ -42,29 +50,60 @@ def load_preset(
     name: str, presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR
 ) -> FuzzyConfig:
     """Read and validate a preset; raises ConfigError naming the key on any problem."""
+    return _read(name, presets_dir)[0]
+
+
+_KNOWN = ("fuzzy", "control", "name", "note", "provenance")
+
+
+def _read(
+    name: str, presets_dir: str | os.PathLike[str]
+) -> tuple[FuzzyConfig, dict[str, Any], dict[str, Any]]:
     p = preset_path(name, presets_dir)
     data = read_toml(p, "preset", key="preset")
-    unknown = set(data) - {"fuzzy", "name", "note"}
+    unknown = set(data) - set(_KNOWN)
     if unknown:
         raise ConfigError(
-            sorted(unknown)[0], f"unknown key in preset {p} (known: fuzzy, name, note)"
+            sorted(unknown)[0], f"unknown key in preset {p} (known: {', '.join(_KNOWN)})"
         )
     if "fuzzy" not in data:
         raise ConfigError("fuzzy", f"preset {p} has no [fuzzy] table")
+    control = data.get("control", {})
+    provenance = data.get("provenance", {})
+    for key, table in (("control", control), ("provenance", provenance)):
+        if not isinstance(table, dict):
+            raise ConfigError(key, f"preset {p}: {key} must be a table")
     try:
         fuzzy = _build(FuzzyConfig, data["fuzzy"], "fuzzy", FuzzyConfig())
         fuzzy.validate("fuzzy")
+        # the control keys are checked against the schema (names and values) here
+        config_from_dict({"control": control})
     except ConfigError as e:
         raise in_file(e, p, "preset") from None
-    return fuzzy
+    return fuzzy, control, provenance
+
+
+def load_provenance(
+    name: str, presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR
+) -> dict[str, Any]:
+    """A preset's ``[provenance]`` record ({} for a preset saved by hand)."""
+    return _read(name, presets_dir)[2]
 
 
 def apply_preset(
     config: Config, name: str, presets_dir: str | os.PathLike[str] | None = None
 ) -> Config:
-    """``config`` with its fuzzy tuning replaced by preset ``name``."""
+    """``config`` with its fuzzy tuning replaced by preset ``name`` and the preset's
+    ``[control]`` keys (if any) set."""
     folder = presets_dir if presets_dir is not None else config.console.presets_dir
-    return dataclasses.replace(config, fuzzy=load_preset(name, folder)).validate()
+    fuzzy, control, _ = _read(name, folder)
+    config = dataclasses.replace(config, fuzzy=fuzzy)
+    if control:
+        try:
+            config = config_from_dict({"control": control}, base=config)
+        except ConfigError as e:
+            raise in_file(e, preset_path(name, folder), "preset") from None
+    return config.validate()
 
 
 def save_preset(
@@ -73,14 +112,40 @@ def save_preset(
     presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR,
     *,
     note: str = "",
+    control: Mapping[str, Any] | None = None,
+    provenance: Mapping[str, Any] | None = None,
+    force: bool = True,
 ) -> Path:
-    """Validate and write a preset atomically; returns its path."""
+    """Validate and write a preset atomically; returns its path.
+
+    Args:
+        fuzzy: the fuzzy tuning.
+        name: the preset's name (or a .toml path).
+        presets_dir: the folder of named presets.
+        note: one line saying what it is.
+        control: ``[control]`` keys to carry (validated with the schema).
+        provenance: where it came from (plain TOML data; carried, not applied).
+        force: replace an existing preset; False refuses one.
+
+    Raises:
+        ConfigError: a bad tuning or key, or (``force=False``) a preset of that name
+            exists.
+    """
     fuzzy.validate("fuzzy")
     p = preset_path(name, presets_dir)
+    if not force and p.exists():
+        raise ConfigError(
+            "preset", f"preset {name!r} exists ({p}): pass --force or choose another name"
+        )
     doc: dict = {"name": name}
     if note:
         doc["note"] = note
     doc["fuzzy"] = config_to_dict(fuzzy)
+    if control:
+        config_from_dict({"control": dict(control)})
+        doc["control"] = dict(control)
+    if provenance:
+        doc["provenance"] = dict(provenance)
     write_toml_atomic(doc, p)
     return p
 

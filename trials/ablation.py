@@ -24,6 +24,7 @@ from typing import Any
 
 from core.config import Config, Extension, extensions, with_key, with_paper_method
 from trials.batch import Progress, TrialTask, run_trials
+from trials.executor import TrialPool
 from trials.results import TrialResult
 from trials.stats import mcnemar_exact, wilson_interval
 
@@ -110,8 +111,10 @@ def run_ablation(
     workers: int | None = None,
     progress: Progress | None = None,
     time_limit_s: float | None = None,
+    pool: TrialPool | None = None,
 ) -> dict[str, Any]:
-    """Run the ablation (every variant on seeds ``seed .. seed + trials - 1``).
+    """Run the ablation (every variant on seeds ``seed .. seed + trials - 1``), on
+    ``pool`` (:func:`trials.batch.run_trials`) or ``workers`` local processes.
 
     Returns:
         A JSON-ready dict: ``seeds``, ``time_limit_s``, ``variants`` (per name: the key,
@@ -126,7 +129,7 @@ def run_ablation(
     variants = ablation_variants(base, keys)
     seeds = list(range(seed, seed + trials))
     tasks = [TrialTask(v.config, s, time_limit_s) for v in variants for s in seeds]
-    results = run_trials(tasks, workers=workers, progress=progress)
+    results = run_trials(tasks, workers=workers, progress=progress, pool=pool)
     by: dict[str, list[TrialResult]] = {}
     for k, v in enumerate(variants):
         by[v.name] = results[k * trials : (k + 1) * trials]

@@ -4,8 +4,9 @@ Trial ``i`` of a batch from seed ``S`` is the ``random`` scenario drawn with see
 ``S + i`` in a world seeded ``S + i``, run by :func:`trials.episode.run_trial`: the
 results do not depend on how many workers ran them (only the wall time and the
 real-time factors do). :func:`run_trials` is the seam every many-trial job goes
-through — a batch, the workbench's Evaluate, an ablation — so that they share one pool
-of worker processes per call and one definition of a trial.
+through — a batch, the workbench's Evaluate, an ablation, a tuning run — so that they
+share one definition of a trial and one executor (:class:`trials.executor.TrialPool`:
+local worker processes or a Dask cluster).
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 
 from core.config import Config
 from core.scenarios import resolve
 from core.world import ControllerFactory
 from trials.episode import run_trial
+from trials.executor import TrialPool
 from trials.results import BatchResult, TrialResult
 
 __all__ = ["TrialTask", "run_batch", "run_task", "run_trials"]
@@ -54,48 +55,27 @@ def run_task(task: TrialTask) -> TrialResult:
     )
 
 
-def _workers(workers: int | None) -> int:
-    return (os.cpu_count() or 1) if workers is None else workers
-
-
 def run_trials(
     tasks: Sequence[TrialTask],
     *,
     workers: int | None = None,
     progress: Progress | None = None,
+    pool: TrialPool | None = None,
 ) -> list[TrialResult]:
-    """Run every task, in ``workers`` processes; the results in task order.
+    """Run every task; the results in task order.
 
     Args:
         tasks: what to run.
-        workers: worker processes; None = one per CPU; 1 or less runs here, in order.
+        workers: local worker processes when no ``pool`` is given; None = one per CPU;
+            1 or less runs here, in order.
         progress: called after each finished trial (in the calling thread).
+        pool: where to run them (:class:`trials.executor.TrialPool`: local processes
+            or a Dask cluster); default a local pool of ``workers`` for this call.
     """
-    n = len(tasks)
-    results: list[TrialResult | None] = [None] * n
-    n_workers = _workers(workers)
-    if n_workers <= 1 or n <= 1:
-        for i, task in enumerate(tasks):
-            r = run_task(task)
-            results[i] = r
-            if progress is not None:
-                progress(i + 1, n, r)
-    else:
-        with ProcessPoolExecutor(max_workers=min(n_workers, n)) as pool:
-            pending: dict[Future[TrialResult], int] = {
-                pool.submit(run_task, task): i for i, task in enumerate(tasks)
-            }
-            done = 0
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    i = pending.pop(fut)
-                    r = fut.result()
-                    results[i] = r
-                    done += 1
-                    if progress is not None:
-                        progress(done, n, r)
-    return [r for r in results if r is not None]
+    if pool is not None:
+        return pool.run(tasks, progress)
+    with TrialPool(min(workers or os.cpu_count() or 1, max(1, len(tasks)))) as own:
+        return own.run(tasks, progress)
 
 
 def run_batch(
@@ -108,6 +88,7 @@ def run_batch(
     time_limit_s: float | None = None,
     controller_factory: ControllerFactory | None = None,
     diagnose: bool = False,
+    pool: TrialPool | None = None,
 ) -> BatchResult:
     """Run ``trials`` random trials from ``seed`` and aggregate them.
 
@@ -120,6 +101,7 @@ def run_batch(
         time_limit_s: per-trial time limit [s]; default ``config.episode.time_limit_s``.
         controller_factory: as in :func:`trials.episode.run_trial`; must be picklable.
         diagnose: as in :func:`trials.episode.run_trial` (each result's ``diagnostics``).
+        pool: where to run them (:func:`run_trials`).
 
     Raises:
         ValueError: ``trials`` < 1.
@@ -131,5 +113,5 @@ def run_batch(
         TrialTask(config, seed + i, time_limit_s, controller_factory, diagnose)
         for i in range(trials)
     ]
-    results = run_trials(tasks, workers=workers, progress=progress)
+    results = run_trials(tasks, workers=workers, progress=progress, pool=pool)
     return BatchResult.aggregate(seed, results, time.perf_counter() - wall0)
