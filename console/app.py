@@ -32,6 +32,7 @@ from console.snapshot import Snapshot, WorldKind
 from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
+from trials.executor import TrialPool
 
 __all__ = ["Console", "run"]
 
@@ -73,6 +74,7 @@ class Console:
         preset: str | None = None,
         config_path: str | None = None,
         replay: ReplayLog | None = None,
+        pool: TrialPool | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -89,6 +91,7 @@ class Console:
             config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
         )
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
+        self.pool = pool
         try:
             self._build(config, preset, config_path, replay)
         except BaseException:
@@ -120,7 +123,26 @@ class Console:
         self.hwview = HardwareView(
             self.server, self.session, self.panel, self.scene, config, config_path=config_path
         )
-        self.workbench = Workbench(self.server, self.session, self.panel, config, preset=preset)
+        evaluator = autotuner = None
+        if self.pool is not None:  # --scheduler: Evaluate and Auto-tune run on the cluster
+            from functools import partial
+
+            from console.autotune import AutoTuner
+            from console.tuning import Evaluator
+            from trials.batch import run_batch
+
+            shared = self.pool
+            evaluator = Evaluator(config, batch=partial(run_batch, pool=shared))
+            autotuner = AutoTuner(lambda: shared, own_pool=False)
+        self.workbench = Workbench(
+            self.server,
+            self.session,
+            self.panel,
+            config,
+            preset=preset,
+            evaluator=evaluator,
+            autotuner=autotuner,
+        )
         self._stop = threading.Event()
         self.frame_ms: list[float] = []
         """Server time of the most recent rendered frames [ms] (last 300)."""
@@ -177,6 +199,8 @@ class Console:
         self.session.close()
         self._render_thread.join(2.0)
         self.server.stop()
+        if self.pool is not None:
+            self.pool.close()
 
 
 def _config_from_args(args: argparse.Namespace) -> Config:
@@ -224,6 +248,12 @@ def run(args: argparse.Namespace) -> int:
     # server serves (inside Console()) to the end. The first one only sets a flag that
     # this thread polls: a KeyboardInterrupt raised by the handler can land in code that
     # swallows it (an import's lock callback) and leave the console serving.
+    pool = None
+    if getattr(args, "scheduler", None) or getattr(args, "scheduler_file", None):
+        from console.cmd_trial import trial_pool
+
+        pool = trial_pool(args)  # a scheduler that does not answer: one line, exit 2
+        print(f"boxfish console: Evaluate and Auto-tune run on {pool.describe()}")
     interrupts = _Interrupts()
     previous = {sig: signal.signal(sig, interrupts) for sig in (signal.SIGINT, signal.SIGTERM)}
     console: Console | None = None
@@ -237,6 +267,7 @@ def run(args: argparse.Namespace) -> int:
             preset=args.preset or None,
             config_path=args.config,
             replay=replay,
+            pool=pool,
         )
         if console.port != cc.port:
             print(f"boxfish console: port {cc.port} was busy, using {console.port}")
@@ -258,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
             print("\nboxfish console: stopping the fish and shutting down", flush=True)
         if console is not None:
             console.close()
+        elif pool is not None:
+            pool.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0

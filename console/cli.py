@@ -92,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--vision", action="store_true", help="also time vision on 1280x720 rendered frames"
     )
     p.add_argument("--frames", type=int, default=200, help="rendered frames per vision mode")
+    p.add_argument(
+        "--executors",
+        action="store_true",
+        help="also time a batch on local processes and on a local Dask cluster, side by side",
+    )
+    p.add_argument("--executor-trials", type=int, default=200, help="trials per executor batch")
+    p.add_argument("--rounds", type=int, default=3, help="rounds of the executor comparison")
 
     p = sub.add_parser("trial", help="run one simulated trial headless")
     _common(p)
@@ -169,6 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--passphrase", default=None, help="operator passphrase")
     p.add_argument(
         "--replay", metavar="FILE", help="replay a `boxfish trial --log` file, not a live world"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run Evaluate and Auto-tune on a Dask cluster (tcp://HOST:PORT)",
+    )
+    p.add_argument(
+        "--scheduler-file", metavar="FILE", default=None, help="a Dask scheduler file instead"
     )
 
     p = sub.add_parser("emulate-fish", help="drive simulated fish from radio frames on a port")

@@ -129,6 +129,12 @@ def run(args: argparse.Namespace) -> int:
         from console.render_bench import bench_render
 
         result["console_render"] = bench_render(config, frames=300)
+    if args.executors:
+        from trials.executor_bench import bench_executors
+
+        result["executors"] = bench_executors(
+            config, trials=max(1, int(args.executor_trials)), rounds=max(1, int(args.rounds))
+        )
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from console.snapshot import Speed, WorldKind
-from core.config import ConfigError, VisionConfig
+from core.config import ConfigError, ControlConfig, VisionConfig
 from core.fuzzy import FuzzyController
 from core.geometry import Pose
 from core.world import PoseTarget
@@ -32,6 +32,7 @@ __all__ = [
     "Reset",
     "SaveCamera",
     "SelectWorld",
+    "SetControl",
     "SetCorners",
     "SetFuzzy",
     "SetGoal",
@@ -118,6 +119,15 @@ class SetFuzzy:
     push: FuzzyController | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class SetControl:
+    """Replace the controller's control gains (``[control]``, validated): the Fuzzy
+    tab's Auto-tune applying a candidate. From the controller's next tick; kept for the
+    trials that follow (the session's configuration changes too)."""
+
+    control: ControlConfig
+
+
 HSV_NAMES = (
     "fish_head_hsv/0",
     "fish_tail_hsv/0",
@@ -201,6 +211,7 @@ Command = (
     | StopAll
     | SelectWorld
     | SetFuzzy
+    | SetControl
     | SetHsv
     | SetVisionMode
     | SetCorners

@@ -51,6 +51,7 @@ from console.commands import (
     Reset,
     SaveCamera,
     SelectWorld,
+    SetControl,
     SetCorners,
     SetFuzzy,
     SetGoal,
@@ -89,6 +90,7 @@ from core.world import (
     Posable,
     Retunable,
     Scenario,
+    TakesGains,
     World,
 )
 from hw.capabilities import HasCamera
@@ -566,6 +568,16 @@ class Session:
                 raise ConfigError("fuzzy", "this controller cannot be retuned while running")
             self._controller.set_fuzzy(sync=cmd.sync, push=cmd.push)
             self._message = "fuzzy tuning replaced"
+            if not self._running():
+                self._preview()
+            return
+        if isinstance(cmd, SetControl):
+            cmd.control.validate("control")
+            if not isinstance(self._controller, TakesGains):
+                raise ConfigError("control", "this controller cannot take new gains while running")
+            self._controller.set_control(cmd.control)
+            self.config = self.config.replace(control=cmd.control)
+            self._message = "control gains replaced"
             if not self._running():
                 self._preview()
             return

@@ -317,6 +317,11 @@ class Tuning:
                 spec = replace_consequent(spec, i, output, label, key=f"fuzzy.{name}")
         return self._with(**{name: spec})
 
+    def with_fuzzy(self, fuzzy: FuzzyConfig) -> Tuning:
+        """The whole fuzzy tuning replaced, as an edit (a tuned candidate applied)."""
+        fuzzy.validate("fuzzy")
+        return dataclasses.replace(self, fuzzy=fuzzy, revision=self.revision + 1)
+
     def with_defuzz(self, method: str) -> Tuning:
         if method not in DEFUZZ_METHODS:
             raise ConfigError("fuzzy.defuzz", f"must be one of {DEFUZZ_METHODS}, got {method!r}")

@@ -48,6 +48,8 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.autotune import AutoTuner
+from console.autotune_view import AutoTuneView
 from console.commands import SetFuzzy
 from console.panel import Panel
 from console.session import Session
@@ -190,6 +192,8 @@ class Workbench:
             ``config.console.presets_dir`` the presets folder.
         preset: the preset ``config.fuzzy`` came from (``--preset``), if any.
         evaluator: runs evaluations (default: :class:`~console.tuning.Evaluator`).
+        autotuner: runs the Auto-tune searches (default:
+            :class:`~console.autotune.AutoTuner`).
         plot_hz: refresh rate of the rule viewer and the markers [Hz].
 
     Attributes:
@@ -207,6 +211,7 @@ class Workbench:
         *,
         preset: str | None = None,
         evaluator: Evaluator | None = None,
+        autotuner: AutoTuner | None = None,
         plot_hz: float = PLOT_HZ,
     ) -> None:
         self.server = server
@@ -215,6 +220,7 @@ class Workbench:
         self.config = config
         self.presets_dir = config.console.presets_dir
         self.evaluator = evaluator if evaluator is not None else Evaluator(config)
+        self.autotuner = autotuner if autotuner is not None else AutoTuner()
         self.evaluate_time_limit_s: float | None = None
         self.refusals: list[tuple[int | None, str]] = []
         self._plot_period = 1.0 / plot_hz
@@ -246,6 +252,7 @@ class Workbench:
         self._controllers = self._tuning.controllers()
 
         self._build_shared()
+        self.autotune = AutoTuneView(self, self.autotuner)
         panel.operator_hooks.append(self._on_operator)  # on connect and on unlocking
         server.on_client_connect(self._on_any_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -275,6 +282,7 @@ class Workbench:
         self._closing.set()
         self._surface_due.set()
         self.evaluator.close()
+        self.autotuner.close()
 
     # --- shared GUI --------------------------------------------------------------------
     def _build_shared(self) -> None:
@@ -417,6 +425,7 @@ class Workbench:
             # built whole, then published (the render thread takes the same lock); a
             # failure is logged at the panel's operator-hook boundary
             ed = self._build_tools(client)
+            self.autotune.build(client)
             for name in CONTROLLERS:
                 self._build_controller_editors(ed, name)
             self._editors[client.client_id] = ed
@@ -425,6 +434,7 @@ class Workbench:
         with self._gui_lock:
             self._editors.pop(client.client_id, None)
             self._visitor_notes.pop(client.client_id, None)
+            self.autotune.drop(client.client_id)
 
     # --- operator controls -------------------------------------------------------------
     def _build_tools(self, client: viser.ClientHandle) -> _Editor:
@@ -839,6 +849,14 @@ class Workbench:
         self._say(where, "")
         return True
 
+    def config_in_force(self) -> Config:
+        """The session's configuration with the tuning in force (an Auto-tune baseline)."""
+        return self.session.config.replace(fuzzy=self._tuning.fuzzy)
+
+    def presets_changed(self) -> None:
+        """A preset was written: the browsers' preset lists refresh."""
+        self._presets_serial += 1
+
     # --- helpers ---------------------------------------------------------------------
     def _gate(self, client_id: int | None, what: str) -> bool:
         """The operator check for actions that are not session commands."""
@@ -926,6 +944,7 @@ class Workbench:
             if status.serial != self._eval_serial:
                 self._eval_serial = status.serial
                 self._show_status(status)
+            self.autotune.update()
         finally:
             self._gui_lock.release()
 

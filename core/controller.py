@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from core import behaviours
-from core.config import Config
+from core.config import Config, ControlConfig
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
@@ -145,6 +145,14 @@ class Controller:
             self._sync = sync
         if push is not None:
             self._push = push
+
+    def set_control(self, control: ControlConfig) -> None:
+        """Replace the control gains (``[control]``, validated); from the next step."""
+        control.validate("control")
+        self.config = dataclasses.replace(self.config, control=control)
+        self._face_configs = tuple(
+            dataclasses.replace(c, control=control) for c in self._face_configs
+        )
 
     def reset(self) -> None:
         """Forget roles and the goal-reached latch (a new trial)."""

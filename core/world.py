@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 from core.geometry import Pose
 
 if TYPE_CHECKING:
-    from core.config import Config
+    from core.config import Config, ControlConfig
     from core.decision import Decision
     from core.fuzzy import FuzzyController
 
@@ -44,6 +44,7 @@ __all__ = [
     "PoseTarget",
     "Posable",
     "Retunable",
+    "TakesGains",
     "Scenario",
     "Tracked",
     "World",
@@ -225,6 +226,14 @@ class Retunable(Protocol):
     def set_fuzzy(
         self, sync: FuzzyController | None = None, push: FuzzyController | None = None
     ) -> None: ...
+
+
+@runtime_checkable
+class TakesGains(Protocol):
+    """A controller whose control gains (``[control]``) can be replaced while it runs
+    (the Fuzzy tab's Auto-tune applying a candidate)."""
+
+    def set_control(self, control: ControlConfig) -> None: ...
 
 
 ControllerFactory = Callable[["Config"], Controller]

@@ -247,7 +247,7 @@ def _connect(
             client = Client(scheduler, timeout=timeout_s, set_as_default=False)
         else:
             client = Client(
-                scheduler_file=os.fspath(scheduler_file),
+                scheduler_file=str(scheduler_file),
                 timeout=timeout_s,
                 set_as_default=False,
             )

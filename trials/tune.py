@@ -383,11 +383,13 @@ class Search:
                 raise StudyError(
                     "study", f"the study in {where} was made for another search: {diff}"
                 )
-            # a generation cut off by a kill: its trials never count
+            # a generation cut off by a kill never counts; on a shared storage the
+            # running trials may be another machine's, so they are left alone
             from optuna.trial import TrialState
 
-            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-                study.tell(t.number, state=TrialState.FAIL)
+            if url is None:
+                for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                    study.tell(t.number, state=TrialState.FAIL)
         else:
             study.set_user_attr("boxfish", self.meta)
         return study
