@@ -31,8 +31,9 @@ bounds::
     "fuzzy.push.theta.PS.b" = [0.16, 0.28]
     "control.make_room" = [false, true]     # a boolean key of the schema: a choice
 
-Bounds must lie within what the declaration allows (the 45 % rule, the schema's range);
-a boolean extension key may be a choice. Anything else is refused with one line naming
+Bounds must lie within what the declaration allows (the 45 % rule, the schema's range,
+widened to the value in force when that lies outside it) and include the value in
+force; a boolean extension key may be a choice. Anything else is refused with one line naming
 the key.
 """
 
@@ -90,14 +91,14 @@ class Param:
         if self.kind == "choice":
             return u
         u = min(1.0, max(-1.0, float(u)))
-        pivot = self.base if self.lo <= self.base <= self.hi else (self.lo + self.hi) / 2.0
+        pivot = self.base  # within [lo, hi]: the declaration and the space file see to it
         return pivot + u * ((pivot - self.lo) if u < 0 else (self.hi - pivot))
 
     def unit(self, value: Any) -> Any:
         """The unit coordinate of ``value`` (the inverse of :meth:`value`)."""
         if self.kind == "choice":
             return value
-        pivot = self.base if self.lo <= self.base <= self.hi else (self.lo + self.hi) / 2.0
+        pivot = self.base
         if value < pivot:
             return -(pivot - value) / (pivot - self.lo) if pivot > self.lo else 0.0
         return (value - pivot) / (self.hi - pivot) if self.hi > pivot else 0.0
@@ -283,7 +284,10 @@ def control_params(config: Config) -> list[Param]:
         section, _, name = ext.key.partition(".")
         r = tune_range(type(getattr(config, section)), name)
         if r is not None:
-            out.append(Param(ext.key, float(r[0]), float(r[1]), float(ext.default)))
+            # a baseline outside the range (the paper's 0 for a gain it does not have)
+            # widens it: the search starts from the configuration in force
+            base = float(ext.default)
+            out.append(Param(ext.key, min(float(r[0]), base), max(float(r[1]), base), base))
     return out
 
 
@@ -370,6 +374,12 @@ def _from_file(path: Path, config: Config, declared: Mapping[str, Param]) -> lis
                 key,
                 f"bounds [{lo:g}, {hi:g}] outside what is allowed, "
                 f"[{d.lo:.6g}, {d.hi:.6g}] ({why}; {where})",
+            )
+        if not lo <= d.base <= hi:
+            raise ConfigError(
+                key,
+                f"bounds [{lo:g}, {hi:g}] leave out the value in force, {d.base:g}: the "
+                f"search starts from it ({where})",
             )
         out.append(dataclasses.replace(d, lo=lo, hi=hi))
     return out
