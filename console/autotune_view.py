@@ -287,11 +287,17 @@ class AutoTuneView:
     def save(self, client_id: int | None, name: str, *, where: Any = None) -> bool:
         if not self.wb._gate(client_id, "save a tuned preset"):
             return False
+        from core.presets import check_name, save_preset
+
+        try:
+            check_name(name)  # a name from a browser, never a path
+        except ConfigError as e:
+            self.wb._say(where, f"Refused — {e.message}.", error=True)
+            return False
         parts = self.tuner.preset_parts()
         if parts is None:
             self.wb._say(where, "No candidate yet.", error=True)
             return False
-        from core.presets import save_preset
 
         fuzzy, control, prov = parts
         try:

@@ -38,7 +38,6 @@ from __future__ import annotations
 import html
 import logging
 import math
-import re
 import threading
 import time
 from collections.abc import Callable
@@ -87,7 +86,7 @@ from core.config import Config, ConfigError, FuzzyConfig
 from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable
 from core.fuzzy_spec import ControllerSpec, VariableSpec
-from core.presets import list_presets, load_preset, save_preset
+from core.presets import check_name, list_presets, load_preset, save_preset
 
 __all__ = ["Workbench"]
 
@@ -96,7 +95,6 @@ logger = logging.getLogger(__name__)
 PLOT_HZ = 4.0
 """Rule viewer and input markers refresh rate [Hz]."""
 NO_PRESET = "(no presets yet)"
-_PRESET_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _DEFUZZ_BY_LABEL = {v: k for k, v in DEFUZZ_LABELS.items()}
 
 _DESCRIPTION = {
@@ -769,12 +767,10 @@ class Workbench:
         """Save the tuning in force as preset ``name`` (atomic TOML in the presets folder)."""
         if not self._gate(client_id, "save a preset"):
             return False
-        if not _PRESET_NAME.match(name) or name.endswith(".toml"):
-            self._say(
-                where,
-                f"Refused — bad preset name {name!r}: letters, digits, - _ . (up to 64).",
-                error=True,
-            )
+        try:
+            check_name(name)  # a name from a browser, never a path
+        except ConfigError as e:
+            self._say(where, f"Refused — {e.message}.", error=True)
             return False
         with self._lock:
             t = self._tuning

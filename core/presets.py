@@ -25,6 +25,7 @@ from core.tomlfile import in_file, read_toml, write_toml_atomic
 __all__ = [
     "DEFAULT_PRESETS_DIR",
     "apply_preset",
+    "check_name",
     "list_presets",
     "load_run_config",
     "load_preset",
@@ -35,6 +36,17 @@ __all__ = [
 
 DEFAULT_PRESETS_DIR = "presets"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def check_name(name: str) -> str:
+    """``name`` if it is a preset's name (never a path: what a browser may ask for).
+
+    Raises:
+        ConfigError: anything but letters, digits, - _ . (up to 64), or a .toml path.
+    """
+    if not _NAME.match(name) or name.endswith(".toml"):
+        raise ConfigError("preset", f"bad preset name {name!r}: letters, digits, - _ . (up to 64)")
+    return name
 
 
 def preset_path(name: str, presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR) -> Path:
