@@ -150,8 +150,10 @@ class Controller:
         """Replace the control gains (``[control]``, validated); from the next step."""
         control.validate("control")
         self.config = dataclasses.replace(self.config, control=control)
-        self._face_configs = tuple(
-            dataclasses.replace(c, control=control) for c in self._face_configs
+        front, side = self._face_configs
+        self._face_configs = (
+            dataclasses.replace(front, control=control),
+            dataclasses.replace(side, control=control),
         )
 
     def reset(self) -> None:

@@ -30,7 +30,8 @@ def bench_executors(
     local_s: list[float] = []
     dask_s: list[float] = []
     same = True
-    with LocalCluster(
+    make: Any = LocalCluster  # its stubs type dashboard_address as str; None turns it off
+    with make(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
