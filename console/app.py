@@ -194,9 +194,9 @@ class Console:
     def close(self) -> None:
         """Stop the fish, the session, the render loop and the server."""
         self._stop.set()
+        self.session.close()  # the fish first: nothing below may delay their stop
         self.replay.close()
         self.workbench.close()
-        self.session.close()
         self._render_thread.join(2.0)
         self.server.stop()
         if self.pool is not None:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.config import Config, ControlConfig, FuzzyConfig
+from core.config import Config, FuzzyConfig
 
 __all__ = ["AutoTuner", "TuneStatus"]
 
@@ -231,10 +231,11 @@ class AutoTuner:
         return config.fuzzy, control, prov
 
     def close(self) -> None:
+        """Cancel, and stop the workers without waiting for the trials they run."""
         self.cancel()
-        self.wait(10.0)
+        self.wait(5.0)
         if self._pool is not None and self._own_pool:
-            self._pool.close()
+            self._pool.close(wait=False)
         self._pool = None
 
     # --- the thread ---------------------------------------------------------------
@@ -265,18 +266,17 @@ class AutoTuner:
 
     def _search_loop(self) -> None:
         search = self._search
-        pool = self._pool_now()
-        base_done = 0
+        finished = 0  # trials of the steps already shown
 
         def progress(done: int, _n: int) -> None:
-            self._publish(done=base_done + done)
+            self._publish(done=finished + done)
 
-        while not search.done:
-            got = search.step(pool, progress, self._cancel)
-            if not got:
-                break
-            base_done += len(got) * search.settings.per_candidate
+        def on_step(got: list[Any]) -> None:
+            nonlocal finished
+            finished += len(got) * search.settings.per_candidate
             self._show_candidates(search)
+
+        search.run(self._pool_now(), progress=progress, on_step=on_step, cancel=self._cancel)
         best = search.best
         self._publish(
             message=(
@@ -301,9 +301,7 @@ class AutoTuner:
         ):
             config = search.config_of(best.values)
             changes["best_fuzzy"] = config.fuzzy
-            changes["best_control"] = {
-                k.partition(".")[2]: v for k, v in best.values.items() if k.startswith("control.")
-            }
+            changes["best_control"] = best.control_keys()
             changes["sets_png"] = _sets_png(search.config.fuzzy, config.fuzzy)
         self._publish(**changes)
 
@@ -342,10 +340,3 @@ def _sets_png(baseline: FuzzyConfig, best: FuzzyConfig) -> bytes | None:
     except (OSError, ValueError):
         logger.exception("drawing the best candidate's sets")
         return None
-
-
-def control_of(config: Config, keys: dict[str, Any]) -> ControlConfig:
-    """``config.control`` with ``keys`` set (validated)."""
-    control = dataclasses.replace(config.control, **keys)
-    control.validate("control")
-    return control

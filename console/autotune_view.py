@@ -23,16 +23,14 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from console.autotune import AutoTuner, TuneStatus, control_of
-from console.commands import SetControl
+from console.autotune import AutoTuner, TuneStatus
 from core.config import ConfigError
+from trials.space import SPACES
 
 if TYPE_CHECKING:
     from console.workbench import Workbench
 
 __all__ = ["AutoTuneView"]
-
-SPACES = ("fuzzy", "control", "all")
 
 
 @dataclass
@@ -269,17 +267,11 @@ class AutoTuneView:
             self.wb._say(where, "No candidate yet.", error=True)
             return False
         fuzzy = s.best_fuzzy
+        # the gains first: a refusal there leaves the sets as they were too
+        if s.best_control and not self.wb.set_gains(client_id, s.best_control, where=where):
+            return False
         if not self.wb.change(client_id, lambda t: t.with_fuzzy(fuzzy), where=where):
             return False
-        if s.best_control:
-            try:
-                control = control_of(self.wb.session.config, s.best_control)
-            except ConfigError as e:
-                self.wb._say(where, f"Refused — {e}.", error=True)
-                return False
-            client = self.wb._client(client_id)
-            if not self.wb.panel.submit(client_id, SetControl(control), client=client):
-                return False
         best = s.best
         self.wb._say(where, f"Candidate #{best.number if best else '?'} in force.")
         return True

@@ -111,9 +111,15 @@ def run(args: argparse.Namespace) -> int:
         bar = _Bar(sys.stderr, total)
         stop, cancel = threading.Event(), threading.Event()
 
+        again = (
+            f"--study {study_dir} --resume"
+            if not args.storage
+            else f"--storage {search.where} --resume"
+        )
+
         def on_sigint(_sig: int, _frame: Any) -> None:
-            if stop.is_set():
-                cancel.set()
+            if stop.is_set() or bar.phase == "held-out":
+                cancel.set()  # at once: what is queued is dropped
                 return
             stop.set()
             sys.stderr.write(
@@ -126,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
             base = search.baseline
             if best is not None and base is not None:
                 bar.best = (
-                    f"{_fmt_rate(best.successes, best.trials)} "
-                    f"(baseline {_fmt_rate(base.successes, base.trials)})"
+                    f"{best.score:.3f}, {_fmt_rate(best.successes, best.trials)} "
+                    f"(baseline {base.score:.3f}, {_fmt_rate(base.successes, base.trials)})"
                 )
             bar.finish_run(settings.per_candidate * len(got))
 
@@ -138,13 +144,13 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(
                 f"boxfish tune: {len(space.params)} parameters ({space.name}), "
                 f"generations of {search.popsize}, {settings.per_candidate} layouts each, "
-                f"on {pool.describe()}; study {args.storage or study_dir}\n"
+                f"on {pool.describe()}; study {search.where}\n"
             )
             search.run(pool, progress=bar.progress, on_step=on_step, stop=stop, cancel=cancel)
-            if stop.is_set():
+            if stop.is_set() and not search.done:
                 print(
                     f"boxfish tune: stopped after {search.evaluated} of {settings.budget} "
-                    f"candidates; continue with --study {study_dir} --resume",
+                    f"candidates; continue with {again}",
                     file=sys.stderr,
                 )
                 return 130
@@ -157,8 +163,8 @@ def run(args: argparse.Namespace) -> int:
             bar.finish_run(2 * settings.holdout)
         except Cancelled:
             print(
-                f"\nboxfish tune: stopped; {search.evaluated} candidates are in the study "
-                f"({study_dir}): continue with --resume",
+                f"\nboxfish tune: stopped; {search.evaluated} candidates are in the study: "
+                f"continue with {again}",
                 file=sys.stderr,
             )
             return 130
@@ -177,12 +183,13 @@ def run(args: argparse.Namespace) -> int:
         provenance=prov,
         force=args.force,
     )
+    importances = search.importances()
     pictures = {
         "search_png": str(
             plot_search(
                 search.candidates(),
                 study_dir / "search.png",
-                importances=search.importances(),
+                importances=importances,
                 generation=search.popsize,
                 title=f"boxfish tune --space {space.name}",
             )
@@ -191,8 +198,8 @@ def run(args: argparse.Namespace) -> int:
     }
     report = Report(search, holdout, preset, time.perf_counter() - t0, extra=pictures)
     out = report.to_json()
-    out["importances"] = search.importances()
-    out["study"] = str(args.storage or study_dir)
+    out["importances"] = importances
+    out["study"] = search.where
     if args.json:
         print(json.dumps(out, indent=2))
         return 0

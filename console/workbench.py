@@ -35,13 +35,15 @@ trials in background processes.
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import viser
@@ -49,7 +51,7 @@ import viser.uplot as uplot
 
 from console.autotune import AutoTuner
 from console.autotune_view import AutoTuneView
-from console.commands import SetFuzzy
+from console.commands import SetControl, SetFuzzy
 from console.panel import Panel
 from console.session import Session
 from console.snapshot import Snapshot
@@ -82,11 +84,11 @@ from console.workbench_render import (
     rules_html,
     set_colours,
 )
-from core.config import Config, ConfigError, FuzzyConfig
+from core.config import Config, ConfigError, FuzzyConfig, config_from_dict
 from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable
 from core.fuzzy_spec import ControllerSpec, VariableSpec
-from core.presets import check_name, list_presets, load_preset, save_preset
+from core.presets import check_name, list_presets, read_preset, save_preset
 
 __all__ = ["Workbench"]
 
@@ -794,15 +796,38 @@ class Workbench:
             self._say(where, "No preset chosen.", error=True)
             return False
         try:
-            fuzzy = load_preset(name, self.presets_dir)
+            fuzzy, control, _ = read_preset(name, self.presets_dir)
         except ConfigError as e:
             self._say(where, f"Refused preset “{name}” — {e}. Nothing changed.", error=True)
             self.refusals.append((client_id, str(e)))
+            return False
+        # a tuned preset's gains first: a refusal there leaves the sets as they were too
+        if control and not self.set_gains(client_id, control, where=where):
             return False
         ok = self.change(client_id, lambda t: t.loaded(name, fuzzy), where=where, send_all=True)
         if ok:
             self._say(where, f"Loaded preset “{name}”.")
         return ok
+
+    def set_gains(
+        self,
+        client_id: int | None,
+        keys: Mapping[str, Any],
+        *,
+        where: viser.GuiMarkdownHandle | None = None,
+    ) -> bool:
+        """Put ``[control]`` keys in force (a tuned candidate's or preset's gains): one
+        SetControl through the gate; Evaluate and Auto-tune then run with them too."""
+        try:
+            config = config_from_dict({"control": dict(keys)}, base=self.session.config)
+        except ConfigError as e:
+            self._say(where, f"Refused — {e}. Nothing changed.", error=True)
+            return False
+        client = self._client(client_id)
+        if not self.panel.submit(client_id, SetControl(config.control), client=client):
+            return False
+        self.evaluator.config = dataclasses.replace(self.evaluator.config, control=config.control)
+        return True
 
     def reset_to_paper(
         self, client_id: int | None, *, where: viser.GuiMarkdownHandle | None = None

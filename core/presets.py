@@ -30,6 +30,7 @@ __all__ = [
     "load_run_config",
     "load_preset",
     "load_provenance",
+    "read_preset",
     "preset_path",
     "save_preset",
 ]
@@ -62,15 +63,20 @@ def load_preset(
     name: str, presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR
 ) -> FuzzyConfig:
     """Read and validate a preset; raises ConfigError naming the key on any problem."""
-    return _read(name, presets_dir)[0]
+    return read_preset(name, presets_dir)[0]
 
 
 _KNOWN = ("fuzzy", "control", "name", "note", "provenance")
 
 
-def _read(
+def read_preset(
     name: str, presets_dir: str | os.PathLike[str]
 ) -> tuple[FuzzyConfig, dict[str, Any], dict[str, Any]]:
+    """A preset's fuzzy tuning, its ``[control]`` keys and its provenance, validated.
+
+    Raises:
+        ConfigError: naming the key (and the file) on any problem.
+    """
     p = preset_path(name, presets_dir)
     data = read_toml(p, "preset", key="preset")
     unknown = set(data) - set(_KNOWN)
@@ -99,7 +105,7 @@ def load_provenance(
     name: str, presets_dir: str | os.PathLike[str] = DEFAULT_PRESETS_DIR
 ) -> dict[str, Any]:
     """A preset's ``[provenance]`` record ({} for a preset saved by hand)."""
-    return _read(name, presets_dir)[2]
+    return read_preset(name, presets_dir)[2]
 
 
 def apply_preset(
@@ -108,7 +114,7 @@ def apply_preset(
     """``config`` with its fuzzy tuning replaced by preset ``name`` and the preset's
     ``[control]`` keys (if any) set."""
     folder = presets_dir if presets_dir is not None else config.console.presets_dir
-    fuzzy, control, _ = _read(name, folder)
+    fuzzy, control, _ = read_preset(name, folder)
     config = dataclasses.replace(config, fuzzy=fuzzy)
     if control:
         try:

@@ -74,7 +74,8 @@ def run_trials(
     """
     if pool is not None:
         return pool.run(tasks, progress)
-    with TrialPool(min(workers or os.cpu_count() or 1, max(1, len(tasks)))) as own:
+    n = (os.cpu_count() or 1) if workers is None else workers
+    with TrialPool(min(n, max(1, len(tasks)))) as own:
         return own.run(tasks, progress)
 
 

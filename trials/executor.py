@@ -27,6 +27,7 @@ import signal
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from trials.results import TrialResult
@@ -42,6 +43,11 @@ class PoolError(RuntimeError):
 
 class Cancelled(Exception):
     """:meth:`TrialPool.run` was cancelled (results of finished tasks are lost)."""
+
+
+def max_workers() -> int:
+    """The most local worker processes a pool starts (4 per CPU)."""
+    return 4 * (os.cpu_count() or 1)
 
 
 def run_chunk(tasks: Sequence[Any]) -> list[TrialResult]:
@@ -88,6 +94,11 @@ class TrialPool:
         connect_timeout_s: float = 5.0,
     ) -> None:
         self.workers = (os.cpu_count() or 1) if workers is None else workers
+        if self.workers > max_workers():
+            raise PoolError(
+                f"--workers {self.workers} is more than this machine can run "
+                f"(at most {max_workers()}: 4 per CPU; a cluster takes --scheduler)"
+            )
         self.nice = nice
         self.chunk = chunk
         self._pool: ProcessPoolExecutor | None = None
@@ -181,6 +192,11 @@ class TrialPool:
                     raise Cancelled
                 for fut in ready:
                     finished(pending.pop(fut), fut.result()[0])
+        except BrokenProcessPool as e:
+            # a worker died (killed, out of memory): this pool is done for; the next
+            # run gets a fresh one
+            self._pool = None
+            raise PoolError(f"a local worker process died: {e}") from None
         finally:
             for fut in pending:
                 fut.cancel()
@@ -216,11 +232,15 @@ class TrialPool:
             self._client.cancel([f for f in futures if not f.done()])
 
     # ---------------------------------------------------------------- closing
-    def close(self) -> None:
-        """Stop the local workers; disconnect from the cluster (which keeps running)."""
+    def close(self, *, wait: bool = True) -> None:
+        """Stop the local workers (``wait=False``: without waiting for the trials they
+        run; they are terminated); disconnect from the cluster (which keeps running)."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+            pool, self._pool = self._pool, None
+            if not wait:
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+            pool.shutdown(wait=wait, cancel_futures=True)
         if self._client is not None:
             self._client.close()
             self._client = None

@@ -4,7 +4,9 @@ configuration.
 A :class:`Space` is a list of :class:`Param`. Each continuous parameter is searched in
 a unit coordinate ``u`` in [-1, 1] with ``u = 0`` at the baseline's value (the search
 starts from the configuration in force) and ``u = -1`` / ``+1`` at the lower / upper
-bound, linear on each side; a discrete one (a boolean key) is a choice.
+bound, linear on each side — except for a baseline on a bound (the paper's 0 for a gain
+it does not have), where u spans the range linearly and the baseline is u = -1 or +1,
+so no half of u is flat; a discrete one (a boolean ``[control]`` key) is a choice.
 
 **The fuzzy sets** (``fuzzy`` space). Every distinct breakpoint strictly inside a
 variable's universe is one parameter; the breakpoints on the universe's edges stay
@@ -29,12 +31,12 @@ bounds::
     [tune]
     "control.heading_gain" = [1.0, 3.0]
     "fuzzy.push.theta.PS.b" = [0.16, 0.28]
-    "control.make_room" = [false, true]     # a boolean key of the schema: a choice
+    "control.make_room" = [false, true]     # a boolean [control] key: a choice
 
 Bounds must lie within what the declaration allows (the 45 % rule, the schema's range,
 widened to the value in force when that lies outside it) and include the value in
-force; a boolean extension key may be a choice. Anything else is refused with one line naming
-the key.
+force; a boolean ``[control]`` extension key may be a choice. Anything else is refused
+with one line naming the key.
 """
 
 from __future__ import annotations
@@ -86,11 +88,22 @@ class Param:
     kind: str = "float"
     moves: tuple[tuple[str, str, str, str, int, int], ...] = ()
 
+    @property
+    def _on_bound(self) -> bool:
+        """The baseline sits on a bound (the paper's 0 for a gain it does not have)."""
+        return self.lo < self.hi and self.base in (self.lo, self.hi)
+
     def value(self, u: Any) -> Any:
-        """The value of unit coordinate ``u`` (a choice: ``u`` is the value)."""
+        """The value of unit coordinate ``u`` (a choice: ``u`` is the value).
+
+        Linear on each side of the baseline (u = 0); a baseline on a bound would leave
+        one side of u flat, so then u spans [lo, hi] linearly instead (the baseline is
+        u = -1 or +1)."""
         if self.kind == "choice":
             return u
         u = min(1.0, max(-1.0, float(u)))
+        if self._on_bound:
+            return self.lo + (u + 1.0) / 2.0 * (self.hi - self.lo)
         pivot = self.base  # within [lo, hi]: the declaration and the space file see to it
         return pivot + u * ((pivot - self.lo) if u < 0 else (self.hi - pivot))
 
@@ -98,6 +111,8 @@ class Param:
         """The unit coordinate of ``value`` (the inverse of :meth:`value`)."""
         if self.kind == "choice":
             return value
+        if self._on_bound:
+            return 2.0 * (value - self.lo) / (self.hi - self.lo) - 1.0
         pivot = self.base
         if value < pivot:
             return -(pivot - value) / (pivot - self.lo) if pivot > self.lo else 0.0
@@ -105,10 +120,9 @@ class Param:
 
     def describe(self) -> dict[str, Any]:
         """A JSON-ready description (what a study and a preset record)."""
-        out: dict[str, Any] = {"lo": self.lo, "hi": self.hi, "base": self.base}
-        if self.kind == "choice":
-            out["choice"] = True
-        return out
+        if self.kind == "choice":  # lists: what a JSON round trip (a study's record) gives
+            return {"lo": list(self.lo), "hi": list(self.hi), "base": self.base, "choice": True}
+        return {"lo": self.lo, "hi": self.hi, "base": self.base}
 
 
 @dataclass(frozen=True)
@@ -128,8 +142,8 @@ class Space:
         return any(p.kind == "choice" for p in self.params)
 
     def baseline_units(self) -> dict[str, Any]:
-        """The unit coordinates of the baseline (every float at 0)."""
-        return {p.name: (p.base if p.kind == "choice" else 0.0) for p in self.params}
+        """The unit coordinates of the baseline (0, or -1/+1 for one on a bound)."""
+        return {p.name: p.unit(p.base) for p in self.params}
 
     def values(self, units: Mapping[str, Any]) -> dict[str, Any]:
         """Parameter values of a candidate given in unit coordinates."""
@@ -331,7 +345,12 @@ def _from_file(path: Path, config: Config, declared: Mapping[str, Param]) -> lis
     table = data.get("tune")
     if not isinstance(table, Mapping) or not table:
         raise ConfigError("tune", f"space file {path} has no [tune] table of key = [lo, hi]")
-    booleans = {e.key: e for e in extensions(config) if isinstance(e.default, bool)}
+    # the booleans of [control]: what a preset carries besides the fuzzy sets
+    booleans = {
+        e.key: e
+        for e in extensions(config)
+        if isinstance(e.default, bool) and e.key.startswith("control.")
+    }
     out: list[Param] = []
     for key, bounds in table.items():
         where = f"in space file {path}"

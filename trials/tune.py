@@ -202,6 +202,10 @@ class Candidate:
     def success_rate(self) -> float:
         return self.successes / self.trials if self.trials else 0.0
 
+    def control_keys(self) -> dict[str, Any]:
+        """The ``[control]`` keys it sets (what a preset carries besides the sets)."""
+        return {k.partition(".")[2]: v for k, v in self.values.items() if k.startswith("control.")}
+
 
 @dataclass(frozen=True)
 class Side:
@@ -331,6 +335,8 @@ class Search:
             "time_limit_s": self.time_limit_s,
             "baseline": _fingerprint(config),
         }
+        self.where = self._where(storage)
+        """The study's folder, or its storage URL without the password."""
         self.study = self._open(storage, resume)
 
     # --- the study ------------------------------------------------------------
@@ -344,20 +350,35 @@ class Search:
         return JournalStorage(JournalFileBackend(str(self.study_dir / "study.journal")))
 
     def _exists(self, url: str | None) -> bool:
-        if url is None:
-            return (self.study_dir / "study.journal").exists()
+        """A boxfish study is there (one a Ctrl-C cut off before it recorded what it
+        was made for, with no trial, counts as none)."""
         import optuna
 
+        if url is None:
+            if not (self.study_dir / "study.journal").exists():
+                return False
+            storage: Any = self._storage(None)
+        else:
+            storage = url
         try:
-            return STUDY_NAME in [s.study_name for s in optuna.get_all_study_summaries(url)]
-        except Exception:  # an unreachable URL fails below with Optuna's own message
-            return False
+            names = [s.study_name for s in optuna.get_all_study_summaries(storage)]
+            if STUDY_NAME not in names:
+                return False
+            study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+        except Exception as e:  # an unreachable or broken storage: one line, named
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise StudyError("storage", f"cannot open {self._where(url)}: {first}") from None
+        return "boxfish" in study.user_attrs or bool(study.trials)
+
+    def _where(self, url: str | None) -> str:
+        """The study's place, for messages (a URL's password left out)."""
+        return redact(url) if url is not None else str(self.study_dir)
 
     def _open(self, url: str | None, resume: bool) -> Any:
         import optuna
 
         exists = self._exists(url)
-        where = url or str(self.study_dir)
+        where = self._where(url)
         if exists and not resume:
             raise StudyError(
                 "study",
@@ -372,7 +393,7 @@ class Search:
             storage=storage,
             sampler=sampler,
             direction="maximize",
-            load_if_exists=resume,
+            load_if_exists=True,
         )
         if resume:
             recorded = study.user_attrs.get("boxfish")
@@ -516,26 +537,30 @@ class Search:
         failed (they never count) and raises :class:`trials.executor.Cancelled`."""
         from optuna.trial import TrialState
 
+        base_units = self.space.baseline_units()
         if self.baseline is None:
-            self.study.enqueue_trial(self.space.baseline_units())
+            self.study.enqueue_trial(base_units)
             asked = [self.study.ask(self._distributions())]
-            configs = [self.config]
-            is_base = True
         else:
             n = min(self.popsize, self.settings.budget - self.evaluated)
             if n <= 0:
                 return []
             asked = [self.study.ask(self._distributions()) for _ in range(n)]
-            configs = [self.config_of(self.space.values(t.params)) for t in asked]
-            is_base = False
         try:
+            # a trial is the baseline by its parameters (on a shared storage another
+            # machine may have taken the enqueued one), and runs the baseline itself
+            is_base = [t.params == base_units for t in asked]
+            configs = [
+                self.config if b else self.config_of(self.space.values(t.params))
+                for t, b in zip(asked, is_base, strict=True)
+            ]
             evaluated = self._evaluate(configs, pool, progress, cancel)
         except BaseException:
             for t in asked:
                 self.study.tell(t, state=TrialState.FAIL)
             raise
-        for t, (rs, value) in zip(asked, evaluated, strict=True):
-            self._tell(t, rs, value, is_base)
+        for t, b, (rs, value) in zip(asked, is_base, evaluated, strict=True):
+            self._tell(t, rs, value, b)
         numbers = {t.number for t in asked}
         return [c for c in self.candidates() if c.number in numbers]
 
@@ -599,7 +624,7 @@ class Search:
         )
 
     def importances(self) -> dict[str, float]:
-        """Optuna's parameter importances (fANOVA) over the evaluated candidates; {}
+        """Optuna's parameter importances (its default, PED-ANOVA) over the evaluated candidates; {}
         with fewer than three or when every score is equal."""
         import optuna
 
@@ -614,6 +639,13 @@ class Search:
 
 
 # ------------------------------------------------------------------ the result
+
+
+def redact(url: str) -> str:
+    """A storage URL without its password (``postgresql://u:***@host/db``)."""
+    import re
+
+    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
 
 
 def commit() -> str:
@@ -638,11 +670,7 @@ def tuned_preset(
     """What a preset of ``candidate`` holds: its configuration, the ``[control]`` keys
     the space changed, and its provenance record."""
     config = search.config_of(candidate.values)
-    control = {
-        name.partition(".")[2]: candidate.values[name]
-        for name in candidate.values
-        if name.startswith("control.")
-    }
+    control = candidate.control_keys()
     base = search.baseline
     s = search.settings
     prov: dict[str, Any] = {
@@ -658,7 +686,7 @@ def tuned_preset(
         "train_seeds": [s.seed, s.seed + s.per_candidate - 1],
         "train_success": candidate.success_rate,
         "baseline_train_success": base.success_rate if base else None,
-        "study": str(search.study_dir),
+        "study": search.where,
     }
     if holdout is not None:
         prov.update(

@@ -62,7 +62,7 @@ def plot_search(
         ax2 = fig.add_subplot(1, 2, 2)
         names = list(imp)[::-1]
         ax2.barh(names, [imp[n] for n in names], color="#8ab17d")
-        ax2.set_xlabel("importance (fANOVA)")
+        ax2.set_xlabel("importance (Optuna, PED-ANOVA)")
         ax2.tick_params(axis="y", labelsize=7)
         ax2.set_title("parameter importances")
     return _save(fig, path)

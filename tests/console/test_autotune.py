@@ -19,10 +19,10 @@ import pytest
 from conftest import GUARD_S, make_console, wait_until
 
 from console.app import Console
-from console.autotune import AutoTuner, TuneStatus, control_of
+from console.autotune import AutoTuner, TuneStatus
 from console.commands import Reset, SetControl
 from console.snapshot import RunState
-from core.config import Config, ConfigError, FuzzyConfig
+from core.config import Config, ConfigError, FuzzyConfig, config_from_dict
 from trials.executor import TrialPool
 
 BUDGET, K, M = 2, 2, 2
@@ -239,7 +239,7 @@ def test_apply_puts_the_candidates_gains_in_force(bench: Console) -> None:
     assert wb.autotune.apply(OPERATOR, where=where)
     assert f"Candidate #{status.best.number} in force" in where.content
     session.flush(GUARD_S)  # the SetControl is applied
-    want = control_of(before, status.best_control)
+    want = config_from_dict({"control": status.best_control}, base=before).control
     assert want != before.control
     assert session.config.control == want
     for k, v in status.best_control.items():
@@ -248,8 +248,24 @@ def test_apply_puts_the_candidates_gains_in_force(bench: Console) -> None:
     assert ctrl.config.control == want
     # the control space leaves the sets alone
     assert wb.tuning.fuzzy == status.best_fuzzy == before.fuzzy
-    # and the next search starts from the gains in force
+    # and the next search starts from the gains in force, and Evaluate runs with them
     assert wb.config_in_force().control == want
+    assert wb.evaluator.config.control == want
+
+
+def test_loading_a_tuned_preset_puts_its_gains_in_force_too(bench: Console) -> None:
+    wb, session = bench.workbench, bench.session
+    status = _search(bench, "control")
+    where = Where()
+    assert wb.autotune.save(OPERATOR, "tuned-gains", where=where), where.content
+    session.submit(SetControl(Config.default().control))
+    session.flush(GUARD_S)
+    assert session.config.control == Config.default().control
+    assert wb.load(OPERATOR, "tuned-gains", where=where), where.content
+    session.flush(GUARD_S)
+    want = config_from_dict({"control": status.best_control}, base=Config.default()).control
+    assert session.config.control == want and want != Config.default().control
+    assert wb.evaluator.config.control == want
 
 
 def test_apply_puts_the_candidates_sets_in_force(bench: Console) -> None:

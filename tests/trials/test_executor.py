@@ -369,3 +369,30 @@ def test_boxfish_batch_with_no_scheduler_there_exits_2_in_one_line(
     assert len(lines) == 1, lines
     assert lines[0].startswith("boxfish: cluster: ") and address in lines[0]
     assert captured.out == ""
+
+
+def test_more_local_workers_than_the_machine_can_run_are_refused() -> None:
+    from trials.executor import max_workers
+
+    with pytest.raises(PoolError, match="more than this machine can run"):
+        TrialPool(max_workers() + 1)
+
+
+def test_a_worker_process_that_dies_is_one_error_and_the_next_run_gets_a_fresh_pool() -> None:
+    """A killed local worker breaks its process pool: the run says so in one line
+    (PoolError), and the same TrialPool runs the next batch on new workers."""
+    config = Config()
+    tasks = [TrialTask(config, SEED + i, TIME_LIMIT_S) for i in range(6)]
+    with TrialPool(2) as pool:
+        killed = threading.Event()
+
+        def kill_one(done: int, _n: int, _r: TrialResult) -> None:
+            if not killed.is_set():
+                procs = list(pool._pool._processes.values())  # noqa: SLF001
+                os.kill(procs[0].pid, signal.SIGKILL)
+                killed.set()
+
+        with pytest.raises(PoolError, match="worker process died"):
+            pool.run(tasks, kill_one)
+        again = pool.run(tasks[:2])
+    assert [r.seed for r in again] == [SEED, SEED + 1]

@@ -321,3 +321,38 @@ def test_the_description_is_json_ready_and_names_choices() -> None:
     assert json.loads(json.dumps(d)) == d
     assert set(d["params"]) == {p.name for p in ALL.params}
     assert len(ALL.fingerprint()) == 64
+
+
+def test_a_choice_space_matches_its_own_json_record(tmp_path: Path) -> None:
+    """What a study records (JSON) compares equal to the space: a resume is not refused."""
+    import json
+
+    path = tmp_path / "space.toml"
+    path.write_text(
+        '[tune]\n"control.make_room" = [false, true]\n"control.heading_gain" = [1, 2]\n'
+    )
+    space = load_space(path, Config())
+    assert space.difference(json.loads(json.dumps(space.describe()))) is None
+
+
+def test_a_boolean_outside_control_is_not_a_choice(tmp_path: Path) -> None:
+    """A preset carries [fuzzy] and [control]: a tuned cca switch would be lost."""
+    path = tmp_path / "space.toml"
+    path.write_text('[tune]\n"cca.via_paths" = [false, true]\n')
+    with pytest.raises(ConfigError) as e:
+        load_space(path, Config())
+    assert e.value.key == "cca.via_paths" and str(path) in str(e.value)
+
+
+def test_a_gain_on_its_bound_is_searched_evenly_and_u_gives_back_the_baseline() -> None:
+    """With the paper's method four gains are 0, the bound of their range: u spans the
+    range linearly (no flat half), and the baseline's units still give the config."""
+    config = Config.paper()
+    space = load_space("control", config)
+    on_bound = [p for p in space.params if p.base == p.lo]
+    assert on_bound, "the paper's method has gains at 0"
+    for p in on_bound:
+        assert p.value(-1.0) == p.lo and p.value(1.0) == p.hi
+        assert p.value(0.0) == pytest.approx((p.lo + p.hi) / 2)
+        assert p.unit(p.base) == -1.0
+    assert space.apply(config, space.values(space.baseline_units())) == config

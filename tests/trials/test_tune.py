@@ -447,3 +447,31 @@ def test_boxfish_tune_end_to_end(
     captured = capsys.readouterr()
     assert one_line(captured.err).startswith("boxfish: config error: budget: ")
     assert captured.out == "" and not (tmp_path / "other").exists()
+
+
+def test_a_study_cut_off_before_it_recorded_anything_counts_as_none(tmp_path: Path) -> None:
+    """A Ctrl-C between creating the journal and recording the study's settings leaves
+    an empty study: a new search may start there, and a resume is refused."""
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    study = tmp_path / "study"
+    study.mkdir()
+    storage = JournalStorage(JournalFileBackend(str(study / "study.journal")))
+    optuna.create_study(study_name="boxfish-tune", storage=storage, direction="maximize")
+    config = Config()
+    space = load_space("control", config)
+    with pytest.raises(ConfigError, match="no study to resume"):
+        Search(config, space, settings(), study, resume=True)
+    search = Search(config, space, settings(), study)
+    assert search.study.user_attrs["boxfish"]["per_candidate"] == settings().per_candidate
+
+
+def test_a_storage_url_is_named_without_its_password() -> None:
+    from trials.tune import redact
+
+    assert (
+        redact("postgresql://lab:s3cret@db.example/tune") == "postgresql://lab:***@db.example/tune"
+    )
+    assert redact("sqlite:///runs/tune.db") == "sqlite:///runs/tune.db"
