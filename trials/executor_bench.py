@@ -30,12 +30,12 @@ def bench_executors(
     local_s: list[float] = []
     dask_s: list[float] = []
     same = True
-    make: Any = LocalCluster  # its stubs type dashboard_address as str; None turns it off
+    make: Any = LocalCluster  # its stubs make the context manager a coroutine
     with make(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never the default 8787 someone else uses
         host="127.0.0.1",
     ) as cluster:
         for _ in range(rounds):

@@ -52,12 +52,15 @@ def test_the_named_spaces_load_and_their_baseline_is_the_config(which: str, base
     assert space.name == which and space.params
     assert len({p.name for p in space.params}) == len(space.params)
     units = space.baseline_units()
-    assert all(u == 0.0 for u in units.values())
+    # 0 where the baseline is inside its range; -1 / +1 where it sits on a bound
+    for p in space.params:
+        want = -1.0 if p.base == p.lo else 1.0 if p.base == p.hi else 0.0
+        assert units[p.name] == want, (p.name, units[p.name], p.lo, p.base, p.hi)
     values = space.values(units)
     for p in space.params:
         assert p.lo < p.hi, p.name
         assert values[p.name] == p.base, (
-            f"{p.name}: u = 0 gives {values[p.name]!r}, the baseline has {p.base!r} "
+            f"{p.name}: u = {units[p.name]} gives {values[p.name]!r}, the baseline has {p.base!r} "
             f"(bounds [{p.lo!r}, {p.hi!r}])"
         )
     assert space.apply(config, values) == config
