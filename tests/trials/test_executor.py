@@ -396,3 +396,36 @@ def test_a_worker_process_that_dies_is_one_error_and_the_next_run_gets_a_fresh_p
             pool.run(tasks, kill_one)
         again = pool.run(tasks[:2])
     assert [r.seed for r in again] == [SEED, SEED + 1]
+
+
+def test_the_consoles_evaluate_and_auto_tune_run_on_the_cluster(
+    cluster: Cluster, tmp_path: Path
+) -> None:
+    """`boxfish console --scheduler`: the console's one pool is the cluster, for
+    Evaluate (the same figures as the local batch) and Auto-tune alike."""
+    import dataclasses
+
+    from console.app import Console
+
+    config = Config.default()
+    config = config.replace(console=dataclasses.replace(config.console, port=free_port()))
+    pool = TrialPool(scheduler_file=cluster.file)
+    console = Console(config, pool=pool)
+    try:
+        wb = console.workbench
+        wb.evaluate_time_limit_s = TIME_LIMIT_S
+        wb.autotuner.runs_dir = tmp_path / "runs"
+        operator = 1  # the loopback console trusts every client id
+        assert wb.evaluate(operator, 3, seed=SEED)
+        status = wb.evaluator.wait(GUARD_S)
+        assert status.error is None and not status.running, status
+        local = run_batch(config, 3, seed=SEED, workers=1, time_limit_s=TIME_LIMIT_S)
+        assert status.comparison is not None
+        assert status.comparison.current.success_rate == local.success_rate
+        assert wb.autotune.start(operator, "control", 1, 2)
+        tuned = wb.autotuner.wait(GUARD_S)
+        assert tuned.error is None and tuned.best is not None, tuned
+        assert wb.autotuner._pool is pool  # noqa: SLF001 (the cluster, not local workers)
+    finally:
+        console.close()
+    assert pool._client is None  # noqa: SLF001 (the console closed its cluster connection)
