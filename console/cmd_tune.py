@@ -118,16 +118,29 @@ def run(args: argparse.Namespace) -> int:
         )
 
         def on_sigint(_sig: int, _frame: Any) -> None:
+            # only flags: the handler may interrupt the main thread inside a write to
+            # stderr (a second write there is a RuntimeError); the main thread says it
             if stop.is_set() or bar.phase == "held-out":
                 cancel.set()  # at once: what is queued is dropped
                 return
             stop.set()
-            sys.stderr.write(
-                "\nboxfish tune: stopping after the generation in flight "
-                "(Ctrl-C again to stop now)\n"
-            )
+
+        announced = threading.Event()
+
+        def announce() -> None:
+            if stop.is_set() and not announced.is_set():
+                announced.set()
+                sys.stderr.write(
+                    "\nboxfish tune: stopping after the generation in flight "
+                    "(Ctrl-C again to stop now)\n"
+                )
+
+        def progress(done: int, n: int) -> None:
+            announce()
+            bar.progress(done, n)
 
         def on_step(got: list[Any]) -> None:
+            announce()
             best = search.best
             base = search.baseline
             if best is not None and base is not None:
@@ -146,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
                 f"generations of {search.popsize}, {settings.per_candidate} layouts each, "
                 f"on {pool.describe()}; study {search.where}\n"
             )
-            search.run(pool, progress=bar.progress, on_step=on_step, stop=stop, cancel=cancel)
+            search.run(pool, progress=progress, on_step=on_step, stop=stop, cancel=cancel)
             if stop.is_set() and not search.done:
                 print(
                     f"boxfish tune: stopped after {search.evaluated} of {settings.budget} "
