@@ -88,16 +88,30 @@ def _tune(cwd: Path, *extra: str) -> subprocess.Popen[str]:
     )
 
 
-def _completed(study: Path) -> int:
+def _count(study: Path, state: str) -> int:
+    """Trials of the study in ``state`` (COMPLETE, RUNNING), read from its journal."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     s = optuna.load_study(
         study_name="boxfish-tune",
         storage=JournalStorage(JournalFileBackend(str(study / "study.journal"))),
     )
-    return sum(1 for t in s.trials if t.state.name == "COMPLETE")
+    return sum(1 for t in s.trials if t.state.name == state)
+
+
+def _completed(study: Path) -> int:
+    return _count(study, "COMPLETE")
+
+
+def _wait_in_flight(study: Path, n: int) -> None:
+    """Until generation 1's ``n`` candidates are asked and running (the journal says so)."""
+    deadline = time.monotonic() + GUARD_S
+    while _count(study, "RUNNING") != n or _completed(study) != 1:
+        assert time.monotonic() < deadline, "generation 1 never got under way"
+        time.sleep(0.05)
 
 
 def test_ctrl_c_stops_after_the_generation_in_flight_and_resume_finishes(tmp_path: Path) -> None:
@@ -105,9 +119,9 @@ def test_ctrl_c_stops_after_the_generation_in_flight_and_resume_finishes(tmp_pat
     proc = _tune(tmp_path, "--study", str(study), "--name", "interrupted")
     lines = _Lines(proc)
     try:
-        # the baseline's step is over (its progress line), generation 1 is under way
+        # the baseline is scored and generation 1's ten candidates are running
         lines.until("the header", "generations of 10")
-        lines.until("the baseline's progress line", "tune [")
+        _wait_in_flight(study, 10)
         proc.send_signal(signal.SIGINT)
         lines.until("the stopping message", "stopping after the generation in flight")
         assert proc.wait(GUARD_S) == 130
