@@ -325,6 +325,24 @@ def unlock(
     wait_shown_locator(page, note, "the notification closed", state="detached")
 
 
+def close_notifications(page: Any) -> list[str]:
+    """Close every notification the page shows and wait until they are gone; returns
+    their texts. A click on a control beneath one moves the mouse over it, which pauses
+    its auto-close, and it then covers the control for good: call this before clicking
+    controls at the top right. The buttons are clicked from the page's own script, so
+    the mouse does not move there."""
+    texts = page.evaluate(
+        """() => Array.from(document.querySelectorAll('.mantine-Notification-root'))
+            .map((n) => { const t = n.innerText; n.querySelector('button')?.click(); return t; })"""
+    )
+    wait_js(
+        page,
+        "() => document.querySelectorAll('.mantine-Notification-root').length === 0",
+        "the notifications closed",
+    )
+    return list(texts)
+
+
 def world_to_page(
     page: Any, client: Any, x: float, y: float, z: float = 0.0
 ) -> tuple[float, float]:

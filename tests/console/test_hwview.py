@@ -25,6 +25,7 @@ import pytest
 from conftest import (
     GUARD_S,
     caught_up,
+    close_notifications,
     free_port,
     new_client,
     new_context,
@@ -340,7 +341,8 @@ def test_an_hsv_slider_changes_the_mask_preview_and_the_detection_in_force(
     def sliders() -> Any:
         return tuple(int(s.value) for s in op.sliders)
 
-    # pick the range in the page: the sliders show it
+    # pick the range in the page: the sliders show it (no notification over the select)
+    close_notifications(page)
     page.locator(f"[id='{op.range._impl.uuid}']").click()  # noqa: SLF001
     page.get_by_role("option", name=H.HSV_LABELS[name]).click()
     wait_until(lambda: sliders() == before, f"the sliders showing {name}", seen=sliders)
