@@ -164,10 +164,7 @@ class AutoTuner:
                 message=f"searching {len(sp.params)} parameters ({space})…",
                 error=None,
             )
-            self._thread = threading.Thread(
-                target=self._guard, args=(self._search_loop,), name="boxfish-autotune", daemon=True
-            )
-            self._thread.start()
+            self._launch(self._search_loop)
         return True
 
     def validate(self, holdout: int, holdout_seed: int | None = None) -> bool:
@@ -194,11 +191,15 @@ class AutoTuner:
                 message=f"validating on {holdout} held-out layouts…",
                 error=None,
             )
-            self._thread = threading.Thread(
-                target=self._guard, args=(self._validate,), name="boxfish-autotune", daemon=True
-            )
-            self._thread.start()
+            self._launch(self._validate)
         return True
+
+    def _launch(self, body: Callable[[], None]) -> None:
+        """Run ``body`` on the tuner's thread, inside :meth:`_guard` (under the lock)."""
+        self._thread = threading.Thread(
+            target=self._guard, args=(body,), name="boxfish-autotune", daemon=True
+        )
+        self._thread.start()
 
     def cancel(self) -> None:
         """Stop now (a generation cut off never counts)."""

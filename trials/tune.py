@@ -35,6 +35,7 @@ import hashlib
 import json
 import math
 import os
+import statistics
 import subprocess
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -169,11 +170,7 @@ def score(
 
 
 def _median(xs: Sequence[float]) -> float | None:
-    if not xs:
-        return None
-    s = sorted(xs)
-    m = len(s) // 2
-    return s[m] if len(s) % 2 else 0.5 * (s[m - 1] + s[m])
+    return statistics.median(xs) if xs else None
 
 
 @dataclass(frozen=True)

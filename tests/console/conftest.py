@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -323,6 +324,30 @@ def unlock(
         return
     note.locator("button").first.click()
     wait_shown_locator(page, note, "the notification closed", state="detached")
+
+
+def forked_children() -> list[int]:
+    """Processes forked from this one (same command line): a pool's worker processes."""
+    me = os.getpid()
+    cmdline = Path(f"/proc/{me}/cmdline").read_bytes()
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == me and (d / "cmdline").read_bytes() == cmdline:
+                out.append(int(d.name))
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile
+    return out
+
+
+def worker_nice(pid: int) -> int | None:
+    try:
+        return os.getpriority(os.PRIO_PROCESS, pid)
+    except OSError:
+        return None  # ended meanwhile
 
 
 def close_notifications(page: Any) -> list[str]:

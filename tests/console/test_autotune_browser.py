@@ -20,6 +20,7 @@ from typing import Any
 import pytest
 from conftest import (
     GUARD_S,
+    forked_children,
     make_console,
     new_context,
     page_seen,
@@ -28,6 +29,7 @@ from conftest import (
     wait_shown_locator,
     wait_text,
     wait_until,
+    worker_nice,
 )
 
 from console.app import Console
@@ -47,30 +49,6 @@ SEND = """([uuid, value]) => window.__viserMutable.sendMessage(
 # ------------------------------------------------------------------------ helpers
 
 
-def _forked_children() -> list[int]:
-    """Processes forked from this one (same command line): the pool's workers."""
-    me = os.getpid()
-    cmdline = Path(f"/proc/{me}/cmdline").read_bytes()
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            if ppid == me and (d / "cmdline").read_bytes() == cmdline:
-                out.append(int(d.name))
-        except (OSError, ValueError, IndexError):
-            continue  # gone meanwhile
-    return out
-
-
-def _nice(pid: int) -> int | None:
-    try:
-        return os.getpriority(os.PRIO_PROCESS, pid)
-    except OSError:
-        return None  # ended meanwhile
-
-
 class WatchedPool(TrialPool):
     """Two local workers at ``nice`` 10 that note, as each trial of a run finishes (so
     while the search that asked for it runs), the niceness of each of its worker
@@ -84,11 +62,13 @@ class WatchedPool(TrialPool):
         """This pool's worker processes (those of other pools left out)."""
         executor = self._pool  # noqa: SLF001
         mine = set(executor._processes or {}) if executor is not None else set()  # noqa: SLF001
-        return mine & set(_forked_children())
+        return mine & set(forked_children())
 
     def run(self, tasks: Any, progress: Any = None, cancel: Any = None) -> Any:
         def watched(done: int, n: int, r: Any) -> None:
-            self.seen.append({p: v for p in self.own_workers() if (v := _nice(p)) is not None})
+            self.seen.append(
+                {p: v for p in self.own_workers() if (v := worker_nice(p)) is not None}
+            )
             if progress is not None:
                 progress(done, n, r)
 

@@ -81,15 +81,15 @@ def test_the_pace_of_each_speed() -> None:
     s = Session(CONFIG)  # not started: nothing else touches its state
     for speed in Speed:
         s._speed = speed  # noqa: SLF001 (what SetSpeed sets on the session thread)
-        n, wall_dt = s._pacing()  # noqa: SLF001
+        n, step_s = s._pacing()  # noqa: SLF001 (computed, not measured: no clock runs)
         assert isinstance(n, int) and n >= 1, speed
         if math.isinf(speed.factor):
-            assert (n, wall_dt) == (1, 0.0)
+            assert (n, step_s) == (1, 0.0)
             continue
-        assert n * wall_dt * speed.factor == pytest.approx(period, rel=1e-12), speed
+        assert n * step_s * speed.factor == pytest.approx(period, rel=1e-12), speed
         # a period that lasts more than a frame or so is split into steps of about one
         if n > 1:
-            assert 0.5 * frame <= wall_dt <= 1.5 * frame, (speed, wall_dt)
+            assert 0.5 * frame <= step_s <= 1.5 * frame, (speed, step_s)
         else:
             assert period / speed.factor < 1.5 * frame, (speed, n)
     tank = Session(CONFIG, world="hw")

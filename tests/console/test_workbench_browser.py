@@ -20,6 +20,7 @@ import pytest
 from conftest import (
     GUARD_S,
     caught_up,
+    forked_children,
     make_console,
     new_context,
     page_seen,
@@ -31,6 +32,7 @@ from conftest import (
     wait_shown_locator,
     wait_text,
     wait_until,
+    worker_nice,
 )
 
 from console.app import Console
@@ -105,30 +107,6 @@ def fresh(console: Console, operator: tuple[Any, Any, Any]) -> tuple[Console, An
 
 
 # ------------------------------------------------------------------------ helpers
-
-
-def _forked_children() -> list[int]:
-    """Processes forked from this one (same command line): the evaluation's workers."""
-    me = os.getpid()
-    cmdline = Path(f"/proc/{me}/cmdline").read_bytes()
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            if ppid == me and (d / "cmdline").read_bytes() == cmdline:
-                out.append(int(d.name))
-        except (OSError, ValueError, IndexError):
-            continue  # gone meanwhile
-    return out
-
-
-def _nice(pid: int) -> int | None:
-    try:
-        return os.getpriority(os.PRIO_PROCESS, pid)
-    except OSError:
-        return None  # ended meanwhile
 
 
 def _sync(snap: Snapshot) -> FuzzyTrace | None:
@@ -490,14 +468,14 @@ def test_evaluate_scores_the_tuning_against_the_saved_preset(
     # lower priority than the console: check that, not a pace
     ev = wb.evaluator
 
-    def workers_nice() -> dict[int, int]:
+    def workersworker_nice() -> dict[int, int]:
         """The niceness of each worker process running now (one that ends is left out)."""
-        return {pid: n for pid in _forked_children() if (n := _nice(pid)) is not None}
+        return {pid: n for pid in forked_children() if (n := worker_nice(pid)) is not None}
 
     nice = wait_until(
-        lambda: ev.running and workers_nice(),
+        lambda: ev.running and workersworker_nice(),
         "the evaluation's worker processes",
-        seen=lambda: (ev.status, _forked_children()),
+        seen=lambda: (ev.status, forked_children()),
     )
     base = os.getpriority(os.PRIO_PROCESS, 0)
     want = min(19, base + ev.nice)
