@@ -124,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also count where the time went, successes vs failures (trials.diagnose)",
     )
+    p.add_argument(
+        "--modes-png",
+        metavar="PNG",
+        default=None,
+        help="with --diagnose: draw one trial of each failure mode (its first seed) here",
+    )
 
     p = sub.add_parser(
         "ablate", help="each extension of the paper at its paper value, paired with the defaults"

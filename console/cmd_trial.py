@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 import time
-from typing import IO, TYPE_CHECKING
+from typing import IO, TYPE_CHECKING, Any
 
 from core.config import Config
 from core.scenarios import resolve
@@ -165,6 +165,9 @@ def run_batch(args: argparse.Namespace) -> int:
     if args.trials < 1:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2
+    if args.modes_png is not None and not args.diagnose:
+        print("boxfish: --modes-png needs --diagnose (it draws the failure modes)", file=sys.stderr)
+        return 2
     with trial_pool(args) as pool:
         result = batch(
             config,
@@ -175,6 +178,9 @@ def run_batch(args: argparse.Namespace) -> int:
             pool=pool,
         )
     diag = result.diagnostics(config.cca.goal_radius_m)
+    if diag is not None and args.modes_png is not None:
+        png = _plot_modes(config, diag["modes"], args.modes_png)
+        print(f"boxfish: one trial of each failure mode drawn in {png}", file=sys.stderr)
     if args.json:
         out = result.to_json()
         if diag is not None:
@@ -200,6 +206,29 @@ def run_batch(args: argparse.Namespace) -> int:
 
         print(format_report(diag))
     return 0
+
+
+def _plot_modes(config: Config, modes: dict[str, Any], path: str) -> str:
+    """Run again the first seed of each failure mode (failed, else slow) with its poses
+    kept, and draw them side by side (:func:`trials.plot.plot_trials`)."""
+    from trials.episode import run_trial
+    from trials.modes import MODES
+    from trials.plot import plot_trials
+
+    panels = []
+    for mode in MODES:
+        for kind in ("failed", "slow"):
+            seeds = modes[kind][mode]["seeds"]
+            if seeds:
+                seed = seeds[0]
+                r = run_trial(config, resolve("random", config, seed), seed=seed)
+                assert r.trace is not None
+                outcome = f"success in {r.time_s:.0f} s" if r.success else "failed"
+                panels.append((r.trace, f"{mode} ({kind}): seed {seed}, {outcome}"))
+                break
+    if not panels:
+        return "(nothing: no trial failed or was slow)"
+    return str(plot_trials(panels, path))
 
 
 def run_ablate(args: argparse.Namespace) -> int:

@@ -21,17 +21,20 @@ developer otherwise finds with per-tick traces:
   turned past the feasible angle, slid sideways, fell behind or ran ahead of the face,
   or the controller switched faces.
 - **Close approach** [s]: time both fish were approaching (FP/NFP) with their heads
-  within ``_CLOSE_M`` of each other: two fish that swim the same loops side by side
+  within ``CLOSE_M`` of each other: two fish that swim the same loops side by side
   block each other's paths.
 - **Closest approach** of the box centre to the goal and the final gap between the
-  box and the nearest wall: a failed trial whose box passed within twice the goal
-  radius is a near miss.
+  box and the nearest wall.
+- **The failure mode** (:mod:`trials.modes`): a failed or slow trial named by one mode
+  (near miss, held at wall, fish locked, tipped out, circling, slow push, other) from a
+  :class:`trials.modes.Sample` kept every tick.
 
 Only :mod:`core` geometry is used; nothing here changes the trial.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
@@ -42,10 +45,12 @@ from core.decision import Decision, FishDecision, Role, Situation
 from core.geometry import Pose, rectangle_corners, wrap_angle
 from core.regions import in_box
 from core.world import Observation
+from trials.modes import MODES, SLOW_S, Sample, classify, mode_table
 
 __all__ = [
     "Diagnostics",
     "aggregate",
+    "format_modes",
     "format_report",
     "format_trial",
     "SYN_ENDS",
@@ -67,7 +72,7 @@ _TOUCH_M = 0.01
 """A fish point this much beyond half a fish width from the box touches it [m]."""
 _GROWTH_MIN_M = 0.05
 """Path growth below this per tick is tracking noise, not a new path [m]."""
-_CLOSE_M = 0.15
+CLOSE_M = 0.15
 """Two approaching fish whose heads are this close swim side by side [m]."""
 _IAR = (Situation.SYN, Situation.NSYN, Situation.NFAD)
 _FP = (Situation.FP, Situation.NFP)
@@ -108,6 +113,9 @@ class Diagnostics:
         self.closest_m = math.inf
         self.closest_at_s = 0.0
         self.final_wall_gap_m = math.inf
+        self.samples: list[Sample] = []
+        """Every tick, for the failure mode (:func:`trials.modes.classify`)."""
+        self._goal: tuple[float, float] | None = None
         self._dt = 1.0 / config.control.rate_hz
 
     # ----------------------------------------------------------------- per tick
@@ -123,12 +131,16 @@ class Diagnostics:
         the simulator, else the camera's; None when not seen)."""
         prev = self._prev
         both_syn = _both_syn(decision)
+        goal = decision.goal
+        self._goal = goal
+        d = math.nan
+        gap = math.inf
+        lost = 0
         if box is not None:
-            goal = decision.goal
             d = math.hypot(box.x - goal[0], box.y - goal[1])
             if d < self.closest_m:
                 self.closest_m, self.closest_at_s = d, t
-            self.final_wall_gap_m = self._wall_gap(box)
+            self.final_wall_gap_m = gap = self._wall_gap(box)
             if self._prev_box is not None:
                 moved = math.hypot(box.x - self._prev_box.x, box.y - self._prev_box.y)
                 self.box_motion_m[self._motion_kind(prev, box, fish)] += moved
@@ -150,14 +162,19 @@ class Diagnostics:
             elif was and f.situation is not Situation.NSYN and not decision.goal_reached:
                 end = "both pushing" if f.situation is Situation.SYN else None
                 self.wait_ends[end or self._why_left(prev, decision, fish, f)] += 1
-        if (
+                lost += end is None
+        close = (
             fish is not None
             and len(fish) == 2
             and len(decision.fish) == 2
             and all(f.situation in _FP for f in decision.fish)
-            and math.hypot(fish[0].x - fish[1].x, fish[0].y - fish[1].y) < _CLOSE_M
-        ):
+            and math.hypot(fish[0].x - fish[1].x, fish[0].y - fish[1].y) < CLOSE_M
+        )
+        if close:
             self.approach_close_s += self._dt
+        engaged = any(f.situation in (Situation.SYN, Situation.NSYN) for f in decision.fish)
+        xy = (box.x, box.y) if box is not None else (math.nan, math.nan)
+        self.samples.append(Sample(t, d, xy, gap, both_syn, engaged, close, lost))
         if prev is not None and fish is not None and self._prev_fish is not None:
             self._count_growth(prev, decision, fish)
         self._prev = decision
@@ -241,9 +258,27 @@ class Diagnostics:
         return min(min(x, y, t.length_m - x, t.width_m - y) for x, y in corners)
 
     # ----------------------------------------------------------------- results
-    def result(self) -> dict[str, Any]:
-        """The counters as a JSON-ready dict."""
-        return {
+    def result(self, success: bool = False, time_s: float | None = None) -> dict[str, Any]:
+        """The counters as a JSON-ready dict; with the trial's outcome also its failure
+        mode (``mode`` and ``mode_detail``: None for a success within
+        :data:`trials.modes.SLOW_S`).
+
+        Args:
+            success: whether the trial succeeded.
+            time_s: when it ended [s]; None leaves the mode out.
+        """
+        out: dict[str, Any] = {}
+        if time_s is not None:
+            named = classify(
+                self.samples,
+                success=success,
+                time_s=time_s,
+                goal_radius_m=self._cfg.cca.goal_radius_m,
+                wall_block_m=self._cfg.cca.wall_block_m,
+                goal=self._goal,
+            )
+            out["mode"], out["mode_detail"] = named if named is not None else (None, None)
+        return out | {
             "first_syn_s": self.first_syn_s,
             "syn_episodes": self.syn_episodes,
             "syn_s": round(self.syn_s, 3),
@@ -275,18 +310,20 @@ def _mean(xs: Iterable[float]) -> float | None:
 
 
 def aggregate(
-    trials: Iterable[tuple[bool, Mapping[str, Any]]], goal_radius_m: float
+    trials: Iterable[tuple[int, bool, Mapping[str, Any]]], goal_radius_m: float
 ) -> dict[str, Any]:
     """Successful and failed trials side by side: medians of the times and box motion,
     means of the per-trial counts; for failures also how many never reached SYN and
-    how many were near misses (the box passed within twice ``goal_radius_m``).
+    how many came within twice ``goal_radius_m``; and under ``modes`` the failure
+    modes (:func:`trials.modes.mode_table`: counts and seeds, failed and slow apart).
 
     Args:
-        trials: ``(success, Diagnostics.result())`` per trial.
+        trials: ``(seed, success, Diagnostics.result(success, time_s))`` per trial.
         goal_radius_m: the success radius [m].
     """
+    trials = list(trials)
     groups: dict[str, list[Mapping[str, Any]]] = {"success": [], "failure": []}
-    for ok, d in trials:
+    for _, ok, d in trials:
         groups["success" if ok else "failure"].append(d)
     out: dict[str, Any] = {}
     for name, ds in groups.items():
@@ -307,12 +344,13 @@ def aggregate(
             g["wait_ends_mean"] = {k: _mean(d["wait_ends"][k] for d in ds) for k in WAIT_ENDS}
             g["approach_close_s_mean"] = _mean(d["approach_close_s"] for d in ds)
             if name == "failure":
-                g["near_misses"] = sum(
+                g["within_two_radii"] = sum(
                     1
                     for d in ds
                     if d["closest_m"] is not None and d["closest_m"] < 2.0 * goal_radius_m
                 )
         out[name] = g
+    out["modes"] = mode_table(trials)
     return out
 
 
@@ -327,11 +365,12 @@ def format_trial(d: Mapping[str, Any]) -> str:
         f"  diagnose: first SYN {first}, {d['syn_episodes']} SYN episodes "
         f"({d['syn_s']:.1f} s), broken by: {ends}\n"
         f"    {d['waits']} waits (NSYN), ended by: {waits}; both fish approaching "
-        f"within {_CLOSE_M:.2f} m of each other for {d['approach_close_s']:.1f} s\n"
+        f"within {CLOSE_M:.2f} m of each other for {d['approach_close_s']:.1f} s\n"
         f"    box moved [m]: {motion}\n"
         f"    path growth [m]: {growth}\n"
         f"    closest to the goal {d['closest_m']:.3f} m at {d['closest_at_s']:.1f} s; "
         f"box {d['final_wall_gap_m']:.3f} m from a wall at the end"
+        + (f"\n    mode: {d['mode']} {json.dumps(d['mode_detail'])}" if d.get("mode") else "")
     )
 
 
@@ -363,12 +402,28 @@ def format_report(agg: Mapping[str, Any]) -> str:
     row("NSYN waits, mean", "waits_mean")
     for k in WAIT_ENDS:
         row(f"  ended: {k}, mean", "wait_ends_mean", k)
-    row(f"approaching within {_CLOSE_M:.2f} m [s], mean", "approach_close_s_mean", spec=".1f")
+    row(f"approaching within {CLOSE_M:.2f} m [s], mean", "approach_close_s_mean", spec=".1f")
     for k in BOX_MOTION:
         row(f"box moved, {k} [m], median", "box_motion_m_median", k)
     for k in GROWTH_CAUSES:
         row(f"path growth, {k} [m], mean", "path_growth_m_mean", k)
-    row("near misses [trials]", "near_misses", spec="d")
+    row("within 2 goal radii [trials]", "within_two_radii", spec="d")
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows)
-    return "\n".join(f"{a:<{w0}}  {b:>{w1}}  {c:>12}" for a, b, c in rows)
+    text = "\n".join(f"{a:<{w0}}  {b:>{w1}}  {c:>12}" for a, b, c in rows)
+    return text + "\n" + format_modes(agg["modes"])
+
+
+def format_modes(modes: Mapping[str, Any]) -> str:
+    """The mode table of :func:`aggregate` for humans: a line per mode with a count,
+    failed and slow (successes over :data:`trials.modes.SLOW_S`), and the first seeds."""
+    lines = [f"failure modes (slow: success after more than {SLOW_S:.0f} s)"]
+    for m in MODES:
+        f, s = modes["failed"][m], modes["slow"][m]
+        if not (f["count"] or s["count"]):
+            continue
+        seeds = ", ".join(str(x) for x in (f["seeds"] + s["seeds"])[:6])
+        lines.append(f"  {m:<13} failed {f['count']:>3}  slow {s['count']:>3}  seeds {seeds}")
+    if len(lines) == 1:
+        lines.append("  none")
+    return "\n".join(lines)

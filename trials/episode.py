@@ -361,7 +361,11 @@ class Episode:
                 if self._record_trace
                 else None
             ),
-            diagnostics=self._diag.result() if self._diag is not None else None,
+            diagnostics=(
+                self._diag.result(self._outcome is Outcome.SUCCESS, t_end)
+                if self._diag is not None
+                else None
+            ),
         )
 
 

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["FISH_COLOURS", "SITUATION_COLOURS", "plot_decision", "plot_trial"]
+__all__ = ["FISH_COLOURS", "SITUATION_COLOURS", "plot_decision", "plot_trial", "plot_trials"]
 
 FISH_COLOURS = ("#f2c14e", "#f08a24")
 """Fish 0 yellow and fish 1 orange, like the paper's fish."""
@@ -43,12 +43,18 @@ _GOAL = "#1f77b4"
 def _figure(tank: tuple[float, float]) -> tuple[Figure, Axes]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Rectangle
 
-    tl, tw = tank
     fig = Figure(figsize=(9.6, 7.0), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
+    _tank(ax, tank)
+    return fig, ax
+
+
+def _tank(ax: Axes, tank: tuple[float, float]) -> None:
+    from matplotlib.patches import Rectangle
+
+    tl, tw = tank
     ax.add_patch(Rectangle((0.0, 0.0), tl, tw, facecolor="#dcefff", edgecolor="#1d3557", lw=2))
     ax.set_xlim(-0.05, tl + 0.05)
     ax.set_ylim(-0.05, tw + 0.05)
@@ -56,7 +62,6 @@ def _figure(tank: tuple[float, float]) -> tuple[Figure, Axes]:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, color="#b8d4ea", lw=0.5)
-    return fig, ax
 
 
 def _goal(ax: Axes, goal: tuple[float, float], radius: float) -> None:
@@ -191,8 +196,49 @@ def plot_trial(
             title = f"{name}: unfinished log ({len(log.ticks)} ticks)"
     if not trace.box:
         raise ValueError("plot_trial: nothing to draw (no poses)")
-
     fig, ax = _figure(trace.tank)
+    _draw_trace(ax, trace, outline_every_s)
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_trials(
+    panels: list[tuple[TrialTrace, str]],
+    path: str | os.PathLike[str],
+    *,
+    columns: int = 3,
+    outline_every_s: float = 10.0,
+) -> Path:
+    """Several runs side by side (``boxfish batch --diagnose --modes-png``: one trial of
+    each failure mode), each drawn as :func:`plot_trial` draws one, titled.
+
+    Raises:
+        ValueError: no panels, or a panel with nothing to draw.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if not panels:
+        raise ValueError("plot_trials: nothing to draw (no panels)")
+    cols = min(columns, len(panels))
+    rows = -(-len(panels) // cols)
+    fig = Figure(figsize=(5.2 * cols, 3.9 * rows), dpi=100)
+    FigureCanvasAgg(fig)
+    for k, (trace, title) in enumerate(panels):
+        if not trace.box:
+            raise ValueError(f"plot_trials: panel {k + 1} ({title}) has no poses")
+        ax = fig.add_subplot(rows, cols, k + 1)
+        _tank(ax, trace.tank)
+        _draw_trace(ax, trace, outline_every_s)
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def _draw_trace(ax: Axes, trace: TrialTrace, outline_every_s: float) -> None:
+    """The goal, the box's and the fish's paths, box outlines every
+    ``outline_every_s``, the attacking regions at the final box pose."""
     _goal(ax, trace.goal, trace.goal_radius)
     next_outline = 0.0
     for t, box in zip(trace.times, trace.box, strict=True):
@@ -227,7 +273,3 @@ def plot_trial(
             xytext=(last.x - 0.08 * math.cos(last.heading), last.y - 0.08 * math.sin(last.heading)),
             arrowprops={"arrowstyle": "->", "color": col, "lw": 2.0},
         )
-    if title:
-        ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
-    return _save(fig, path)

@@ -165,7 +165,9 @@ class BatchResult:
     def diagnostics(self, goal_radius_m: float) -> dict[str, Any] | None:
         """:func:`trials.diagnose.aggregate` of the trials' diagnostics (None unless every
         trial ran with ``diagnose=True``)."""
-        pairs = [(r.success, r.diagnostics) for r in self.results if r.diagnostics is not None]
+        pairs = [
+            (r.seed, r.success, r.diagnostics) for r in self.results if r.diagnostics is not None
+        ]
         if not pairs or len(pairs) < len(self.results):
             return None
         from trials.diagnose import aggregate

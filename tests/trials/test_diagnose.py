@@ -230,16 +230,17 @@ def test_aggregate_splits_successes_and_failures() -> None:
         return d
 
     agg = aggregate(
-        [(True, diag(10.0, 0.1)), (False, diag(None, 0.2)), (False, diag(30.0, 0.5))], 0.15
+        [(1, True, diag(10.0, 0.1)), (2, False, diag(None, 0.2)), (3, False, diag(30.0, 0.5))],
+        0.15,
     )
     assert agg["success"]["trials"] == 1 and agg["failure"]["trials"] == 2
     assert agg["failure"]["never_syn"] == 1 and agg["failure"]["first_syn_s_median"] == 30.0
-    assert agg["failure"]["near_misses"] == 1  # 0.2 < 2 x 0.15
+    assert agg["failure"]["within_two_radii"] == 1  # 0.2 < 2 x 0.15
     text = format_report(agg)
-    assert "success (1)" in text and "failure (2)" in text and "near misses" in text
+    assert "success (1)" in text and "failure (2)" in text and "within 2 goal radii" in text
     assert "NSYN waits" in text and "ended: both pushing" in text and "approaching within" in text
-    empty = aggregate([(True, diag(10.0, 0.1))], 0.15)
-    assert empty["failure"] == {"trials": 0}
+    empty = aggregate([(1, True, diag(10.0, 0.1))], 0.15)
+    assert empty["failure"] == {"trials": 0} and "failure modes" in format_report(empty)
     assert "failure (0)" in format_report(empty)
 
 
