@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "trial": "console.cmd_trial:run_trial",
     "batch": "console.cmd_trial:run_batch",
     "ablate": "console.cmd_trial:run_ablate",
+    "compare": "console.cmd_compare:run",
     "tune": "console.cmd_tune:run",
     "console": "console.app:run",
     "emulate-fish": "console.cmd_hw:run_emulator",
@@ -141,6 +142,13 @@ def build_parser() -> argparse.ArgumentParser:
     _cluster(p)
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", metavar="JSON", help="also write the JSON here (atomically)")
+
+    p = sub.add_parser(
+        "compare", help="two `batch --json` outputs on the same seeds, paired (McNemar)"
+    )
+    p.add_argument("base", metavar="BASE.json", help="the batch without the change")
+    p.add_argument("new", metavar="NEW.json", help="the batch with it, on the same seeds")
+    p.add_argument("--json", action="store_true")
 
     p = sub.add_parser(
         "tune",
