@@ -131,9 +131,15 @@ def head_to(fish: Pose, target: tuple[float, float], speed: float, config: Confi
     return limit(speed, speed * pursuit_curvature(fish, target), config)
 
 
-def wait(fish: Pose, side: AttackSide, config: Config) -> MotionCommand:
-    """B_NSYN: the fish in position stops to wait for the other fish (and glides on)."""
-    return STOP
+def wait(
+    fish: Pose, side: AttackSide, box: Pose, config: Config, swimming: float = 0.0
+) -> MotionCommand:
+    """B_NSYN: the fish in position stops to wait for the other fish (and glides on);
+    with ``control.hold_station`` a fish fallen behind the face creeps back to it as a
+    pusher closes its gap (:func:`push` at speed 0)."""
+    if not config.control.hold_station:
+        return STOP
+    return push(fish, side, box, 0.0, config, swimming, 0.0)
 
 
 def avoid(

@@ -364,6 +364,16 @@ class CCAConfig:
     )
     """A push is blocked when a front corner of the box is this close to a wall and the
     push points into that wall (nearer its normal than along it) [m]."""
+    hold_region_factor: float = extension(
+        1.0,
+        paper=1.0,
+        why="a fish engaged at its point that drifts a few cm out of the region swam a "
+        "loop of metres back to it",
+        tune=(1.0, 2.0),
+    )
+    """A fish that was in FAD at its point (SYN or NSYN) keeps counting as in its
+    attacking region while its head stays within this many region radii of the point
+    (same role, same face); 1 = the paper's region always."""
 
     @property
     def feasible_angle(self) -> float:
@@ -387,6 +397,8 @@ class CCAConfig:
             raise ConfigError(f"{key}.push_faces", "must be 1, 2 or 4")
         _nonneg(key, "face_switch_margin_deg", self.face_switch_margin_deg)
         _nonneg(key, "wall_block_m", self.wall_block_m)
+        if not 1.0 <= self.hold_region_factor <= 4.0:
+            raise ConfigError(f"{key}.hold_region_factor", "must be in [1, 4]")
 
 
 @dataclass(frozen=True)
@@ -539,6 +551,24 @@ class ControlConfig:
     )
     """B_NFP turns toward this angle off straight away from the nearest obstacle: along
     its surface, drifting into open water [deg]."""
+    stuck_s: float = extension(
+        0.0,
+        paper=0.0,
+        why="two fish that chase each other's loops repeat the same plan for minutes",
+        tune=(5.0, 40.0),
+    )
+    """The no-progress monitor: when neither fish has been at its point and the sum of
+    their costs (WL + WR) has not fallen by a tenth for this long, the pair goes one at
+    a time: the fish with the larger cost stops (the other plans around it) and the
+    roles are kept until the first one is at its point, or for as long again [s];
+    0 = off (the paper)."""
+    hold_station: bool = extension(
+        False,
+        paper=False,
+        why="a waiting fish that stops glides and drifts behind its point",
+    )
+    """B_NSYN: a waiting fish that has fallen behind the face creeps back to it (the
+    push's ``contact_gain``, steering onto its point's line) instead of stopping."""
 
     def validate(self, key: str) -> None:
         _positive(key, "rate_hz", self.rate_hz)
@@ -560,6 +590,7 @@ class ControlConfig:
         _nonneg(key, "keep_factor", self.keep_factor)
         if 0.0 < self.keep_factor < 1.0:
             raise ConfigError(f"{key}.keep_factor", "must be 0 (off) or >= 1")
+        _nonneg(key, "stuck_s", self.stuck_s)
         if not 0.0 <= self.avoid_angle_deg <= 90.0:
             raise ConfigError(f"{key}.avoid_angle_deg", "must be in [0, 90]")
 

@@ -89,6 +89,22 @@ class _State:
     face: int = 0
     """The face pushed, in quarter turns counter-clockwise from the rear face
     (``cca.push_faces``): the pushing heading is the observed heading + face * 90 deg."""
+    held: tuple[Role | None, Role | None] = (None, None)
+    """The role each fish was engaged at (SYN/NSYN) last tick, on ``face``."""
+    progress: _Progress | None = None
+    """The no-progress monitor (``control.stuck_s``)."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Progress:
+    """The no-progress monitor's memory: the best WL + WR since the last progress and
+    when it was reached, and while the pair goes one at a time, which fish waits and
+    since when."""
+
+    best: float
+    since: float
+    waiting: int | None = None
+    waiting_since: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,7 +216,7 @@ class Controller:
         face, regions = self._choose_face(obs.box.pose, fish, goal, st.face)
         if face != st.face:
             # another face: new attacking points, so the old paths no longer apply
-            st = dataclasses.replace(st, face=face, tracks=(None, None))
+            st = dataclasses.replace(st, face=face, tracks=(None, None), held=(None, None))
         cfg = self._face_configs[face % 2]
         box = regions.box
         theta = box_theta(box, goal)
@@ -236,9 +252,19 @@ class Controller:
                 )
             return plans[key]
 
+        hold = cfg.cca.hold_region_factor
+
+        def region_side(i: int, role: Role) -> AttackSide:
+            """The attacking side as criterion 1 sees it for fish ``i``: its region
+            grown by ``cca.hold_region_factor`` when the fish was engaged there."""
+            side = regions.side(role)
+            if hold > 1.0 and st.held[i] is role:
+                return dataclasses.replace(side, region_radius=side.region_radius * hold)
+            return side
+
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
         fadm: dict[tuple[int, Role], bool] = {
-            (i, r): in_fad(fish[i], regions.side(r), box, cfg)
+            (i, r): in_fad(fish[i], region_side(i, r), box, cfg)
             for i in (0, 1)
             for r in (Role.LEFT, Role.RIGHT)
         }
@@ -265,7 +291,7 @@ class Controller:
                 side = regions.side(role)
                 if fadm[key]:
                     costs[key] = fish[i].distance_to(side.point.x, side.point.y)
-                elif in_region(fish[i], side, cfg):
+                elif in_region(fish[i], region_side(i, role), cfg):
                     pl = plan(i, role)
                     costs[key] = pl.length + (cfg.cca.C if pl.obstructed else 0.0)
                 else:
@@ -290,10 +316,13 @@ class Controller:
             # a fish at its point with a feasible direction is engaged: swapping would
             # send it away from where it is needed (eq. 3's |WL - WR| would otherwise
             # favour two long approaches over one short and one long)
-            pushing = cfg.cca.keep_engaged_roles and (
-                self._engaged(fish[now.left], regions.left, box, cfg)
-                or self._engaged(fish[now.right], regions.right, box, cfg)
-            )
+            pushing = (
+                cfg.cca.keep_engaged_roles
+                and (
+                    self._engaged(fish[now.left], regions.left, box, cfg)
+                    or self._engaged(fish[now.right], regions.right, box, cfg)
+                )
+            ) or (st.progress is not None and st.progress.waiting is not None)
             chosen = now
             if not pushing:
                 # plan the swap only if its estimate from the shortest words (numbers
@@ -315,8 +344,7 @@ class Controller:
         cls: list[Classification] = []
         tracks: list[_Track | None] = [None, None]
         for i in (0, 1):
-            side = regions.side(roles[i])
-            if in_region(fish[i], side, cfg):
+            if in_region(fish[i], region_side(i, roles[i]), cfg):
                 # criteria 2-3 (no planner in the attacking region); in the region, FAD
                 # (criteria 1+2, known for every fish and point) is criterion 2 alone
                 c = classify_in_region(fad[i], fad[1 - i])
@@ -324,6 +352,7 @@ class Controller:
                 c, tracks[i] = niar(i, roles[i])  # criterion 4, with the kept path
             cls.append(c)
 
+        progress = self._monitor(st.progress, chosen, cls, obs.time_s)
         traces: list[FuzzyTrace] = []
         sync = self._sync.evaluate_trace(WL=chosen.WL, WR=chosen.WR)
         traces.append(sync)
@@ -345,11 +374,14 @@ class Controller:
                 cmd = behaviours.push(fish[i], side, box, v, cfg, swimming[i], theta)
                 what = f"push at {v * 1000:.0f} mm/s"
             elif c.situation is Situation.NSYN:
-                cmd = behaviours.wait(fish[i], side, cfg)
+                cmd = behaviours.wait(fish[i], side, box, cfg, swimming[i])
                 what = "wait for the other fish"
             elif c.situation is Situation.NFAD:
                 cmd = behaviours.leave_region(fish[i], side, box, cfg)
                 what = "leave the attacking region"
+            elif progress is not None and progress.waiting == i:
+                cmd = STOP
+                what = "give way: the other fish goes to its point first"
             else:
                 assert c.path is not None  # NIAR always has a semi-feasible path
                 v = max(sync.outputs[out_key], cfg.control.approach_speed_min_m_s)
@@ -394,7 +426,19 @@ class Controller:
                 for d in decisions
             ]
             note = "goal reached"
-        self._state = _State(chosen, reached, goal, role_changes, (tracks[0], tracks[1]), st.face)
+        held = tuple(
+            d.role if d.situation in (Situation.SYN, Situation.NSYN) else None for d in decisions
+        )
+        self._state = _State(
+            chosen,
+            reached,
+            goal,
+            role_changes,
+            (tracks[0], tracks[1]),
+            st.face,
+            (held[0], held[1]),
+            progress,
+        )
         return Decision(
             time_s=obs.time_s,
             goal=goal,
@@ -464,6 +508,34 @@ class Controller:
             if score < best_score:
                 best, best_regions, best_score = f, r, score
         return best, best_regions
+
+    def _monitor(
+        self,
+        prev: _Progress | None,
+        chosen: Assignment,
+        cls: list[Classification],
+        t: float,
+    ) -> _Progress | None:
+        """The no-progress monitor (``control.stuck_s``; None while it is 0): progress
+        is a fish at its point (SYN/NSYN) or WL + WR a tenth below its best; without
+        progress for ``stuck_s`` the fish with the larger cost waits, until the other
+        is at its point or for ``stuck_s`` more."""
+        stuck_s = self.config.control.stuck_s
+        if stuck_s <= 0.0:
+            return None
+        total = chosen.WL + chosen.WR
+        engaged = any(c.situation in (Situation.SYN, Situation.NSYN) for c in cls)
+        if prev is None or engaged or total < 0.9 * prev.best:
+            return _Progress(total, t)
+        if prev.waiting is not None:
+            if t - prev.waiting_since >= stuck_s:
+                return _Progress(total, t)  # it did not help: start over
+            return prev
+        if t - prev.since >= stuck_s:
+            # the fish with the larger cost gives way
+            waiting = chosen.right if chosen.WR > chosen.WL else chosen.left
+            return _Progress(prev.best, prev.since, waiting, t)
+        return prev
 
     @staticmethod
     def _engaged(fish: Pose, side: AttackSide, box: Pose, cfg: Config) -> bool:

@@ -10,6 +10,7 @@ import pytest
 from core import behaviours
 from core.config import Config
 from core.controller import Controller
+from core.decision import Situation
 from core.geometry import LEFT, Arc, Circle, Path, Pose
 from core.regions import task_regions
 from core.world import Observation, Tracked
@@ -152,3 +153,78 @@ def test_an_approaching_fish_swims_no_slower_than_the_floor() -> None:
     assert d.fuzzy[0].outputs["VL"] == pytest.approx(0.0342, abs=1e-4)
     assert d.fuzzy[0].outputs["VL"] < floor
     assert d.fish[0].command.speed == pytest.approx(floor)
+
+
+# --- behaviours for the failure modes (issue 20) -------------------------------------
+
+
+def _cca(config: Config, **cca) -> Config:
+    return dataclasses.replace(config, cca=dataclasses.replace(config.cca, **cca))
+
+
+def _at_left_point(box: Pose, along: float, lateral: float) -> Pose:
+    """A head ``along`` [m] in front of the left attacking point (negative: behind) and
+    ``lateral`` [m] to its left, along the box heading."""
+    return Pose(*task_regions(box, CFG).left.point.to_world(along, lateral), box.heading)
+
+
+def test_a_waiting_fish_fallen_behind_creeps_back_to_the_face() -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    side = task_regions(box, CFG).left
+    behind = _at_left_point(box, -0.04, 0.0)
+    on = _at_left_point(box, 0.0, 0.0)
+    holding = _control(hold_station=True)
+    assert behaviours.wait(behind, side, box, _control(hold_station=False)).speed == 0.0
+    creep = behaviours.wait(behind, side, box, holding)
+    assert creep.speed == pytest.approx(CFG.control.contact_gain * 0.04)
+    # at the face it stays stopped: nothing to close
+    assert behaviours.wait(on, side, box, holding).speed == 0.0
+
+
+def test_an_engaged_fish_keeps_its_point_against_a_little_drift() -> None:
+    # fish 0 waits at its point (NSYN: fish 1 is far away); then it drifts 1.34 region
+    # radii back and aside (its heading still meets the box): with the paper's region it
+    # has left it, with the held region (cca.hold_region_factor = 2) it still waits
+    box = Pose(1.6, 1.1, 0.0)
+    far = Pose(0.6, 1.0, 0.0)  # behind the right point, a metre away
+    goal = (2.9, 1.1)
+    r = CFG.attack_region_radius
+    drifted = _at_left_point(box, -1.2 * r, 0.6 * r)
+
+    def second(config: Config) -> Situation:
+        c = Controller(config)
+        first = c.step(_seen(box, (_at_left_point(box, -0.01, 0.0), far), goal))
+        assert first.fish[0].situation is Situation.NSYN
+        return c.step(_seen(box, (drifted, far), goal)).fish[0].situation
+
+    assert second(_cca(CFG, hold_region_factor=1.0)) not in (Situation.SYN, Situation.NSYN)
+    assert second(_cca(CFG, hold_region_factor=2.0)) is Situation.NSYN
+    # arriving there afresh is not in the region: the hold is for a fish already engaged
+    fresh = Controller(_cca(CFG, hold_region_factor=2.0)).step(_seen(box, (drifted, far), goal))
+    assert fresh.fish[0].situation not in (Situation.SYN, Situation.NSYN)
+
+
+def test_a_pair_without_progress_goes_one_at_a_time() -> None:
+    # both fish keep the same poses far from their points (no progress): after stuck_s
+    # the one with the larger cost gives way (stops) and the roles are kept
+    box = Pose(1.6, 1.1, 0.0)
+    fish = (Pose(0.5, 0.4, 0.0), Pose(0.3, 1.9, 0.0))
+    config = _control(stuck_s=10.0)
+    c = Controller(config)
+    decisions = []
+    for k in range(220):
+        o = Observation(0.1 * k, k, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), (2.9, 1.1))
+        decisions.append(c.step(o))
+    before, after = decisions[90], decisions[110]
+    assert all("give way" not in f.behaviour for f in before.fish)
+    waiting = [f for f in after.fish if "give way" in f.behaviour]
+    assert len(waiting) == 1 and waiting[0].command.speed == 0.0
+    assert waiting[0].cost == max(f.cost for f in after.fish)
+    assert [f.role for f in after.fish] == [f.role for f in decisions[100].fish]
+    # it gives way for stuck_s at most, then the pair starts over
+    assert all("give way" not in f.behaviour for f in decisions[-1].fish)
+    # off (0): nobody ever gives way
+    c = Controller(_control(stuck_s=0.0))
+    for k in range(160):
+        o = Observation(0.1 * k, k, Tracked(box), (Tracked(fish[0]), Tracked(fish[1])), (2.9, 1.1))
+        assert all("give way" not in f.behaviour for f in c.step(o).fish)
