@@ -100,6 +100,7 @@ def extension(
     why: str,
     requires: str | None = None,
     tune: tuple[float, float] | None = None,
+    judged: str | None = None,
 ) -> Any:
     """A configuration key that goes beyond Section III of the paper.
 
@@ -112,10 +113,19 @@ def extension(
             one is at its paper value).
         tune: the range ``boxfish tune`` may search the key in (its ``control`` space,
             :mod:`trials.space`); None = not tunable. Every value in it is valid.
+        judged: the experiment record (relative to ``docs/``) where the key was judged
+            with and without on seeds nobody chose on, for a key the ablation record
+            predates (``docs/deviations.md`` links it).
     """
     return field(
         default=default,
-        metadata={"paper": paper, "why": why, "requires": requires, "tune": tune},
+        metadata={
+            "paper": paper,
+            "why": why,
+            "requires": requires,
+            "tune": tune,
+            "judged": judged,
+        },
     )
 
 
@@ -365,11 +375,12 @@ class CCAConfig:
     """A push is blocked when a front corner of the box is this close to a wall and the
     push points into that wall (nearer its normal than along it) [m]."""
     hold_region_factor: float = extension(
-        1.0,
+        2.0,
         paper=1.0,
         why="a fish engaged at its point that drifts a few cm out of the region swam a "
         "loop of metres back to it",
-        tune=(1.0, 2.0),
+        tune=(1.0, 3.0),
+        judged="experiments/2026-12-21-failure-modes.md",
     )
     """A fish that was in FAD at its point (SYN or NSYN) keeps counting as in its
     attacking region while its head stays within this many region radii of the point
@@ -552,10 +563,11 @@ class ControlConfig:
     """B_NFP turns toward this angle off straight away from the nearest obstacle: along
     its surface, drifting into open water [deg]."""
     stuck_s: float = extension(
-        0.0,
+        15.0,
         paper=0.0,
         why="two fish that chase each other's loops repeat the same plan for minutes",
         tune=(5.0, 40.0),
+        judged="experiments/2026-12-21-failure-modes.md",
     )
     """The no-progress monitor: when neither fish has been at its point and the sum of
     their costs (WL + WR) has not fallen by a tenth for this long, the pair goes one at
@@ -563,9 +575,10 @@ class ControlConfig:
     roles are kept until the first one is at its point, or for as long again [s];
     0 = off (the paper)."""
     hold_station: bool = extension(
-        False,
+        True,
         paper=False,
         why="a waiting fish that stops glides and drifts behind its point",
+        judged="experiments/2026-12-21-failure-modes.md",
     )
     """B_NSYN: a waiting fish that has fallen behind the face creeps back to it (the
     push's ``contact_gain``, steering onto its point's line) instead of stopping."""
@@ -883,6 +896,7 @@ class Extension:
         why: why the project differs.
         requires: the key whose extension this one tunes, or None.
         doc: the key's docstring in the schema.
+        judged: the record where it was judged, when the ablation predates it.
     """
 
     key: str
@@ -891,6 +905,7 @@ class Extension:
     why: str
     requires: str | None
     doc: str
+    judged: str | None = None
 
     @property
     def has_paper_value(self) -> bool:
@@ -942,6 +957,7 @@ def extensions(config: Config | None = None) -> tuple[Extension, ...]:
                     why=f.metadata["why"],
                     requires=f.metadata["requires"],
                     doc=docs.get(f.name, ""),
+                    judged=f.metadata.get("judged"),
                 )
             )
     return tuple(out)

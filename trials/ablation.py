@@ -363,6 +363,8 @@ def deviations_markdown(
             measured = _contribution(row, defaults)
             if e.key in kept:
                 measured += f"; kept with its group *{kept[e.key]}* (removing them together)"
+        elif e.judged is not None:
+            measured = f"judged with and without it on unchosen seeds: [{e.judged}]({e.judged})"
         elif e.has_paper_value:
             measured = "not measured"
         else:
