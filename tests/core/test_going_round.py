@@ -209,12 +209,14 @@ def test_via_poses_ring_the_box_inside_the_tank() -> None:
 
 
 def test_a_waiting_fish_stops_wherever_its_head_is() -> None:
-    # B_NSYN as in the paper: the fish in position stops to wait for the other
+    # B_NSYN as in the paper (control.hold_station off): the fish in position stops to
+    # wait for the other; with it on, one fallen behind creeps back (test_behaviours)
     box = Pose(1.6, 1.1, 0.0)
     side = attack_side(box, Role.LEFT, CFG)
+    paper_wait = Config.paper()
     for behind_m in (0.005, 0.05, 0.5):
         head = Pose(*side.point.to_world(-behind_m, 0.0), 0.0)
-        assert behaviours.wait(head, side, CFG) == STOP
+        assert behaviours.wait(head, side, box, paper_wait) == STOP
 
 
 def test_a_fish_at_a_wall_may_turn_away_from_it() -> None:
