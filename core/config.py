@@ -379,7 +379,6 @@ class CCAConfig:
         paper=1.0,
         why="a fish engaged at its point that drifts a few cm out of the region swam a "
         "loop of metres back to it",
-        tune=(1.0, 3.0),
         judged="experiments/2026-12-21-failure-modes.md",
     )
     """A fish that was in FAD at its point (SYN or NSYN) keeps counting as in its
