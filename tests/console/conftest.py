@@ -322,7 +322,13 @@ def unlock(
         if not is_timeout(e):
             raise
         return
-    note.locator("button").first.click()
+    # clicked from the page's script: a mouse click raced the auto-close on a loaded
+    # machine (the button was detached under it and the click waited for it for good)
+    page.evaluate(
+        """() => document.querySelectorAll('.mantine-Notification-root').forEach((n) => {
+            if (n.innerText.includes('Controls unlocked')) n.querySelector('button')?.click();
+        })"""
+    )
     wait_shown_locator(page, note, "the notification closed", state="detached")
 
 
