@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
+
+import numpy as np
 
 from trials.ablation import compare
 from trials.modes import MODES
@@ -46,14 +47,8 @@ def load_batch(path: str) -> dict[str, Any]:
 
 
 def _p90(times: list[float]) -> float | None:
-    if not times:
-        return None
-    xs = sorted(times)
-    # numpy's default (linear) percentile, as BatchResult reports it
-    pos = 0.9 * (len(xs) - 1)
-    lo = math.floor(pos)
-    hi = min(lo + 1, len(xs) - 1)
-    return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
+    """The 90th percentile as :class:`trials.results.BatchResult` reports it."""
+    return float(np.percentile(times, 90.0)) if times else None
 
 
 def paired(base: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
