@@ -802,6 +802,10 @@ class RadioConfig:
     write_timeout_s: float = 0.2
     """A write still blocked after this long takes the link down [s] (a receiver that
     stopped reading); unplugging fails at once. Keep it below watchdog_s."""
+    codec: Literal["xor8", "crc16"] = "xor8"
+    """Frame format: ``xor8`` is the 8-byte frame with an XOR checksum that today's fish
+    firmware speaks; ``crc16`` (CRC-16/CCITT-FALSE) catches every error of up to 3 bits
+    (see docs/radio.md for the measured limits of each)."""
 
     def validate(self, key: str) -> None:
         _positive(key, "baudrate", self.baudrate)
