@@ -17,9 +17,13 @@ from __future__ import annotations
 
 import hmac
 import logging
+import math
 import threading
 import time
-from typing import Literal
+import weakref
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import viser
 
@@ -53,11 +57,20 @@ def is_loopback(host: str) -> bool:
 class Access:
     """Which clients may steer. Thread-safe; checked on every command.
 
+    Wrong passphrases are counted per remote address (a browser that reconnects gets a
+    new client id but keeps its address): after ``max_failures`` wrong tries the address
+    is locked out for ``lockout_s``, and every further lockout of the same address lasts
+    twice as long as the one before, up to ``max_lockout_s``. A lockout survives
+    disconnects and is logged as one line. Without an address (a unit test, an
+    unknown transport) the client id stands in for it.
+
     Args:
         open_to_all: every client is an operator (loopback bind).
         passphrase: the operator passphrase (required when not ``open_to_all``).
-        max_failures: wrong attempts before a client is locked out for ``lockout_s``.
-        lockout_s: lockout after too many wrong attempts [s].
+        max_failures: wrong attempts before an address is locked out.
+        lockout_s: the first lockout [s]; each next one doubles.
+        max_lockout_s: the longest lockout [s].
+        clock: monotonic time [s] (tests pass their own).
     """
 
     def __init__(
@@ -67,13 +80,17 @@ class Access:
         passphrase: str = "",
         max_failures: int = 5,
         lockout_s: float = 30.0,
+        max_lockout_s: float = 3600.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.open_to_all = open_to_all
         self._passphrase = passphrase.encode()
         self._operators: set[int] = set()
-        self._failures: dict[int, tuple[int, float]] = {}
+        self._tries: dict[str, _Tries] = {}
         self._max_failures = max_failures
         self._lockout_s = lockout_s
+        self._max_lockout_s = max_lockout_s
+        self._clock = clock
         self._lock = threading.Lock()
 
     def is_operator(self, client_id: int | None) -> bool:
@@ -84,26 +101,76 @@ class Access:
         with self._lock:
             return client_id in self._operators
 
-    def try_passphrase(self, client_id: int, attempt: str) -> Literal["granted", "wrong", "locked"]:
-        """Grant operator rights to ``client_id`` if ``attempt`` is the passphrase."""
-        now = time.monotonic()
+    @staticmethod
+    def _key(client_id: int, address: str | None) -> str:
+        return address if address else f"client {client_id}"
+
+    def locked_for(self, client_id: int, address: str | None = None) -> float:
+        """How long ``address`` (or ``client_id``) stays locked out [s]; 0 when it is not."""
         with self._lock:
-            count, since = self._failures.get(client_id, (0, now))
-            if count >= self._max_failures and now - since < self._lockout_s:
+            tries = self._tries.get(self._key(client_id, address))
+            return 0.0 if tries is None else max(0.0, tries.locked_until - self._clock())
+
+    def try_passphrase(
+        self, client_id: int, attempt: str, *, address: str | None = None
+    ) -> Literal["granted", "wrong", "locked"]:
+        """Grant operator rights to ``client_id`` if ``attempt`` is the passphrase and
+        its ``address`` is not locked out (a locked address is refused even the right
+        passphrase until the lockout ends)."""
+        key = self._key(client_id, address)
+        with self._lock:
+            now = self._clock()
+            tries = self._tries.get(key)
+            if tries is None:
+                self._prune(now)
+                tries = self._tries[key] = _Tries()
+            if now < tries.locked_until:
                 return "locked"
-            if count >= self._max_failures:
-                count = 0
             if self._passphrase and hmac.compare_digest(attempt.encode(), self._passphrase):
                 self._operators.add(client_id)
-                self._failures.pop(client_id, None)
+                del self._tries[key]
                 return "granted"
-            self._failures[client_id] = (count + 1, now)
+            tries.failures += 1
+            if tries.failures >= self._max_failures:
+                lock_s = min(self._max_lockout_s, self._lockout_s * 2.0**tries.lockouts)
+                tries.failures = 0
+                tries.lockouts += 1
+                tries.locked_until = now + lock_s
+                logger.warning(
+                    "operator passphrase: %d wrong tries from %s; locked out for %.0f s "
+                    "(lockout %d)",
+                    self._max_failures,
+                    key,
+                    lock_s,
+                    tries.lockouts,
+                )
             return "wrong"
 
+    def _prune(self, now: float) -> None:
+        """Keep the table bounded: drop addresses whose last lockout ended long ago."""
+        if len(self._tries) < _MAX_ADDRESSES:
+            return
+        stale = [k for k, t in self._tries.items() if now - t.locked_until > self._max_lockout_s]
+        for k in stale:
+            del self._tries[k]
+
     def forget(self, client_id: int) -> None:
+        """A client left: it is no longer an operator (its address keeps any lockout)."""
         with self._lock:
             self._operators.discard(client_id)
-            self._failures.pop(client_id, None)
+
+
+_MAX_ADDRESSES = 4096
+"""Addresses the lockout table keeps before it drops those long unlocked."""
+
+
+@dataclass
+class _Tries:
+    """Wrong passphrases from one address: since the last lockout, and lockouts so far."""
+
+    failures: int = 0
+    lockouts: int = 0
+    locked_until: float = -math.inf
 
 
 def refuse(client: viser.ClientHandle | None, message: str) -> None:
@@ -148,15 +215,174 @@ class OperatorGate:
 
 
 class ConsoleServer(viser.ViserServer):
-    """A viser server that never opens a public share tunnel.
+    """A viser server that never opens a public share tunnel and that nothing a browser
+    sends can crash.
 
     viser lets any connected browser ask for a share URL (a tunnel through a public
     relay); the console must not be reachable that way, so the request is refused.
+
+    viser trusts what browsers send: bytes that are not a message end the connection
+    with a traceback ("connection handler failed"), and a GUI update whose property or
+    value does not fit the control raises inside the server's event loop ("Task
+    exception was never retrieved"), after it may have set part of the control's state.
+    The console catches both at the boundary (:class:`BrowserGuard`): the message is
+    dropped, the control's state is put back as it was, the connection stays up, and
+    the server logs one rate-limited line per browser instead of a traceback.
     """
 
     refused_share_requests: int = 0
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.guard = BrowserGuard(self)
 
     def request_share_url(self, verbose: bool = True) -> str | None:  # noqa: ARG002
         self.refused_share_requests += 1
         logger.warning("refused a request to open a public share tunnel")
         return None
+
+    def remote_address(self, client_id: int | None) -> str | None:
+        """The IP address a connected browser's websocket comes from (None when gone)."""
+        if client_id is None:
+            return None
+        connection = self._websock_server._live_connections.get(client_id)
+        remote = getattr(connection, "remote_address", None)
+        if not remote:
+            return None
+        return str(remote[0])
+
+
+class BrowserGuard:
+    """The console's boundary against what browsers send (see :class:`ConsoleServer`).
+
+    It wraps viser's message dispatch, on the server and on every client connection,
+    and its websocket receive loop (viser has no hook for either: NOTES.md), so that a
+    message that raises while viser or the console handles it is dropped, with the GUI
+    control it addressed restored, and is counted and logged at most once per
+    ``log_every_s`` per browser.
+
+    Attributes:
+        dropped: messages dropped, per remote address (or client id).
+    """
+
+    log_every_s = 10.0
+
+    def __init__(self, server: ConsoleServer) -> None:
+        self._server = server
+        self.dropped: dict[str, int] = {}
+        self._logged: dict[str, tuple[float, int]] = {}
+        self._lock = threading.Lock()
+        _install_receive_guard()
+        _guards[server.get_port()] = self
+        ws = server._websock_server
+        ws._handle_incoming_message = self._guarded(  # type: ignore[method-assign]
+            ws._handle_incoming_message, lambda: server.gui
+        )
+        server.on_client_connect(self._on_connect)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        conn = client._websock_connection
+        conn._handle_incoming_message = self._guarded(  # type: ignore[method-assign]
+            conn._handle_incoming_message, lambda: client.gui
+        )
+
+    def _guarded(
+        self,
+        dispatch: Callable[[Any, Any], Coroutine[Any, Any, None]],
+        gui: Callable[[], Any],
+    ) -> Callable[[Any, Any], Coroutine[Any, Any, None]]:
+        async def guarded(client_id: Any, message: Any) -> None:
+            saved = _gui_state(gui(), message)
+            try:
+                await dispatch(client_id, message)
+            except Exception as e:  # what a browser sent does not fit: drop it
+                _restore(saved)
+                self.refuse(client_id, f"{type(message).__name__}: {type(e).__name__} {e}")
+
+        return guarded
+
+    def refuse(self, who: int | str | None, what: str) -> None:
+        """Count a dropped message from ``who`` (a client id or an address) and log it,
+        one line per browser per ``log_every_s``."""
+        if isinstance(who, int):
+            key = self._server.remote_address(who) or f"client {who}"
+        else:
+            key = who or "unknown"
+        now = time.monotonic()
+        with self._lock:
+            self.dropped[key] = self.dropped.get(key, 0) + 1
+            last, quiet = self._logged.get(key, (-math.inf, 0))
+            if now - last < self.log_every_s:
+                self._logged[key] = (last, quiet + 1)
+                return
+            self._logged[key] = (now, 0)
+        more = f" (and {quiet} more since the last line)" if quiet else ""
+        logger.warning("ignored a message from browser %s that does not fit: %s%s", key, what, more)
+
+
+def _gui_state(gui: Any, message: Any) -> tuple[Any, dict[str, Any]] | None:
+    """The properties of the GUI control a ``GuiUpdateMessage`` addresses, as they are
+    now (None for any other message, or a control that is not there)."""
+    updates = getattr(message, "updates", None)
+    uuid = getattr(message, "uuid", None)
+    if not isinstance(updates, dict) or not isinstance(uuid, str):
+        return None
+    handle = getattr(gui, "_gui_input_handle_from_uuid", {}).get(uuid)
+    if handle is None:
+        return None
+    impl = handle._impl
+    return impl, {k: getattr(impl, k) for k in updates if isinstance(k, str) and hasattr(impl, k)}
+
+
+def _restore(saved: tuple[Any, dict[str, Any]] | None) -> None:
+    if saved is not None:
+        impl, values = saved
+        for k, v in values.items():
+            setattr(impl, k, v)
+
+
+_receive_guard_installed = False
+_guards: weakref.WeakValueDictionary[int, BrowserGuard] = weakref.WeakValueDictionary()
+"""The guard of each console server in this process, by the port it listens on."""
+
+
+def _port_of(websocket: Any) -> int | None:
+    local = getattr(websocket, "local_address", None)
+    return int(local[1]) if local else None
+
+
+def _install_receive_guard() -> None:
+    """Replace viser's websocket receive loop with one that drops what it cannot decode.
+
+    viser's loop (``viser.infra._infra._message_consumer``) ends the connection, with a
+    traceback in the log, on the first frame that is not a message (text, or bytes that
+    are not msgpack of a known message). The replacement decodes the same way and hands
+    on the same messages; a frame it cannot decode is logged through the server's
+    :class:`BrowserGuard` and skipped. Installed once per process.
+    """
+    global _receive_guard_installed
+    if _receive_guard_installed:
+        return
+    from viser.infra import _infra
+
+    async def receive(websocket: Any, handle_message: Any, message_class: Any) -> None:
+        while True:
+            raw = await websocket.recv()
+            try:
+                if not isinstance(raw, bytes):
+                    raise TypeError("a text frame")
+                message = message_class.deserialize(raw)
+            except Exception as e:
+                address = getattr(websocket, "remote_address", None)
+                who = str(address[0]) if address else None
+                port = _port_of(websocket)
+                guard = _guards.get(port) if port is not None else None
+                if guard is not None:
+                    guard.refuse(who, f"undecodable frame: {type(e).__name__} {e}")
+                else:
+                    logger.warning("ignored an undecodable frame from browser %s", who)
+                continue
+            handle_message(message)
+
+    _infra._message_consumer = receive  # type: ignore[assignment]
+    _receive_guard_installed = True

@@ -57,6 +57,8 @@ class Console:
             the colour thresholds into it (None: they are not saved).
         replay: a recorded trial to show instead of the live run (``--replay``); the
             live run's controls are left out then.
+        access: who may steer (tests pass one with their own clock); default: every
+            browser on a loopback bind, else those that enter ``console.passphrase``.
 
     Raises:
         ConfigError: listening beyond loopback without a passphrase.
@@ -75,6 +77,7 @@ class Console:
         config_path: str | None = None,
         replay: ReplayLog | None = None,
         pool: TrialPool | None = None,
+        access: Access | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -92,6 +95,9 @@ class Console:
         )
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
         self.pool = pool
+        self.access = (
+            access if access is not None else Access(open_to_all=loopback, passphrase=cc.passphrase)
+        )
         try:
             self._build(config, preset, config_path, replay)
         except BaseException:
@@ -108,15 +114,13 @@ class Console:
         config_path: str | None,
         replay: ReplayLog | None,
     ) -> None:
-        cc = config.console
-        loopback = is_loopback(cc.host)
         self.scene = TankScene(self.server, config)
         self.panel = Panel(
             self.server,
             self.session,
             self.scene,
             config,
-            access=Access(open_to_all=loopback, passphrase=cc.passphrase),
+            access=self.access,
             live_controls=replay is None,
         )
         self.replay = ReplayControls(self.server, self.panel, config, log=replay)

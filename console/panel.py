@@ -36,7 +36,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from console.access import Access, OperatorGate, refuse
+from console.access import Access, ConsoleServer, OperatorGate, refuse
 from console.commands import (
     Command,
     Pause,
@@ -462,7 +462,8 @@ class Panel:
                 return
             attempt = str(text.value)
             text.value = ""
-            result = self.access.try_passphrase(event.client_id, attempt)
+            address = self._remote_address(event.client_id)
+            result = self.access.try_passphrase(event.client_id, attempt, address=address)
             if result == "granted":
                 if view.access is not None:
                     view.access.folder.remove()
@@ -478,9 +479,17 @@ class Panel:
                     color="green",
                 )
             elif result == "locked":
-                refuse(client, "Too many wrong attempts; wait 30 s.")
+                wait_s = self.access.locked_for(event.client_id, address)
+                refuse(client, f"Too many wrong attempts from this address; wait {wait_s:.0f} s.")
             else:
                 refuse(client, "Wrong passphrase.")
+
+    def _remote_address(self, client_id: int) -> str | None:
+        """The browser's IP address (the key of passphrase lockouts), when the server
+        knows it (:class:`console.access.ConsoleServer`)."""
+        if isinstance(self.server, ConsoleServer):
+            return self.server.remote_address(client_id)
+        return None
 
     def _build_controls(self, view: _ClientView) -> None:
         if not self.live_controls:
