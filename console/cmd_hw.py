@@ -95,7 +95,7 @@ def _status_line(emulator: FishEmulator, world: SimWorld) -> str:
         )
     b = truth.box
     parts.append(f"box ({b.x:.2f}, {b.y:.2f})")
-    parts.append(f"frames {stats.frames} malformed {stats.malformed}")
+    parts.append(f"frames {stats.frames} malformed {stats.malformed} stale {stats.stale}")
     return "  ".join(parts)
 
 
@@ -147,7 +147,8 @@ def run_emulator(args: argparse.Namespace) -> int:
         s = emulator.stats
         print(
             f"stopped: {s.frames} frames, {s.malformed} malformed, "
-            f"{s.skipped_bytes} stray bytes, missed {list(s.missed)}",
+            f"{s.skipped_bytes} stray bytes, missed {list(s.missed)}, "
+            f"{s.stale} stale, {s.unknown_fish} for unknown fish",
             flush=True,
         )
         if pty is not None:

@@ -1,15 +1,30 @@
-"""The fish radio: frame codec, serial link with reconnect, and the safety watchdog.
+"""The fish radio: frame codecs, serial link with reconnect, and the safety watchdog.
 
 Frames go out over anything :func:`serial.serial_for_url` opens (``/dev/ttyUSB0``, a
 pty path, ``loop://``). The byte layout lives in one small codec class behind the
 :class:`FrameCodec` protocol, so a lab whose firmware speaks another format writes only
-a codec. The default codec is 8 bytes per fish per tick::
+a codec. ``radio.codec`` picks one of two (:func:`codec_for`); docs/radio.md has both
+layouts, the receive rules for firmware and the measured error acceptance of each.
 
-    0xAA 0x55 | fish id | speed gear | direction gear | turn mode | seq | checksum
+``xor8`` (:class:`Xor8Codec`, also called :class:`DefaultCodec`), the frame today's
+fish firmware speaks, 8 bytes per fish per tick::
+
+    0xAA 0x55 | fish id | speed gear | direction gear | turn mode | seq | xor
+
+``crc16`` (:class:`Crc16Codec`), 9 bytes, the same header and body and a CRC-16/CCITT-FALSE
+(polynomial 0x1021, initial value 0xFFFF, no reflection, no final XOR) of the five body
+bytes, high byte first::
+
+    0xAA 0x55 | fish id | speed gear | direction gear | turn mode | seq | crc hi | crc lo
 
 fish id 0-254 (255 = all fish), speed gear 0-15, direction gear 0-14 (7 straight, below
-7 left), turn mode 0 normal / 1 sharp, seq 0-255 wrapping, checksum = XOR of the five
-bytes fish id .. seq.
+7 left), turn mode 0 normal / 1 sharp, seq 0-255 wrapping (one counter per fish id).
+
+The XOR lets through errors that flip the same bit in two bytes (a known limit, measured
+in docs/radio.md); the CRC rejects every error of up to 3 bits. Both decoders resynchronise
+after a bad candidate by dropping one byte, and both prefer a whole valid frame whose
+header lies inside an accepted candidate, so a truncated frame followed by the next one
+yields the next one and not a spliced frame nobody sent.
 
 :class:`Watchdog` is pure logic (time comes in as an argument): it says *stop* when no
 fresh observation arrived for ``watchdog_s``, a fish is lost, the link is down, or an
@@ -32,6 +47,8 @@ from hw.gears import STOP_GEARS, Gears
 
 __all__ = [
     "ALL_FISH",
+    "Crc16Codec",
+    "Crc16Decoder",
     "DefaultCodec",
     "DefaultDecoder",
     "FrameCodec",
@@ -40,6 +57,9 @@ __all__ = [
     "Radio",
     "RadioFrame",
     "Watchdog",
+    "Xor8Codec",
+    "codec_for",
+    "crc16_ccitt_false",
     "open_serial",
     "write_all",
 ]
@@ -87,7 +107,8 @@ class FrameCodec(Protocol):
 
 
 class DefaultCodec:
-    """The 8-byte frame of issue 6 (see the module docstring)."""
+    """The 8-byte ``xor8`` frame of issue 6 (see the module docstring); also
+    :data:`Xor8Codec`."""
 
     HEADER = b"\xaa\x55"
     SIZE = 8
@@ -135,23 +156,40 @@ def _fields_ok(fish_id: int, speed: int, direction: int, mode: int, seq: int) ->
     )
 
 
-class DefaultDecoder:
-    """Streaming decoder of :class:`DefaultCodec` frames.
+class _StreamDecoder:
+    """Streaming decoder of ``HEADER | 5 body bytes | check`` frames (shared by both codecs).
 
-    It scans for the ``0xAA 0x55`` header; a candidate frame whose checksum or fields
-    are wrong counts as malformed and only its first byte is dropped, so a real frame
-    that starts inside a false candidate is still found (resynchronisation).
+    It scans for the ``0xAA 0x55`` header; a candidate frame whose check or fields are
+    wrong counts as malformed and only its first byte is dropped, so a real frame that
+    starts inside a false candidate is still found (resynchronisation). A candidate that
+    passes but has a header inside it (or straddling its end) whose whole frame, already
+    received, passes too is dropped in favour of that inner frame: a frame cut short and
+    followed by the next one would otherwise splice into a frame nobody sent and swallow
+    the real one. Two whole frames in a row never look like that (the inner candidate
+    would read ``0xAA``/``0x55`` as a fish id and speed gear, and 0x55 is no speed gear),
+    so the rule loses no frame that was sent whole; it waits for no byte that has not
+    arrived, so it adds no latency.
     """
+
+    HEADER = b"\xaa\x55"
+    SIZE = 8
 
     def __init__(self) -> None:
         self._buf = bytearray()
         self._malformed = 0
+        self._spliced = 0
         self._skipped = 0
         self._frames = 0
 
     @property
     def malformed(self) -> int:
         return self._malformed
+
+    @property
+    def spliced(self) -> int:
+        """Candidates that passed but were dropped for a valid frame starting inside them
+        (counted in :attr:`malformed` too)."""
+        return self._spliced
 
     @property
     def skipped_bytes(self) -> int:
@@ -163,13 +201,32 @@ class DefaultDecoder:
         """Good frames decoded so far."""
         return self._frames
 
+    def _check_ok(self, candidate: bytes | bytearray) -> bool:
+        raise NotImplementedError
+
+    def _parse(self, candidate: bytes | bytearray) -> RadioFrame | None:
+        fid, speed, direction, mode, seq = candidate[2:7]
+        if not (_fields_ok(fid, speed, direction, mode, seq) and self._check_ok(candidate)):
+            return None
+        return RadioFrame(fid, Gears(speed, direction, mode), seq)
+
+    def _inner_frame(self, buf: bytearray) -> bool:
+        """Whether a whole valid frame starts inside the candidate at ``buf[0]``."""
+        size = self.SIZE
+        j = buf.find(self.HEADER, 2, size + 1)
+        while j >= 0:
+            if len(buf) >= j + size and self._parse(buf[j : j + size]) is not None:
+                return True
+            j = buf.find(self.HEADER, j + 1, size + 1)
+        return False
+
     def feed(self, data: bytes) -> list[RadioFrame]:
         buf = self._buf
         buf.extend(data)
         out: list[RadioFrame] = []
-        size = DefaultCodec.SIZE
+        size = self.SIZE
         while True:
-            start = buf.find(DefaultCodec.HEADER)
+            start = buf.find(self.HEADER)
             if start < 0:
                 # keep a trailing 0xAA: it may be the first half of a header
                 keep = 1 if buf[-1:] == b"\xaa" else 0
@@ -181,17 +238,110 @@ class DefaultDecoder:
                 del buf[:start]
             if len(buf) < size:
                 break
-            fid, speed, direction, mode, seq, check = buf[2:size]
-            if _fields_ok(fid, speed, direction, mode, seq) and check == (
-                fid ^ speed ^ direction ^ mode ^ seq
-            ):
-                out.append(RadioFrame(fid, Gears(speed, direction, mode), seq))
+            frame = self._parse(buf[:size])
+            if frame is not None and self._inner_frame(buf):
+                self._spliced += 1
+                frame = None
+            if frame is not None:
+                out.append(frame)
                 self._frames += 1
                 del buf[:size]
             else:
                 self._malformed += 1
                 del buf[:1]
         return out
+
+
+class DefaultDecoder(_StreamDecoder):
+    """Streaming decoder of :class:`Xor8Codec` frames (see :class:`_StreamDecoder`)."""
+
+    SIZE = 8
+
+    def _check_ok(self, candidate: bytes | bytearray) -> bool:
+        return candidate[7] == _xor(candidate[2:7])
+
+
+class Crc16Codec:
+    """The 9-byte frame: the xor8 header and body, then CRC-16/CCITT-FALSE of the body.
+
+    Every error of up to 3 bits in a frame is rejected (the polynomial's Hamming
+    distance is 4 at this length); see docs/radio.md for the measured figures.
+    """
+
+    HEADER = b"\xaa\x55"
+    SIZE = 9
+
+    def encode(self, fish_id: int, gears: Gears, seq: int) -> bytes:
+        """Encode one frame.
+
+        Args:
+            fish_id: 0-254, or 255 for all fish.
+            gears: speed gear 0-15, direction gear 0-14, turn mode 0/1.
+            seq: sequence number; taken modulo 256 so callers may just count.
+
+        Raises:
+            ValueError: a field is out of range (a frame the fish would reject).
+        """
+        fields = (fish_id, gears.speed_gear, gears.direction_gear, gears.turn_mode, seq % 256)
+        if not _fields_ok(*fields):
+            raise ValueError(f"radio frame field out of range: fish {fish_id}, {gears}")
+        body = bytes(fields)
+        return self.HEADER + body + crc16_ccitt_false(body).to_bytes(2, "big")
+
+    def decoder(self) -> Crc16Decoder:
+        return Crc16Decoder()
+
+
+class Crc16Decoder(_StreamDecoder):
+    """Streaming decoder of :class:`Crc16Codec` frames (see :class:`_StreamDecoder`)."""
+
+    SIZE = 9
+
+    def _check_ok(self, candidate: bytes | bytearray) -> bool:
+        crc = crc16_ccitt_false(candidate[2:7])
+        return candidate[7] == crc >> 8 and candidate[8] == crc & 0xFF
+
+
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        c = byte << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
+        table.append(c & 0xFFFF)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc_table()  # immutable: a constant, not module state
+
+
+def crc16_ccitt_false(data: bytes | bytearray) -> int:
+    """CRC-16/CCITT-FALSE: polynomial 0x1021, init 0xFFFF, not reflected, no final XOR.
+
+    ``crc16_ccitt_false(b"123456789") == 0x29B1`` (the catalogue's check value).
+    """
+    crc = 0xFFFF
+    for b in data:
+        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[(crc >> 8) ^ b]
+    return crc
+
+
+Xor8Codec = DefaultCodec
+"""The ``xor8`` codec by its config name (the same class as :class:`DefaultCodec`)."""
+
+_CODECS: dict[str, Callable[[], FrameCodec]] = {"xor8": DefaultCodec, "crc16": Crc16Codec}
+
+
+def codec_for(config: RadioConfig) -> FrameCodec:
+    """The frame codec ``radio.codec`` names (``"xor8"`` or ``"crc16"``).
+
+    Raises:
+        ValueError: an unknown codec name.
+    """
+    try:
+        return _CODECS[config.codec]()
+    except KeyError:
+        raise ValueError(f"radio.codec: unknown codec {config.codec!r} (xor8 or crc16)") from None
 
 
 def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.2) -> Any:
@@ -262,7 +412,7 @@ class Radio:
 
     Args:
         config: port, baud rate, fish ids and ``stop_repeat``.
-        codec: frame format; default :class:`DefaultCodec`.
+        codec: frame format; default the one ``config.codec`` names (:func:`codec_for`).
         clock: monotonic time source [s] for the backoff.
         backoff_s: first and largest reconnect delay [s].
     """
@@ -276,7 +426,7 @@ class Radio:
         backoff_s: tuple[float, float] = (0.05, 2.0),
     ) -> None:
         self._config = config
-        self._codec: FrameCodec = codec if codec is not None else DefaultCodec()
+        self._codec: FrameCodec = codec if codec is not None else codec_for(config)
         self._clock = clock
         self._backoff = backoff_s
         self._port: Any = None
