@@ -373,3 +373,17 @@ def test_a_restarted_radio_s_stop_burst_and_frames_reach_the_fish() -> None:
         r2.close()
     finally:
         master.close()
+
+
+def test_a_hil_trial_runs_on_crc16_end_to_end() -> None:
+    # radio.codec = "crc16": the HIL chain's Radio and emulator both take it from the
+    # config (codec_for), every frame arrives, none malformed or stale
+    import dataclasses
+
+    from core.scenarios import paper
+    from trials.hil import run_hil_trial
+
+    cfg = dataclasses.replace(CFG, radio=dataclasses.replace(CFG.radio, codec="crc16"))
+    j = run_hil_trial(cfg, paper(), 3, time_limit_s=2.0).to_json()
+    assert j["malformed_frames"] == 0
+    assert j["radio_frames"] >= 2 * round(2.0 * CFG.control.rate_hz)
