@@ -113,6 +113,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--diagnose", action="store_true", help="also count where the time went (trials.diagnose)"
     )
+    p.add_argument(
+        "--fault",
+        action="append",
+        type=_fault,
+        default=[],
+        metavar="KIND:START_S:DURATION_S[:FISH]",
+        help="inject a fault (repeatable); kinds: camera-blackout, camera-freeze, "
+        "marker-lost, radio-loss, fish-dead, latency (docs/faults.md)",
+    )
 
     p = sub.add_parser("batch", help="run many random trials in parallel and aggregate")
     _common(p)
@@ -130,6 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PNG",
         default=None,
         help="with --diagnose: draw one trial of each failure mode (its first seed) here",
+    )
+    p.add_argument(
+        "--random-faults",
+        action="store_true",
+        help="inject seeded faults into every trial and run the same seeds without them: "
+        "report the watchdog's violations and both success rates (docs/faults.md)",
     )
 
     p = sub.add_parser(
@@ -216,6 +231,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8081)
     return parser
+
+
+def _fault(text: str):  # noqa: ANN202 - argparse type: hw.faults.Fault
+    """``--fault`` as a :class:`hw.faults.Fault` (a bad one is a one-line usage error)."""
+    from hw.faults import parse_fault
+
+    try:
+        return parse_fault(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -48,6 +48,7 @@ def run_trial(args: argparse.Namespace) -> int:
     scenario = resolve(args.scenario, config, args.seed)
     extra: dict = {}
     diagnose = bool(args.diagnose)
+    faults = tuple(getattr(args, "fault", None) or ())
     if args.hil:
         if diagnose:
             print("boxfish: --diagnose runs on the simulator only, not with --hil", file=sys.stderr)
@@ -63,6 +64,7 @@ def run_trial(args: argparse.Namespace) -> int:
             time_limit_s=args.time_limit,
             log_path=args.log,
             record_trace=bool(args.plot),
+            faults=faults,
         )
         result = hil.trial
         extra = hil.to_json()
@@ -75,6 +77,7 @@ def run_trial(args: argparse.Namespace) -> int:
             log_path=args.log,
             record_trace=bool(args.plot),
             diagnose=diagnose,
+            faults=faults,
         )
     if args.plot:
         plot_trial(result, args.plot)
@@ -100,6 +103,8 @@ def run_trial(args: argparse.Namespace) -> int:
             print(f"  plot: {args.plot}")
         if args.log:
             print(f"  log: {args.log}")
+        for f in r.faults:
+            print("  " + _fault_line(f))
         if r.diagnostics is not None:
             from trials.diagnose import format_trial
 
@@ -112,6 +117,22 @@ def run_trial(args: argparse.Namespace) -> int:
                 f"malformed frames {extra['malformed_frames']}"
             )
     return 0 if result.success else 1
+
+
+def _fault_line(f: dict[str, Any]) -> str:
+    """One fault of a trial, for humans."""
+    fish = "every fish" if f["fish"] is None else f"fish {f['fish']}"
+    head = f"fault {f['kind']} at {f['start_s']:g} s for {f['duration_s']:g} s ({fish}):"
+
+    def after(key: str) -> str:
+        t = f[key]
+        return "-" if t is None else f"+{t - f['start_s']:.2f} s"
+
+    rec = {True: "recovered", False: "did not recover", None: "run ended first"}[f["recovered"]]
+    return (
+        f"{head} detected {after('detected_s')}, stopped {after('stopped_s')}, {rec}, "
+        f"violations {f['violations']}"
+    )
 
 
 class _Progress:
@@ -176,6 +197,7 @@ def run_batch(args: argparse.Namespace) -> int:
             progress=_Progress(sys.stderr),
             diagnose=bool(args.diagnose),
             pool=pool,
+            inject_faults=bool(getattr(args, "random_faults", False)),
         )
     diag = result.diagnostics(config.cca.goal_radius_m)
     if diag is not None and args.modes_png is not None:
@@ -200,12 +222,42 @@ def run_batch(args: argparse.Namespace) -> int:
     failed = [r for r in result.results if not r.success]
     if failed:
         print("  failed: " + ", ".join(f"seed {r.seed}" for r in failed))
+    if result.faults is not None:
+        print(_format_faults(result.faults))
     print(f"  wall time {result.wall_time_s:.1f} s")
     if diag is not None:
         from trials.diagnose import format_report
 
         print(format_report(diag))
     return 0
+
+
+def _format_faults(fig: dict[str, Any]) -> str:
+    """The fault figures of a batch (:func:`trials.faults.fault_figures`), for humans."""
+
+    def spread(d: dict[str, Any]) -> str:
+        if not d["n"]:
+            return "-"
+        return f"median {d['median']:.2f} s, max {d['max']:.2f} s (n {d['n']})"
+
+    kinds = ", ".join(f"{k} {v}" for k, v in fig["by_kind"].items())
+    p = fig["paired"]
+    return "\n".join(
+        [
+            f"  faults: {fig['faults']} in {fig['trials']} trials ({kinds}); "
+            f"{fig['blinding']} blinding",
+            f"  watchdog {fig['watchdog_s']:g} s: violations {fig['violations']} "
+            f"(fish commanded to move later than that after a blinding fault), "
+            f"undetected {fig['undetected_blinding']}",
+            f"  detected after {spread(fig['detected_after_s'])}",
+            f"  stopped after {spread(fig['stopped_after_s'])}",
+            f"  recovered {fig['recovered']}, did not {fig['not_recovered']}",
+            f"  success with faults {fig['success_rate_with_faults']:.1%}, without "
+            f"{fig['success_rate_without_faults']:.1%} (same seeds; only without "
+            f"{p['only_defaults']}, only with {p['only_variant']}, McNemar p "
+            f"{p['p_success']:.3f})",
+        ]
+    )
 
 
 def _plot_modes(config: Config, modes: dict[str, Any], path: str) -> str:

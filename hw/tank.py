@@ -100,10 +100,22 @@ class TankWorld:
         self._clock = clock
         self._sleep = sleep
         self._watchdog = Watchdog(config.radio.watchdog_s)
+        self._period_s = 1.0 / config.control.rate_hz
+        """Time to the next ``act`` [s] (the last ``advance``'s): the watchdog looks that
+        far ahead, so the stop goes out before the data is ``watchdog_s`` old, not after."""
+        self._seen_s: list[float | None] = [None] * len(config.radio.fish_ids)
+        """Capture time of each fish's last detection [s of ``clock``]."""
         self._lock = threading.Lock()  # guards the radio and the watchdog
         own_radio = radio is None
         if radio is None:
-            radio = Radio(config.radio).open()
+            # on the world's clock, and retried often enough that a port that comes back
+            # gets its stop frames within the watchdog time (the default backoff grows
+            # to 2 s)
+            radio = Radio(
+                config.radio,
+                clock=clock,
+                backoff_s=(0.05, max(0.05, 0.5 * config.radio.watchdog_s)),
+            ).open()
         self._radio = radio
         try:
             if capture is None:
@@ -167,13 +179,23 @@ class TankWorld:
             raise ValueError(f"need {self._fish_count} commands, got {len(commands)}")
         gears = [to_gears(c, self._config.fish) for c in commands]
         fish = self._obs.fish if self._obs is not None else (None,) * self._fish_count
-        lost = [i for i, tr in enumerate(fish) if tr is None or tr.lost]
+        # judged at the next tick: stop now if by then the newest frame or a fish's last
+        # sighting would be older than watchdog_s (the promise is "within watchdog_s")
+        ahead = self._clock() + self._period_s
+        limit = self._watchdog.timeout_s
+        lost = [
+            i
+            for i, tr in enumerate(fish)
+            if tr is None
+            or tr.lost
+            or (i < len(self._seen_s) and (s := self._seen_s[i]) is not None and ahead - s > limit)
+        ]
         with self._lock:
             self._last_act_wall_s = time.monotonic()
             radio = self._radio
             radio.ensure_link()  # a reconnect sends its stop burst first
             reason = self._watchdog.check(
-                self._clock(),
+                ahead,
                 last_observation_s=self._frame_time_s,
                 lost_fish=lost,
                 link_up=radio.link_up,
@@ -197,6 +219,7 @@ class TankWorld:
     def advance(self, dt: float) -> None:
         """Wait until the next tick ``dt`` after the previous one on the real clock (a
         late tick does not make the next one early)."""
+        self._period_s = dt
         now = time.monotonic()
         nxt = (self._next_tick_s if self._next_tick_s is not None else now) + dt
         if nxt < now:
@@ -326,7 +349,11 @@ class TankWorld:
         result = self._detector.detect(frame.image, hints)
         self._vision_ms = (time.perf_counter() - t0) * 1e3
         self._detections = dict(result.detections)
-        self._tracker.update(t, result.detections)
+        est = self._tracker.update(t, result.detections)
+        for i in range(len(self._seen_s)):
+            e = est.get(fish_key(i))
+            if e is not None and not e.lost:
+                self._seen_s[i] = t - e.age_s
         self._frame = frame
         self._frame_time_s = t
         self._obs = self._observation()

@@ -11,6 +11,7 @@ local worker processes or a Dask cluster).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from core.config import Config
 from core.scenarios import resolve
 from core.world import ControllerFactory
+from hw.faults import Fault, random_faults
 from trials.episode import run_trial
 from trials.executor import TrialPool
 from trials.results import BatchResult, TrialResult
@@ -39,6 +41,7 @@ class TrialTask:
     time_limit_s: float | None = None
     controller_factory: ControllerFactory | None = None
     diagnose: bool = False
+    faults: tuple[Fault, ...] = ()
 
 
 def run_task(task: TrialTask) -> TrialResult:
@@ -52,6 +55,7 @@ def run_task(task: TrialTask) -> TrialResult:
         controller_factory=task.controller_factory,
         record_trace=False,
         diagnose=task.diagnose,
+        faults=task.faults,
     )
 
 
@@ -90,6 +94,7 @@ def run_batch(
     controller_factory: ControllerFactory | None = None,
     diagnose: bool = False,
     pool: TrialPool | None = None,
+    inject_faults: bool = False,
 ) -> BatchResult:
     """Run ``trials`` random trials from ``seed`` and aggregate them.
 
@@ -103,6 +108,9 @@ def run_batch(
         controller_factory: as in :func:`trials.episode.run_trial`; must be picklable.
         diagnose: as in :func:`trials.episode.run_trial` (each result's ``diagnostics``).
         pool: where to run them (:func:`run_trials`).
+        inject_faults: inject :func:`hw.faults.random_faults` (drawn from each trial's
+            seed) into every trial, and run the same seeds without them too: the result's
+            ``faults`` (:func:`trials.faults.fault_figures`) compares the two, paired.
 
     Raises:
         ValueError: ``trials`` < 1.
@@ -114,5 +122,19 @@ def run_batch(
         TrialTask(config, seed + i, time_limit_s, controller_factory, diagnose)
         for i in range(trials)
     ]
-    results = run_trials(tasks, workers=workers, progress=progress, pool=pool)
-    return BatchResult.aggregate(seed, results, time.perf_counter() - wall0)
+    if not inject_faults:
+        results = run_trials(tasks, workers=workers, progress=progress, pool=pool)
+        return BatchResult.aggregate(seed, results, time.perf_counter() - wall0)
+    from trials.faults import fault_figures
+
+    limit = config.episode.time_limit_s if time_limit_s is None else time_limit_s
+    faulty = [
+        dataclasses.replace(t, faults=random_faults(t.seed, horizon_s=min(60.0, 0.8 * limit)))
+        for t in tasks
+    ]
+    done = run_trials([*faulty, *tasks], workers=workers, progress=progress, pool=pool)
+    with_faults, without = done[:trials], done[trials:]
+    figures = fault_figures(with_faults, without, config.radio.watchdog_s)
+    return dataclasses.replace(
+        BatchResult.aggregate(seed, with_faults, time.perf_counter() - wall0), faults=figures
+    )

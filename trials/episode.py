@@ -9,8 +9,17 @@ time limit::
     every control period (1 / control.rate_hz):
         judge:  success if the box's centre is within cca.goal_radius_m of the goal,
                 over if the world's time has reached the time limit;
-        decide: decision = controller.step(obs); world.act(decision.commands)
+        decide: decision = controller.step(obs); world.act(decision.commands), or stop
+                commands when the guard says the observation is too old to move on
         world.advance(period); obs = world.observe()
+
+**The guard** (:class:`hw.guard.ObservationGuard`) holds every world to the watchdog's
+promise: the fish are sent stop commands, not the decision's, from the last tick at
+which the newest fresh frame or a fish's last sighting is still younger than
+``radio.watchdog_s`` if by the next tick it would be older. On the simulator it never
+fires in a run without faults (a fish is not missed for 0.4 s by chance); a tank world
+also has its own watchdog in ``act``. Faults injected by :class:`hw.faults.FaultyWorld`
+are reported in ``result().faults``.
 
 **Success** is judged on the box's *true* centre where the world knows it
 (:class:`core.world.KnowsTruth`: the simulator, hardware in the loop, a replayed
@@ -34,13 +43,14 @@ import enum
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from core.config import Config
 from core.controller import box_theta
 from core.decision import Decision, Situation
 from core.geometry import Pose
 from core.world import (
+    STOP,
     Controller,
     ControllerFactory,
     CountsWallContacts,
@@ -50,6 +60,8 @@ from core.world import (
     Scenario,
     World,
 )
+from hw.faults import Fault, FaultyWorld
+from hw.guard import ObservationGuard
 from trials.log import LogWriter
 from trials.results import TrialResult, make_trace
 
@@ -120,6 +132,8 @@ class Episode:
         self._diagnose = diagnose
         self._clock = clock
         self._truth_world: KnowsTruth | None = world if isinstance(world, KnowsTruth) else None
+        self._guard = ObservationGuard(config.radio.watchdog_s, self.period_s)
+        self._guard_stops = 0
         self._log: LogWriter | None = None
         self._diag = None
         self._scenario: Scenario | None = None
@@ -179,6 +193,11 @@ class Episode:
     def time_s(self) -> float:
         return self.world.time_s
 
+    @property
+    def guard_reason(self) -> str:
+        """Why the guard stopped the fish at the last tick ("" when it did not)."""
+        return self._guard.reason
+
     # --- running -------------------------------------------------------------------
     def reset(self, scenario: Scenario, seed: int = 0) -> Observation:
         """Start over: the world from ``scenario`` with ``seed``, the controller
@@ -200,6 +219,8 @@ class Episode:
         self.controller.reset()
         obs = self.world.reset(scenario, seed=seed)
         self._obs = obs
+        self._guard.reset(obs)
+        self._guard_stops = 0
         self._first_in_region = [None] * len(obs.fish)
         self._started = True
         return obs
@@ -263,7 +284,15 @@ class Episode:
             self._finish(Outcome.TIME_LIMIT)
             return None
         decision = self.controller.step(obs)
-        world.act(decision.commands)
+        stop = self._guard.check(t, obs)
+        if stop:
+            self._guard_stops += 1
+            note = getattr(world, "note_guard", None)
+            if note is not None:
+                note(t, stop)
+            world.act([STOP] * len(decision.commands))
+        else:
+            world.act(decision.commands)
         self._decision = decision
         if self._diag is not None:
             self._diag.tick(t, obs, decision, box, fish_poses)
@@ -366,6 +395,7 @@ class Episode:
                 if self._diag is not None
                 else None
             ),
+            faults=tuple(world.report(t_end)) if isinstance(world, FaultyWorld) else (),
         )
 
 
@@ -380,6 +410,7 @@ def run_trial(
     controller_factory: ControllerFactory | None = None,
     record_trace: bool = True,
     diagnose: bool = False,
+    faults: Sequence[Fault] = (),
 ) -> TrialResult:
     """One episode in simulated time, as fast as the machine allows.
 
@@ -394,12 +425,16 @@ def run_trial(
         controller_factory: builds the controller; default :func:`default_controller`.
         record_trace: keep the poses for :func:`trials.plot.plot_trial`.
         diagnose: count where the time went into ``result.diagnostics``.
+        faults: inject these (:class:`hw.faults.FaultyWorld` around the world); what
+            became of each is ``result.faults``.
     """
     own_world = world is None
     if world is None:
         from hw.sim.world import SimWorld
 
         world = SimWorld(config, seed=seed)
+    if faults:
+        world = FaultyWorld(world, faults, watchdog_s=config.radio.watchdog_s, own=own_world)
     controller = (controller_factory or default_controller)(config)
     episode = Episode(
         world,

@@ -8,11 +8,13 @@ the trial's metrics with the chain's own figures (:class:`HilResult`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from core.config import Config
 from core.world import Scenario
+from hw.faults import Fault
 from hw.hil import HilWorld
 from trials.episode import run_trial
 from trials.results import TrialResult
@@ -76,6 +78,7 @@ def run_hil_trial(
     mode: Literal["aruco", "colour"] | None = None,
     log_path: str | None = None,
     record_trace: bool = False,
+    faults: Sequence[Fault] = (),
 ) -> HilResult:
     """One trial through the whole hardware chain (see the module docstring).
 
@@ -87,6 +90,9 @@ def run_hil_trial(
         mode: vision mode; default ``config.vision.mode``.
         log_path: JSON-lines log of every tick, as for simulated trials.
         record_trace: keep the poses for :func:`trials.plot.plot_trial`.
+        faults: inject these between the hardware world and the controller
+            (:class:`hw.faults.FaultyWorld`): what the controller observes and the
+            commands that reach the radio; the stop commands go out as radio frames.
     """
     world = HilWorld(config, seed=seed, mode=mode)
     try:
@@ -98,6 +104,7 @@ def run_hil_trial(
             time_limit_s=time_limit_s,
             log_path=log_path,
             record_trace=record_trace,
+            faults=faults,
         )
         fig = world.figures()
     finally:

@@ -77,6 +77,9 @@ class TrialResult:
         trace: the poses for :func:`trials.plot.plot_trial` (not part of the JSON, not compared).
         diagnostics: :meth:`trials.diagnose.Diagnostics.result` when the trial ran with
             ``diagnose=True`` (then the JSON's ``diagnostics`` key), else None.
+        faults: one object per injected fault (:meth:`hw.faults.FaultyWorld.report`:
+            ``kind``, ``start_s``, ``duration_s``, ``fish``, ``blinding``, ``detected_s``,
+            ``stopped_s``, ``recovered``, ``violations``); empty without faults.
     """
 
     scenario: str
@@ -94,6 +97,7 @@ class TrialResult:
     realtime_factor: float = field(default=0.0, compare=False)
     trace: TrialTrace | None = field(default=None, compare=False, repr=False)
     diagnostics: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+    faults: tuple[dict[str, Any], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         """The metrics as a JSON-ready dict (exactly the documented keys; ``diagnostics``
@@ -112,6 +116,7 @@ class TrialResult:
             "role_changes": self.role_changes,
             "wall_contacts": self.wall_contacts,
             "realtime_factor": self.realtime_factor,
+            "faults": [dict(f) for f in self.faults],
         }
         if self.diagnostics is not None:
             out["diagnostics"] = self.diagnostics
@@ -133,6 +138,8 @@ class BatchResult:
         p90_time_s: 90th percentile of the same times [s].
         results: the per-trial results, in trial order.
         wall_time_s: wall-clock time of the whole batch [s] (not compared).
+        faults: with random faults, :func:`trials.faults.fault_figures` (the JSON's
+            ``faults`` key; the aggregate above is then of the trials *with* faults).
     """
 
     trials: int
@@ -143,6 +150,7 @@ class BatchResult:
     p90_time_s: float | None
     results: tuple[TrialResult, ...]
     wall_time_s: float = field(default=0.0, compare=False)
+    faults: dict[str, Any] | None = None
 
     @staticmethod
     def aggregate(
@@ -175,8 +183,9 @@ class BatchResult:
         return aggregate(pairs, goal_radius_m)
 
     def to_json(self) -> dict[str, Any]:
-        """Aggregate and per-trial metrics as a JSON-ready dict."""
-        return {
+        """Aggregate and per-trial metrics as a JSON-ready dict (``faults`` only when
+        the batch ran with random faults)."""
+        out = {
             "trials": self.trials,
             "seed": self.seed,
             "success_rate": self.success_rate,
@@ -187,6 +196,9 @@ class BatchResult:
             "wall_time_s": self.wall_time_s,
             "per_trial": [r.to_json() for r in self.results],
         }
+        if self.faults is not None:
+            out["faults"] = self.faults
+        return out
 
 
 def make_trace(

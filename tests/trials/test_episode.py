@@ -35,6 +35,7 @@ TRIAL_KEYS = {
     "role_changes",
     "wall_contacts",
     "realtime_factor",
+    "faults",
     "scenario",
     "seed",
 }
