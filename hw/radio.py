@@ -329,8 +329,6 @@ def crc16_ccitt_false(data: bytes | bytearray) -> int:
 Xor8Codec = DefaultCodec
 """The ``xor8`` codec by its config name (the same class as :class:`DefaultCodec`)."""
 
-_CODECS: dict[str, Callable[[], FrameCodec]] = {"xor8": DefaultCodec, "crc16": Crc16Codec}
-
 
 def codec_for(config: RadioConfig) -> FrameCodec:
     """The frame codec ``radio.codec`` names (``"xor8"`` or ``"crc16"``).
@@ -338,10 +336,11 @@ def codec_for(config: RadioConfig) -> FrameCodec:
     Raises:
         ValueError: an unknown codec name.
     """
-    try:
-        return _CODECS[config.codec]()
-    except KeyError:
-        raise ValueError(f"radio.codec: unknown codec {config.codec!r} (xor8 or crc16)") from None
+    if config.codec == "xor8":
+        return DefaultCodec()
+    if config.codec == "crc16":
+        return Crc16Codec()
+    raise ValueError(f"radio.codec: unknown codec {config.codec!r} (xor8 or crc16)")
 
 
 def open_serial(port: str, baudrate: int, *, write_timeout_s: float = 0.2) -> Any:
