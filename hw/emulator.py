@@ -49,7 +49,8 @@ SEQ_WINDOW = 64
 up to 63 frames may be lost in a row, and a quarter of the seq space is ever fresh."""
 RESYNC_SILENCE_S = 1.0
 """After this long without a frame for an id the next frame is accepted whatever its seq
-[s] (twice the default watchdog: a sender that is still running never pauses this long)."""
+[s] (twice the default watchdog: after a pause this long the sender may have restarted;
+a frame that is in the window is accepted anyway)."""
 RESYNC_RUN = 3
 """This many frames in a row outside the window, each seq one more than the last, move
 the window to them (the last is accepted): a sender restarted without a pause."""
