@@ -32,9 +32,13 @@ class BatchFileError(ValueError):
 def load_batch(path: str) -> dict[str, Any]:
     """Read a batch JSON; BatchFileError names the file and what is wrong."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as e:
         raise BatchFileError(f"{path}: cannot read it ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise BatchFileError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except RecursionError:
+        raise BatchFileError(f"{path}: not JSON (nested too deep)") from None
     except json.JSONDecodeError as e:
         raise BatchFileError(f"{path}: not JSON (line {e.lineno}: {e.msg})") from None
     trials = data.get("per_trial") if isinstance(data, dict) else None

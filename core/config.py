@@ -3,7 +3,9 @@
 ``Config.default()`` is the built-in configuration; ``core/default.toml`` is the same
 values written out (a test keeps them equal). ``load_config(path)`` reads a TOML file
 whose tables override the defaults key by key; unknown keys, wrong types and bad values
-raise :class:`ConfigError` naming the dotted key. ``save_config`` writes atomically.
+raise :class:`ConfigError` naming the dotted key. Every number has a declared sane range
+(:data:`RANGES`), so no value that passes can make a run's work unbounded.
+``save_config`` writes atomically.
 The fuzzy controllers' sets and rules (``[fuzzy.sync]``, ``[fuzzy.push]``) are
 :mod:`core.fuzzy_spec` data, checked by its validator; files go through
 :mod:`core.tomlfile`.
@@ -55,6 +57,9 @@ __all__ = [
     "VisionConfig",
     "config_from_dict",
     "config_to_dict",
+    "FUZZY_LIMIT",
+    "RANGES",
+    "check_ranges",
     "extension",
     "extensions",
     "load_config",
@@ -423,6 +428,8 @@ class FuzzyConfig:
     def validate(self, key: str) -> None:
         if self.centroid_resolution < 11:
             raise ConfigError(f"{key}.centroid_resolution", "must be >= 11")
+        # the numbers first: huge breakpoints would overflow the shape checks' arithmetic
+        check_ranges(self, key)
         # shapes, coverage and rule labels: the one validator, naming the variable and set
         validate_spec(self.sync, f"{key}.sync")
         validate_spec(self.push, f"{key}.push")
@@ -760,6 +767,8 @@ class VisionConfig:
         _positive(key, "colour_tail_spacing_m", self.colour_tail_spacing_m)
         if len(self.fish_marker_ids) != 2:
             raise ConfigError(f"{key}.fish_marker_ids", "needs one id per fish (2)")
+        if not 0 <= self.box_marker_id < 50:
+            raise ConfigError(f"{key}.box_marker_id", "marker ids must be 0-49")
         ids = (*self.fish_marker_ids, self.box_marker_id)
         if len(set(ids)) != 3 or any(not 0 <= i < 50 for i in ids):
             raise ConfigError(f"{key}.fish_marker_ids", "marker ids must differ and be 0-49")
@@ -838,6 +847,189 @@ class ConsoleConfig:
         _nonneg(key, "drag_margin_m", self.drag_margin_m)
 
 
+# ------------------------------------------------------------------ ranges of numbers
+
+_R = tuple[float, float]
+
+RANGES: dict[type, dict[str, _R]] = {
+    TankConfig: {"length_m": (0.5, 20.0), "width_m": (0.5, 20.0), "wall_margin_m": (0.0, 0.5)},
+    BoxConfig: {
+        "length_m": (0.05, 2.0),
+        "width_m": (0.05, 2.0),
+        "mass_kg": (0.05, 50.0),
+        "attack_offset_m": (0.0, 1.0),
+    },
+    FishConfig: {
+        "length_m": (0.05, 1.0),
+        "width_m": (0.01, 0.3),
+        "mass_kg": (0.05, 20.0),
+        "min_turn_radius_m": (0.02, 2.0),
+        "max_speed_m_s": (0.01, 2.0),
+        "speed_table_mm_s": (0.0, 2000.0),
+        "turn_table_rad_s": (-10.0, 10.0),
+        "sharp_turn_factor": (1.0, 5.0),
+        "speed_tau_s": (0.01, 10.0),
+        "turn_tau_s": (0.01, 10.0),
+        "tail_beat_hz": (0.0, 10.0),
+    },
+    CCAConfig: {
+        "comfortable_factor": (1.0, 5.0),
+        "attack_region_factor": (0.01, 2.0),
+        "face_tolerance_m": (0.0, 0.5),
+        "feasible_angle_deg": (1.0, 179.0),
+        "obstacle_near_m": (0.0, 5.0),
+        "obstacle_margin_m": (0.0, 1.0),
+        "fish_clearance_m": (0.0, 1.0),
+        "k": (0.001, 100.0),
+        "C": (0.001, 100.0),
+        "role_lock_m": (0.0, 10.0),
+        "goal_radius_m": (0.01, 5.0),
+        "push_faces": (1, 4),
+        "face_switch_margin_deg": (0.0, 180.0),
+        "wall_block_m": (0.0, 1.0),
+        "hold_region_factor": (1.0, 4.0),
+    },
+    FuzzyConfig: {"centroid_resolution": (11, 2001)},
+    ControlConfig: {
+        "rate_hz": (1.0, 50.0),
+        "lookahead_m": (0.01, 1.0),
+        "heading_gain": (0.0, 20.0),
+        "approach_speed_min_m_s": (0.0, 1.0),
+        "nfad_speed_m_s": (0.005, 1.0),
+        "push_angle_gain": (0.0, 10.0),
+        "push_angle_max_deg": (0.0, 89.0),
+        "push_line_gain": (0.0, 100.0),
+        "push_line_max_deg": (0.0, 90.0),
+        "contact_gain": (0.0, 20.0),
+        "replan_distance_m": (0.001, 5.0),
+        "replan_heading_deg": (0.1, 180.0),
+        "replan_target_m": (0.001, 5.0),
+        "replan_turn_deg": (0.1, 180.0),
+        "keep_factor": (0.0, 20.0),
+        "avoid_angle_deg": (0.0, 90.0),
+        "stuck_s": (0.0, 600.0),
+    },
+    SimConfig: {
+        # >= the drive update (50 Hz) so every drive period has a physics step; <= 2000
+        # so a simulated second costs at most 2000 steps
+        "physics_hz": (50.0, 2000.0),
+        "box_linear_drag": (0.0, 100.0),
+        "box_linear_damping": (0.0, 100.0),
+        "box_angular_drag": (0.0, 10.0),
+        "box_added_mass_factor": (0.0, 5.0),
+        "fish_lateral_drag": (0.0, 500.0),
+        "fish_thrust_gain": (0.0, 200.0),
+        "friction": (0.0, 2.0),
+        "head_amplitude_m": (0.0, 0.1),
+        "wave_force_n": (0.0, 1.0),
+        "wave_range_m": (0.0, 2.0),
+        "ou_sigma_n": (0.0, 0.5),
+        "ou_tau_s": (0.01, 100.0),
+        "camera_hz": (1.0, 200.0),  # and at most physics_hz
+        "camera_latency_frames": (0, 20),
+        "position_noise_m": (0.0, 0.1),
+        "heading_noise_deg": (0.0, 30.0),
+        "drop_probability": (0.0, 0.95),
+    },
+    # an hour: the longest run the tank or the simulator is asked for
+    EpisodeConfig: {"time_limit_s": (0.1, 3600.0)},
+    CameraConfig: {
+        "width_px": (16, 16384),
+        "height_px": (16, 16384),
+        "corners_px": (-1e5, 1e5),
+        "camera_matrix": (-1e7, 1e7),
+        "dist_coeffs": (-1e3, 1e3),
+    },
+    VisionConfig: {
+        "fish_marker_ids": (0, 49),
+        "box_marker_id": (0, 49),
+        "marker_side_m": (0.005, 1.0),
+        "box_marker_side_m": (0.005, 1.0),
+        "fish_head_offset_m": (-1.0, 1.0),
+        "box_centre_offset_m": (-1.0, 1.0),
+        "lost_after_s": (0.01, 60.0),
+        "roi_margin_m": (0.0, 2.0),
+        "track_accel_sigma_m_s2": (0.001, 1000.0),
+        "track_turn_accel_sigma_rad_s2": (0.001, 1000.0),
+        "colour_blob_radius_m": (0.002, 0.5),
+        "colour_head_offset_m": (0.0, 1.0),
+        "colour_tail_spacing_m": (0.005, 1.0),
+        "fish_head_hsv": (0, 255),
+        "fish_tail_hsv": (0, 255),
+        "box_hsv": (0, 255),
+        "box_front_hsv": (0, 255),
+    },
+    RadioConfig: {
+        "baudrate": (300, 4_000_000),
+        "fish_ids": (0, 254),
+        "watchdog_s": (0.01, 60.0),
+        "stop_repeat": (1, 100),
+        "write_timeout_s": (0.001, 60.0),
+    },
+    ConsoleConfig: {
+        "port": (1, 65535),
+        "render_hz": (1.0, 120.0),
+        "goal_margin_m": (0.0, 1.0),
+        "drag_margin_m": (0.0, 1.0),
+    },
+}
+"""The sane range ``[lo, hi]`` of every number in the schema, by section and key (each
+entry of an array key too); :meth:`Config.validate` checks them all after each section's
+own checks, so a value that passes the types cannot make a run hang or degenerate
+(``sim.physics_hz: must be in [50, 2000], got 1e+308``). A test walks the schema: a new
+numeric key needs a range here."""
+
+FUZZY_LIMIT = 1000.0
+"""Every universe bound and breakpoint of ``[fuzzy.sync]`` and ``[fuzzy.push]`` lies in
+[-FUZZY_LIMIT, FUZZY_LIMIT] (metres of cost, radians, m/s: all far smaller)."""
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def _check_range(key: str, value: Any, lo: float, hi: float) -> None:
+    """``value`` (a number, or nested arrays of numbers) within [lo, hi], naming
+    ``key`` (and the entry: ``fish.speed_table_mm_s[3]``)."""
+    if isinstance(value, tuple | list):
+        for i, v in enumerate(value):
+            _check_range(f"{key}[{i}]", v, lo, hi)
+        return
+    if value is None:
+        return  # an optional key left at its default
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(key, f"must be a number, got {value!r}")
+    if not (_finite(value) and lo <= value <= hi):
+        raise ConfigError(key, f"must be in [{_fmt(lo)}, {_fmt(hi)}], got {value!r:.40}")
+
+
+def check_ranges(section: Any, key: str) -> None:
+    """Every number of one config section within its declared :data:`RANGES`.
+
+    Raises:
+        ConfigError: ``{key}.{name}: must be in [lo, hi], got X``.
+    """
+    for name, (lo, hi) in RANGES.get(type(section), {}).items():
+        _check_range(f"{key}.{name}", getattr(section, name), lo, hi)
+    if isinstance(section, FuzzyConfig):
+        for ctl in ("sync", "push"):
+            spec: ControllerSpec = getattr(section, ctl)
+            for role in ("inputs", "outputs"):
+                for var, v in getattr(spec, role).items():
+                    where = f"{key}.{ctl}.{role}.{var}"
+                    _check_range(f"{where}.universe", v.universe, -FUZZY_LIMIT, FUZZY_LIMIT)
+                    for label, s in v.sets.items():
+                        _check_range(
+                            f"{where}.sets.{label}.points", s.points, -FUZZY_LIMIT, FUZZY_LIMIT
+                        )
+    if isinstance(section, SimConfig) and section.camera_hz > section.physics_hz:
+        raise ConfigError(
+            f"{key}.camera_hz",
+            f"must be at most sim.physics_hz ({_fmt(section.physics_hz)}), got "
+            f"{section.camera_hz!r}",
+        )
+
+
 @dataclass(frozen=True)
 class Config:
     tank: TankConfig = field(default_factory=TankConfig)
@@ -877,7 +1069,9 @@ class Config:
     def validate(self) -> Config:
         """Check every section; return self so it chains. Raises ConfigError."""
         for f in dataclasses.fields(self):
-            getattr(self, f.name).validate(f.name)
+            section = getattr(self, f.name)
+            section.validate(f.name)
+            check_ranges(section, f.name)
         return self
 
     def replace(self, **sections: Any) -> Config:
@@ -1013,13 +1207,18 @@ def method_config(method: str) -> Config:
 # --------------------------------------------------------------- (de)serialisation
 
 
+def _finite(value: float) -> bool:
+    """A finite number; an int always is (math.isfinite overflows on a huge one)."""
+    return isinstance(value, int) or math.isfinite(value)
+
+
 def _positive(section: str, name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+    if not (isinstance(value, int | float) and _finite(value) and value > 0):
         raise ConfigError(f"{section}.{name}", f"must be a positive number, got {value!r}")
 
 
 def _nonneg(section: str, name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+    if not (isinstance(value, int | float) and _finite(value) and value >= 0):
         raise ConfigError(f"{section}.{name}", f"must be a number >= 0, got {value!r}")
 
 
@@ -1065,9 +1264,13 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(key, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(key, f"must be finite, got {value!r}")
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer too large for a float
+            number = math.inf
+        if not math.isfinite(number):
+            raise ConfigError(key, f"must be finite, got {value!r:.40}")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key, f"must be an integer, got {value!r}")

@@ -88,7 +88,7 @@ def read_preset(
         raise ConfigError("fuzzy", f"preset {p} has no [fuzzy] table")
     control = data.get("control", {})
     provenance = data.get("provenance", {})
-    for key, table in (("control", control), ("provenance", provenance)):
+    for key, table in (("fuzzy", data["fuzzy"]), ("control", control), ("provenance", provenance)):
         if not isinstance(table, dict):
             raise ConfigError(key, f"preset {p}: {key} must be a table")
     try:

@@ -16,7 +16,14 @@ from core.geometry import Pose, rectangle_corners
 from core.tomlfile import in_file, read_toml
 from core.world import Scenario
 
-__all__ = ["paper", "random_scenario", "load_scenario", "scenario_from_dict", "resolve"]
+__all__ = [
+    "check_inside",
+    "paper",
+    "random_scenario",
+    "load_scenario",
+    "scenario_from_dict",
+    "resolve",
+]
 
 
 def paper() -> Scenario:
@@ -44,6 +51,12 @@ def random_scenario(rng: np.random.Generator, config: Config, name: str = "rando
     box_m = half_diag + 2.0 * rc
     goal_m = max(config.cca.goal_radius_m, 0.5 * b.length_m) + 0.15
     fish_m = rc + 0.05
+    small = f"tank.length_m, tank.width_m: the {t.length_m:g} x {t.width_m:g} m tank"
+    if min(t.length_m, t.width_m) <= 2.0 * max(box_m, goal_m, fish_m):
+        # rng.uniform(lo, hi) with lo > hi would draw outside the tank
+        raise ConfigError(
+            "scenario", f"{small} is too small for a random layout of this box and fish"
+        )
     for _ in range(10_000):
         bx = rng.uniform(box_m, t.length_m - box_m)
         by = rng.uniform(box_m, t.width_m - box_m)
@@ -72,7 +85,7 @@ def random_scenario(rng: np.random.Generator, config: Config, name: str = "rando
                 break
         if len(fish) == 2:
             return Scenario(name, box, (gx, gy), tuple(fish))
-    raise RuntimeError("could not draw a random scenario")  # pragma: no cover
+    raise ConfigError("scenario", f"{small} is too crowded: no random layout found in 10000 draws")
 
 
 def _pose(data: object, key: str) -> Pose:
@@ -81,12 +94,28 @@ def _pose(data: object, key: str) -> Pose:
     unknown = set(data) - {"x", "y", "heading_deg"}
     if unknown:
         raise ConfigError(f"{key}.{sorted(unknown)[0]}", "unknown key (known: heading_deg, x, y)")
+    for name in ("x", "y", "heading_deg"):
+        if name not in data:
+            raise ConfigError(f"{key}.{name}", "missing")
+    x = _number(data["x"], f"{key}.x")
+    y = _number(data["y"], f"{key}.y")
+    heading = _number(data["heading_deg"], f"{key}.heading_deg")
+    if not -360.0 <= heading <= 360.0:
+        raise ConfigError(f"{key}.heading_deg", f"must be in [-360, 360], got {heading!r}")
+    return Pose(x, y, math.radians(heading))
+
+
+def _number(value: object, key: str) -> float:
+    """A finite number (not a boolean, not a string), or ConfigError naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(key, f"must be a number, got {value!r:.40}")
     try:
-        return Pose(float(data["x"]), float(data["y"]), math.radians(float(data["heading_deg"])))
-    except KeyError as e:
-        raise ConfigError(f"{key}.{e.args[0]}", "missing") from None
-    except (TypeError, ValueError):
-        raise ConfigError(key, "x, y and heading_deg must be numbers") from None
+        number = float(value)
+    except OverflowError:  # an integer too large for a float
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(key, f"must be finite, got {value!r:.40}")
+    return number
 
 
 def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenario:
@@ -109,24 +138,40 @@ def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenar
     goal = data["goal"]
     if not (isinstance(goal, list) and len(goal) == 2):
         raise ConfigError("scenario.goal", "must be [x, y]")
+    gx, gy = (_number(v, f"scenario.goal[{i}]") for i, v in enumerate(goal))
     box = _pose(data["box"], "scenario.box")
     fish_data = data["fish"]
     if not (isinstance(fish_data, list) and len(fish_data) == 2):
         raise ConfigError("scenario.fish", "needs exactly two fish")
     fish = tuple(_pose(f, f"scenario.fish[{i}]") for i, f in enumerate(fish_data))
+    label = data.get("name", name)
+    if not isinstance(label, str):
+        raise ConfigError("scenario.name", f"must be a string, got {label!r:.40}")
+    scenario = Scenario(label, box, (gx, gy), fish)
+    check_inside(scenario, config)
+    return scenario
+
+
+def check_inside(scenario: Scenario, config: Config) -> None:
+    """The goal, the whole box and each fish's head lie inside ``config``'s tank.
+
+    Raises:
+        ConfigError: ``scenario.goal``/``scenario.box``/``scenario.fish[i]``: outside the
+            tank.
+    """
     t = config.tank
 
     def inside(x: float, y: float) -> bool:
         return 0.0 < x < t.length_m and 0.0 < y < t.width_m
 
-    if not inside(float(goal[0]), float(goal[1])):
+    if not inside(*scenario.goal):
         raise ConfigError("scenario.goal", "outside the tank")
-    if not all(inside(*c) for c in rectangle_corners(box, config.box.length_m, config.box.width_m)):
+    corners = rectangle_corners(scenario.box, config.box.length_m, config.box.width_m)
+    if not all(inside(*c) for c in corners):
         raise ConfigError("scenario.box", "box not inside the tank")
-    for i, f in enumerate(fish):
+    for i, f in enumerate(scenario.fish):
         if not inside(f.x, f.y):
             raise ConfigError(f"scenario.fish[{i}]", "outside the tank")
-    return Scenario(str(data.get("name", name)), box, (float(goal[0]), float(goal[1])), fish)
 
 
 def load_scenario(path: str | os.PathLike[str], config: Config) -> Scenario:
@@ -147,7 +192,12 @@ def load_scenario(path: str | os.PathLike[str], config: Config) -> Scenario:
 def resolve(name: str, config: Config, seed: int = 0) -> Scenario:
     """``paper``, ``random`` (seeded) or the path of a TOML scenario file."""
     if name == "paper":
-        return paper()
+        scenario = paper()
+        try:
+            check_inside(scenario, config)
+        except ConfigError as e:
+            raise ConfigError(e.key, f"{e.message} (the paper's layout)") from None
+        return scenario
     if name == "random":
         return random_scenario(np.random.default_rng(seed), config, name=f"random-{seed}")
     if name.endswith(".toml") or os.path.exists(name):

@@ -9,6 +9,7 @@ business (the schema in :mod:`core.config`, :mod:`core.presets`, :mod:`core.scen
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 import tomllib
@@ -19,6 +20,9 @@ from typing import Any
 from core.errors import ConfigError
 
 __all__ = ["in_file", "read_toml", "write_toml_atomic"]
+
+MAX_TOML_BYTES = 16_000_000
+"""Larger files are refused unread (the default config is 10 kB; a preset, 5 kB)."""
 
 
 def read_toml(path: str | os.PathLike[str], what: str = "file", *, key: str = "") -> dict[str, Any]:
@@ -34,19 +38,42 @@ def read_toml(path: str | os.PathLike[str], what: str = "file", *, key: str = ""
     Raises:
         ConfigError: ``{what} not found: {path}``, ``{path}: not valid TOML: ...`` (the
             parser's message, with line and column; TOML is UTF-8, so bytes that are not
-            count as invalid too) or ``cannot read {path}: ...`` (a folder, no
-            permission).
+            count as invalid too, at their line and column) or ``cannot read {path}: ...``
+            (a folder, no permission, larger than :data:`MAX_TOML_BYTES`).
     """
     p = Path(path)
     try:
+        if p.is_dir():
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(p))
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            # at most one byte more than allowed: a device such as /dev/zero never ends
+            data = fh.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(key, f"{what} not found: {p}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(key, f"{p}: not valid TOML: {e}") from None
     except OSError as e:
         raise ConfigError(key, f"cannot read {p}: {e.strerror or e}") from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(
+            key,
+            f"cannot read {p}: larger than a {what} can be ({MAX_TOML_BYTES / 1e6:.0f} MB)",
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        # TOML is UTF-8: say where the first byte that is not is, as the parser would
+        line = data.count(b"\n", 0, e.start) + 1
+        column = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+        raise ConfigError(
+            key,
+            f"{p}: not valid TOML: byte 0x{data[e.start]:02x} is not UTF-8 text "
+            f"(at line {line}, column {column})",
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(key, f"{p}: not valid TOML: {e}") from None
+    except RecursionError:  # arrays nested deeper than the parser goes
+        raise ConfigError(key, f"{p}: not valid TOML: nested too deep") from None
 
 
 def in_file(error: ConfigError, path: str | os.PathLike[str], what: str = "") -> ConfigError:

@@ -377,7 +377,7 @@ def _from_file(path: Path, config: Config, declared: Mapping[str, Param]) -> lis
             isinstance(bounds, list)
             and len(bounds) == 2
             and all(isinstance(b, int | float) and not isinstance(b, bool) for b in bounds)
-            and all(math.isfinite(b) for b in bounds)
+            and all(_finite(b) for b in bounds)
         ):
             raise ConfigError(key, f"bounds must be [lo, hi], two finite numbers ({where})")
         lo, hi = float(bounds[0]), float(bounds[1])
@@ -402,6 +402,14 @@ def _from_file(path: Path, config: Config, declared: Mapping[str, Param]) -> lis
             )
         out.append(dataclasses.replace(d, lo=lo, hi=hi))
     return out
+
+
+def _finite(number: float) -> bool:
+    """A finite number (an integer too large for a float is not: it would overflow)."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
 
 
 def _check(space: Space, config: Config) -> None:

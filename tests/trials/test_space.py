@@ -217,7 +217,7 @@ def test_unit_coordinates_are_linear_on_each_side_and_clipped() -> None:
 
 def space_file(tmp_path: Path, text: str, name: str = "space.toml") -> Path:
     path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))  # \udcXX: a raw byte
     return path
 
 
@@ -295,6 +295,10 @@ BAD_FILES = {
     "an empty [tune] table": ("[tune]\n", "tune", "no [tune] table"),
     "[tune] not a table": ('tune = "control.heading_gain"\n', "tune", "no [tune] table"),
     "invalid TOML": ('[tune]\n"control.heading_gain" = [1.0, \n', "space", "not valid TOML"),
+    # issue 22: an integer too large for a float overflowed; bytes that are not UTF-8
+    "a huge integer": ('[tune]\n"control.heading_gain" = [1, ' + "9" * 400 + "]\n",
+                       "control.heading_gain", "two finite numbers"),
+    "not UTF-8": ('[tune]\n# \udce9\udcff\n', "space", "is not UTF-8 text (at line 2, column 3)"),
 }  # fmt: skip
 
 
