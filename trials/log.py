@@ -13,9 +13,11 @@
 - a **result** at the end: the trial JSON (:meth:`trials.results.TrialResult.to_json`).
 
 Every line is flushed when written, so a run that is killed leaves a log that reads
-up to its last whole line; :func:`read_log` skips an incomplete last line and says so.
-A line before the last that is not JSON, or a record that is not what the format says,
-is a :class:`LogError` naming the file and the line.
+up to its last whole line; :func:`read_log` skips an incomplete last line (one with no
+line end after it) and says so. Anything else that is not what the format says (a line
+that is not JSON or not an object, a missing key or one of the wrong type, a tick not
+strictly later than the one before, a record after the result) is a :class:`LogError`
+whose message starts with ``file:line:``.
 """
 
 from __future__ import annotations
@@ -271,19 +273,35 @@ class TrialLog:
 
 
 def parse_log_lines(
-    lines: Sequence[bytes | str], where: str | os.PathLike[str]
+    lines: Sequence[bytes | str],
+    where: str | os.PathLike[str],
+    *,
+    ends_with_newline: bool | None = None,
 ) -> tuple[list[tuple[int, Any]], int | None]:
     """The JSON records of a log with their line numbers, and the number of an
     incomplete last line that was skipped (a killed run dies mid-line).
 
+    Args:
+        lines: the file's lines, without their line ends.
+        where: the file, for the messages.
+        ends_with_newline: whether the file ends with a line end. A writer writes each
+            line with its line end, so a killed one leaves a last line without one: only
+            such a line is skipped when it is not JSON; a bad last line that was ended
+            is an error like any other. None (not known): any bad last line is skipped.
+
     Raises:
-        LogError: a line before the last is not UTF-8 or not JSON, naming file:line.
+        LogError: a line that is not UTF-8 or not JSON (but the incomplete last one),
+            naming file:line.
     """
     records: list[tuple[int, Any]] = []
+    last_i = len(lines) - 1
+    while last_i >= 0 and not lines[last_i].strip():
+        last_i -= 1  # blank lines after the last record
+    cut_allowed = ends_with_newline is not True
     for i, raw in enumerate(lines):
         if not raw.strip():
             continue
-        last = i == len(lines) - 1
+        last = i == last_i and cut_allowed
         try:
             text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
             records.append((i + 1, json.loads(text)))
@@ -295,10 +313,13 @@ def parse_log_lines(
             if last:
                 return records, i + 1  # the run died while writing its last line
             raise LogError(f"{where}:{i + 1}: not JSON ({e.msg}, column {e.colno})") from None
+        except RecursionError:  # [[[[... nested deeper than the parser goes
+            raise LogError(f"{where}:{i + 1}: not a log record (nested too deep)") from None
     return records, None
 
 
-def _lines(path: str) -> list[bytes]:
+def _lines(path: str) -> tuple[list[bytes], bool]:
+    """The file's lines and whether it ends with a line end."""
     p = Path(path)
     try:
         if p.is_dir():
@@ -309,14 +330,18 @@ def _lines(path: str) -> list[bytes]:
                 f"{path}: {size / 1e6:.0f} MB, larger than a trial log can be "
                 f"({MAX_LOG_BYTES / 1e6:.0f} MB)"
             )
-        data = p.read_bytes()
+        with p.open("rb") as fh:
+            # at most one byte more than allowed: a device such as /dev/zero never ends
+            data = fh.read(MAX_LOG_BYTES + 1)
+        if len(data) > MAX_LOG_BYTES:
+            raise LogError(f"{path}: larger than a trial log can be ({MAX_LOG_BYTES / 1e6:.0f} MB)")
     except FileNotFoundError:
         raise LogError(f"{path}: no such file") from None
     except PermissionError:
         raise LogError(f"{path}: permission denied") from None
     except OSError as e:
         raise LogError(f"{path}: cannot read it ({e.strerror or e})") from None
-    return data.splitlines()
+    return data.splitlines(), data.endswith((b"\n", b"\r"))
 
 
 def _why(e: Exception) -> str:
@@ -325,10 +350,64 @@ def _why(e: Exception) -> str:
     return str(e) or type(e).__name__
 
 
-def _floats(value: Any, n: int, what: str) -> tuple[float, ...]:
-    if not isinstance(value, list | tuple) or len(value) < n:
+# The checkers below raise KeyError (a missing key), ValueError or TypeError with what
+# is wrong; read_log names the file, the line and the record around the message.
+
+
+def _json_kind(value: Any) -> str:
+    """What JSON calls the type of a parsed value."""
+    if isinstance(value, bool):
+        return "boolean"
+    names = {list: "array", str: "string", int: "number", float: "number", type(None): "null"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _num(value: Any, what: str, *, finite: bool = True) -> float:
+    """A JSON number (not a boolean), finite unless ``finite`` is False."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{what} is not a number: {value!r:.40}")
+    if finite and not math.isfinite(value):
+        raise ValueError(f"{what} is not finite: {value!r}")
+    return float(value)
+
+
+def _opt_num(value: Any, what: str) -> float:
+    """A number, NaN or inf (a logged cost, theta) or null (NaN)."""
+    return math.nan if value is None else _num(value, what, finite=False)
+
+
+def _int(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{what} is not a whole number: {value!r:.40}")
+    return value
+
+
+def _str(value: Any, what: str) -> str:
+    if not isinstance(value, str):
+        raise ValueError(f"{what} is not a string: {value!r:.40}")
+    return value
+
+
+def _obj(value: Any, what: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{what!r} is not an object")
+    return value
+
+
+def _list(value: Any, what: str, n: int | None = None) -> list[Any]:
+    if not isinstance(value, list):
+        raise ValueError(f"{what} is not a list")
+    if n is not None and len(value) != n:
+        raise ValueError(f"{what} has {len(value)} entries, not {n}")
+    return value
+
+
+def _floats(value: Any, n: int, what: str, *, finite: int | None = None) -> tuple[float, ...]:
+    """Exactly ``n`` numbers; the first ``finite`` (default: all) must be finite."""
+    if not isinstance(value, list | tuple) or len(value) != n:
         raise ValueError(f"{what} needs {n} numbers, got {value!r:.60}")
-    return tuple(float(v) for v in value[:n])
+    k = n if finite is None else finite
+    return tuple(_num(v, f"{what}[{i}]", finite=i < k) for i, v in enumerate(value))
 
 
 def _pose_of(value: Any, what: str) -> Pose:
@@ -336,10 +415,11 @@ def _pose_of(value: Any, what: str) -> Pose:
 
 
 def _tracked(value: Any, what: str) -> Tracked | None:
-    """``[x, y, heading, confidence, vx, vy]`` as :class:`LogWriter` writes it, or null."""
+    """``[x, y, heading, confidence, vx, vy]`` as :class:`LogWriter` writes it, or null
+    (the pose and the confidence finite)."""
     if value is None:
         return None
-    x, y, h, conf, vx, vy = _floats(value, 6, what)
+    x, y, h, conf, vx, vy = _floats(value, 6, what, finite=4)
     return Tracked(Pose(x, y, h), conf, (vx, vy))
 
 
@@ -348,72 +428,95 @@ def _fish_record(value: Any, i: int) -> LoggedFish:
         raise ValueError(f"decision fish {i} is not an object")
     v, w = _floats(value["command"], 2, f"fish {i} command")
     g = value.get("gears")
-    gears = Gears(*(int(x) for x in _floats(g, 3, f"fish {i} gears"))) if g is not None else None
+    gears = None
+    if g is not None:
+        gears = Gears(*(_int(x, f"fish {i} gears") for x in _list(g, f"fish {i} gears", 3)))
     return LoggedFish(
-        role=Role(value["role"]),
-        situation=Situation(value["situation"]),
+        role=Role(_str(value["role"], f"fish {i} role")),
+        situation=Situation(_str(value["situation"], f"fish {i} situation")),
         command=MotionCommand(v, w),
         gears=gears,
-        behaviour=str(value.get("behaviour", "")),
+        behaviour=_str(value.get("behaviour", ""), f"fish {i} behaviour"),
     )
 
 
-def _tick(rec: Mapping[str, Any], line: int) -> LoggedTick:
-    o = rec["obs"]
-    if not isinstance(o, Mapping):
-        raise ValueError("'obs' is not an object")
-    if not isinstance(o["fish"], list):
-        raise ValueError("obs 'fish' is not a list")
+def _tick(rec: Mapping[str, Any], line: int, n_fish: int) -> LoggedTick:
+    t = _num(rec["t"], "t")
+    if t < 0.0:
+        raise ValueError(f"t is negative: {t!r}")
+    o = _obj(rec["obs"], "obs")
     gx, gy = _floats(o["goal"], 2, "obs goal")
     obs = Observation(
-        time_s=float(o["t"]),
-        frame=int(o["frame"]),
+        time_s=_num(o["t"], "obs t"),
+        frame=_int(o["frame"], "obs frame"),
         box=_tracked(o["box"], "obs box"),
-        fish=tuple(_tracked(f, f"obs fish {i}") for i, f in enumerate(o["fish"])),
+        fish=tuple(
+            _tracked(f, f"obs fish {i}") for i, f in enumerate(_list(o["fish"], "obs fish", n_fish))
+        ),
         goal=(gx, gy),
     )
-    d = rec["decision"]
-    if not isinstance(d, Mapping) or not isinstance(d["fish"], list):
-        raise ValueError("'decision' has no list of fish")
-    fish = tuple(_fish_record(f, i) for i, f in enumerate(d["fish"]))
+    d = _obj(rec["decision"], "decision")
+    fish = tuple(
+        _fish_record(f, i) for i, f in enumerate(_list(d["fish"], "decision fish", n_fish))
+    )
     truth: tuple[Pose, ...] | None = None
     speeds: list[float] = [
         math.hypot(*f.velocity) if f is not None else math.nan for f in obs.fish[:2]
     ]
     tr = rec.get("truth")
     if tr is not None:
+        tr = _obj(tr, "truth")
         truth = (_pose_of(tr["box"], "truth box"),) + tuple(
-            _pose_of(p, f"truth fish {i}") for i, p in enumerate(tr["fish"])
+            _pose_of(p, f"truth fish {i}")
+            for i, p in enumerate(_list(tr["fish"], "truth fish", n_fish))
         )
         if tr.get("speed") is not None:
-            speeds = [float(s) for s in tr["speed"][:2]]
+            speeds = [
+                _num(s, f"truth speed[{i}]", finite=False)
+                for i, s in enumerate(_list(tr["speed"], "truth speed", n_fish))
+            ][:2]
     while len(speeds) < 2:
         speeds.append(math.nan)
-    theta = d.get("theta")
+    for k in ("WL", "WR"):
+        _opt_num(d.get(k), k)
+    goal_reached = d.get("goal_reached", False)
+    if not isinstance(goal_reached, bool):
+        raise ValueError(f"goal_reached is not true or false: {goal_reached!r:.40}")
     return LoggedTick(
         line=line,
-        time_s=float(rec["t"]),
+        time_s=t,
         observation=obs,
         truth=truth,
         speeds=(speeds[0], speeds[1]),
         fish=fish,
-        theta=float(theta) if theta is not None else math.nan,
-        goal_reached=bool(d.get("goal_reached", False)),
-        note=str(d.get("note", "")),
-        face=int(d.get("face", 0)),
+        theta=_opt_num(d.get("theta"), "theta"),
+        goal_reached=goal_reached,
+        note=_str(d.get("note", ""), "note"),
+        face=_int(d.get("face", 0), "face"),
     )
 
 
 def _scenario(value: Any) -> Scenario:
-    if not isinstance(value, Mapping):
-        raise ValueError("'scenario' is not an object")
+    value = _obj(value, "scenario")
     gx, gy = _floats(value["goal"], 2, "scenario goal")
+    fish = _list(value["fish"], "scenario fish")
+    if not fish:
+        raise ValueError("scenario fish is empty")
     return Scenario(
-        name=str(value["name"]),
+        name=_str(value["name"], "scenario name"),
         box=_pose_of(value["box"], "scenario box"),
         goal=(gx, gy),
-        fish=tuple(_pose_of(f, f"scenario fish {i}") for i, f in enumerate(value["fish"])),
+        fish=tuple(_pose_of(f, f"scenario fish {i}") for i, f in enumerate(fish)),
     )
+
+
+def _result(rec: Mapping[str, Any]) -> dict[str, Any]:
+    """The result record: what its readers (the replay, the plot) take from it checked."""
+    if not isinstance(rec.get("success"), bool):
+        raise ValueError(f"'success' is not true or false: {rec.get('success')!r:.40}")
+    if _num(rec["time_s"], "time_s") < 0.0:
+        raise ValueError(f"time_s is negative: {rec['time_s']!r}")
+    return dict(rec)
 
 
 def _migrated(config: Any) -> Any:
@@ -441,15 +544,23 @@ def _migrated(config: Any) -> Any:
 
 
 def read_log(path: str | os.PathLike[str]) -> TrialLog:
-    """Read a trial log. An incomplete last line (a killed run) is skipped and noted.
+    """Read a trial log, strictly: every line is checked.
+
+    The first line is a header of this version; then ticks, strictly later in ``t``
+    one after another (a duplicate or an earlier one is an error); then at most one
+    result, the last record. Each record is a JSON object whose ``type`` is one of
+    those, with the keys the format gives it, of the right types. The one thing
+    recovered is a last line a killed writer left incomplete (no line end after it):
+    it is skipped and a note says so.
 
     Raises:
-        LogError: the file is missing, unreadable or too large, a line before the last
-            is not JSON, the first record is not a header of this version, its config is
-            not valid, or a tick is malformed; the message names the file and the line.
+        LogError: the file is missing, unreadable or too large, or a line is not what
+            the format says; the message starts ``{file}:{line}:`` (``{file}:`` for the
+            file as a whole).
     """
     where = os.fspath(path)
-    records, skipped = parse_log_lines(_lines(where), where)
+    lines, ended = _lines(where)
+    records, skipped = parse_log_lines(lines, where, ends_with_newline=ended)
     if not records:
         if skipped is not None:
             raise LogError(f"{where}:{skipped}: not a boxfish trial log (not a JSON header)")
@@ -458,42 +569,64 @@ def read_log(path: str | os.PathLike[str]) -> TrialLog:
     if not isinstance(header, Mapping) or header.get("type") != "header":
         raise LogError(f"{where}:{line0}: not a boxfish trial log (no header line)")
     version = header.get("version")
-    if version != LOG_VERSION:
+    if version != LOG_VERSION or isinstance(version, bool):
         raise LogError(
             f"{where}:{line0}: log version {version!r}; this version of boxfish reads "
             f"version {LOG_VERSION}"
         )
     try:
-        config = config_from_dict(_migrated(header.get("config", {})))
+        config = config_from_dict(_migrated(_obj(header["config"], "config")))
         scenario = _scenario(header["scenario"])
-        seed = int(header.get("seed", 0))
-        limit = float(header.get("time_limit_s", config.episode.time_limit_s))
+        seed = _int(header["seed"], "seed")
+        limit = _num(header["time_limit_s"], "time_limit_s")
+        if limit <= 0.0:
+            raise ValueError(f"time_limit_s is not positive: {limit!r}")
     except ConfigError as e:
         raise LogError(f"{where}:{line0}: config: {e}") from None
     except (KeyError, TypeError, ValueError) as e:
         raise LogError(f"{where}:{line0}: malformed header ({_why(e)})") from None
 
+    n_fish = len(scenario.fish)
     ticks: list[LoggedTick] = []
     result: Mapping[str, Any] | None = None
+    result_line = 0
     for line, rec in records[1:]:
         if not isinstance(rec, Mapping):
-            raise LogError(f"{where}:{line}: not a log record (a JSON object)")
+            raise LogError(
+                f"{where}:{line}: not a log record (a JSON {_json_kind(rec)}, not an object)"
+            )
         kind = rec.get("type")
+        if result is not None:
+            raise LogError(
+                f"{where}:{line}: a record after the result (line {result_line}), which ends a log"
+            )
         if kind == "tick":
             try:
-                tick = _tick(rec, line)
+                tick = _tick(rec, line, n_fish)
             except (KeyError, IndexError, TypeError, ValueError) as e:
                 raise LogError(f"{where}:{line}: malformed tick ({_why(e)})") from None
-            if ticks and tick.time_s < ticks[-1].time_s:
+            if ticks and tick.time_s <= ticks[-1].time_s:
+                prev = ticks[-1]
+                what = "a second tick at" if tick.time_s == prev.time_s else "time goes back:"
                 raise LogError(
-                    f"{where}:{line}: time goes back ({tick.time_s} s after {ticks[-1].time_s} s)"
+                    f"{where}:{line}: {what} {tick.time_s} s (line {prev.line}: "
+                    f"{prev.time_s} s); ticks are strictly later one after another"
                 )
             ticks.append(tick)
         elif kind == "result":
-            result = dict(rec)
+            try:
+                result = _result(rec)
+            except (KeyError, TypeError, ValueError) as e:
+                raise LogError(f"{where}:{line}: malformed result ({_why(e)})") from None
+            result_line = line
         elif kind == "header":
             raise LogError(f"{where}:{line}: a second header (two logs in one file?)")
-        # other record types are for other readers
+        elif kind is None:
+            raise LogError(f"{where}:{line}: a record with no 'type' (header, tick or result)")
+        else:
+            raise LogError(
+                f"{where}:{line}: unknown record type {kind!r:.40} (header, tick or result)"
+            )
     notes: list[str] = []
     if skipped is not None:
         notes.append(
