@@ -201,7 +201,11 @@ class FaultyWorld:
         self._guard: list[tuple[float, str]] = []
 
     def __getattr__(self, name: str) -> Any:
-        # the wrapped world's own extras (truth, wall_contacts, resume, figures, ...)
+        # the wrapped world's own extras (truth, wall_contacts, resume, figures, ...);
+        # only called for names not found here, so "world" itself missing (a half-built
+        # object) must not recurse
+        if name == "world":
+            raise AttributeError(name)
         return getattr(self.world, name)
 
     # ------------------------------------------------------------------ World API
