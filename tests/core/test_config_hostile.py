@@ -334,12 +334,12 @@ def mutated_toml(draw: st.DrawFn) -> bytes:
     for name in draw(st.sets(st.sampled_from(list(_BASE)), max_size=4)):
         data[name] = dict(_BASE[name]) if isinstance(_BASE[name], dict) else _BASE[name]
     rng = random.Random(draw(st.integers(0, 2**32 - 1)))
-    # half the examples only move numbers within their ranges (to their ends, mostly):
-    # the configurations a trial must survive; the other half are hostile as well
+    # two examples in three only move numbers within their ranges (to their ends,
+    # mostly): the configurations a trial must survive; the third is hostile as well
     kinds = (
         ["in range", "hostile", "hostile", "hostile", "unknown key", "missing section",
          "not a table", "breakpoints", "universe"]
-        if draw(st.booleans())
+        if draw(st.integers(0, 2)) == 0
         else ["in range"]
     )  # fmt: skip
     for _ in range(draw(st.integers(1, 5))):
