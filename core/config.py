@@ -968,7 +968,7 @@ RANGES: dict[type, dict[str, _R]] = {
     },
     ConsoleConfig: {
         "port": (1, 65535),
-        "render_hz": (1.0, 120.0),
+        "render_hz": (1.0, 1000.0),  # tests render at 300 Hz: three advances a period
         "goal_margin_m": (0.0, 1.0),
         "drag_margin_m": (0.0, 1.0),
     },
