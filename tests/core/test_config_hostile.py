@@ -413,7 +413,6 @@ def _with_first_list(value: list[Any], v: Any) -> list[Any]:
 
 
 LIMIT_S = 1.0
-TALLY = {"accepted": 0, "refused": 0}
 
 
 @settings(
@@ -438,10 +437,8 @@ def test_mutated_toml_is_a_config_error_or_a_trial_that_ends(
         except ConfigError:  # a tank or box the paper's layout does not fit
             scenario = resolve("random", config, seed=0)
     except ConfigError:
-        TALLY["refused"] += 1
         event("refused")
         return
-    TALLY["accepted"] += 1
     event("accepted")
     # what bounds the work: every number within its range (physics_hz at most 2000
     # steps per simulated second, the control rate at most 50 ticks, ...)
