@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "compare": "console.cmd_compare:run",
     "tune": "console.cmd_tune:run",
     "console": "console.app:run",
+    "soak": "console.soak:run",
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
 }
@@ -215,6 +216,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scheduler-file", metavar="FILE", default=None, help="a Dask scheduler file instead"
     )
+
+    p = sub.add_parser(
+        "soak",
+        help="run the console at full speed with headless clients, resetting after each "
+        "run; report memory, threads, step time and errors",
+    )
+    _common(p)
+    p.add_argument("--minutes", type=float, default=30.0, help="how long (default 30)")
+    p.add_argument("--clients", type=int, default=2, help="headless clients (default 2)")
+    p.add_argument(
+        "--scenario",
+        default="random",
+        help="random (a new seed each run; default), paper or a TOML file",
+    )
+    p.add_argument("--seed", type=int, default=0, help="the first run's seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser("emulate-fish", help="drive simulated fish from radio frames on a port")
     _common(p)

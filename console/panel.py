@@ -24,11 +24,12 @@ notification in that browser. The status table and the plots' data are computed 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -164,6 +165,9 @@ class Panel:
         self.access = access
         self.gate = OperatorGate(access)
         """The server-side operator check (:meth:`submit` and the other tabs use it)."""
+        self._tab_lock = threading.Lock()
+        """viser allows one ``with run_tab:`` at a time: browsers that connect (or unlock)
+        at the same moment build their controls one after the other."""
         self._plot_period = 1.0 / plot_hz
         self._last_plot = 0.0
         self._last_status = ""
@@ -376,7 +380,7 @@ class Panel:
             self.scene.fit_camera(camera.client, force=False)
 
         self.scene.set_layers(client, view.layers)
-        with self.run_tab:
+        with self.in_run_tab():
             if operator:
                 self._build_controls(view)
             else:
@@ -469,7 +473,7 @@ class Panel:
                     view.access.folder.remove()
                     view.access.banner.remove()
                     view.access = None
-                with self.run_tab:
+                with self.in_run_tab():
                     self._build_controls(view)
                 self._operator_hooks(client)
                 client.add_notification(
@@ -483,6 +487,15 @@ class Panel:
                 refuse(client, f"Too many wrong attempts from this address; wait {wait_s:.0f} s.")
             else:
                 refuse(client, "Wrong passphrase.")
+
+    @contextlib.contextmanager
+    def in_run_tab(self) -> Iterator[None]:
+        """``with panel.in_run_tab():`` adds GUI elements to the Run tab. viser allows
+        one ``with tab:`` at a time, and browsers connect (and unlock) on viser's
+        thread pool, so every tab that builds per-browser controls in the Run tab goes
+        through here: two browsers at the same moment build them one after the other."""
+        with self._tab_lock, self.run_tab:
+            yield
 
     def _remote_address(self, client_id: int) -> str | None:
         """The browser's IP address (the key of passphrase lockouts), when the server

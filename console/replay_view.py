@@ -198,7 +198,7 @@ class ReplayControls:
         log = st.log
         t0, t1, dt = self._range(log)
         speeds: tuple[str, ...] = tuple(s.value for s in REPLAY_SPEEDS)
-        with self.panel.run_tab:
+        with self.panel.in_run_tab():
             folder = gui.add_folder("Replay", order=20, expand_by_default=True)
         with folder:
             play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, color="green", order=20.1)

@@ -32,6 +32,7 @@ Public names: :class:`Session`, :data:`WorldFactory`, :func:`default_world_facto
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import importlib
 import logging
@@ -115,6 +116,8 @@ REST_SPEED_M_S = 0.005
 """After a stop the simulator coasts until every fish is slower than this [m/s]..."""
 COAST_LIMIT_S = 10.0
 """...or for at most this long [s of world time]."""
+TICK_TIMES_KEPT = 20000
+"""How many of the latest step durations :meth:`Session.tick_times_ms` keeps."""
 
 # ------------------------------------------------------------------------ helpers
 
@@ -273,6 +276,7 @@ class Session:
         self._rtf = 0.0
         self._last_publish = 0.0
         self._flushes: list[_Flush] = []
+        self._tick_ms: collections.deque[float] = collections.deque(maxlen=TICK_TIMES_KEPT)
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -300,6 +304,13 @@ class Session:
     def latest(self) -> Snapshot:
         """The most recently published snapshot (never blocks)."""
         return self._latest
+
+    def tick_times_ms(self) -> list[float]:
+        """How long the session thread's last world steps took [ms], oldest first (at
+        most :data:`TICK_TIMES_KEPT`): each is one display step of the run, the
+        controller's tick with it when one falls due (``boxfish soak`` reports their
+        99th percentile)."""
+        return list(self._tick_ms)
 
     def submit(self, command: Command) -> None:
         """Queue an operator command for the session thread (never blocks)."""
@@ -381,10 +392,12 @@ class Session:
             active = self._active()
             if active and now >= next_due:
                 n, wall_dt = self._pacing()
+                began = time.perf_counter()
                 if self._running():
                     self._guard(self._substep_once, n)
                 else:
                     self._guard(self._coast_once, n)
+                self._tick_ms.append(1000.0 * (time.perf_counter() - began))
                 if not self._world_paced():
                     next_due = max(next_due + wall_dt, now - 0.25)
                 else:

@@ -1,9 +1,13 @@
-"""A raw websocket client that speaks viser's wire protocol, as a hostile browser would.
+"""A headless console client: a raw websocket that speaks viser's wire protocol.
 
-It makes the handshake a browser makes (the ``viser-v<version>`` subprotocol) from a
-chosen source address (``127.0.0.3`` and so on: every 127/8 address is this machine),
-decodes what the server sends (zstd-compressed msgpack windows of messages) and sends
-whatever it is told to: well-formed GUI updates, wrong-typed ones, garbage bytes.
+It makes the handshake a browser makes (the ``viser-v<version>`` subprotocol and the
+first camera message), from a chosen source address (``127.0.0.3`` and so on: every
+127/8 address is this machine), decodes what the server sends (zstd-compressed msgpack
+windows of messages) and sends whatever it is told to: well-formed GUI updates,
+wrong-typed ones, garbage bytes. ``boxfish soak`` keeps such clients connected for
+its whole run; the hostile-browser tests attack the console with them.
+
+Public names: :class:`RawClient`, :func:`connect`.
 """
 
 from __future__ import annotations
@@ -28,9 +32,13 @@ GUARD_S = 60.0
 class RawClient:
     """One websocket connection to a console, with every message it has received."""
 
-    def __init__(self, ws: Any) -> None:
+    def __init__(self, ws: Any, *, keep: bool = True) -> None:
         self.ws = ws
+        self.keep = keep
+        """Keep every received message in :attr:`messages` (False: only count them)."""
         self.messages: list[dict[str, Any]] = []
+        self.received = 0
+        """Messages received so far."""
         self._zstd = zstandard.ZstdDecompressor()
 
     # ---------------------------------------------------------------- receiving
@@ -51,7 +59,9 @@ class RawClient:
         if not isinstance(raw, bytes):
             return []
         got = self._decode(raw)
-        self.messages.extend(got)
+        self.received += len(got)
+        if self.keep:
+            self.messages.extend(got)
         return got
 
     def until(self, pred: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
@@ -136,8 +146,11 @@ class RawClient:
 
 
 @contextmanager
-def connect(host: str, port: int, *, source: str = "127.0.0.3") -> Iterator[RawClient]:
-    """A :class:`RawClient` connected to ``host:port`` from address ``source``."""
+def connect(
+    host: str, port: int, *, source: str = "127.0.0.3", keep: bool = True
+) -> Iterator[RawClient]:
+    """A :class:`RawClient` connected to ``host:port`` from address ``source`` (``keep``:
+    whether it keeps what it receives)."""
     sock = socket.create_connection((host, port), timeout=GUARD_S, source_address=(source, 0))
     ws = websockets.sync.client.connect(
         f"ws://{host}:{port}",
@@ -146,7 +159,7 @@ def connect(host: str, port: int, *, source: str = "127.0.0.3") -> Iterator[RawC
         max_size=None,
         open_timeout=GUARD_S,
     )
-    client = RawClient(ws)
+    client = RawClient(ws, keep=keep)
     client.send_camera()
     try:
         yield client

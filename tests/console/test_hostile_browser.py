@@ -1,7 +1,7 @@
 """A hostile browser, over a raw websocket: passphrase guessing and crafted GUI messages.
 
 The console listens beyond loopback (127.0.0.2, so a passphrase is needed); the
-attacker connects from 127.0.0.3 with :mod:`tests.console.rawws`, making the handshake a
+attacker connects from 127.0.0.3 with :mod:`console.wsclient`, making the handshake a
 browser makes, and the lab's operator from 127.0.0.4. The lockout's clock is a hand
 clock, so no test depends on how fast the machine is.
 """
@@ -11,16 +11,17 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from conftest import HandClock, free_port, snapshot
-from rawws import RawClient, connect
 
 from console.access import Access
 from console.app import Console
+from console.wsclient import RawClient, connect
 from core.config import Config
 
 PASSPHRASE = "tank-7"
@@ -188,3 +189,33 @@ def test_crafted_messages_from_a_visitor_change_nothing_and_leave_no_traceback(
     # and the server is alive for the next browser
     with connect(HOST, port, source="127.0.0.4") as operator:
         assert attempt(operator, PASSPHRASE) == "You are an operator in this browser."
+
+
+def test_browsers_that_connect_at_the_same_moment_all_get_their_controls(
+    lab: tuple[Console, HandClock], capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Two pages opened at once once built their folders in the Run tab concurrently,
+    which viser refuses: one of them got no Operator access and no View folder."""
+    console, _clock = lab
+    port = console.config.console.port
+    n = 8
+    barrier = threading.Barrier(n)
+    got: dict[int, set[str]] = {}
+
+    def page(k: int) -> None:
+        barrier.wait()
+        with connect(HOST, port, source=f"127.0.0.{10 + k}") as c:
+            c.uuid_of("Unlock controls")
+            c.uuid_of("Top view")
+            got[k] = {str(m["props"].get("label")) for m in c.gui().values()}
+
+    threads = [threading.Thread(target=page, args=(k,)) for k in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(got) == list(range(n))
+    for labels in got.values():
+        assert {"Operator access", "View (this browser only)"} <= labels
+    _out, err = capfd.readouterr()
+    assert "Traceback" not in err
