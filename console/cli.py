@@ -109,7 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--log", metavar="JSONL")
-    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds")
+    p.add_argument(
+        "--time-limit",
+        type=_time_limit,
+        default=None,
+        help="simulated seconds (default: episode.time_limit_s, 180)",
+    )
     p.add_argument("--hil", action="store_true", help="hardware in the loop: camera + radio")
     p.add_argument(
         "--diagnose", action="store_true", help="also count where the time went (trials.diagnose)"
@@ -186,7 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--holdout-seed", type=int, default=None, help="first held-out seed (default seed+1000000)"
     )
-    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds per trial")
+    p.add_argument(
+        "--time-limit",
+        type=_time_limit,
+        default=None,
+        help="simulated seconds per trial (default: episode.time_limit_s, 180)",
+    )
     p.add_argument("--study", metavar="DIR", default=None, help="study folder (runs/tune-<date>)")
     p.add_argument("--storage", metavar="URL", default=None, help="an Optuna storage URL instead")
     p.add_argument("--resume", action="store_true", help="continue the study in --study")
@@ -248,6 +258,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8081)
     return parser
+
+
+def _time_limit(text: str) -> float:
+    """``--time-limit``: a finite number of simulated seconds in (0, 3600], the range of
+    ``episode.time_limit_s`` (anything else would hang a run or end it at once)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and 0 < value <= 3600):
+        raise argparse.ArgumentTypeError(f"must be in (0, 3600] s, got {text}")
+    return value
 
 
 def _fault(text: str):  # noqa: ANN202 - argparse type: hw.faults.Fault

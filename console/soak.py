@@ -244,6 +244,7 @@ def soak(
 
 def run(args: Any) -> int:
     """``boxfish soak``: print the figures (``--json``: one JSON object)."""
+    import contextlib
     import json
     import sys
 
@@ -255,15 +256,18 @@ def run(args: Any) -> int:
         if not args.json and int(elapsed_s) % 60 < 2:
             print(f"  {elapsed_s / 60:5.1f} min  resets {resets:4d}  rss {mb:6.1f} MB", flush=True)
 
+    # viser prints its banner on stdout: with --json, stdout is the JSON object alone
+    quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
     try:
-        result = soak(
-            config,
-            minutes=float(args.minutes),
-            clients=int(args.clients),
-            scenario=args.scenario,
-            seed=int(args.seed),
-            progress=progress,
-        )
+        with quiet:
+            result = soak(
+                config,
+                minutes=float(args.minutes),
+                clients=int(args.clients),
+                scenario=args.scenario,
+                seed=int(args.seed),
+                progress=progress,
+            )
     except ConfigError as e:
         print(f"boxfish soak: {e}", file=sys.stderr)
         return 2

@@ -252,6 +252,27 @@ class TrialPool:
         self.close()
 
 
+def _check_scheduler_file(path: str | os.PathLike[str]) -> None:
+    """A scheduler file is what ``dask scheduler --scheduler-file`` writes: a UTF-8 JSON
+    object with an ``address``. Anything else is one line naming the file (Dask itself
+    would wait for its timeout and raise)."""
+    import json
+
+    if not os.path.isfile(path):
+        raise PoolError(f"scheduler file not found: {path}")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except UnicodeDecodeError:
+        raise PoolError(f"{path}: not a scheduler file (not UTF-8 text)") from None
+    except json.JSONDecodeError as e:
+        raise PoolError(f"{path}:{e.lineno}: not a scheduler file (not JSON: {e.msg})") from None
+    except OSError as e:
+        raise PoolError(f"cannot read scheduler file {path}: {e.strerror or e}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("address"), str):
+        raise PoolError(f"{path}: not a scheduler file (no 'address')")
+
+
 def _connect(
     scheduler: str | None, scheduler_file: str | os.PathLike[str] | None, timeout_s: float
 ) -> Any:
@@ -260,8 +281,8 @@ def _connect(
     except ImportError:  # pragma: no cover - a dependency of the project
         raise PoolError("Dask distributed is not installed (pip install distributed)") from None
     where = scheduler or f"the scheduler file {scheduler_file}"
-    if scheduler_file is not None and not os.path.isfile(scheduler_file):
-        raise PoolError(f"scheduler file not found: {scheduler_file}")
+    if scheduler_file is not None:
+        _check_scheduler_file(scheduler_file)
     try:
         if scheduler is not None:
             client = Client(scheduler, timeout=timeout_s, set_as_default=False)

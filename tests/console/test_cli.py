@@ -29,3 +29,35 @@ def test_main_configures_logging_at_the_chosen_level(
     png = tmp_path / "plan.png"
     assert cli.main(["--log-level", name, "plan", "--png", str(png)]) == 0
     assert len(calls) == 1 and calls[0]["level"] == level
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "0", "1e9", "abc"])
+def test_a_time_limit_that_would_hang_or_end_a_run_is_one_line(
+    value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for command in ("trial", "batch"):
+        with pytest.raises(SystemExit) as e:
+            cli.main([command, "--time-limit", value])
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert "--time-limit" in err[-1] and "Traceback" not in "\n".join(err)
+
+
+@pytest.mark.parametrize(
+    ("content", "says"),
+    [
+        (b"\xff\xfe", "not UTF-8"),
+        (b"{not json", "not JSON"),
+        (b'{"a": 1}', "no 'address'"),
+        (b"[1, 2]", "no 'address'"),
+    ],
+)
+def test_a_scheduler_file_that_is_not_one_is_one_line(
+    content: bytes, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = tmp_path / "scheduler.json"
+    f.write_bytes(content)
+    code = cli.main(["batch", "--trials", "2", "--scheduler-file", str(f)])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert str(f) in err and says in err and len(err.splitlines()) == 1
