@@ -351,13 +351,11 @@ class Search:
         was made for, with no trial, counts as none)."""
         import optuna
 
-        if url is None:
-            if not (self.study_dir / "study.journal").exists():
-                return False
-            storage: Any = self._storage(None)
-        else:
-            storage = url
+        if url is None and not (self.study_dir / "study.journal").exists():
+            return False
         try:
+            # reading the journal may fail too (not UTF-8, not a journal, a folder)
+            storage: Any = self._storage(None) if url is None else url
             names = [s.study_name for s in optuna.get_all_study_summaries(storage)]
             if STUDY_NAME not in names:
                 return False

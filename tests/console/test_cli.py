@@ -61,3 +61,26 @@ def test_a_scheduler_file_that_is_not_one_is_one_line(
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert str(f) in err and says in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("journal", "says"),
+    [
+        (b"\xff\xfe\x00garbage\n", "cannot open"),
+        (None, "cannot open"),
+        (b"{not a journal\n", "no study to resume in"),  # Optuna skips what is not JSON
+    ],
+)
+def test_a_study_whose_journal_cannot_be_read_is_one_line(
+    journal: bytes | None, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    study = tmp_path / "study"
+    study.mkdir()
+    if journal is None:
+        (study / "study.journal").mkdir()  # a folder where the journal should be
+    else:
+        (study / "study.journal").write_bytes(journal)
+    code = cli.main(["tune", "--study", str(study), "--resume", "--budget", "1"])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{says} {study}" in err and len(err.splitlines()) == 1
