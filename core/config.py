@@ -929,7 +929,7 @@ RANGES: dict[type, dict[str, _R]] = {
         "camera_latency_frames": (0, 20),
         "position_noise_m": (0.0, 0.1),
         "heading_noise_deg": (0.0, 30.0),
-        "drop_probability": (0.0, 0.95),
+        "drop_probability": (0.0, 0.999),
     },
     # an hour: the longest run the tank or the simulator is asked for
     EpisodeConfig: {"time_limit_s": (0.1, 3600.0)},
