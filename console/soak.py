@@ -1,9 +1,10 @@
 """``boxfish soak``: the console at full speed for a long time, to show memory stays flat.
 
 It starts a real console (:class:`console.app.Console`: viser server, session thread,
-render loop) on the simulator, connects ``clients`` headless clients to it
-(:mod:`console.wsclient`: each makes a browser's handshake and reads everything the
-server sends, as a browser does), and then runs random layouts back to back at full
+render loop) on the simulator, connects ``clients`` headless clients to it from a
+separate process (:mod:`console.wsclient`: each makes a browser's handshake and reads
+everything the server sends, as a browser does; in their own process so that what they
+allocate is not counted as the console's), and then runs random layouts back to back at full
 speed, resetting after each run, until ``minutes`` have passed. Every
 ``sample_every_s`` it reads the process's resident memory and thread count.
 
@@ -24,6 +25,8 @@ import dataclasses
 import logging
 import math
 import socket
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -134,7 +137,6 @@ def soak(
         ConfigError: ``minutes`` or ``clients`` out of range, or no ``/proc/self/status``.
     """
     from console.app import Console
-    from console.wsclient import connect
 
     if not (math.isfinite(minutes) and 0 < minutes <= 24 * 60):
         raise ConfigError("minutes", f"must be in (0, 1440], got {minutes}")
@@ -153,20 +155,34 @@ def soak(
     console = Console(cfg, scenario=scenario, seed=seed)
     stop = threading.Event()
     dropped: list[str] = []
-
-    def client_loop(k: int) -> None:
-        try:
-            with connect(host, cfg.console.port, source=host, keep=False) as c:
-                while not stop.is_set():
-                    c.receive(0.5)
-        except Exception as e:  # a dropped client is an error of the soak, not a crash
-            if not stop.is_set():
-                dropped.append(f"client {k}: {type(e).__name__} {e}")
-
-    threads = [
-        threading.Thread(target=client_loop, args=(k,), name=f"soak-client-{k}", daemon=True)
-        for k in range(clients)
-    ]
+    clients_proc: subprocess.Popen[str] | None = None
+    if clients:
+        # the clients run in their own process: the console's memory is measured alone
+        clients_proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "console.wsclient",
+                "--host",
+                host,
+                "--port",
+                str(cfg.console.port),
+                "--clients",
+                str(clients),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        assert clients_proc.stdout is not None
+        line = clients_proc.stdout.readline().strip()
+        if line != f"connected {clients}":
+            clients_proc.kill()
+            _out, err = clients_proc.communicate()
+            console.close()
+            logging.getLogger().removeHandler(errors)
+            raise ConfigError("clients", f"the headless clients did not connect: {err.strip()}")
     session = console.session
     samples: list[tuple[float, float]] = []
     threads_seen = [0]
@@ -187,8 +203,6 @@ def soak(
 
     sampling = threading.Thread(target=sampler, name="soak-sampler", daemon=True)
     try:
-        for t in threads:
-            t.start()
         session.submit(SetSpeed(Speed.MAX))
         t0 = time.monotonic()
         end = t0 + 60.0 * minutes
@@ -218,8 +232,9 @@ def soak(
         ticks = session.tick_times_ms()
     finally:
         stop.set()
-        for t in threads:
-            t.join(timeout=5.0)
+        if clients_proc is not None:
+            _out, err = clients_proc.communicate(input="", timeout=30)
+            dropped.extend(line for line in err.splitlines() if line.startswith("error:"))
         console.close()
         logging.getLogger().removeHandler(errors)
     threads_max = threads_seen[0]
@@ -246,7 +261,6 @@ def run(args: Any) -> int:
     """``boxfish soak``: print the figures (``--json``: one JSON object)."""
     import contextlib
     import json
-    import sys
 
     from core.presets import load_run_config
 

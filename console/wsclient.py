@@ -165,3 +165,54 @@ def connect(
         yield client
     finally:
         ws.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m console.wsclient --port P [--clients K]``: keep K headless clients
+    connected to a console on this machine, reading everything it sends, until stdin
+    closes (``boxfish soak`` runs them in this separate process, so that the console's
+    memory is measured without theirs). Prints ``connected K`` once all are connected;
+    a client whose connection fails prints one ``error:`` line on stderr and exit
+    status 1 follows."""
+    import argparse
+    import sys
+    import threading
+
+    p = argparse.ArgumentParser(prog="python -m console.wsclient")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, required=True)
+    p.add_argument("--clients", type=int, default=2)
+    args = p.parse_args(argv)
+    stop = threading.Event()
+    ready = threading.Barrier(args.clients + 1)
+    failed: list[str] = []
+
+    def run(k: int) -> None:
+        try:
+            with connect(args.host, args.port, source=args.host, keep=False) as c:
+                ready.wait()
+                while not stop.is_set():
+                    c.receive(0.5)
+        except Exception as e:  # reported on stderr: the soak counts it as an error
+            if not stop.is_set():
+                failed.append(f"client {k}: {type(e).__name__} {e}")
+                print(f"error: client {k}: {type(e).__name__} {e}", file=sys.stderr, flush=True)
+            ready.abort()
+
+    threads = [threading.Thread(target=run, args=(k,), daemon=True) for k in range(args.clients)]
+    for t in threads:
+        t.start()
+    try:
+        ready.wait()
+        print(f"connected {args.clients}", flush=True)
+    except threading.BrokenBarrierError:
+        pass
+    sys.stdin.read()  # until the soak closes our stdin
+    stop.set()
+    for t in threads:
+        t.join(timeout=5.0)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":  # pragma: no cover - run by boxfish soak
+    raise SystemExit(main())
