@@ -277,6 +277,7 @@ class Session:
         self._last_publish = 0.0
         self._flushes: list[_Flush] = []
         self._tick_ms: collections.deque[float] = collections.deque(maxlen=TICK_TIMES_KEPT)
+        self._guard_reason = ""
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -523,6 +524,7 @@ class Session:
         self._coasting = False
         self._substep = 0
         self._ticks = 0
+        self._guard_reason = ""
         self._success_time = None
         self._commands = (STOP, STOP)
         self._tele.clear()
@@ -782,6 +784,7 @@ class Session:
             self._decision = decision
             self._commands = tuple(decision.commands)
             self._record(obs, decision, self._commands)
+            self._note_guard(episode.guard_reason)
         episode.advance(period / n)
         self._substep = (self._substep + 1) % n
         if self._substep == 0:
@@ -793,6 +796,17 @@ class Session:
                     self._state = RunState.PAUSED
                     self._message = "stepped one control period"
         self._measure_rate(episode.time_s)
+
+    def _note_guard(self, reason: str) -> None:
+        """Say when the episode's guard (:class:`hw.guard.ObservationGuard`) stops the
+        fish because what the controller sees is too old, and when it lets them go."""
+        if reason == self._guard_reason:
+            return
+        self._guard_reason = reason
+        if reason:
+            self._message = f"fish stopped: {reason}"
+        else:
+            self._message = "running: fresh observations again"
 
     def _end_episode(self, episode: Episode, obs: Observation) -> None:
         """The episode judged itself over: stop the fish, say why, let them glide."""

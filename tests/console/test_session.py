@@ -424,3 +424,31 @@ def test_fuzzy_tuning_is_replaced_between_ticks(session: Session) -> None:
     assert controller.sync is not sync  # type: ignore[attr-defined]
     tr = next(t for t in snap.decision.fuzzy if t.controller == "sync")  # type: ignore[union-attr]
     assert min(tr.outputs.values()) > 0.13  # the preview already uses the new sets
+
+
+def test_the_console_says_when_the_guard_stops_the_fish_and_when_it_lets_them_go() -> None:
+    """A camera blackout on the simulator: the episode's guard stops the fish, and the
+    session's message says why, then that fresh observations came back."""
+    from hw.faults import FaultyWorld, parse_fault
+
+    blackout = parse_fault("camera-blackout:1:2")
+
+    def factory(kind, config, seed):
+        world = default_world_factory(kind, config, seed)
+        return FaultyWorld(world, [blackout], watchdog_s=config.radio.watchdog_s, own=True)
+
+    s = Session(CONFIG, world_factory=factory)
+    s.start()
+    try:
+        snapshot(s, lambda snap: snap.decision is not None, "the first decision")
+        s.submit(Start())  # at 1x: each message stays up for a second or two of wall time
+        stopped = snapshot(
+            s, lambda snap: snap.message.startswith("fish stopped:"), "the guard's stop"
+        )
+        assert 1.0 <= stopped.time_s <= 1.0 + CONFIG.radio.watchdog_s
+        back = snapshot(
+            s, lambda snap: snap.message == "running: fresh observations again", "fresh data"
+        )
+        assert back.time_s >= 3.0
+    finally:
+        s.close()
