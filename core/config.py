@@ -62,6 +62,7 @@ __all__ = [
     "check_ranges",
     "extension",
     "extensions",
+    "finite_number",
     "load_config",
     "method_config",
     "paper_value",
@@ -1222,6 +1223,21 @@ def _nonneg(section: str, name: str, value: float) -> None:
         raise ConfigError(f"{section}.{name}", f"must be a number >= 0, got {value!r}")
 
 
+def finite_number(value: object, key: str) -> float:
+    """``value`` as a finite float (not a boolean, not a string, not an integer too
+    large for a float), or ConfigError naming ``key``; every number read from a file
+    (config, scenario) goes through here."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(key, f"must be a number, got {value!r:.40}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer too large for a float
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(key, f"must be finite, got {value!r:.40}")
+    return number
+
+
 def _convert(tp: Any, value: Any, key: str) -> Any:
     """Convert a TOML value to the annotated type ``tp``, or raise ConfigError."""
     origin = typing.get_origin(tp)
@@ -1262,15 +1278,7 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         kt, vt = args
         return {_convert(kt, k, key): _convert(vt, v, f"{key}.{k}") for k, v in value.items()}
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(key, f"must be a number, got {value!r}")
-        try:
-            number = float(value)
-        except OverflowError:  # an integer too large for a float
-            number = math.inf
-        if not math.isfinite(number):
-            raise ConfigError(key, f"must be finite, got {value!r:.40}")
-        return number
+        return finite_number(value, key)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key, f"must be an integer, got {value!r}")

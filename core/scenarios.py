@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.config import Config, ConfigError
+from core.config import Config, ConfigError, finite_number
 from core.geometry import Pose, rectangle_corners
 from core.tomlfile import in_file, read_toml
 from core.world import Scenario
@@ -97,25 +97,12 @@ def _pose(data: object, key: str) -> Pose:
     for name in ("x", "y", "heading_deg"):
         if name not in data:
             raise ConfigError(f"{key}.{name}", "missing")
-    x = _number(data["x"], f"{key}.x")
-    y = _number(data["y"], f"{key}.y")
-    heading = _number(data["heading_deg"], f"{key}.heading_deg")
+    x = finite_number(data["x"], f"{key}.x")
+    y = finite_number(data["y"], f"{key}.y")
+    heading = finite_number(data["heading_deg"], f"{key}.heading_deg")
     if not -360.0 <= heading <= 360.0:
         raise ConfigError(f"{key}.heading_deg", f"must be in [-360, 360], got {heading!r}")
     return Pose(x, y, math.radians(heading))
-
-
-def _number(value: object, key: str) -> float:
-    """A finite number (not a boolean, not a string), or ConfigError naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(key, f"must be a number, got {value!r:.40}")
-    try:
-        number = float(value)
-    except OverflowError:  # an integer too large for a float
-        number = math.inf
-    if not math.isfinite(number):
-        raise ConfigError(key, f"must be finite, got {value!r:.40}")
-    return number
 
 
 def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenario:
@@ -138,7 +125,7 @@ def scenario_from_dict(data: dict, config: Config, name: str = "file") -> Scenar
     goal = data["goal"]
     if not (isinstance(goal, list) and len(goal) == 2):
         raise ConfigError("scenario.goal", "must be [x, y]")
-    gx, gy = (_number(v, f"scenario.goal[{i}]") for i, v in enumerate(goal))
+    gx, gy = (finite_number(v, f"scenario.goal[{i}]") for i, v in enumerate(goal))
     box = _pose(data["box"], "scenario.box")
     fish_data = data["fish"]
     if not (isinstance(fish_data, list) and len(fish_data) == 2):

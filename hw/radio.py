@@ -124,16 +124,8 @@ class DefaultCodec:
         Raises:
             ValueError: a field is out of range (a frame the fish would reject).
         """
-        body = (
-            fish_id,
-            gears.speed_gear,
-            gears.direction_gear,
-            gears.turn_mode,
-            seq % 256,
-        )
-        if not _fields_ok(*body):
-            raise ValueError(f"radio frame field out of range: fish {fish_id}, {gears}")
-        return self.HEADER + bytes(body) + bytes((_xor(body),))
+        body = _body(fish_id, gears, seq)
+        return self.HEADER + body + bytes((_xor(body),))
 
     def decoder(self) -> DefaultDecoder:
         return DefaultDecoder()
@@ -144,6 +136,18 @@ def _xor(values: Sequence[int]) -> int:
     for v in values:
         c ^= v
     return c
+
+
+def _body(fish_id: int, gears: Gears, seq: int) -> bytes:
+    """The body both codecs share: fish id, speed, direction, turn mode, seq mod 256.
+
+    Raises:
+        ValueError: a field is out of range (a frame the fish would reject).
+    """
+    fields = (fish_id, gears.speed_gear, gears.direction_gear, gears.turn_mode, seq % 256)
+    if not _fields_ok(*fields):
+        raise ValueError(f"radio frame field out of range: fish {fish_id}, {gears}")
+    return bytes(fields)
 
 
 def _fields_ok(fish_id: int, speed: int, direction: int, mode: int, seq: int) -> bool:
@@ -282,10 +286,7 @@ class Crc16Codec:
         Raises:
             ValueError: a field is out of range (a frame the fish would reject).
         """
-        fields = (fish_id, gears.speed_gear, gears.direction_gear, gears.turn_mode, seq % 256)
-        if not _fields_ok(*fields):
-            raise ValueError(f"radio frame field out of range: fish {fish_id}, {gears}")
-        body = bytes(fields)
+        body = _body(fish_id, gears, seq)
         return self.HEADER + body + crc16_ccitt_false(body).to_bytes(2, "big")
 
     def decoder(self) -> Crc16Decoder:
