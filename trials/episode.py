@@ -39,6 +39,7 @@ Compute, then plot: the metrics come back as a :class:`trials.results.TrialResul
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import os
@@ -56,13 +57,14 @@ from core.world import (
     CountsWallContacts,
     GroundTruth,
     KnowsTruth,
+    MotionCommand,
     Observation,
     Scenario,
     World,
 )
 from hw.faults import Fault, FaultyWorld
 from hw.guard import ObservationGuard
-from trials.log import LogWriter
+from trials.log import RecordWriter, open_writer
 from trials.results import TrialResult, make_trace
 
 __all__ = ["SITUATIONS", "Episode", "Outcome", "default_controller", "run_trial"]
@@ -134,7 +136,8 @@ class Episode:
         self._truth_world: KnowsTruth | None = world if isinstance(world, KnowsTruth) else None
         self._guard = ObservationGuard(config.radio.watchdog_s, self.period_s)
         self._guard_stops = 0
-        self._log: LogWriter | None = None
+        self._log: RecordWriter | None = None
+        self._manual: dict[int, MotionCommand] = {}
         self._diag = None
         self._scenario: Scenario | None = None
         self._seed = 0
@@ -209,8 +212,9 @@ class Episode:
         self._seed = seed
         self._outcome = None
         self._decision = None
+        self._manual = {}
         if self._log_path is not None:
-            self._log = LogWriter(self._log_path, self.config)
+            self._log = open_writer(self._log_path, self.config)
             self._log.header(scenario, seed, self.time_limit_s)
         if self._diagnose:
             from trials.diagnose import Diagnostics
@@ -224,6 +228,42 @@ class Episode:
         self._first_in_region = [None] * len(obs.fish)
         self._started = True
         return obs
+
+    def attach_log(self, writer: RecordWriter, **header: object) -> None:
+        """Log the rest of this episode to ``writer`` (the console starts a recording
+        when a run starts, after the reset): its header now, with ``header``'s extra
+        keys, then every tick and the result; :meth:`close` closes it.
+
+        Raises:
+            RuntimeError: before :meth:`reset`, or when the episode already logs.
+        """
+        if not self._started or self._scenario is None:
+            raise RuntimeError("Episode: call reset() first")
+        if self._log is not None:
+            raise RuntimeError("Episode: already logging")
+        writer.header(self._scenario, self._seed, self.time_limit_s, **header)
+        self._log = writer
+
+    @property
+    def log(self) -> RecordWriter | None:
+        """The writer this episode logs to, or None."""
+        return self._log
+
+    def set_manual(self, manual: dict[int, MotionCommand]) -> None:
+        """Fish steered by an operator's hand, and what each is told.
+
+        From the next :meth:`control` on, fish ``i`` gets ``manual[i]`` instead of the
+        controller's command; the decision says so (behaviour ``manual: ...``) and the
+        log marks it. The controller still decides for it every tick, so the other
+        fish plans around where it really is (it is an obstacle of that fish's plan)
+        and it is picked up from its current pose when it is handed back. The guard's
+        stop still overrides it.
+        """
+        self._manual = dict(manual)
+
+    @property
+    def manual(self) -> dict[int, MotionCommand]:
+        return dict(self._manual)
 
     def observe(self) -> Observation:
         """Observe the world again (after an operator moved the goal, the box or a
@@ -284,6 +324,8 @@ class Episode:
             self._finish(Outcome.TIME_LIMIT)
             return None
         decision = self.controller.step(obs)
+        if self._manual:
+            decision = _with_manual(decision, self._manual)
         stop = self._guard.check(t, obs)
         if stop:
             self._guard_stops += 1
@@ -308,7 +350,7 @@ class Episode:
             if fd.situation in _IN_REGION and i < len(first) and first[i] is None:
                 first[i] = t
         if self._log is not None:
-            self._log.tick(t, obs, decision, truth)
+            self._log.tick(t, obs, decision, truth, tuple(self._manual))
         return decision
 
     def advance(self, dt: float) -> None:
@@ -397,6 +439,22 @@ class Episode:
             ),
             faults=tuple(world.report(t_end)) if isinstance(world, FaultyWorld) else (),
         )
+
+
+def _with_manual(decision: Decision, manual: dict[int, MotionCommand]) -> Decision:
+    """``decision`` with the hand-steered fish's commands put in."""
+    fish = tuple(
+        dataclasses.replace(
+            f,
+            command=manual[f.index],
+            behaviour=f"manual: {manual[f.index].speed * 1000:.0f} mm/s, "
+            f"{math.degrees(manual[f.index].turn_rate):+.1f} deg/s",
+        )
+        if f.index in manual
+        else f
+        for f in decision.fish
+    )
+    return dataclasses.replace(decision, fish=fish)
 
 
 def run_trial(

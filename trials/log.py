@@ -10,7 +10,14 @@
   role, situation, behaviour, command, gears, W and path length; WL, WR, theta, goal
   reached, note); and, from a world that knows it, the ``truth`` (box and fish poses,
   fish speeds);
+- in console recordings, an **action** for each operator action, between the ticks:
+  ``{"type": "action", "t": T, "wall": UNIX_S, "who": "operator 127.0.0.1", "what":
+  "goal", "detail": {...}}``; a fish an operator steered by hand at a tick has
+  ``"manual": true`` in its decision entry (its command is the operator's);
 - a **result** at the end: the trial JSON (:meth:`trials.results.TrialResult.to_json`).
+
+:class:`RecordWriter` builds the records; :class:`LogWriter` writes them as JSON lines
+and :class:`trials.mcap.McapWriter` as MCAP (:func:`open_writer` picks by suffix).
 
 Every line is flushed when written, so a run that is killed leaves a log that reads
 up to its last whole line; :func:`read_log` skips an incomplete last line (one with no
@@ -25,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,12 +50,17 @@ __all__ = [
     "MAX_LOG_BYTES",
     "LogError",
     "LogWriter",
+    "LoggedAction",
     "LoggedFish",
     "LoggedTick",
     "LoggedTruth",
+    "RecordWriter",
     "TrialLog",
+    "action_record",
+    "open_writer",
     "parse_log_lines",
     "read_log",
+    "tick_record",
 ]
 
 LOG_VERSION = 1
@@ -82,25 +95,30 @@ def _scenario_json(s: Scenario) -> dict[str, Any]:
     }
 
 
-class LogWriter:
-    """Writes a trial log, one flushed JSON line per record.
+class RecordWriter:
+    """Builds the log's records and hands each to :meth:`write`, as one plain dict.
+
+    The one place the records are built: :class:`LogWriter` writes them as JSON lines,
+    :class:`trials.mcap.McapWriter` as MCAP messages, and the console's recorder queues
+    them for its writer thread. Subclasses implement :meth:`write` and :meth:`close`.
 
     Args:
-        path: the file (its folder is made; an existing file is replaced).
         config: the configuration of the run (the header holds all of it; the gears of
             each command are mapped with its fish tables).
     """
 
-    def __init__(self, path: str | os.PathLike[str], config: Config) -> None:
+    def __init__(self, config: Config) -> None:
         self._config = config
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._fh: IO[str] = open(path, "w", encoding="utf-8")  # noqa: SIM115 (closed in close)
 
     def write(self, record: Mapping[str, Any]) -> None:
-        self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
-        self._fh.flush()
+        raise NotImplementedError
 
-    def header(self, scenario: Scenario, seed: int, time_limit_s: float) -> None:
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def header(self, scenario: Scenario, seed: int, time_limit_s: float, **extra: Any) -> None:
+        """The first record. ``extra`` keys (the console's ``world``, ``started``) are
+        kept as written; readers ignore keys they do not know."""
         self.write(
             {
                 "type": "header",
@@ -109,60 +127,126 @@ class LogWriter:
                 "seed": seed,
                 "time_limit_s": time_limit_s,
                 "config": config_to_dict(self._config),
+                **extra,
             }
         )
 
     def tick(
-        self, t: float, obs: Observation, decision: Decision, truth: GroundTruth | None
+        self,
+        t: float,
+        obs: Observation,
+        decision: Decision,
+        truth: GroundTruth | None,
+        manual: Sequence[int] = (),
     ) -> None:
-        fish_cfg = self._config.fish
-        fish = []
-        for fd in decision.fish:
-            g = to_gears(fd.command, fish_cfg)
-            fish.append(
-                {
-                    "role": fd.role.value,
-                    "situation": fd.situation.value,
-                    "behaviour": fd.behaviour,
-                    "command": [fd.command.speed, fd.command.turn_rate],
-                    "gears": [g.speed_gear, g.direction_gear, g.turn_mode],
-                    "cost": fd.cost,
-                    "path_m": fd.path.length if fd.path is not None else None,
-                }
-            )
-        record: dict[str, Any] = {
-            "type": "tick",
-            "t": t,
-            "obs": {
-                "t": obs.time_s,
-                "frame": obs.frame,
-                "box": _tracked_json(obs.box),
-                "fish": [_tracked_json(f) for f in obs.fish],
-                "goal": list(obs.goal),
-            },
-            "decision": {
-                "fish": fish,
-                "WL": decision.WL,
-                "WR": decision.WR,
-                "theta": decision.theta,
-                "goal_reached": decision.goal_reached,
-                "note": decision.note,
-                "face": decision.face,
-            },
-        }
-        if truth is not None:
-            record["truth"] = {
-                "box": _pose(truth.box),
-                "fish": [_pose(p) for p in truth.fish_poses],
-                "speed": list(truth.fish_speeds),
-            }
-        self.write(record)
+        """One control tick. ``manual``: the fish an operator steered by hand this tick
+        (their command is the operator's; the record says ``"manual": true``)."""
+        self.write(tick_record(self._config, t, obs, decision, truth, manual))
+
+    def action(self, t: float, who: str, what: str, detail: Mapping[str, Any]) -> None:
+        """An operator's action at world time ``t`` (``what``: a short kind such as
+        ``goal``, ``drag``, ``fuzzy``, ``manual``, ``stop``; ``detail``: JSON data)."""
+        self.write(action_record(t, who, what, detail))
 
     def result(self, result_json: Mapping[str, Any]) -> None:
         self.write({"type": "result", **result_json})
 
+
+def tick_record(
+    config: Config,
+    t: float,
+    obs: Observation,
+    decision: Decision,
+    truth: GroundTruth | None,
+    manual: Sequence[int] = (),
+) -> dict[str, Any]:
+    """The tick record of the format (module docstring) as a plain dict."""
+    fish_cfg = config.fish
+    fish = []
+    for fd in decision.fish:
+        g = to_gears(fd.command, fish_cfg)
+        entry: dict[str, Any] = {
+            "role": fd.role.value,
+            "situation": fd.situation.value,
+            "behaviour": fd.behaviour,
+            "command": [fd.command.speed, fd.command.turn_rate],
+            "gears": [g.speed_gear, g.direction_gear, g.turn_mode],
+            "cost": fd.cost,
+            "path_m": fd.path.length if fd.path is not None else None,
+        }
+        if fd.index in manual:
+            entry["manual"] = True
+        fish.append(entry)
+    record: dict[str, Any] = {
+        "type": "tick",
+        "t": t,
+        "obs": {
+            "t": obs.time_s,
+            "frame": obs.frame,
+            "box": _tracked_json(obs.box),
+            "fish": [_tracked_json(f) for f in obs.fish],
+            "goal": list(obs.goal),
+        },
+        "decision": {
+            "fish": fish,
+            "WL": decision.WL,
+            "WR": decision.WR,
+            "theta": decision.theta,
+            "goal_reached": decision.goal_reached,
+            "note": decision.note,
+            "face": decision.face,
+        },
+    }
+    if truth is not None:
+        record["truth"] = {
+            "box": _pose(truth.box),
+            "fish": [_pose(p) for p in truth.fish_poses],
+            "speed": list(truth.fish_speeds),
+        }
+    return record
+
+
+def action_record(t: float, who: str, what: str, detail: Mapping[str, Any]) -> dict[str, Any]:
+    """The action record of the format as a plain dict (``wall``: the Unix time now)."""
+    return {
+        "type": "action",
+        "t": t,
+        "wall": time.time(),
+        "who": who,
+        "what": what,
+        "detail": dict(detail),
+    }
+
+
+class LogWriter(RecordWriter):
+    """Writes a trial log, one flushed JSON line per record.
+
+    Args:
+        path: the file (its folder is made; an existing file is replaced).
+        config: the configuration of the run.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], config: Config) -> None:
+        super().__init__(config)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self._fh: IO[str] = open(path, "w", encoding="utf-8")  # noqa: SIM115 (closed in close)
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._fh.flush()
+
     def close(self) -> None:
         self._fh.close()
+
+
+def open_writer(path: str | os.PathLike[str], config: Config) -> RecordWriter:
+    """The writer the file's suffix asks for: ``.mcap`` is MCAP for Foxglove
+    (:class:`trials.mcap.McapWriter`), anything else the JSON-lines log."""
+    if Path(path).suffix.lower() == ".mcap":
+        from trials.mcap import McapWriter  # foxglove-sdk is loaded only when asked for
+
+        return McapWriter(path, config)
+    return LogWriter(path, config)
 
 
 # ------------------------------------------------------------------------ reading
@@ -177,6 +261,35 @@ class LoggedFish:
     command: MotionCommand
     gears: Gears | None
     behaviour: str
+    manual: bool = False
+    """Steered by an operator's hand that tick (the command is the operator's)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LoggedAction:
+    """An operator's action as a console recording logged it.
+
+    Attributes:
+        line: its line in the file.
+        time_s: world time [s] when it was applied.
+        wall: Unix time [s] when it was applied.
+        who: who made it (``operator 127.0.0.1``, ``console``).
+        what: its kind (``goal``, ``drag``, ``fuzzy``, ``manual``, ``stop``, ...).
+        detail: its data, as logged.
+    """
+
+    line: int
+    time_s: float
+    wall: float
+    who: str
+    what: str
+    detail: Mapping[str, Any]
+
+    def describe(self) -> str:
+        """One line for a timeline: ``12.3 s  operator 127.0.0.1: goal (1.20, 0.80)``."""
+        text = self.detail.get("text") if isinstance(self.detail, Mapping) else None
+        tail = f" {text}" if isinstance(text, str) and text else ""
+        return f"{self.time_s:.1f} s  {self.who}: {self.what}{tail}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,6 +350,7 @@ class TrialLog:
         time_limit_s: the run's time limit [s].
         ticks: every complete tick, in order (possibly none).
         result: the result record, or None when the run did not finish.
+        actions: the operators' actions (console recordings), in order.
         notes: what the reader skipped or did not find (an incomplete last line, no
             result line).
     """
@@ -250,6 +364,7 @@ class TrialLog:
     ticks: tuple[LoggedTick, ...]
     result: Mapping[str, Any] | None
     notes: tuple[str, ...] = ()
+    actions: tuple[LoggedAction, ...] = ()
 
     def trace(self) -> TrialTrace:
         """The true poses (the camera's where the log has no truth) for plotting."""
@@ -437,6 +552,27 @@ def _fish_record(value: Any, i: int) -> LoggedFish:
         command=MotionCommand(v, w),
         gears=gears,
         behaviour=_str(value.get("behaviour", ""), f"fish {i} behaviour"),
+        manual=_bool(value.get("manual", False), f"fish {i} manual"),
+    )
+
+
+def _bool(value: Any, what: str) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{what} is not true or false: {value!r:.40}")
+    return value
+
+
+def _action(rec: Mapping[str, Any], line: int) -> LoggedAction:
+    t = _num(rec["t"], "t")
+    if t < 0.0:
+        raise ValueError(f"t is negative: {t!r}")
+    return LoggedAction(
+        line=line,
+        time_s=t,
+        wall=_num(rec["wall"], "wall"),
+        who=_str(rec["who"], "who"),
+        what=_str(rec["what"], "what"),
+        detail=_obj(rec["detail"], "detail"),
     )
 
 
@@ -588,6 +724,7 @@ def read_log(path: str | os.PathLike[str]) -> TrialLog:
 
     n_fish = len(scenario.fish)
     ticks: list[LoggedTick] = []
+    actions: list[LoggedAction] = []
     result: Mapping[str, Any] | None = None
     result_line = 0
     for line, rec in records[1:]:
@@ -613,6 +750,17 @@ def read_log(path: str | os.PathLike[str]) -> TrialLog:
                     f"{prev.time_s} s); ticks are strictly later one after another"
                 )
             ticks.append(tick)
+        elif kind == "action":
+            try:
+                act = _action(rec, line)
+            except (KeyError, TypeError, ValueError) as e:
+                raise LogError(f"{where}:{line}: malformed action ({_why(e)})") from None
+            if actions and act.time_s < actions[-1].time_s:
+                raise LogError(
+                    f"{where}:{line}: time goes back: action at {act.time_s} s "
+                    f"(line {actions[-1].line}: {actions[-1].time_s} s)"
+                )
+            actions.append(act)
         elif kind == "result":
             try:
                 result = _result(rec)
@@ -622,10 +770,12 @@ def read_log(path: str | os.PathLike[str]) -> TrialLog:
         elif kind == "header":
             raise LogError(f"{where}:{line}: a second header (two logs in one file?)")
         elif kind is None:
-            raise LogError(f"{where}:{line}: a record with no 'type' (header, tick or result)")
+            raise LogError(
+                f"{where}:{line}: a record with no 'type' (header, tick, action or result)"
+            )
         else:
             raise LogError(
-                f"{where}:{line}: unknown record type {kind!r:.40} (header, tick or result)"
+                f"{where}:{line}: unknown record type {kind!r:.40} (header, tick, action or result)"
             )
     notes: list[str] = []
     if skipped is not None:
@@ -645,4 +795,5 @@ def read_log(path: str | os.PathLike[str]) -> TrialLog:
         ticks=tuple(ticks),
         result=result,
         notes=tuple(notes),
+        actions=tuple(actions),
     )

@@ -225,6 +225,8 @@ def redecide(
     errors = 0
     for k, tick in enumerate(log.ticks):
         d: Decision | None = None
+        # the fish an operator steered by hand got the logged command, as in the run
+        episode.set_manual({i: lf.command for i, lf in enumerate(tick.fish) if lf.manual})
         try:
             d = episode.control()
             if d is None:
