@@ -286,10 +286,7 @@ def _plot_modes(config: Config, modes: dict[str, Any], path: str) -> str:
 def run_ablate(args: argparse.Namespace) -> int:
     """Run the ablation of every extension (:mod:`trials.ablation`); print the table
     (``--json``: the JSON); ``--out`` also writes the JSON to a file, atomically."""
-    import os
-    import tempfile
-    from pathlib import Path
-
+    from core.tomlfile import write_text_atomic
     from trials.ablation import run_ablation
 
     config = _config(args)
@@ -309,15 +306,7 @@ def run_ablate(args: argparse.Namespace) -> int:
     out = {"command": " ".join(["boxfish", *sys.argv[1:]]), **out}
     text = json.dumps(out, indent=1)
     if args.out:
-        target = Path(args.out)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text + "\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # as an ordinary file, not mkstemp's 0600
-        os.replace(tmp, target)
+        write_text_atomic(text + "\n", args.out)
     if args.json:
         print(text)
         return 0

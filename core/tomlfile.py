@@ -3,15 +3,18 @@
 Every TOML file boxfish reads or writes (the config file, fuzzy presets, scenario
 files, the calibration the console saves into the config file) goes through here, so a
 missing or malformed file is the same :class:`~core.errors.ConfigError` everywhere and
-a crash while writing never leaves half a file. What the data means is the caller's
-business (the schema in :mod:`core.config`, :mod:`core.presets`, :mod:`core.scenarios`).
+a crash while writing never leaves half a file (:func:`write_text_atomic`, the one
+atomic writer, writes the command line's JSON files too). What the data means is the
+caller's business (the schema in :mod:`core.config`, :mod:`core.presets`,
+:mod:`core.scenarios`).
 """
 
 from __future__ import annotations
 
 import errno
 import os
-import tempfile
+import secrets
+import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -19,7 +22,7 @@ from typing import Any
 
 from core.errors import ConfigError
 
-__all__ = ["in_file", "read_toml", "write_toml_atomic"]
+__all__ = ["in_file", "read_toml", "write_text_atomic", "write_toml_atomic"]
 
 MAX_TOML_BYTES = 16_000_000
 """Larger files are refused unread (the default config is 10 kB; a preset, 5 kB)."""
@@ -85,15 +88,33 @@ def in_file(error: ConfigError, path: str | os.PathLike[str], what: str = "") ->
 
 
 def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
-    """Write a TOML document atomically: a temporary file in the same folder, fsync,
-    then rename over the target, so a crash leaves the old file or the new one."""
+    """Write a TOML document atomically (:func:`write_text_atomic`)."""
     import tomli_w
 
+    write_text_atomic(tomli_w.dumps(dict(data)), path)
+
+
+def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically: a temporary file in the same
+    folder, fsync, then rename over the target, so a crash leaves the old file or the
+    new one. The one atomic writer of boxfish (TOML files, ``boxfish ablate --out``).
+
+    The file's mode is that of any new file of the process (``0666`` less the umask,
+    so the other accounts of a lab can read presets and results when the umask lets
+    them), or, when it replaces a file, that file's mode (a config file made private
+    stays private). A temporary file from ``tempfile.mkstemp`` would be ``0600``, and
+    that mode would survive the rename.
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    text = tomli_w.dumps(dict(data))
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        keep: int | None = stat.S_IMODE(p.stat().st_mode)
+    except FileNotFoundError:
+        keep = None
+    fd, tmp = _new_temporary(p)
+    try:
+        if keep is not None:
+            os.fchmod(fd, keep)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
@@ -106,3 +127,19 @@ def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> 
         except FileNotFoundError:
             pass
         raise
+
+
+def _new_temporary(target: Path) -> tuple[int, Path]:
+    """A new, empty ``.{name}.{random}.tmp`` next to ``target``, open for writing.
+
+    Created with mode ``0666``, which the kernel reduces by the umask: reading the
+    umask would mean setting it, and other threads may be creating files meanwhile.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC
+    for _ in range(100):
+        tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary file name", str(target.parent))
