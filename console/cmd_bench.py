@@ -2,6 +2,8 @@
 
 Each stage is called ``--repeat`` times; every call is timed on its own and the
 median is reported in microseconds (the machine is noisy: medians, not means).
+``targets_met`` says whether the figures meet :data:`TARGETS`, and ``targets_missed``
+names each one missed, with the figure measured and its target.
 """
 
 from __future__ import annotations
@@ -107,10 +109,51 @@ def bench(config: Config, repeat: int = 2000) -> dict:
         "build": boxfish_native.state(),
         "repeat": repeat,
     }
-    out["targets_met"] = bool(
-        out["control_step_us"] <= 200.0 and out["speedup_sync_vs_skfuzzy"] >= 100.0
-    )
+    missed = targets_missed(out)
+    out["targets_met"] = not missed
+    out["targets_missed"] = missed
     return out
+
+
+TARGETS: tuple[tuple[str, str, str], ...] = (
+    ("control_step_us", "control_step_us_max", "max"),
+    ("speedup_sync_vs_skfuzzy", "speedup_min", "min"),
+)
+"""Each target of :func:`bench`: the figure, its key in ``targets``, and whether the
+figure must stay at most (``max``) or at least (``min``) that value."""
+
+
+def targets_missed(result: dict) -> list[dict]:
+    """The targets ``result`` (from :func:`bench`) misses, in :data:`TARGETS` order:
+    ``{"figure": ..., "measured": ..., "max": ...}`` (or ``"min"``); empty when every
+    one is met. A figure that is not a number (NaN) misses its target."""
+    missed = []
+    for figure, key, bound in TARGETS:
+        measured = result[figure]
+        limit = result["targets"][key]
+        ok = measured <= limit if bound == "max" else measured >= limit
+        if not ok:  # NaN compares False: missed
+            missed.append({"figure": figure, "measured": measured, bound: limit})
+    return missed
+
+
+def missed_text(missed: list[dict]) -> str:
+    """One line on the missed targets: ``control_step_us 250.1 > 200.0 (max); ...``."""
+    parts = []
+    for m in missed:
+        bound = "max" if "max" in m else "min"
+        sign = ">" if bound == "max" else "<"
+        parts.append(f"{m['figure']} {m['measured']} {sign} {m[bound]} ({bound})")
+    return "; ".join(parts) if parts else "none"
+
+
+def print_result(result: dict) -> None:
+    """``boxfish bench`` without ``--json``: one line per figure, the missed targets
+    said by name, with what was measured and the target."""
+    for k, v in result.items():
+        if k == "targets_missed":
+            v = missed_text(v)
+        print(f"{k:>36}: {v}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -138,6 +181,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        for k, v in result.items():
-            print(f"{k:>36}: {v}")
+        print_result(result)
     return 0
