@@ -6,7 +6,8 @@ configuration's ``[fuzzy.sync]`` and ``[fuzzy.push]``), checked by
 :class:`FuzzyController` and evaluates it:
 
 - ``"centre_average"`` (default) is the paper's eq. (4): each rule fires with strength
-  mu_k = min over its antecedents (AND = min) and every output is
+  mu_k = min over its antecedents (AND = min; the spec's ``and_method`` may make it the
+  product), times the rule's weight (1 in the paper), and every output is
   ``sum(mu_k * peak(then_k)) / sum(mu_k)``. The paper calls this "centroid", but it is
   the weighted average of the output sets' centres; it runs as plain Python over a
   precomputed rule table (a few microseconds).
@@ -24,8 +25,12 @@ Conventions:
   ``c == d == hi``) keeps membership 1 beyond the edge. Inside the universe the sets
   follow scikit-fuzzy's ``trimf``/``trapmf`` (a vertical edge ``a == b`` has
   membership 1 at ``x == a`` and 0 left of it): :func:`core.fuzzy_spec.trapezoid_membership`.
-- A set's peak (its centre, used by eq. (4)) is ``b`` for a triangle and the midpoint of
-  the flat top ``(b + c) / 2`` for a trapezoid, shoulders included.
+- A set's peak (its centre, used by eq. (4)) is ``b`` for a triangle, the midpoint of
+  the flat top ``(b + c) / 2`` for a trapezoid, shoulders included, and the mean of a
+  Gaussian (:func:`core.fuzzy_spec.peak`).
+- The paper's controllers (piecewise-linear sets, AND = min, every weight 1) run one
+  inlined loop; any Gaussian set, product AND or weight below 1 runs a general one
+  (a test checks both against scikit-fuzzy).
 - If no rule fires (impossible for a validated spec whose rules cover every set
   combination, but a hand-written rule table may leave holes), every output is the
   lowest value of its universe: for speeds that is the slowest, safest command.
@@ -56,6 +61,7 @@ from core.fuzzy_spec import (
     as_trapezoid,
     copy_spec,
     dotted_key,
+    gaussian_membership,
     trapezoid_membership,
     validate_spec,
 )
@@ -88,12 +94,19 @@ def _mu_array(
     return np.clip(np.minimum(rise, fall), 0.0, 1.0)
 
 
+def _gauss_array(x: NDArray[np.float64], mean: float, sigma: float) -> NDArray[np.float64]:
+    """Vectorised :func:`~core.fuzzy_spec.gaussian_membership`."""
+    z = (x - mean) / sigma
+    return np.exp(-0.5 * z * z)
+
+
 # -------------------------------------------------------------- sets and variables
 
 
 @dataclass(frozen=True, slots=True)
 class MembershipFunction:
-    """One fuzzy set: a triangle (a, b, c) or trapezoid (a, b, c, d) over a universe.
+    """One fuzzy set: a triangle (a, b, c), trapezoid (a, b, c, d) or Gaussian
+    (mean, sigma) over a universe.
 
     Calling it gives the membership in [0, 1]. With ``universe`` set, ``x`` is first
     clamped into it (inputs saturate), so a shoulder (``a == b == lo`` or
@@ -101,20 +114,28 @@ class MembershipFunction:
     """
 
     label: str
-    shape: Literal["triangle", "trapezoid"]
+    shape: Literal["triangle", "trapezoid", "gaussian"]
     points: tuple[float, ...]
     universe: tuple[float, float] | None = None
     """Clamp range for ``x`` [same unit as the points]; None = no clamping."""
     _abcd: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
+    """The trapezoid; for a Gaussian its support (:func:`~core.fuzzy_spec.as_trapezoid`)."""
+    _sigma: float = field(init=False, repr=False, compare=False)
+    """A Gaussian's sigma; 0 for the piecewise-linear shapes."""
 
     def __post_init__(self) -> None:
         n = POINT_COUNT.get(self.shape)
         if n is None or len(self.points) != n:
             raise ValueError(f"set {self.label!r}: bad shape/points {self.shape!r} {self.points!r}")
+        if self.shape == "gaussian" and not (
+            math.isfinite(self.points[0]) and math.isfinite(self.points[1]) and self.points[1] > 0
+        ):
+            raise ValueError(f"set {self.label!r}: a gaussian needs a finite mean and sigma > 0")
         abcd = as_trapezoid(self.shape, self.points)
         if not all(math.isfinite(p) for p in abcd) or any(abcd[i] > abcd[i + 1] for i in range(3)):
             raise ValueError(f"set {self.label!r}: points must be finite and ordered {self.points}")
         object.__setattr__(self, "_abcd", abcd)
+        object.__setattr__(self, "_sigma", self.points[1] if self.shape == "gaussian" else 0.0)
 
     @classmethod
     def from_spec(
@@ -129,12 +150,15 @@ class MembershipFunction:
         u = self.universe
         if u is not None:
             x = u[0] if x < u[0] else u[1] if x > u[1] else x
+        if self._sigma > 0.0:
+            return gaussian_membership(x, self._abcd[1], self._sigma)
         return trapezoid_membership(x, *self._abcd)
 
     @property
     def peak(self) -> float:
-        """Centre of the set: b (triangle) or the middle of the flat top (b + c) / 2
-        (trapezoid, shoulders included). Eq. (4) uses it as the rule's output value."""
+        """Centre of the set: b (triangle), the middle of the flat top (b + c) / 2
+        (trapezoid, shoulders included) or the mean (Gaussian). Eq. (4) uses it as the
+        rule's output value."""
         _, b, c, _ = self._abcd
         return (b + c) / 2.0
 
@@ -145,7 +169,8 @@ class MembershipFunction:
 
     @property
     def support(self) -> tuple[float, float]:
-        """(a, last point): where the membership can be > 0."""
+        """(a, last point): where the membership can be > 0 (a Gaussian's: where it is
+        at least 1e-304)."""
         return (self._abcd[0], self._abcd[3])
 
     def sample(self, x: NDArray[np.float64] | Sequence[float]) -> NDArray[np.float64]:
@@ -153,6 +178,8 @@ class MembershipFunction:
         xa = np.asarray(x, dtype=np.float64)
         if self.universe is not None:
             xa = np.clip(xa, *self.universe)
+        if self._sigma > 0.0:
+            return _gauss_array(xa, self._abcd[1], self._sigma)
         return _mu_array(xa, *self._abcd)
 
 
@@ -184,10 +211,12 @@ class Variable:
 
 @dataclass(frozen=True, slots=True)
 class Rule:
-    """IF every ``when`` variable is in its set THEN each ``then`` output is in its set."""
+    """IF every ``when`` variable is in its set THEN each ``then`` output is in its set,
+    with the firing strength scaled by ``weight``."""
 
     when: dict[str, str]
     then: dict[str, str]
+    weight: float = 1.0
 
 
 # -------------------------------------------------------------------- controller
@@ -236,6 +265,11 @@ class FuzzyController:
         "_ants",
         "_out_table",
         "_fallback",
+        "_simple",
+        "_product",
+        "_weights",
+        "_g_table",
+        "_g_ants",
         "_variables",
         "_rules",
         "_c_then",
@@ -281,7 +315,7 @@ class FuzzyController:
         variables = {n: Variable.from_spec(n, v) for n, v in spec.inputs.items()}
         variables.update({n: Variable.from_spec(n, v) for n, v in spec.outputs.items()})
         self._variables = variables
-        self._rules = tuple(Rule(dict(r.when), dict(r.then)) for r in spec.rules)
+        self._rules = tuple(Rule(dict(r.when), dict(r.then), float(r.weight)) for r in spec.rules)
 
         # Input table: (name, lo, hi, ((a, b, c, d), ...)); memberships land in one flat
         # list, set j of input i at offset[i] + j.
@@ -297,6 +331,20 @@ class FuzzyController:
         ants: list[tuple[int, ...]] = [
             tuple(flat_index[(v, lab)] for v, lab in r.when.items()) for r in self._rules
         ]
+        # the general evaluation (Gaussians, product AND, weights): per input its
+        # (lo, hi, ((sigma, a, b, c, d), ...)); per rule its membership indices
+        self._product = spec.and_method == "product"
+        self._weights = tuple(r.weight for r in self._rules)
+        self._g_table = tuple(
+            (n, lo, hi, tuple((mf._sigma, *mf._abcd) for mf in variables[n].terms.values()))
+            for n, lo, hi, _ in in_table
+        )
+        self._g_ants = tuple(ants)
+        self._simple = (
+            not self._product
+            and all(w == 1.0 for w in self._weights)
+            and all(mf._sigma == 0.0 for n in self._inputs for mf in variables[n].terms.values())
+        )
         arities = {len(a) for a in ants}
         self._arity = arities.pop() if len(arities) == 1 else 0  # 0 = mixed
         if self._arity == 1:
@@ -336,7 +384,7 @@ class FuzzyController:
             starts.append(len(rows))
             for label, mf in var.terms.items():
                 row_of[(o, label)] = len(rows)
-                rows.append(_mu_array(x, *mf._abcd))
+                rows.append(mf.sample(x))
             a, m = _centroid_weights(x)
             areas.append(a)
             moments.append(m)
@@ -414,13 +462,45 @@ class FuzzyController:
             parts.append(f"missing input(s) {', '.join(map(repr, missing))}")
         return TypeError(f"{self._name}.evaluate(): {'; '.join(parts)}")
 
+    @property
+    def and_method(self) -> str:
+        """``"min"`` (the paper's) or ``"product"``."""
+        return "product" if self._product else "min"
+
     def firing(self, **inputs: float) -> list[float]:
-        """Firing strength of each rule in [0, 1], in rule order (AND = min)."""
+        """Firing strength of each rule in [0, 1], in rule order (AND = min or product,
+        times the rule's weight)."""
         return self._fire(inputs)
+
+    def _fire_general(self, inputs: dict[str, float]) -> list[float]:
+        """:meth:`_fire` for any spec (Gaussians, product AND, weights)."""
+        mu: list[float] = []
+        for name, lo, hi, sets in self._g_table:
+            x = float(inputs[name])
+            if x != x:
+                raise ValueError(f"{self._name}: input {name!r} is NaN")
+            x = lo if x < lo else hi if x > hi else x
+            for sigma, a, b, c, d in sets:
+                if sigma > 0.0:
+                    mu.append(gaussian_membership(x, b, sigma))
+                else:
+                    mu.append(trapezoid_membership(x, a, b, c, d))
+        out: list[float] = []
+        for ant, weight in zip(self._g_ants, self._weights, strict=True):
+            if self._product:
+                w = 1.0
+                for i in ant:
+                    w *= mu[i]
+            else:
+                w = min(mu[i] for i in ant)
+            out.append(w * weight)
+        return out
 
     def _fire(self, inputs: dict[str, float]) -> list[float]:
         if inputs.keys() != self._input_keys:
             raise self._bad_inputs(inputs)
+        if not self._simple:
+            return self._fire_general(inputs)
         mu: list[float] = []
         append = mu.append
         for name, lo, hi, sets in self._in_table:

@@ -25,6 +25,10 @@ def skfuzzy_reference(
 ) -> Callable[..., dict[str, float]]:
     """The same controller built with ``skfuzzy.control`` (Mamdani, min/max, centroid).
 
+    The spec's extensions map onto scikit-fuzzy's own: a Gaussian set is ``gaussmf``,
+    product AND is the rules' ``and_func=np.multiply``, and a rule's weight is the
+    weighted consequent ``term % weight`` (its activation is firing strength x weight).
+
     Output universes are ``np.linspace(lo, hi, resolution)``, as in centroid mode. Input
     universes are that grid plus every breakpoint, so skfuzzy's interpolated fuzzification
     is exact for sets without interior vertical edges. Inputs outside a universe are
@@ -45,6 +49,8 @@ def skfuzzy_reference(
     def mf_on(x: NDArray[np.float64], s: SetSpec) -> NDArray[np.float64]:
         if s.shape == "triangle":
             return fuzz.trimf(x, list(s.points))
+        if s.shape == "gaussian":
+            return fuzz.gaussmf(x, float(s.points[0]), float(s.points[1]))
         return fuzz.trapmf(x, list(s.points))
 
     terms: dict[str, dict[str, object]] = {}
@@ -63,13 +69,18 @@ def skfuzzy_reference(
             con[label] = mf_on(x, s)
         terms[n] = {label: con[label] for label in v.sets}
 
+    and_func = np.multiply if spec.and_method == "product" else np.fmin
     rules = []
     for r in spec.rules:
         clauses = [terms[n][label] for n, label in r.when.items()]
         antecedent = clauses[0]
         for c in clauses[1:]:
             antecedent = antecedent & c  # type: ignore[operator]
-        rules.append(ctrl.Rule(antecedent, [terms[o][r.then[o]] for o in spec.outputs]))
+        weight = float(r.weight)
+        then = [terms[o][r.then[o]] for o in spec.outputs]
+        if weight != 1.0:
+            then = [t % weight for t in then]  # type: ignore[operator]
+        rules.append(ctrl.Rule(antecedent, then, and_func=and_func))
     sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), clip_to_bounds=True)
     input_names = tuple(spec.inputs)
     output_names = tuple(spec.outputs)

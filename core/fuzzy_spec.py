@@ -1,5 +1,5 @@
 """The fuzzy controllers as data: sets, variables and rules, the paper's tables, and
-their validation.
+their validation and editing.
 
 A :class:`ControllerSpec` is what the configuration holds (``[fuzzy.sync]``,
 ``[fuzzy.push]`` in :mod:`core.config`) and what :mod:`core.fuzzy` builds a controller
@@ -7,7 +7,15 @@ from. This module defines the specs and what a set means (its membership functio
 gives the paper's sets and rules (Section III-D, Figs. 8-9), checks a spec
 (:func:`validate_spec`, which names the variable and set at fault) and edits one into a
 new, validated spec (:func:`replace_set`, :func:`replace_universe`,
-:func:`replace_consequent`, used by the console's fuzzy workbench).
+:func:`replace_consequent`, :func:`replace_antecedent`, :func:`replace_weight`,
+:func:`replace_and`, :func:`reshape_set`, :func:`add_set`, :func:`remove_set`, used by
+the console's fuzzy workbench).
+
+Beyond the paper's triangles and trapezoids (shoulders are trapezoids whose flat top
+reaches an edge), a set may be a Gaussian (``points = (mean, sigma)``), a rule may carry
+a weight in [0, 1] that scales its firing strength (MATLAB's and scikit-fuzzy's rule
+weight), and a controller's AND may be ``"min"`` (the paper's) or ``"product"``. The
+defaults are the paper's: every weight 1, AND = min.
 
 Pure data and the standard library: it imports nothing else of ``core`` but
 :class:`~core.errors.ConfigError`, so the schema and the engine can both import it.
@@ -18,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -25,27 +34,46 @@ from typing import Literal
 from core.errors import ConfigError
 
 __all__ = [
+    "AND_METHODS",
     "POINT_COUNT",
+    "SHAPES",
     "ControllerSpec",
     "RuleSpec",
     "SetSpec",
     "VariableSpec",
+    "add_set",
     "as_trapezoid",
     "copy_spec",
     "default_push_spec",
     "default_sync_spec",
     "dotted_key",
+    "gaussian_membership",
+    "membership",
     "paper_push_rules",
     "paper_sync_rules",
+    "peak",
+    "remove_set",
+    "replace_and",
+    "replace_antecedent",
     "replace_consequent",
     "replace_set",
     "replace_universe",
+    "replace_weight",
+    "reshape_set",
+    "shoulder_side",
     "trapezoid_membership",
     "validate_spec",
 ]
 
-POINT_COUNT = {"triangle": 3, "trapezoid": 4}
-"""How many points each set shape takes."""
+POINT_COUNT = {"triangle": 3, "trapezoid": 4, "gaussian": 2}
+"""How many points each set shape takes (a Gaussian's are its mean and sigma)."""
+SHAPES = ("triangle", "trapezoid", "shoulder", "gaussian")
+"""The shapes :func:`reshape_set` makes; a shoulder is a trapezoid (see :class:`SetSpec`)."""
+AND_METHODS = ("min", "product")
+"""How a rule's antecedents combine: the paper's min, or the product."""
+_GAUSS_SPAN = math.sqrt(2.0 * 700.0)
+"""A Gaussian's support, in sigmas either side of its mean: its membership there is at
+least exp(-700), about 1e-304, and it underflows to 0.0 a little beyond (38.6 sigmas)."""
 
 
 # ----------------------------------------------------------------------- the specs
@@ -55,12 +83,13 @@ POINT_COUNT = {"triangle": 3, "trapezoid": 4}
 class SetSpec:
     """A membership function as data.
 
-    ``shape`` is ``"triangle"`` (points a <= b <= c) or ``"trapezoid"`` (a <= b <= c <= d);
-    a shoulder is a trapezoid whose flat top reaches the universe edge (a == b == min or
+    ``shape`` is ``"triangle"`` (points a <= b <= c), ``"trapezoid"`` (a <= b <= c <= d) or
+    ``"gaussian"`` (mean, sigma > 0: ``exp(-(x - mean)**2 / (2 sigma**2))``); a shoulder
+    is a trapezoid whose flat top reaches the universe edge (a == b == min or
     c == d == max).
     """
 
-    shape: Literal["triangle", "trapezoid"]
+    shape: Literal["triangle", "trapezoid", "gaussian"]
     points: tuple[float, ...]
 
 
@@ -74,6 +103,8 @@ class VariableSpec:
 class RuleSpec:
     when: dict[str, str]
     then: dict[str, str]
+    weight: float = 1.0
+    """Scales the rule's firing strength, in [0, 1] (the paper's rules all weigh 1)."""
 
 
 @dataclass(frozen=True)
@@ -81,13 +112,21 @@ class ControllerSpec:
     inputs: dict[str, VariableSpec]
     outputs: dict[str, VariableSpec]
     rules: tuple[RuleSpec, ...]
+    and_method: Literal["min", "product"] = "min"
+    """How a rule's antecedents combine into its firing strength (the paper: min)."""
 
 
 # ---------------------------------------------------------------- what a set means
 
 
 def as_trapezoid(shape: str, points: Sequence[float]) -> tuple[float, float, float, float]:
-    """Triangle (a, b, c) as the trapezoid (a, b, b, c); trapezoid unchanged."""
+    """Triangle (a, b, c) as the trapezoid (a, b, b, c); trapezoid unchanged; a Gaussian
+    (mean, sigma) as the triangle (m - z, m, m, m + z) over its support (``z`` about 37
+    sigmas, beyond which it is below 1e-304: for plots and the coverage check)."""
+    if shape == "gaussian":
+        m, sigma = float(points[0]), float(points[1])
+        z = _GAUSS_SPAN * sigma
+        return (m - z, m, m, m + z)
     if shape == "triangle":
         a, b, c = points
         return (float(a), float(b), float(b), float(c))
@@ -109,6 +148,41 @@ def trapezoid_membership(x: float, a: float, b: float, c: float, d: float) -> fl
     if x <= c:
         return 1.0
     return (d - x) / (d - c)  # here c < x <= d, so d > c
+
+
+def gaussian_membership(x: float, mean: float, sigma: float) -> float:
+    """Membership of ``x`` in the Gaussian (mean, sigma), as scikit-fuzzy's ``gaussmf``."""
+    z = (x - mean) / sigma
+    return math.exp(-0.5 * z * z)
+
+
+def membership(s: SetSpec, x: float) -> float:
+    """Membership of ``x`` in set ``s`` (no clamping)."""
+    if s.shape == "gaussian":
+        return gaussian_membership(x, float(s.points[0]), float(s.points[1]))
+    return trapezoid_membership(x, *as_trapezoid(s.shape, s.points))
+
+
+def peak(s: SetSpec) -> float:
+    """A set's centre, eq. (4)'s output value: b of a triangle, the middle of a
+    trapezoid's flat top (b + c) / 2 (shoulders included), a Gaussian's mean."""
+    if s.shape == "gaussian":
+        return float(s.points[0])
+    _, b, c, _ = as_trapezoid(s.shape, s.points)
+    return (b + c) / 2.0
+
+
+def shoulder_side(s: SetSpec, universe: tuple[float, float]) -> str | None:
+    """``"left"`` or ``"right"`` when ``s`` is a shoulder of ``universe`` (a trapezoid
+    whose flat top reaches that edge), else None."""
+    if s.shape != "trapezoid":
+        return None
+    a, b, c, d = s.points
+    if a == b == universe[0]:
+        return "left"
+    if c == d == universe[1]:
+        return "right"
+    return None
 
 
 # ------------------------------------------------------- the paper's sets and rules
@@ -265,7 +339,7 @@ def _check_set(skey: str, vname: str, label: str, s: object, lo: float, hi: floa
     if s.shape not in POINT_COUNT:
         raise ConfigError(
             dotted_key(skey, "shape"),
-            f"{where}: shape must be 'triangle' or 'trapezoid', got {s.shape!r}",
+            f"{where}: shape must be 'triangle', 'trapezoid' or 'gaussian', got {s.shape!r}",
         )
     n = POINT_COUNT[s.shape]
     pkey = dotted_key(skey, "points")
@@ -276,6 +350,17 @@ def _check_set(skey: str, vname: str, label: str, s: object, lo: float, hi: floa
     for p in pts:
         if isinstance(p, bool) or not isinstance(p, int | float) or not math.isfinite(p):
             raise ConfigError(pkey, f"{where}: points must be finite numbers, got {tuple(pts)!r}")
+    if s.shape == "gaussian":
+        mean, sigma = pts
+        if not sigma > 0:
+            raise ConfigError(
+                pkey, f"{where}: a gaussian's points are (mean, sigma > 0), got {tuple(pts)!r}"
+            )
+        if not lo <= mean <= hi:
+            raise ConfigError(
+                pkey, f"{where}: mean {mean!r} lies outside the universe [{lo!r}, {hi!r}]"
+            )
+        return
     if any(pts[i] > pts[i + 1] for i in range(n - 1)):
         order = "a <= b <= c" if n == 3 else "a <= b <= c <= d"
         raise ConfigError(pkey, f"{where}: points must satisfy {order}, got {tuple(pts)!r}")
@@ -288,15 +373,26 @@ def _check_set(skey: str, vname: str, label: str, s: object, lo: float, hi: floa
 def _check_coverage(vkey: str, vname: str, var: VariableSpec, lo: float, hi: float) -> None:
     """Every x in [lo, hi] must belong to some set with membership > 0.
 
-    Each membership function is linear between consecutive breakpoints (of all sets), so a
-    zero of their maximum inside such an interval makes them all zero on the whole
-    interval: checking the breakpoints and the midpoints between them is exhaustive.
+    Each piecewise-linear membership function is linear between consecutive breakpoints
+    (of all sets), so a zero of their maximum inside such an interval makes them all
+    zero on the whole interval: checking the breakpoints and the midpoints between them
+    is exhaustive. A Gaussian counts as covering its :func:`as_trapezoid` support (where
+    it is at least 1e-304) and nothing beyond, which keeps the check exhaustive and
+    errs on the side of calling a near-zero stretch a gap.
     """
     shapes = {label: as_trapezoid(s.shape, s.points) for label, s in var.sets.items()}
-    xs = sorted({lo, hi, *(p for abcd in shapes.values() for p in abcd)})
+    xs = sorted({lo, hi, *(min(max(p, lo), hi) for abcd in shapes.values() for p in abcd)})
     probes = [*xs, *((u + v) / 2.0 for u, v in itertools.pairwise(xs))]
+    gauss = {lab for lab, s in var.sets.items() if s.shape == "gaussian"}
+
+    def covers(label: str, x: float) -> bool:
+        a, _, _, d = shapes[label]
+        if label in gauss:
+            return a <= x <= d
+        return trapezoid_membership(x, *shapes[label]) > 0.0
+
     for x in sorted(probes):
-        if any(trapezoid_membership(x, *abcd) > 0.0 for abcd in shapes.values()):
+        if any(covers(label, x) for label in shapes):
             continue
         # Every set is 0 here, so each lies wholly left (d <= x) or right (a >= x) of x.
         left = [(abcd[3], lab) for lab, abcd in shapes.items() if abcd[3] <= x]
@@ -351,15 +447,21 @@ def _check_rule(rkey: str, i: int, rule: object, spec: ControllerSpec) -> None:
             dotted_key(rkey, "then"),
             f"rule {i}: gives no set for output(s) {', '.join(map(repr, missing))}",
         )
+    w = rule.weight
+    if isinstance(w, bool) or not isinstance(w, int | float) or not 0.0 <= w <= 1.0:
+        raise ConfigError(
+            dotted_key(rkey, "weight"), f"rule {i}: weight must be in [0, 1], got {w!r:.40}"
+        )
 
 
 def validate_spec(spec: ControllerSpec, key: str) -> None:
     """Check a controller spec; raise on the first problem.
 
     Checks every variable (a finite universe with lo < hi, at least one set, each set with
-    the right number of ordered points inside the universe), that the sets of each input
-    cover its universe with no gap, and that every rule names known variables and sets
-    and gives every output. Output variables are not required to cover their universe:
+    the right number of ordered points inside the universe, a Gaussian's mean inside it
+    and its sigma > 0), that the sets of each input cover its universe with no gap, the
+    AND method, and that every rule names known variables and sets, gives every output
+    and weighs in [0, 1]. Output variables are not required to cover their universe:
     they are never fuzzified, and a gap there only means no output lands in it (the
     default speed set S is 0 at 0 m/s).
 
@@ -386,6 +488,11 @@ def validate_spec(spec: ControllerSpec, key: str) -> None:
         _check_variable(_var_key(key, "inputs", vname), vname, var, coverage=True)
     for vname, var in spec.outputs.items():
         _check_variable(_var_key(key, "outputs", vname), vname, var, coverage=False)
+    if spec.and_method not in AND_METHODS:
+        raise ConfigError(
+            dotted_key(key, "and_method"),
+            f"must be one of {', '.join(map(repr, AND_METHODS))}, got {spec.and_method!r:.40}",
+        )
     if not spec.rules:
         raise ConfigError(dotted_key(key, "rules"), "needs at least one rule")
     for i, rule in enumerate(spec.rules):
@@ -404,7 +511,8 @@ def copy_spec(spec: ControllerSpec) -> ControllerSpec:
     return ControllerSpec(
         inputs={n: _copy_variable(v) for n, v in spec.inputs.items()},
         outputs={n: _copy_variable(v) for n, v in spec.outputs.items()},
-        rules=tuple(RuleSpec(dict(r.when), dict(r.then)) for r in spec.rules),
+        rules=tuple(RuleSpec(dict(r.when), dict(r.then), r.weight) for r in spec.rules),
+        and_method=spec.and_method,
     )
 
 
@@ -497,9 +605,7 @@ def replace_consequent(
     Raises:
         ConfigError: no such rule, output or label. ``spec`` is never modified.
     """
-    rkey = f"{dotted_key(key, 'rules')}[{rule_index}]"
-    if not 0 <= rule_index < len(spec.rules):
-        raise ConfigError(rkey, f"no rule {rule_index} (there are {len(spec.rules)})")
+    rkey = _rule_key(spec, rule_index, key)
     if output not in spec.outputs:
         known = ", ".join(map(repr, spec.outputs))
         raise ConfigError(
@@ -508,8 +614,236 @@ def replace_consequent(
     old = spec.rules[rule_index]
     then = dict(old.then)
     then[output] = label
+    return _with_rule(spec, rule_index, dataclasses.replace(old, then=then), key)
+
+
+def _rule_key(spec: ControllerSpec, rule_index: int, key: str) -> str:
+    rkey = f"{dotted_key(key, 'rules')}[{rule_index}]"
+    if not 0 <= rule_index < len(spec.rules):
+        raise ConfigError(rkey, f"no rule {rule_index} (there are {len(spec.rules)})")
+    return rkey
+
+
+def _with_rule(spec: ControllerSpec, rule_index: int, rule: RuleSpec, key: str) -> ControllerSpec:
     rules = list(spec.rules)
-    rules[rule_index] = RuleSpec(dict(old.when), then)
+    rules[rule_index] = rule
     out = dataclasses.replace(spec, rules=tuple(rules))
     validate_spec(out, key)
     return out
+
+
+def replace_antecedent(
+    spec: ControllerSpec, rule_index: int, variable: str, label: str | None, *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec where rule ``rule_index`` (0-based) asks ``variable`` to be
+    in set ``label``, or (None) does not ask about ``variable`` at all.
+
+    Raises:
+        ConfigError: no such rule, input or label, or the rule would ask about nothing.
+            ``spec`` is never modified.
+    """
+    rkey = _rule_key(spec, rule_index, key)
+    if variable not in spec.inputs:
+        known = ", ".join(map(repr, spec.inputs))
+        raise ConfigError(
+            dotted_key(rkey, "when", variable),
+            f"unknown input variable {variable!r} (known: {known})",
+        )
+    old = spec.rules[rule_index]
+    # the clauses stay in the inputs' order, whatever order they were set in
+    when = {
+        n: (label if n == variable else old.when[n])
+        for n in spec.inputs
+        if (n == variable and label is not None) or (n != variable and n in old.when)
+    }
+    return _with_rule(spec, rule_index, dataclasses.replace(old, when=when), key)
+
+
+def replace_weight(
+    spec: ControllerSpec, rule_index: int, weight: float, *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec where rule ``rule_index`` (0-based) weighs ``weight`` in
+    [0, 1] (its firing strength is scaled by it; 0 switches the rule off).
+
+    Raises:
+        ConfigError: no such rule, or the weight is not a number in [0, 1].
+    """
+    _rule_key(spec, rule_index, key)
+    old = spec.rules[rule_index]
+    return _with_rule(spec, rule_index, dataclasses.replace(old, weight=weight), key)
+
+
+def replace_and(spec: ControllerSpec, method: str, *, key: str = "") -> ControllerSpec:
+    """A new, validated spec whose rules AND their antecedents with ``method``
+    (:data:`AND_METHODS`: ``"min"``, the paper's, or ``"product"``).
+
+    Raises:
+        ConfigError: an unknown method (names ``and_method``).
+    """
+    out = dataclasses.replace(spec, and_method=method)  # type: ignore[arg-type]
+    validate_spec(out, key)
+    return out
+
+
+def reshape_set(
+    spec: ControllerSpec, variable: str, label: str, shape: str, *, key: str = ""
+) -> ControllerSpec:
+    """A new, validated spec where set ``label`` of ``variable`` has another shape
+    (:data:`SHAPES`) over about the same place: same centre (:func:`peak`) and support.
+
+    A triangle (a, b, c) becomes the trapezoid (a, b - w, b + w, c) with w half the
+    shorter flank; anything becomes the triangle (a, centre, d) of its support; a
+    shoulder reaches the nearer edge of the universe with its flat top (left:
+    (lo, lo, centre, d)); a Gaussian has the centre as its mean and a quarter of the
+    support as its sigma (a Gaussian's support here is mean +- 2 sigma). A set
+    already of that shape is unchanged.
+
+    Raises:
+        ConfigError: unknown variable, set or shape, or the result is invalid (a gap a
+            narrower Gaussian leaves in an input, say), naming the variable and set.
+    """
+    role = _role_of(spec, variable, key)
+    var: VariableSpec = getattr(spec, role)[variable]
+    skey = dotted_key(key, role, variable, "sets", label)
+    if label not in var.sets:
+        known = ", ".join(map(repr, var.sets))
+        raise ConfigError(skey, f"variable {variable!r} has no set {label!r} (known: {known})")
+    if shape not in SHAPES:
+        raise ConfigError(
+            dotted_key(skey, "shape"),
+            f"variable {variable!r}, set {label!r}: shape must be one of "
+            f"{', '.join(map(repr, SHAPES))}, got {shape!r:.40}",
+        )
+    return replace_set(spec, variable, label, _reshaped(var.sets[label], shape, var), key=key)
+
+
+def _reshaped(s: SetSpec, shape: str, var: VariableSpec) -> SetSpec:
+    lo, hi = float(var.universe[0]), float(var.universe[1])
+    if s.shape == "gaussian":
+        m, sigma = float(s.points[0]), float(s.points[1])
+        a, d = max(lo, m - 2.0 * sigma), min(hi, m + 2.0 * sigma)
+    else:
+        a, _, _, d = as_trapezoid(s.shape, s.points)
+    centre = min(max(peak(s), a), d)
+    side = shoulder_side(s, (lo, hi))
+    if shape == "triangle":
+        return s if s.shape == "triangle" else SetSpec("triangle", (a, centre, d))
+    if shape == "trapezoid":
+        if s.shape == "trapezoid":
+            return s
+        w = min(centre - a, d - centre) / 2.0
+        return SetSpec("trapezoid", (a, centre - w, centre + w, d))
+    if shape == "shoulder":
+        if side is not None:
+            return s
+        if centre - lo <= hi - centre:
+            return SetSpec("trapezoid", (lo, lo, centre, d))
+        return SetSpec("trapezoid", (a, centre, hi, hi))
+    if s.shape == "gaussian":
+        return s
+    return SetSpec("gaussian", (centre, max((d - a) / 4.0, 1e-3 * (hi - lo))))
+
+
+_LABEL = re.compile(r"^[A-Za-z0-9_]{1,16}$")
+
+
+def add_set(
+    spec: ControllerSpec,
+    variable: str,
+    label: str,
+    new: SetSpec | None = None,
+    *,
+    key: str = "",
+) -> tuple[ControllerSpec, tuple[int, ...]]:
+    """A new, validated spec with set ``label`` added to ``variable``, and the indices
+    of the rules added for it.
+
+    Without ``new`` the set is a triangle over the widest stretch between two
+    neighbouring sets' centres (or a centre and an edge), peaking in its middle. For an
+    input the rule table grows with it: every rule asking for the set whose centre is
+    nearest the new one's is copied once, asking for the new set instead (same other
+    antecedents, consequents and weight), appended in order; those are the rules
+    returned (new rules an operator should review). An output's new set adds no rule.
+
+    Raises:
+        ConfigError: unknown variable, a label taken or not letters, digits and _ (up
+            to 16), or the result is invalid (names the variable and set).
+    """
+    role = _role_of(spec, variable, key)
+    table: dict[str, VariableSpec] = getattr(spec, role)
+    var = table[variable]
+    skey = dotted_key(key, role, variable, "sets", label)
+    if not isinstance(label, str) or not _LABEL.match(label):
+        raise ConfigError(
+            skey, f"variable {variable!r}: a set's name is letters, digits and _ (up to 16)"
+        )
+    if label in var.sets:
+        raise ConfigError(skey, f"variable {variable!r} already has a set {label!r}")
+    lo, hi = float(var.universe[0]), float(var.universe[1])
+    if new is None:
+        centres = sorted({lo, hi, *(min(max(peak(s), lo), hi) for s in var.sets.values())})
+        u, v = max(itertools.pairwise(centres), key=lambda uv: uv[1] - uv[0])
+        new = SetSpec("triangle", (u, (u + v) / 2.0, v))
+    new_peak = peak(new)
+    sets = dict(var.sets)
+    sets[label] = SetSpec(new.shape, tuple(new.points))
+    new_table = dict(table)
+    new_table[variable] = VariableSpec(var.universe, sets)
+    out = _with_table(spec, role, new_table)
+    added: list[int] = []
+    if role == "inputs":
+        nearest = min(var.sets, key=lambda lab: abs(peak(var.sets[lab]) - new_peak))
+        copies = [
+            dataclasses.replace(r, when={**r.when, variable: label})
+            for r in spec.rules
+            if r.when.get(variable) == nearest
+        ]
+        added = list(range(len(spec.rules), len(spec.rules) + len(copies)))
+        out = dataclasses.replace(out, rules=(*spec.rules, *copies))
+    validate_spec(out, key)
+    return out, tuple(added)
+
+
+def remove_set(
+    spec: ControllerSpec, variable: str, label: str, *, key: str = ""
+) -> tuple[ControllerSpec, tuple[int, ...]]:
+    """A new, validated spec without set ``label`` of ``variable``, and the indices of
+    the rules that changed for it.
+
+    For an input the rule table shrinks with it: the rules asking for the set go (none
+    is returned). For an output each rule that gave the set gives the remaining set
+    with the nearest centre instead; those rules are returned (for review).
+
+    Raises:
+        ConfigError: unknown variable or set, the last set of a variable, or the result
+            is invalid (a gap the set alone covered, no rule left), naming the key.
+    """
+    role = _role_of(spec, variable, key)
+    table: dict[str, VariableSpec] = getattr(spec, role)
+    var = table[variable]
+    skey = dotted_key(key, role, variable, "sets", label)
+    if label not in var.sets:
+        known = ", ".join(map(repr, var.sets))
+        raise ConfigError(skey, f"variable {variable!r} has no set {label!r} (known: {known})")
+    if len(var.sets) == 1:
+        raise ConfigError(skey, f"variable {variable!r}: its last set cannot be removed")
+    gone = var.sets[label]
+    sets = {lab: s for lab, s in var.sets.items() if lab != label}
+    new_table = dict(table)
+    new_table[variable] = VariableSpec(var.universe, sets)
+    out = _with_table(spec, role, new_table)
+    changed: list[int] = []
+    if role == "inputs":
+        rules = tuple(r for r in spec.rules if r.when.get(variable) != label)
+    else:
+        heir = min(sets, key=lambda lab: abs(peak(sets[lab]) - peak(gone)))
+        kept = []
+        for i, r in enumerate(spec.rules):
+            if r.then.get(variable) == label:
+                r = dataclasses.replace(r, then={**r.then, variable: heir})
+                changed.append(i)
+            kept.append(r)
+        rules = tuple(kept)
+    out = dataclasses.replace(out, rules=rules)
+    validate_spec(out, key)
+    return out, tuple(changed)
