@@ -981,8 +981,9 @@ own checks, so a value that passes the types cannot make a run hang or degenerat
 numeric key needs a range here."""
 
 FUZZY_LIMIT = 1000.0
-"""Every universe bound and breakpoint of ``[fuzzy.sync]`` and ``[fuzzy.push]`` lies in
-[-FUZZY_LIMIT, FUZZY_LIMIT] (metres of cost, radians, m/s: all far smaller)."""
+"""Every universe bound and breakpoint (a Gaussian's mean and sigma too) of
+``[fuzzy.sync]`` and ``[fuzzy.push]`` lies in [-FUZZY_LIMIT, FUZZY_LIMIT] (metres of
+cost, radians, m/s: all far smaller); every rule's ``weight`` in [0, 1]."""
 
 
 def _fmt(v: float) -> str:
@@ -1023,6 +1024,8 @@ def check_ranges(section: Any, key: str) -> None:
                         _check_range(
                             f"{where}.sets.{label}.points", s.points, -FUZZY_LIMIT, FUZZY_LIMIT
                         )
+            for i, rule in enumerate(spec.rules):
+                _check_range(f"{key}.{ctl}.rules[{i}].weight", rule.weight, 0.0, 1.0)
     if isinstance(section, SimConfig) and section.camera_hz > section.physics_hz:
         raise ConfigError(
             f"{key}.camera_hz",
