@@ -1,4 +1,12 @@
-"""``boxfish plan``: the controller's decision for one scenario, printed and drawn."""
+"""``boxfish plan``: the controller's decision for one scenario, printed and drawn.
+
+The decision is the one the console shows for the same scenario and seed before Start
+(:func:`first_decision`): the controller sees the start through the simulator's camera
+model, as it does in every run, not the layout's exact poses. (``plan`` used to decide
+on the exact poses; the camera's noise on the box's heading, about a degree on the
+paper's layout with seed 0, was why it printed theta 26.6 deg where the console showed
++25.3 deg.) The text says the heading seen beside the layout's.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +15,17 @@ import json
 import math
 
 from core.config import Config
-from core.controller import Controller
 from core.decision import Decision
 from core.scenarios import resolve
 from core.world import Observation, Scenario, Tracked
+
+__all__ = [
+    "decision_summary",
+    "first_decision",
+    "load_run_config",
+    "run",
+    "scenario_observation",
+]
 
 
 def scenario_observation(scenario: Scenario, time_s: float = 0.0) -> Observation:
@@ -22,6 +37,28 @@ def scenario_observation(scenario: Scenario, time_s: float = 0.0) -> Observation
         fish=tuple(Tracked(p) for p in scenario.fish),
         goal=scenario.goal,
     )
+
+
+def first_decision(config: Config, scenario: Scenario, seed: int) -> tuple[Decision, Observation]:
+    """The decision the console shows before Start, and the observation it is made on.
+
+    What :class:`console.session.Session` does on a reset, with the same parts: the
+    simulator built for ``seed`` (:func:`console.session.default_world_factory`), an
+    episode reset to ``scenario`` with ``seed``, the world observed again, and the
+    controller's preview of that observation.
+    """
+    from console.session import default_world_factory
+    from trials.episode import Episode, default_controller
+
+    world = default_world_factory("sim", config, seed)
+    try:
+        controller = default_controller(config)
+        episode = Episode(world, controller, config, record_trace=False)
+        episode.reset(scenario, seed)
+        obs = episode.observe()
+        return controller.preview(obs), obs
+    finally:
+        world.close()
 
 
 def decision_summary(decision: Decision, config: Config) -> dict:
@@ -71,22 +108,30 @@ def load_run_config(args: argparse.Namespace) -> Config:
 def run(args: argparse.Namespace) -> int:
     config = load_run_config(args)
     scenario = resolve(args.scenario, config, args.seed)
-    controller = Controller(config)
-    decision = controller.step(scenario_observation(scenario))
+    decision, obs = first_decision(config, scenario, args.seed)
     summary = decision_summary(decision, config)
     summary["scenario"] = scenario.name
+    seen = obs.box.pose if obs.box is not None else None
+    summary["box_heading_seen_deg"] = (
+        round(math.degrees(seen.heading), 2) if seen is not None else None
+    )
     if args.png:
         from trials.plot import plot_decision
 
-        plot_decision(decision, scenario.fish, config, args.png)
+        fish = tuple(f.pose if f is not None else None for f in obs.fish)
+        plot_decision(decision, fish, config, args.png)
         summary["png"] = args.png
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
+    heading = f"heading {math.degrees(scenario.box.heading):.0f} deg"
+    if seen is not None:
+        heading += f" (seen {math.degrees(seen.heading):.1f})"
     print(
-        f"scenario {scenario.name}: box at ({scenario.box.x:.2f}, {scenario.box.y:.2f}) m, "
-        f"heading {math.degrees(scenario.box.heading):.0f} deg; goal ({scenario.goal[0]:.2f}, "
-        f"{scenario.goal[1]:.2f}) m; theta {summary['theta_deg']:.1f} deg"
+        f"scenario {scenario.name} (seed {args.seed}): box at ({scenario.box.x:.2f}, "
+        f"{scenario.box.y:.2f}) m, {heading}; goal ({scenario.goal[0]:.2f}, "
+        f"{scenario.goal[1]:.2f}) m; theta {summary['theta_deg']:+.1f} deg as the console "
+        "shows it"
     )
     print(
         f"roles by eq. (3): WL = {decision.WL:.3f} m, WR = {decision.WR:.3f} m, "
