@@ -44,6 +44,9 @@ session until a replay is first shown, then the console's own count
 (:meth:`console.replay_view.ReplayControls.shown`). The label is never visible; nothing
 changes for an operator.
 
+Colours come from the one palette, :data:`trials.palette.PALETTE` (the PNGs of
+``boxfish plan`` and ``boxfish trial --plot`` use it too), and so does the legend.
+
 Layers are per browser: hiding a layer for one client adds an invisible
 client-scoped frame under each of the layer's node names, which shadows the shared
 node for that client only (viser's scope rule).
@@ -56,7 +59,6 @@ import math
 import threading
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -67,6 +69,15 @@ from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, Role, Situation
 from core.geometry import Arc, Circle, Line, Path, Pose
+from trials.palette import (
+    FAD_REACH_RADII,
+    FORBIDDEN_DASH,
+    PALETTE,
+    RGB,
+    RING_CENTRE_FL,
+    RING_RADIUS_FL,
+    Palette,
+)
 
 __all__ = [
     "BOX",
@@ -157,60 +168,10 @@ LAYERS: dict[str, tuple[str, ...]] = {
 """Layer name -> the nodes it shows (toggled per browser)."""
 
 LAYER_DEFAULTS_OPERATOR: dict[str, bool] = {k: True for k in LAYERS}
-LAYER_DEFAULTS_VISITOR: dict[str, bool] = {
-    "regions": False,
-    "circles": False,
-    "paths": True,
-    "trails": True,
-    "labels": True,
-}
-"""A visitor starts with a clean picture: no construction circles or regions."""
+LAYER_DEFAULTS_VISITOR: dict[str, bool] = {k: True for k in LAYERS}
+"""A visitor comes to see the method: the circles, regions and paths are shown (with the
+legend, :mod:`console.legend`) unless that browser hides them."""
 
-# --------------------------------------------------------------------------- colours
-
-RGB = tuple[int, int, int]
-
-
-@dataclass(frozen=True)
-class Palette:
-    """Colours of the scene (sRGB 0-255)."""
-
-    water: RGB = (130, 195, 235)
-    """Chosen for how it comes out: viser's tone mapping turns it into a light water blue."""
-    wall: RGB = (40, 52, 70)
-    grid_cell: RGB = (108, 168, 208)
-    grid_section: RGB = (84, 144, 190)
-    goal: RGB = (22, 140, 72)
-    box: RGB = (92, 104, 124)
-    box_edge: RGB = (30, 38, 52)
-    box_arrow: RGB = (250, 250, 250)
-    fish: tuple[RGB, RGB] = ((255, 210, 0), (255, 120, 0))
-    """Fish 0 yellow, fish 1 orange, as in the paper's photographs."""
-    fish_head: tuple[RGB, RGB] = ((170, 120, 0), (170, 60, 0))
-    fish_dark: tuple[RGB, RGB] = ((150, 110, 0), (190, 70, 0))
-    """Comfortable circles, paths and trails of each fish."""
-    left: RGB = (0, 60, 150)
-    right: RGB = (175, 30, 125)
-    situation: tuple[tuple[Situation, RGB], ...] = (
-        (Situation.SYN, (0, 160, 80)),
-        (Situation.NSYN, (0, 165, 165)),
-        (Situation.NFAD, (150, 80, 210)),
-        (Situation.FP, (40, 120, 255)),
-        (Situation.NFP, (225, 40, 40)),
-    )
-
-    def side(self, role: Role) -> RGB:
-        return self.left if role is Role.LEFT else self.right
-
-    def of_situation(self, s: Situation) -> RGB:
-        return dict(self.situation)[s]
-
-    def situation_hex(self, s: Situation) -> str:
-        r, g, b = self.of_situation(s)
-        return f"#{r:02x}{g:02x}{b:02x}"
-
-
-PALETTE = Palette()
 
 _POSE_MESSAGES: dict[str, Any] = {
     "position": getattr(_viser_messages, "SetPositionMessage", None),
@@ -236,6 +197,8 @@ _POSE_TOL_M = 0.001
 _YAW_TOL = 0.004
 """Quaternion components closer than this are not sent (about 0.5 deg: a fish tail moves
 2.6 mm)."""
+_LEVEL_TOL = math.radians(0.25)
+"""A locked top view is levelled again once the camera tilts more than this [rad]."""
 _LABEL_OFFSET_M = 0.12
 """A fish's label is this far to the side of its body [m]."""
 _LABEL_TOL_M = 0.008
@@ -250,15 +213,6 @@ _UNIT = np.stack(
 
 
 # ---------------------------------------------------------------------------- helpers
-
-
-def _mix(a: RGB, b: RGB, f: float) -> RGB:
-    """``f`` of colour ``a`` and ``1 - f`` of colour ``b``."""
-    return (
-        int(f * a[0] + (1 - f) * b[0]),
-        int(f * a[1] + (1 - f) * b[1]),
-        int(f * a[2] + (1 - f) * b[2]),
-    )
 
 
 def write_pose(handle: Any, prop: str, value: tuple[float, ...]) -> None:
@@ -461,6 +415,8 @@ class TankScene:
         self._last_trail_time = 0.0
         self._props: dict[tuple[int, str], Any] = {}
         self._fitted_aspect: dict[int, float] = {}
+        self._unlocked: set[int] = set()
+        self._levelled: dict[int, int] = {}
         self._build()
 
     # --- static scene and handles --------------------------------------------------
@@ -624,10 +580,11 @@ class TankScene:
             sc.add_line_segments(
                 FISH_SITUATION[i],
                 points=_polyline_segments(
-                    0.55 * fl * _UNIT[::2] + np.array([-0.45 * fl, 0.0]), -0.01
+                    RING_RADIUS_FL * fl * _UNIT[::2] + np.array([RING_CENTRE_FL * fl, 0.0]),
+                    -0.01,
                 ),
                 colors=pal.fish[i],
-                thickness=2.5,
+                thickness=3.5,
                 thickness_units="screen",
             )
             for i in (0, 1)
@@ -642,7 +599,7 @@ class TankScene:
         region_local = np.stack([np.cos(half), np.sin(half)], 1)
         region_local = np.concatenate([region_local, region_local[:1]])  # close on the face
         alpha = cfg.cca.feasible_angle
-        reach = 2.2
+        reach = FAD_REACH_RADII
         cone_arc = np.linspace(math.pi - alpha, math.pi + alpha, 17)
         cone = np.concatenate(
             [
@@ -672,7 +629,7 @@ class TankScene:
             self._fad[role] = sc.add_line_segments(
                 side_node(role, "fad"),
                 points=_polyline_segments(cone, 0.0),
-                colors=_mix(col, pal.water, 0.5),
+                colors=pal.fad(role),
                 thickness=1.2,
                 thickness_units="screen",
                 position=(0.0, 0.0, _Z_REGION - 0.001),
@@ -729,7 +686,7 @@ class TankScene:
                 sc.add_line_segments(
                     TRAILS[i],
                     points=np.zeros((window - 1, 2, 3), dtype=np.float32),
-                    colors=_mix(pal.fish_dark[i], pal.water, 0.6),
+                    colors=pal.trail(i),
                     thickness=1.6,
                     thickness_units="screen",
                     visible=False,
@@ -738,7 +695,7 @@ class TankScene:
         self._trail_box = sc.add_line_segments(
             TRAIL_BOX,
             points=np.zeros((window - 1, 2, 3), dtype=np.float32),
-            colors=_mix(pal.box, pal.water, 0.6),
+            colors=pal.trail(None),
             thickness=2.0,
             thickness_units="screen",
             visible=False,
@@ -765,16 +722,17 @@ class TankScene:
 
     def _circle_pair(self, name: str, colour: RGB) -> tuple[viser.LineSegmentsHandle, ...]:
         """A frame ``name`` with two unit circles ``name/0``, ``name/1`` placed by position
-        and scale (in the parent's frame)."""
+        and scale (in the parent's frame), dashed (:data:`~trials.palette.FORBIDDEN_DASH`):
+        the forbidden circles share their side's colour with its region."""
         sc = self.server.scene
         sc.add_frame(name, show_axes=False)
-        unit = _polyline_segments(_UNIT, 0.0)
+        unit = _polyline_segments(_UNIT, 0.0)[::FORBIDDEN_DASH]
         return tuple(
             sc.add_line_segments(
                 f"{name}/{k}",
                 points=unit,
                 colors=colour,
-                thickness=1.3,
+                thickness=1.8,
                 thickness_units="screen",
                 position=(0.0, 0.0, _Z_CIRCLE),
             )
@@ -952,12 +910,19 @@ class TankScene:
 
     # --- per-client view --------------------------------------------------------------
     def fit_camera(self, client: viser.ClientHandle, *, force: bool = True) -> None:
-        """Point ``client``'s camera straight down at the tank, fitted to its canvas."""
+        """Point ``client``'s camera straight down at the tank, fitted to its canvas.
+
+        With ``force=False`` (on each camera update from the browser) it refits only when
+        the canvas changed shape, and otherwise, while the browser's top view is locked
+        (:meth:`lock_top_view`), levels a camera that a drag has tilted.
+        """
         try:
             aspect = client.camera.aspect
         except (AssertionError, ZeroDivisionError):
             aspect = 4.0 / 3.0
         if not force and abs(self._fitted_aspect.get(client.client_id, -1.0) - aspect) < 1e-3:
+            if self.top_view_locked(client.client_id):
+                self.level_camera(client)
             return
         self._fitted_aspect[client.client_id] = aspect
         pos, look, fov = top_view(aspect, self.config)
@@ -969,6 +934,56 @@ class TankScene:
             cam.up_direction = (0.0, 1.0, 0.0)
             cam.position = pos
             cam.look_at = look
+
+    def lock_top_view(self, client: viser.ClientHandle, locked: bool) -> None:
+        """Keep ``client``'s camera straight above the tank (the default), or let it orbit.
+
+        viser 1.1.1 cannot switch off its orbit controls from the server, so a locked
+        view is kept by levelling the camera again on every camera update that tilts it
+        (:meth:`level_camera`); panning and zooming stay free.
+        """
+        with self._lock:
+            if locked:
+                self._unlocked.discard(client.client_id)
+            else:
+                self._unlocked.add(client.client_id)
+        if locked:
+            self.level_camera(client)
+
+    def top_view_locked(self, client_id: int) -> bool:
+        with self._lock:
+            return client_id not in self._unlocked
+
+    def levelled(self, client_id: int) -> int:
+        """How often the lock has levelled this browser's camera (published for tests)."""
+        with self._lock:
+            return self._levelled.get(client_id, 0)
+
+    def level_camera(self, client: viser.ClientHandle) -> bool:
+        """Put a tilted camera straight above the point it looks at, at the same distance
+        (so a pan or a zoom is kept), with +y up the screen; returns whether it moved."""
+        cam = client.camera
+        try:
+            p = np.asarray(cam.position, dtype=float)
+            look = np.asarray(cam.look_at, dtype=float)
+            up = np.asarray(cam.up_direction, dtype=float)
+        except AssertionError:  # no camera message from the browser yet
+            return False
+        d = p - look
+        dist = float(np.linalg.norm(d))
+        if not (math.isfinite(dist) and dist > 1e-6):
+            self.fit_camera(client)
+            return True
+        tilt = math.atan2(math.hypot(d[0], d[1]), d[2])
+        if tilt <= _LEVEL_TOL and float(np.abs(up - (0.0, 1.0, 0.0)).max()) < 1e-3:
+            return False
+        with client.atomic():
+            cam.up_direction = (0.0, 1.0, 0.0)
+            cam.position = (float(look[0]), float(look[1]), float(look[2]) + dist)
+            cam.look_at = (float(look[0]), float(look[1]), float(look[2]))
+        with self._lock:
+            self._levelled[client.client_id] = self._levelled.get(client.client_id, 0) + 1
+        return True
 
     def set_layers(self, client: viser.ClientHandle, visible: Mapping[str, bool]) -> None:
         """Show or hide layers for one browser (see :data:`LAYERS`)."""
@@ -993,6 +1008,8 @@ class TankScene:
         with self._lock:
             self._shadows.pop(client_id, None)
             self._fitted_aspect.pop(client_id, None)
+            self._unlocked.discard(client_id)
+            self._levelled.pop(client_id, None)
 
     @staticmethod
     def layer_nodes(layers: Iterable[str]) -> tuple[str, ...]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import socket
 from collections.abc import Iterator
 
@@ -14,6 +15,7 @@ import viser
 from conftest import snapshot as wait_snapshot
 
 from console import scene as S
+from console.legend import legend_html
 from console.scene import (
     TankScene,
     fish_outline,
@@ -27,6 +29,7 @@ from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import Role
 from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, csc_path, wrap_angle
+from trials.palette import css_hex, legend_entries
 
 CONFIG = Config.default()
 
@@ -231,7 +234,76 @@ def test_layers_name_nodes_that_partition_the_overlay() -> None:
     assert S.path_node(1) == "/cca/fish1/path"
     assert S.comfortable_node(0) == "/cca/fish0/comfortable"
     assert set(S.LAYER_DEFAULTS_VISITOR) == set(S.LAYERS) == set(S.LAYER_DEFAULTS_OPERATOR)
-    assert not S.LAYER_DEFAULTS_VISITOR["circles"] and all(S.LAYER_DEFAULTS_OPERATOR.values())
+    # a visitor comes to see the method: the geometry is shown to everyone at first
+    assert all(S.LAYER_DEFAULTS_VISITOR.values()) and all(S.LAYER_DEFAULTS_OPERATOR.values())
+
+
+def _distance(a: tuple[int, int, int], b: tuple[int, int, int]) -> float:
+    return math.dist(a, b)
+
+
+def test_no_colour_of_the_palette_means_two_things() -> None:
+    pal = S.PALETTE
+    meanings: dict[str, list[tuple[int, int, int]]] = {
+        "fish 0": [pal.fish[0], pal.fish_dark[0]],
+        "fish 1": [pal.fish[1], pal.fish_dark[1]],
+        "Left": [pal.left],
+        "Right": [pal.right],
+        "goal": [pal.goal],
+        "box": [pal.box],
+        **{f"situation {s.value}": [rgb] for s, rgb in pal.situation},
+    }
+    names = list(meanings)
+    for i, m in enumerate(names):
+        for n in names[i + 1 :]:
+            for a in meanings[m]:
+                for b in meanings[n]:
+                    assert _distance(a, b) > 55, f"{m} {a} and {n} {b} look alike"
+    # the two confusions the console had: the goal and the SYN ring were the same green,
+    # and the situation colours are none of a role's
+    assert _distance(pal.goal, pal.of_situation(S.Situation.SYN)) > 55
+    # every legend entry names its own marks; every colour drawn is in the legend
+    entries = legend_entries()
+    assert len({e.label for e in entries}) == len(entries)
+    listed = {rgb for e in entries for rgb in e.colours}
+    drawn = {
+        *pal.fish, *pal.fish_dark, pal.left, pal.right, pal.goal,
+        *(rgb for _s, rgb in pal.situation), pal.trail(0), pal.trail(1), pal.trail(None),
+        pal.fad(Role.LEFT), pal.fad(Role.RIGHT),
+    }  # fmt: skip
+    assert drawn <= listed, drawn - listed
+
+
+def test_legend_html_has_a_swatch_of_each_colour_and_every_label() -> None:
+    text = legend_html()
+    for e in legend_entries():
+        assert f'data-label="{e.label}"' in text
+        row = text.split(f'data-label="{e.label}"', 1)[1].split("bf-legend-row", 1)[0]
+        colours = re.findall(r'data-colour="(#[0-9a-f]{6})"', row)
+        assert colours == [css_hex(rgb) for rgb in e.colours], e.label
+    for s in S.Situation:
+        assert f"<b>{s.value}</b>" in text
+
+
+def _colour(handle: viser.LineSegmentsHandle) -> tuple[int, ...]:
+    """The (first) colour of a line-segments node."""
+    return tuple(int(v) for v in np.asarray(handle.colors).reshape(-1, 3)[0])
+
+
+def test_scene_draws_in_the_palette(tank: TankScene, snapshot: Snapshot) -> None:
+    tank.draw(snapshot)
+    d = snapshot.decision
+    assert d is not None
+    for f in d.fish:
+        ring = tank._fish_ring[f.index]  # noqa: SLF001
+        assert _colour(ring) == S.PALETTE.of_situation(f.situation)
+    for role in (Role.LEFT, Role.RIGHT):
+        assert _colour(tank._region[role]) == S.PALETTE.side(role)  # noqa: SLF001
+        for h in tank._forbidden[role]:  # noqa: SLF001
+            assert _colour(h) == S.PALETTE.side(role)
+            # dashed: every second segment of the circle, so the gaps show
+            assert h.points.shape[0] == S._CIRCLE_SEGS // 2  # noqa: SLF001
+            assert not np.allclose(h.points[0, 1], h.points[1, 0])
 
 
 def test_fast_pose_writes_match_the_public_setter(server: viser.ViserServer) -> None:
