@@ -55,6 +55,7 @@ from console.panel import Panel
 from console.scene import TankScene
 from console.session import Session
 from console.snapshot import CameraState, Snapshot
+from console.status import WORLD_LABELS
 from core.config import Config, ConfigError, TankConfig, VisionConfig
 
 if TYPE_CHECKING:
@@ -871,19 +872,26 @@ class HardwareView:
 
     def _status(self, snap: Snapshot) -> str:
         cam = snap.camera
+        if snap.replay_of:  # a recording: whatever world it came from, no frames in it
+            return f"**Replay of {snap.replay_of}** — a trial log holds no camera frames."
         if cam is None or not cam.live:
             if snap.error and snap.error.startswith("hardware world unavailable"):
                 return (
                     f"**Hardware unavailable** — {snap.error.split(': ', 1)[-1]}. "
                     "The simulator is running; there is no camera image."
                 )
+            if snap.world_kind != "sim":  # the camera world did not open
+                why = snap.error or "not open"
+                return f"**{WORLD_LABELS[snap.world_kind]}** — no camera image: {why}."
             return (
-                "**Simulator** — no camera. Choose *Hardware (tank)* under "
-                "Run ▸ Scenario and world for the live image."
+                "**Simulator** — no camera. Choose *Hardware in the loop* or *Hardware "
+                "(tank)* under Run ▸ Scenario and world for the live image."
             )
         h = cam.health
         frame = cam.frame
         parts = [f"**Camera** {h.camera if h is not None else '?'}"]
+        if snap.world_kind == "hil":
+            parts[0] += " (hardware in the loop: the simulator's rendered frames)"
         if frame is not None:
             parts.append(f"frame {frame.number}")
         if h is not None and math.isfinite(h.frame_age_s):

@@ -10,9 +10,12 @@ Only the fish, the water and the camera's optics are simulated; every byte and e
 pixel goes through the code that runs on the tank. :class:`HilWorld` is a
 :class:`core.world.World` (plus the simulator's ``truth()`` and ``wall_contacts``, and the
 tank's camera, :class:`hw.capabilities.HasCamera`), so :class:`trials.episode.Episode` drives
-it with the same loop and metrics as a simulated trial (:func:`trials.hil.run_hil_trial`).
-Time is the simulator's: the loop runs as fast as the machine allows, while the
-frame-to-radio latency is measured on the real clock.
+it with the same loop and metrics as a simulated trial (:func:`trials.hil.run_hil_trial`),
+and the console's session drives it as ``boxfish console --world hil``.
+Time is the simulator's: the loop runs as fast as the machine allows (the console paces
+it at the speed an operator picks, as it paces the simulator), while the frame-to-radio
+latency is measured on the real clock. :meth:`HilWorld.close` closes the pty, the radio
+and the camera thread.
 
 The camera renders the frame due at each control tick (frames sit on the
 ``sim.camera_hz`` grid, so the observed frame is 0-1 camera period old, as on the tank);
