@@ -45,7 +45,7 @@ def _row(e: LegendEntry) -> str:
     note = f' <span style="color:#5c6c80">{html.escape(e.note)}</span>' if e.note else ""
     return (
         f'<div class="bf-legend-row" data-label="{html.escape(e.label)}">'
-        f'<span style="display:inline-block;min-width:70px">{swatches}</span>'
+        f'<span style="display:inline-block;min-width:80px">{swatches}</span>'
         f"<b>{html.escape(e.label)}</b>{note}</div>"
     )
 

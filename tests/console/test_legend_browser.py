@@ -191,6 +191,12 @@ def test_unlocking_keeps_what_the_browser_chose(
     assert checkbox(page, "Circles").is_checked() and checkbox(page, "Regions").is_checked()
     assert not checkbox(page, "Legend").is_checked()
     assert page.locator(".bf-legend").is_hidden()
+    # and the operator's keys came with the controls
+    page.evaluate("() => document.activeElement?.blur()")
+    page.keyboard.press("p")
+    snapshot(shared.session, lambda s: s.state is RunState.RUNNING, "RUNNING after P")
+    page.keyboard.press("Escape")
+    snapshot(shared.session, lambda s: s.state is RunState.STOPPED, "STOPPED after Esc")
 
 
 def test_the_locked_top_view_stays_overhead_after_a_drag(
