@@ -912,7 +912,10 @@ def convert_log(
                     actions += record.get("type") == "action"
         finally:
             writer.close()
-        os.replace(tmp, out)
+        try:
+            os.replace(tmp, out)
+        except OSError as e:  # OUT is a folder, or its folder is read-only
+            raise McapError(path, f"cannot write an MCAP log there ({_why(e)})") from None
     except McapError as e:
         _unlink(tmp)
         raise McapError(path, e.why) from None  # the output's name, not the temporary's

@@ -345,6 +345,10 @@ def test_convert_refuses_bad_input_in_one_line_and_leaves_nothing(
     assert not text.exists()
 
     assert main(["convert", str(runs["jsonl"]), str(tmp_path / "afile" / "x.mcap")]) == 0
+    folder = tmp_path / "folder.mcap"
+    folder.mkdir()
+    assert main(["convert", str(runs["jsonl"]), str(folder)]) == 2
+    assert _one_line(capsys).startswith(f"boxfish: {folder}: cannot write an MCAP log there (")
     (tmp_path / "blocker").write_text("x")
     assert main(["convert", str(runs["jsonl"]), str(tmp_path / "blocker" / "x.mcap")]) == 2
     assert f"{tmp_path / 'blocker' / 'x.mcap'}: cannot write" in _one_line(capsys)
