@@ -23,6 +23,8 @@ __all__ = [
     "WORLD_LABELS",
     "TelemetryPlots",
     "css_hex",
+    "header_clock_s",
+    "measured_rate_text",
     "situation_name",
     "status_html",
     "telemetry_plots",
@@ -93,6 +95,27 @@ def _fish_rows(snap: Snapshot, i: int) -> str:
     )
 
 
+def header_clock_s(snap: Snapshot) -> float:
+    """The time the header shows [s]: the world's while the episode goes on, and the
+    episode's end once it is over (when the goal was reached, or the time limit), while
+    the fish glide to rest and the world's clock runs on."""
+    if snap.state is RunState.SUCCESS and snap.success_time_s is not None:
+        return snap.success_time_s
+    if snap.state is RunState.TIMEOUT and snap.result is not None:
+        return snap.result.time_s
+    return snap.time_s
+
+
+def measured_rate_text(snap: Snapshot) -> str:
+    """What the header adds to the chosen speed while running: the rate measured
+    (`` (×1.0 measured)``), or nothing before there is one (the session measures the
+    first after two seconds of a run, and none before Start or after Reset)."""
+    rate = snap.realtime_factor
+    if snap.state is RunState.RUNNING and math.isfinite(rate) and rate > 0:
+        return f" (×{rate:.1f} measured)"
+    return ""
+
+
 def status_html(snap: Snapshot) -> str:
     """The status table of ``snap``, as the Run tab shows it (HTML)."""
     state_colour = _STATE_COLOURS[snap.state]
@@ -113,7 +136,7 @@ def status_html(snap: Snapshot) -> str:
     else:
         success = "not yet"
     speed = snap.speed.value if snap.world_kind == "sim" else "real time"
-    rtf = f" (×{snap.realtime_factor:.1f} measured)" if snap.realtime_factor > 0 else ""
+    rtf = measured_rate_text(snap)
     err = ""
     if snap.error:
         err = (
@@ -127,8 +150,8 @@ def status_html(snap: Snapshot) -> str:
         '<div style="font-size:0.9em;line-height:1.35">'
         f'<div><span style="background:{state_colour};color:#fff;border-radius:4px;'
         f'padding:1px 6px;font-weight:600">{snap.state.value.upper()}</span> '
-        f"<b>{snap.time_s:6.1f} s</b> · {html.escape(snap.scenario)} (seed {snap.seed}) · "
-        f"{world} · {speed}{rtf}</div>"
+        f"<b>{header_clock_s(snap):6.1f} s</b> · {html.escape(snap.scenario)} "
+        f"(seed {snap.seed}) · {world} · {speed}{rtf}</div>"
         f'<table class="bf" style="width:100%;margin-top:4px">{"".join(rows)}</table>'
         f"<div>Box: {box_txt}</div>"
         f"<div>Success: {success}</div>"
