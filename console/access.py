@@ -10,7 +10,7 @@ browser is told so with :func:`refuse`. :class:`ConsoleServer` refuses every req
 open a public share tunnel.
 
 Public names: :func:`is_loopback`, :class:`Access`, :class:`OperatorGate`,
-:func:`refuse`, :class:`ConsoleServer`.
+:func:`refuse`, :func:`masked_input_html`, :class:`ConsoleServer`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ __all__ = [
     "ConsoleServer",
     "OperatorGate",
     "is_loopback",
+    "masked_input_html",
     "refuse",
 ]
 
@@ -181,6 +182,23 @@ def refuse(client: viser.ClientHandle | None, message: str) -> None:
     if client is None:
         return
     client.add_notification("Refused", message, color="red", auto_close_seconds=5.0)
+
+
+def masked_input_html(field: viser.GuiTextHandle) -> str:
+    """A ``<style>`` for ``gui.add_html`` that shows what is typed into ``field`` as
+    discs, as a password input does (the passphrase: not for the next person to read).
+
+    viser 1.1.1's text input has no password mode and its ``<input>`` no id of its own,
+    so the rule finds it through the label viser ties to the handle (``<label
+    for=UUID>``) in the same row. Chromium, Safari and Firefox 114 or later honour
+    ``-webkit-text-security``; what is typed still reaches the server as the field's
+    value, like any input's.
+    """
+    uuid = field._impl.uuid  # noqa: SLF001 (viser's id of the control: no public name)
+    return (
+        f'<style>div:has(> div > p > label[for="{uuid}"]) input'
+        "{-webkit-text-security:disc}</style>"
+    )
 
 
 class OperatorGate:
