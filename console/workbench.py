@@ -5,26 +5,36 @@ For the synchronising controller (WL, WR -> VL, VR) and the pushing controller
 
 - membership-function editor: each variable's sets drawn together in one uPlot over its
   universe, the current input (or output) of the running trial marked on it; for
-  operators, each set's breakpoints as a multi-handle slider and as number inputs, and
-  the universe bounds;
+  operators, each set's breakpoints as a multi-handle slider and as number inputs (a
+  Gaussian's mean and sigma; its slider spans mean +- sigma), its shape (triangle,
+  trapezoid, shoulder, Gaussian), adding and removing sets, and the universe bounds;
 - rule table and rule viewer: each rule's firing strength for the current inputs as a
-  bar, the inputs and outputs; operators edit the consequents (one dropdown per rule)
-  and can reset them to the paper's; each table names the snapshot it shows in its
+  bar, the inputs and outputs; operators edit the consequents (one dropdown per rule),
+  a picked rule's antecedents (a set, or any) and weight, the AND operator (min or
+  product), and can reset the consequents to the paper's; rules that adding or removing
+  a set made are marked new until edited; each table names the snapshot it shows in its
   ``data-seq`` attribute (``table.wbt[data-controller=sync]``), the state a test of the
   viewer waits for;
+- probe: an operator sets the inputs by hand (WL, WR; theta) while the run is paused or
+  not running, and the rule viewer, the plots' markers and the surface's ring show the
+  controller in force there (it is evaluated, never stepped; ``data-probe`` on the
+  table); "Live input" or starting the run gives the trial's inputs back;
+- a wide layout: "Wide workbench" widens that operator's docked panel, so the plots and
+  sliders have room (breakpoints are typed to the input step, 1 cm for costs);
 - control surface: VL and VR over WL x WR as heat maps (a colormap written here with
   numpy), VL and VR against theta as curves; recomputed on a worker thread after each
   change;
 - defuzzification switch (eq. (4) centre average or Mamdani centroid), presets (save,
   load, reset to the paper defaults; the preset in force and unsaved changes shown), and
-  an Evaluate button scoring the tuning on N seeded random trials against the last saved
-  preset (or the paper defaults) on the same seeds.
+  an Evaluate button scoring the tuning on N seeded random trials against a baseline the
+  operator picks (the paper defaults or any preset) on the same seeds.
 
 Every change goes to the running controller as one :class:`~console.commands.SetFuzzy`
 through :meth:`Panel.submit` (the operator gate), so it takes effect at the next tick
 with no restart. The fuzzy logic stays in core: edits are :class:`~console.tuning.Tuning`
-methods over ``core.fuzzy.replace_*``, which validate them; a refused edit shows core's
-message next to the control and nothing in force changes. Visitors see the tab without
+methods over ``core.fuzzy_spec``'s edits, which validate them; a refused edit shows
+core's message next to the control, the control shows the value in force again, and
+nothing in force changes. Visitors see the tab without
 any controls, and a hand-made message from one reaches the same gate.
 
 Threads: GUI callbacks (viser's pool) compute the new tuning under a lock and enqueue
@@ -41,7 +51,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +62,7 @@ import viser.uplot as uplot
 from console.autotune import AutoTuner
 from console.autotune_view import AutoTuneView
 from console.commands import SetControl, SetFuzzy
-from console.panel import Panel
+from console.panel import PANEL_WIDTH_PX, Panel
 from console.session import Session
 from console.snapshot import Snapshot
 from console.tuning import (
@@ -87,7 +97,20 @@ from console.workbench_render import (
 from core.config import Config, ConfigError, FuzzyConfig, config_from_dict
 from core.decision import FuzzyTrace
 from core.fuzzy import FuzzyController, Variable
-from core.fuzzy_spec import ControllerSpec, VariableSpec
+from core.fuzzy_spec import (
+    AND_METHODS,
+    SHAPES,
+    ControllerSpec,
+    SetSpec,
+    VariableSpec,
+    add_set,
+    remove_set,
+    replace_and,
+    replace_antecedent,
+    replace_weight,
+    reshape_set,
+    shoulder_side,
+)
 from core.presets import check_name, list_presets, read_preset, save_preset
 
 __all__ = ["Workbench"]
@@ -97,6 +120,12 @@ logger = logging.getLogger(__name__)
 PLOT_HZ = 4.0
 """Rule viewer and input markers refresh rate [Hz]."""
 NO_PRESET = "(no presets yet)"
+PAPER_BASELINE = "paper defaults"
+"""The Evaluate baseline that is the paper's sets and rules (the others are presets)."""
+WIDE_PX = 900
+"""The docked panel's width in an operator's browser with "Wide workbench" on [px]."""
+ANY = "any"
+"""A rule's antecedent that does not ask about an input."""
 _DEFUZZ_BY_LABEL = {v: k for k, v in DEFUZZ_LABELS.items()}
 
 _DESCRIPTION = {
@@ -119,23 +148,47 @@ class _VarEditor:
     folder: viser.GuiFolderHandle
     universe: viser.GuiVector2Handle
     sliders: dict[str, viser.GuiMultiSliderHandle[float]]
-    """One multi-handle slider per set: its breakpoints."""
+    """One multi-handle slider per set: its breakpoints (a Gaussian's mean +- sigma)."""
     pick: viser.GuiDropdownHandle[str]
     """The set whose breakpoints ``points`` shows."""
     points: list[viser.GuiNumberHandle[float]]
-    """The picked set's breakpoints a-d as numbers (unused ones hidden)."""
+    """The picked set's breakpoints a-d (a Gaussian's mean, sigma) as numbers (unused
+    ones hidden)."""
+    shape: viser.GuiDropdownHandle[str]
+    """The picked set's shape (:data:`core.fuzzy_spec.SHAPES`)."""
+    new_label: viser.GuiTextHandle
+    add: viser.GuiButtonHandle
+    remove: viser.GuiButtonHandle
     message: viser.GuiMarkdownHandle
     synced_universe: tuple[float, float] | None = None
-    synced_points: tuple[str, tuple[float, ...]] | None = None
+    synced_points: tuple[str, SetSpec] | None = None
 
 
 @dataclass(frozen=True, slots=True)
 class _RuleEditor:
-    """One controller's rule consequents in one operator's browser."""
+    """One controller's rules in one operator's browser."""
 
     folder: viser.GuiFolderHandle
     rules: list[viser.GuiDropdownHandle[str]]
+    """Each rule's consequents."""
     reset: viser.GuiButtonHandle
+    message: viser.GuiMarkdownHandle
+    and_method: viser.GuiDropdownHandle[str]
+    pick: viser.GuiDropdownHandle[str]
+    """The rule whose antecedents and weight ``when`` and ``weight`` show."""
+    when: dict[str, viser.GuiDropdownHandle[str]]
+    """The picked rule's set of each input (or ``any``)."""
+    weight: viser.GuiNumberHandle[float]
+
+
+@dataclass(frozen=True, slots=True)
+class _ProbeEditor:
+    """One controller's probe in one operator's browser: its inputs set by hand."""
+
+    folder: viser.GuiFolderHandle
+    sliders: dict[str, viser.GuiSliderHandle[float]]
+    """One slider per input, in its display unit."""
+    live: viser.GuiButtonHandle
     message: viser.GuiMarkdownHandle
 
 
@@ -152,14 +205,26 @@ class _Editor:
     message: viser.GuiMarkdownHandle
     trials: viser.GuiNumberHandle[int]
     seed: viser.GuiNumberHandle[int]
+    baseline: viser.GuiDropdownHandle[str]
+    """What Evaluate compares with: the paper defaults or a preset."""
     evaluate: viser.GuiButtonHandle
     cancel: viser.GuiButtonHandle
     eval_message: viser.GuiMarkdownHandle
+    wide: viser.GuiCheckboxHandle
     variables: dict[tuple[str, str], _VarEditor] = field(default_factory=dict)
     rules: dict[str, _RuleEditor] = field(default_factory=dict)
+    probes: dict[str, _ProbeEditor] = field(default_factory=dict)
+    picked_sets: dict[tuple[str, str], str] = field(default_factory=dict)
+    """The set each variable editor shows, kept across rebuilds."""
+    picked_rules: dict[str, int] = field(default_factory=dict)
+    """The rule each rule editor shows, kept across rebuilds."""
+    opened: set[str] = field(default_factory=set)
+    """Editor folders this operator has used: rebuilt open."""
     shown: int = -1
     """Tuning revision the widgets show (-1: resync)."""
     presets_shown: int = -1
+    probe_running: bool | None = None
+    """Whether the probe sliders show as disabled (a run is under way)."""
 
 
 @dataclass
@@ -250,6 +315,13 @@ class Workbench:
         """Per controller: (revision, marker) drawn last (a pixel, or a rounded input)."""
         self._surface_due = threading.Event()
         self._controllers = self._tuning.controllers()
+        self._probe: dict[str, dict[str, float]] = {}
+        """Per controller being probed: its inputs set by hand [SI] (under the lock)."""
+        self._fresh: dict[str, frozenset[tuple[tuple[str, str], ...]]] = {}
+        """Per controller: the antecedents of rules made by adding or removing a set and
+        not edited since (marked new)."""
+        self._used_folders: set[str] = set()
+        """Controllers whose folder an operator has worked in: rebuilt open."""
 
         self._build_shared()
         self.autotune = AutoTuneView(self, self.autotuner)
@@ -302,7 +374,9 @@ class Workbench:
         ctrl = self._tuning.controller(name)
         title = f"{TITLES[name]}: {', '.join(spec.inputs)} → {', '.join(spec.outputs)}"
         with self.panel.fuzzy_tab:
-            folder = gui.add_folder(title, order=order, expand_by_default=name == "sync")
+            folder = gui.add_folder(
+                title, order=order, expand_by_default=name == "sync" or name in self._used_folders
+            )
         plots: dict[str, viser.GuiUplotHandle] = {}
         heatmap: viser.GuiImageHandle | None = None
         curves: viser.GuiUplotHandle | None = None
@@ -470,15 +544,28 @@ class Workbench:
                 hint="The paper's sets and rules, eq. (4)",
             )
             message = gui.add_markdown("", order=2.7)
+            wide = gui.add_checkbox(
+                "Wide workbench",
+                False,
+                hint="Widen this browser's panel: room for the plots and sliders",
+                order=2.8,
+            )
         with self.score:
             trials = gui.add_number("Trials N", 100, min=1, max=5000, step=1, order=3.1)
             seed = gui.add_number("First seed", 0, min=0, max=2**31 - 1, step=1, order=3.2)
+            baselines = self._baseline_options()
+            baseline = gui.add_dropdown(
+                "Baseline",
+                baselines,
+                initial_value=PAPER_BASELINE,
+                hint="What this tuning is compared with: the paper defaults or a preset",
+                order=3.25,
+            )
             evaluate = gui.add_button(
                 "Evaluate",
                 icon=viser.Icon.CHART_BAR,
                 order=3.3,
-                hint="N seeded random trials with this tuning and with the last saved preset "
-                "(or the paper defaults), same seeds",
+                hint="N seeded random trials with this tuning and with the baseline, same seeds",
             )
             cancel = gui.add_button(
                 "Cancel evaluation", icon=viser.Icon.X, order=3.4, visible=False
@@ -494,11 +581,21 @@ class Workbench:
             message=message,
             trials=trials,
             seed=seed,
+            baseline=baseline,
             evaluate=evaluate,
             cancel=cancel,
             eval_message=eval_message,
+            wide=wide,
             presets_shown=self._presets_serial,
         )
+
+        @wide.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            # this browser's layout only: no gate (a visitor has no such checkbox)
+            width = WIDE_PX if bool(event.target.value) else PANEL_WIDTH_PX
+            event.client.gui.main_panel.set_width(width)
 
         @ed.defuzz.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -526,7 +623,13 @@ class Workbench:
             except (TypeError, ValueError):
                 self._say(ed.eval_message, "N and the seed must be whole numbers.", error=True)
                 return
-            self.evaluate(event.client_id, trials, seed, where=ed.eval_message)
+            self.evaluate(
+                event.client_id,
+                trials,
+                seed,
+                baseline=str(ed.baseline.value),
+                where=ed.eval_message,
+            )
 
         @ed.cancel.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -543,6 +646,7 @@ class Workbench:
             with ui.folder:
                 ed.variables[(name, v)] = self._build_var_editor(ed, name, v, var, 10.0 * k + 2.0)
         with ui.folder:
+            ed.probes[name] = self._build_probe_editor(ed, name, spec)
             ed.rules[name] = self._build_rule_editor(ed, name, spec)
 
     def _build_var_editor(
@@ -551,7 +655,8 @@ class Workbench:
         gui = ed.client.gui
         unit = unit_of(v)
         lo, hi = (float(b) for b in var.universe)
-        folder = gui.add_folder(f"Edit {v}", order=order, expand_by_default=False)
+        where = f"{name}.{v}"
+        folder = gui.add_folder(f"Edit {v}", order=order, expand_by_default=where in ed.opened)
         with folder:
             universe = gui.add_vector2(
                 f"Universe [{unit.label}]",
@@ -562,45 +667,89 @@ class Workbench:
             )
             sliders: dict[str, viser.GuiMultiSliderHandle[float]] = {}
             for j, (label, s) in enumerate(var.sets.items()):
+                gauss = s.shape == "gaussian"
                 sliders[label] = gui.add_multi_slider(
                     label,
                     min=unit.show(lo),
                     max=unit.show(hi),
                     step=unit.step,
-                    initial_value=tuple(unit.show(p) for p in s.points),
-                    hint=f"{s.shape} {label}: drag a breakpoint",
+                    initial_value=tuple(unit.show(p) for p in _slider_si(s, lo, hi)),
+                    hint=f"gaussian {label}: drag mean ± sigma"
+                    if gauss
+                    else f"{_shape_of(s, (lo, hi))} {label}: drag a breakpoint",
                     order=1.0 + 0.01 * j,
                 )
             labels = tuple(var.sets)
-            pick = gui.add_dropdown("Set", labels, initial_value=labels[0], order=2.0)
-            first = var.sets[labels[0]]
+            picked = ed.picked_sets.get((name, v))
+            picked = picked if picked in var.sets else labels[0]
+            pick = gui.add_dropdown("Set", labels, initial_value=picked, order=2.0)
+            first = var.sets[picked]
+            shape = gui.add_dropdown(
+                "Shape",
+                SHAPES,
+                initial_value=_shape_of(first, (lo, hi)),
+                hint="The picked set's shape, over about the same centre and support",
+                order=2.1,
+            )
             points: list[viser.GuiNumberHandle[float]] = []
-            for i, letter in enumerate("abcd"):
+            names = _point_names(first)
+            for i in range(4):
                 value = _round(unit.show(first.points[i]), unit) if i < len(first.points) else 0.0
                 points.append(
                     gui.add_number(
-                        f"{letter} [{unit.label}]",
+                        f"{names[i] if i < len(names) else 'abcd'[i]} [{unit.label}]",
                         value,
                         step=unit.step,
                         visible=i < len(first.points),
                         order=3.0 + 0.01 * i,
                     )
                 )
+            new_label = gui.add_text("New set", "", hint="letters, digits and _", order=3.5)
+            add = gui.add_button("Add set", icon=viser.Icon.PLUS, order=3.6)
+            remove = gui.add_button("Remove picked set", icon=viser.Icon.TRASH, order=3.7)
             message = gui.add_markdown("", order=4.0)
-        ve = _VarEditor(name, v, unit, folder, universe, sliders, pick, points, message)
+        ve = _VarEditor(
+            controller=name,
+            variable=v,
+            unit=unit,
+            folder=folder,
+            universe=universe,
+            sliders=sliders,
+            pick=pick,
+            points=points,
+            shape=shape,
+            new_label=new_label,
+            add=add,
+            remove=remove,
+            message=message,
+        )
         ve.synced_universe = (lo, hi)
-        ve.synced_points = (labels[0], tuple(first.points))
+        ve.synced_points = (picked, first)
+        key = f"fuzzy.{name}"
+
+        def used() -> None:
+            ed.opened.add(where)
+            self._used_folders.add(name)
+
+        def refused_value() -> None:
+            # the field shows the value in force again (item 5.7)
+            ve.synced_points = None
+            ve.synced_universe = None
+            self._resync(ed.client.client_id)
 
         @universe.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
+            used()
             cur = self._var(name, v).universe
             shown = tuple(float(x) for x in event.target.value)
             new = tuple(_typed(s, c, unit) for s, c in zip(shown, cur, strict=True))
-            self.change(
+            ok = self.change(
                 event.client_id, lambda t: t.with_universe(name, v, new[0], new[1]), where=message
             )
+            if not ok:
+                refused_value()
 
         for label, slider in sliders.items():
 
@@ -609,17 +758,22 @@ class Workbench:
                 if event.client is None:
                     return
                 var_now = self._var(name, v)
-                cur = var_now.sets[label].points
+                s = var_now.sets.get(label)
+                if s is None:
+                    return
+                lo_, hi_ = var_now.universe
+                cur = _slider_si(s, lo_, hi_)
                 shown = tuple(float(x) for x in event.target.value)
                 if len(shown) != len(cur):
                     return
-                lo_, hi_ = var_now.universe
-                new = tuple(
-                    _snap(_from_shown(s, c, unit), lo_, hi_)
-                    for s, c in zip(shown, cur, strict=True)
+                got = tuple(
+                    _snap(_from_shown(x, c, unit), lo_, hi_)
+                    for x, c in zip(shown, cur, strict=True)
                 )
-                if new == tuple(cur):
+                if got == tuple(cur):
                     return
+                used()
+                new = _points_of_slider(s, got)
                 self.change(
                     event.client_id,
                     lambda t: t.with_points(name, v, label, new),
@@ -631,7 +785,26 @@ class Workbench:
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
+            ed.picked_sets[(name, v)] = str(event.target.value)
             self._show_points(ve, self._var(name, v), str(event.target.value))
+
+        @shape.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            label, want = str(pick.value), str(event.target.value)
+            var_now = self._var(name, v)
+            s = var_now.sets.get(label)
+            if s is None or _shape_of(s, var_now.universe) == want:
+                return
+            used()
+            ok = self.change(
+                event.client_id,
+                _spec_edit(name, lambda sp: reshape_set(sp, v, label, want, key=key)),
+                where=message,
+            )
+            if not ok:
+                refused_value()
 
         for i, box in enumerate(points):
 
@@ -647,65 +820,261 @@ class Workbench:
                 try:
                     shown = float(event.target.value)
                 except (TypeError, ValueError):
+                    refused_value()
                     return
-                new = _snap(_typed(shown, s.points[i], unit), *var_now.universe)
+                new = _typed(shown, s.points[i], unit)
+                if s.shape != "gaussian" or i == 0:
+                    new = _snap(new, *var_now.universe)
                 if new == s.points[i]:
                     return
+                used()
                 ok = self.change(
                     event.client_id,
                     lambda t: t.with_point(name, v, label, i, new),
                     where=message,
                 )
                 if ok:
-                    ve.synced_points = (label, self._var(name, v).sets[label].points)
+                    ve.synced_points = (label, self._var(name, v).sets[label])
+                else:
+                    refused_value()
+
+        @add.on_click
+        def _(event: viser.GuiEvent) -> None:
+            label = str(new_label.value).strip()
+            used()
+            added: list[int] = []
+
+            def edit(t: Tuning) -> Tuning:
+                spec, rows = add_set(t.spec(name), v, label, key=key)
+                added[:] = rows
+                return t.with_spec(name, spec)
+
+            def mark(old: Tuning, new: Tuning) -> None:
+                self._mark_new(name, new.spec(name), added)
+
+            if self.change(event.client_id, edit, where=message, on_success=mark):
+                ed.picked_sets[(name, v)] = label
+                rules = f" and {len(added)} rule(s), marked new" if added else ""
+                self._say(message, f"Added set {label}{rules}.")
+
+        @remove.on_click
+        def _(event: viser.GuiEvent) -> None:
+            label = str(pick.value)
+            used()
+            changed: list[int] = []
+
+            def edit(t: Tuning) -> Tuning:
+                spec, rows = remove_set(t.spec(name), v, label, key=key)
+                changed[:] = rows
+                return t.with_spec(name, spec)
+
+            def mark(old: Tuning, new: Tuning) -> None:
+                self._mark_new(name, new.spec(name), changed)
+
+            if self.change(event.client_id, edit, where=message, on_success=mark):
+                ed.picked_sets.pop((name, v), None)
+                self._say(message, f"Removed set {label}.")
 
         return ve
+
+    def _build_probe_editor(
+        self, ed: _Editor, name: ControllerName, spec: ControllerSpec
+    ) -> _ProbeEditor:
+        gui = ed.client.gui
+        where = f"{name}.probe"
+        folder = gui.add_folder("Probe by hand", order=99.0, expand_by_default=where in ed.opened)
+        sliders: dict[str, viser.GuiSliderHandle[float]] = {}
+        with folder:
+            for k, n in enumerate(spec.inputs):
+                unit = unit_of(n)
+                lo, hi = (float(b) for b in spec.inputs[n].universe)
+                now = self._probe.get(name, {}).get(n, (lo + hi) / 2.0)
+                sliders[n] = gui.add_slider(
+                    f"{n} [{unit.label}]",
+                    min=unit.show(lo),
+                    max=unit.show(hi),
+                    step=unit.step,
+                    initial_value=_round(unit.show(now), unit),
+                    hint=f"{n} set by hand (paused or not running)",
+                    order=float(k),
+                )
+            live = gui.add_button("Live input", icon=viser.Icon.PLAYER_PLAY, order=10.0)
+            message = gui.add_markdown(
+                "<small>Moving a slider evaluates the controller in force at those inputs "
+                "(the run paused or not running); Live input, or starting the run, gives "
+                "the trial's inputs back.</small>",
+                order=11.0,
+            )
+        pe = _ProbeEditor(folder, sliders, live, message)
+
+        for slider in sliders.values():
+
+            @slider.on_update
+            def _(event: viser.GuiEvent) -> None:
+                if event.client is None:
+                    return
+                ed.opened.add(where)
+                self._used_folders.add(name)
+                inputs = {n: unit_of(n).si(float(h.value)) for n, h in sliders.items()}
+                self.probe(event.client_id, name, inputs, where=message)
+
+        @live.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.release(event.client_id, name, where=message)
+
+        return pe
 
     def _build_rule_editor(
         self, ed: _Editor, name: ControllerName, spec: ControllerSpec
     ) -> _RuleEditor:
         gui = ed.client.gui
-        folder = gui.add_folder("Edit rules", order=101.0, expand_by_default=False)
+        where = f"{name}.rules"
+        folder = gui.add_folder("Edit rules", order=101.0, expand_by_default=where in ed.opened)
         options = tuple(format_consequent(c) for c in consequent_options(spec))
         inputs = list(spec.inputs)
         handles: list[viser.GuiDropdownHandle[str]] = []
+        n = float(len(spec.rules))
+        key = f"fuzzy.{name}"
         with folder:
+            and_method: viser.GuiDropdownHandle[str] = gui.add_dropdown(
+                "AND",
+                tuple(str(m) for m in AND_METHODS),
+                initial_value=spec.and_method,
+                hint="How a rule's antecedents combine: min (the paper's) or product",
+                order=-1.0,
+            )
             for k, rule in enumerate(spec.rules):
-                when = " ".join(rule.when.get(n, "·") for n in inputs)
-                text = " AND ".join(f"{n} is {rule.when[n]}" for n in inputs if n in rule.when)
                 handles.append(
                     gui.add_dropdown(
-                        f"R{k + 1}  {when}",
+                        self._rule_label(name, spec, k),
                         options,
                         initial_value=format_consequent(rule.then),
-                        hint=f"IF {text} THEN …",
+                        hint=f"IF {_antecedent_text(rule.when, inputs)} THEN …",
                         order=float(k),
                     )
                 )
-            reset = gui.add_button(
-                "Reset to paper rules", icon=viser.Icon.REFRESH, order=float(len(spec.rules))
+            picked = min(ed.picked_rules.get(name, 0), len(spec.rules) - 1)
+            rule = spec.rules[picked]
+            pick = gui.add_dropdown(
+                "Rule",
+                tuple(f"R{k + 1}" for k in range(len(spec.rules))),
+                initial_value=f"R{picked + 1}",
+                hint="The rule whose antecedents and weight are edited below",
+                order=n + 0.1,
             )
-            message = gui.add_markdown("", order=float(len(spec.rules)) + 0.5)
+            when = {
+                v: gui.add_dropdown(
+                    f"IF {v} is",
+                    (*spec.inputs[v].sets, ANY),
+                    initial_value=rule.when.get(v, ANY),
+                    order=n + 0.2 + 0.01 * i,
+                )
+                for i, v in enumerate(inputs)
+            }
+            weight = gui.add_number(
+                "Weight", rule.weight, min=0.0, max=1.0, step=0.01, order=n + 0.3
+            )
+            reset = gui.add_button("Reset to paper rules", icon=viser.Icon.REFRESH, order=n + 0.4)
+            message = gui.add_markdown("", order=n + 0.5)
+        re_ = _RuleEditor(folder, handles, reset, message, and_method, pick, when, weight)
+
+        def used() -> None:
+            ed.opened.add(where)
+            self._used_folders.add(name)
+
+        def edited(k: int) -> Callable[[Tuning, Tuning], None]:
+            def unmark(old: Tuning, new: Tuning) -> None:
+                self._unmark(name, old.spec(name), k)
+
+            return unmark
+
         for k, handle in enumerate(handles):
 
             @handle.on_update
             def _(event: viser.GuiEvent, k: int = k) -> None:
                 if event.client is None:
                     return
+                used()
                 text = str(event.target.value)
 
                 def edit(t: Tuning) -> Tuning:
                     return t.with_consequent(name, k, parse_consequent(text, t.spec(name)))
 
-                self.change(event.client_id, edit, where=message, resync=True)
+                self.change(event.client_id, edit, where=message, resync=True, on_success=edited(k))
+
+        @pick.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            ed.picked_rules[name] = _rule_index(str(event.target.value))
+            self._show_rule(re_, self._tuning.spec(name), ed.picked_rules[name])
+
+        for v, dd in when.items():
+
+            @dd.on_update
+            def _(event: viser.GuiEvent, v: str = v) -> None:
+                if event.client is None:
+                    return
+                k = _rule_index(str(pick.value))
+                value = str(event.target.value)
+                label = None if value == ANY else value
+                spec_now = self._tuning.spec(name)
+                if k >= len(spec_now.rules) or spec_now.rules[k].when.get(v) == label:
+                    return
+                used()
+                ed.picked_rules[name] = k
+                self.change(
+                    event.client_id,
+                    _spec_edit(name, lambda sp: replace_antecedent(sp, k, v, label, key=key)),
+                    where=message,
+                    resync=True,
+                    on_success=edited(k),
+                )
+
+        @weight.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            k = _rule_index(str(pick.value))
+            spec_now = self._tuning.spec(name)
+            try:
+                w = float(event.target.value)
+            except (TypeError, ValueError):
+                w = math.nan
+            if k < len(spec_now.rules) and spec_now.rules[k].weight == w:
+                return
+            used()
+            self.change(
+                event.client_id,
+                _spec_edit(name, lambda sp: replace_weight(sp, k, w, key=key)),
+                where=message,
+                resync=True,
+                on_success=edited(k),
+            )
+
+        @and_method.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            method = str(event.target.value)
+            if self._tuning.spec(name).and_method == method:
+                return
+            used()
+            self.change(
+                event.client_id,
+                _spec_edit(name, lambda sp: replace_and(sp, method, key=key)),
+                where=message,
+                resync=True,
+            )
 
         @reset.on_click
         def _(event: viser.GuiEvent) -> None:
+            used()
             self.change(
                 event.client_id, lambda t: t.with_paper_rules(name), where=message, resync=True
             )
 
-        return _RuleEditor(folder, handles, reset, message)
+        return re_
 
     # --- the operations (any thread) ----------------------------------------------------
     def change(
@@ -716,6 +1085,7 @@ class Workbench:
         where: viser.GuiMarkdownHandle | None = None,
         resync: bool = False,
         send_all: bool = False,
+        on_success: Callable[[Tuning, Tuning], None] | None = None,
     ) -> bool:
         """Apply ``edit`` to the tuning in force and send it to the session.
 
@@ -731,6 +1101,8 @@ class Workbench:
             resync: after a refusal, put the sender's widgets back to the tuning in force
                 (sliders and dropdowns; typed numbers are left for the operator to fix).
             send_all: send both controllers even if one did not change (a preset).
+            on_success: called with (old, new) under the lock once ``new`` is in force
+                (the new-rule marks follow the edit that made them).
 
         Returns:
             Whether the edit is in force.
@@ -759,6 +1131,10 @@ class Workbench:
             # controllers first: whoever sees the new tuning also gets its controllers
             self._controllers = (sync or self._controllers[0], push or self._controllers[1])
             self._tuning = new
+            if new.saved is not old.saved:
+                self._fresh.clear()  # a preset loaded or the paper defaults put back
+            if on_success is not None:
+                on_success(old, new)
         self._say(where, "")
         self._surface_due.set()
         return True
@@ -846,29 +1222,136 @@ class Workbench:
         trials: int,
         seed: int = 0,
         *,
+        baseline: str | None = None,
         where: viser.GuiMarkdownHandle | None = None,
     ) -> bool:
-        """Score the tuning in force against its baseline on ``trials`` paired trials."""
+        """Score the tuning in force against a baseline on ``trials`` paired trials.
+
+        Args:
+            client_id: the browser asking.
+            trials: trials per tuning (1-5000).
+            seed: the first seed.
+            baseline: :data:`PAPER_BASELINE`, a preset's name (its fuzzy tuning,
+                validated), or None for the last saved or loaded preset.
+            where: the markdown for the outcome.
+        """
         if not self._gate(client_id, "evaluate a tuning"):
             return False
         if not 1 <= trials <= 5000 or seed < 0:
             self._say(where, "N must be 1-5000 and the seed >= 0.", error=True)
             return False
         t = self._tuning
+        if baseline is None:
+            base, base_label = t.saved, t.baseline_label
+        elif baseline == PAPER_BASELINE:
+            base, base_label = FuzzyConfig(), PAPER_BASELINE
+        else:
+            try:
+                base = read_preset(check_name(baseline), self.presets_dir)[0]
+            except ConfigError as e:
+                self._say(where, f"Refused baseline “{baseline}” — {e}.", error=True)
+                return False
+            base_label = f"preset “{baseline}”"
+        if t.fuzzy == base:
+            current_label = base_label
+        elif t.dirty or t.preset is None:
+            current_label = f"this tuning (rev. {t.revision})"
+        else:
+            current_label = t.baseline_label
         started = self.evaluator.start(
             t.fuzzy,
-            t.saved,
+            base,
             trials=trials,
             seed=seed,
             time_limit_s=self.evaluate_time_limit_s,
-            current_label=f"this tuning (rev. {t.revision})" if t.dirty else t.baseline_label,
-            baseline_label=t.baseline_label,
+            current_label=current_label,
+            baseline_label=base_label,
         )
         if not started:
             self._say(where, "An evaluation is already running.", error=True)
             return False
         self._say(where, "")
         return True
+
+    def probe(
+        self,
+        client_id: int | None,
+        name: ControllerName,
+        inputs: Mapping[str, float],
+        *,
+        where: viser.GuiMarkdownHandle | None = None,
+    ) -> bool:
+        """Show controller ``name`` at inputs set by hand [SI] in the rule viewer, the
+        plots and the surface, until :meth:`release` or the run starts.
+
+        The controller in force is evaluated (a pure function of the inputs); nothing is
+        stepped or sent, and the run is untouched. Refused while a run is under way.
+        """
+        if not self._gate(client_id, "probe the fuzzy controllers"):
+            return False
+        if self.session.latest.running:
+            self._say(
+                where,
+                "Refused — a run is under way: pause it to probe the controller by hand.",
+                error=True,
+            )
+            return False
+        ctrl = self._controllers[CONTROLLERS.index(name)]
+        try:
+            given = {n: float(inputs[n]) for n in ctrl.inputs}
+            trace = ctrl.evaluate_trace(**given)
+        except (KeyError, TypeError, ValueError) as e:
+            self._say(where, f"Refused — probe inputs: {e}", error=True)
+            return False
+        with self._lock:
+            self._probe[name] = dict(trace.inputs)
+        self._last_plot = 0.0  # the viewer shows it at the next render
+        self._say(where, "")
+        return True
+
+    def release(
+        self,
+        client_id: int | None,
+        name: ControllerName,
+        *,
+        where: viser.GuiMarkdownHandle | None = None,
+    ) -> bool:
+        """The trial's inputs back in controller ``name``'s viewer (the probe released)."""
+        if not self._gate(client_id, "release the probe"):
+            return False
+        with self._lock:
+            self._probe.pop(name, None)
+        self._last_plot = 0.0
+        self._say(where, "")
+        return True
+
+    @property
+    def probing(self) -> dict[str, dict[str, float]]:
+        """Per controller being probed, its inputs set by hand [SI] (a copy)."""
+        with self._lock:
+            return {n: dict(v) for n, v in self._probe.items()}
+
+    def fresh_rules(self, name: ControllerName) -> tuple[int, ...]:
+        """Indices of controller ``name``'s rules marked new (made by adding or removing
+        a set, not edited since)."""
+        marks = self._fresh.get(name, frozenset())
+        spec = self._tuning.spec(name)
+        return tuple(k for k, r in enumerate(spec.rules) if tuple(r.when.items()) in marks)
+
+    def _mark_new(self, name: str, spec: ControllerSpec, rows: Sequence[int]) -> None:
+        marks = set(self._fresh.get(name, frozenset()))
+        marks.update(tuple(spec.rules[k].when.items()) for k in rows)
+        self._fresh[name] = frozenset(marks)
+
+    def _unmark(self, name: str, old: ControllerSpec, k: int) -> None:
+        marks = self._fresh.get(name)
+        if marks and k < len(old.rules):
+            self._fresh[name] = marks - {tuple(old.rules[k].when.items())}
+
+    def _rule_label(self, name: ControllerName, spec: ControllerSpec, k: int) -> str:
+        when = " ".join(spec.rules[k].when.get(n, "·") for n in spec.inputs)
+        new = " ● new" if k in self.fresh_rules(name) else ""
+        return f"R{k + 1}  {when}{new}"
 
     def config_in_force(self) -> Config:
         """The session's configuration with the tuning in force (an Auto-tune baseline)."""
@@ -911,6 +1394,25 @@ class Workbench:
         spec = self._tuning.spec(name)
         return spec.inputs[variable] if variable in spec.inputs else spec.outputs[variable]
 
+    def _baseline_options(self) -> tuple[str, ...]:
+        try:
+            names = list_presets(self.presets_dir)
+        except OSError:
+            names = []
+        return (PAPER_BASELINE, *names)
+
+    def _show_rule(self, re_: _RuleEditor, spec: ControllerSpec, k: int) -> None:
+        """The picked rule's antecedents and weight in its editor."""
+        if not 0 <= k < len(spec.rules):
+            return
+        rule = spec.rules[k]
+        for v, dd in re_.when.items():
+            want = rule.when.get(v, ANY)
+            if dd.value != want:
+                dd.value = want
+        if re_.weight.value != rule.weight:
+            re_.weight.value = rule.weight
+
     def _preset_options(self) -> tuple[str, ...]:
         try:
             names = list_presets(self.presets_dir)
@@ -922,16 +1424,23 @@ class Workbench:
         s = var.sets.get(label)
         if s is None:
             return
+        names = _point_names(s)
         for i, box in enumerate(ve.points):
             if i < len(s.points):
                 value = _round(ve.unit.show(s.points[i]), ve.unit)
                 if box.value != value:
                     box.value = value
+                text = f"{names[i]} [{ve.unit.label}]"
+                if box.label != text:
+                    box.label = text
                 if not box.visible:
                     box.visible = True
             elif box.visible:
                 box.visible = False
-        ve.synced_points = (label, tuple(s.points))
+        shape = _shape_of(s, var.universe)
+        if ve.shape.value != shape:
+            ve.shape.value = shape
+        ve.synced_points = (label, s)
 
     # --- render thread ---------------------------------------------------------------
     def update(self, snap: Snapshot) -> None:
@@ -944,6 +1453,9 @@ class Workbench:
             return
         try:
             t = self._tuning
+            if snap.running and self._probe:
+                with self._lock:
+                    self._probe.clear()  # the run started: the trial's inputs are shown
             if t.revision != self._structure_rev:
                 self._structure_rev = t.revision
                 if structure(t.fuzzy) != self._structure:
@@ -954,7 +1466,7 @@ class Workbench:
                 self.header.content = header_html(t)
             for ed in list(self._editors.values()):
                 try:
-                    self._sync_editor(ed, t)
+                    self._sync_editor(ed, t, snap)
                 except Exception:  # one browser's failure must not stop the others' updates
                     logger.exception("syncing the fuzzy editors of client %d", ed.client.client_id)
             now = time.monotonic()
@@ -983,11 +1495,13 @@ class Workbench:
         for ed in self._editors.values():
             ed.variables.clear()
             ed.rules.clear()
+            ed.probes.clear()
+            ed.probe_running = None
             for name in CONTROLLERS:
                 self._build_controller_editors(ed, name)
             ed.shown = -1
 
-    def _sync_editor(self, ed: _Editor, t: Tuning) -> None:
+    def _sync_editor(self, ed: _Editor, t: Tuning, snap: Snapshot) -> None:
         if ed.presets_shown != self._presets_serial and ed.presets is not None:
             ed.presets_shown = self._presets_serial
             options = self._preset_options()
@@ -995,6 +1509,17 @@ class Workbench:
                 ed.presets.options = options
             if t.preset in options and ed.presets.value != t.preset:
                 ed.presets.value = t.preset
+            baselines = self._baseline_options()
+            if tuple(ed.baseline.options) != baselines:
+                chosen = str(ed.baseline.value)
+                ed.baseline.options = baselines
+                if chosen in baselines and ed.baseline.value != chosen:
+                    ed.baseline.value = chosen
+        if ed.probe_running != snap.running:
+            ed.probe_running = snap.running
+            for pe in ed.probes.values():
+                for slider in pe.sliders.values():
+                    slider.disabled = snap.running
         running = self.evaluator.running
         if ed.evaluate is not None and ed.evaluate.disabled != running:
             ed.evaluate.disabled = running
@@ -1011,10 +1536,23 @@ class Workbench:
             self._sync_var(ve, var)
         for name, re_ in ed.rules.items():
             spec = t.spec(name)  # type: ignore[arg-type]
-            for handle, rule in zip(re_.rules, spec.rules, strict=False):
+            for k, (handle, rule) in enumerate(zip(re_.rules, spec.rules, strict=False)):
                 text = format_consequent(rule.then)
                 if handle.value != text:
                     handle.value = text
+                label = self._rule_label(name, spec, k)  # type: ignore[arg-type]
+                if handle.label != label:
+                    handle.label = label
+            if re_.and_method.value != spec.and_method:
+                re_.and_method.value = spec.and_method
+            self._show_rule(re_, spec, _rule_index(str(re_.pick.value)))
+        for name, pe in ed.probes.items():
+            spec = t.spec(name)  # type: ignore[arg-type]
+            for n, slider in pe.sliders.items():
+                u = unit_of(n)
+                lo, hi = (u.show(float(b)) for b in spec.inputs[n].universe)
+                if (slider.min, slider.max) != (lo, hi):
+                    slider.min, slider.max = lo, hi
 
     def _sync_var(self, ve: _VarEditor, var: VariableSpec) -> None:
         u = ve.unit
@@ -1031,19 +1569,33 @@ class Workbench:
             s = var.sets.get(label)
             if s is None:
                 continue
-            shown = tuple(u.show(p) for p in s.points)
+            shown = tuple(u.show(p) for p in _slider_si(s, lo, hi))
             if len(slider.value) != len(shown) or any(
                 abs(a - b) > half for a, b in zip(slider.value, shown, strict=True)
             ):
                 slider.value = shown
         picked = str(ve.pick.value)
         s = var.sets.get(picked)
-        if s is not None and ve.synced_points != (picked, tuple(s.points)):
+        if s is not None and ve.synced_points != (picked, s):
             self._show_points(ve, var, picked)
 
     # --- live views ------------------------------------------------------------------
     def _traces(self, snap: Snapshot, t: Tuning) -> dict[str, tuple[FuzzyTrace | None, str]]:
-        """Per controller: the trace to show and a note about it."""
+        """Per controller: the trace to show and a note about it (a probe's first)."""
+        out = self._live_traces(snap)
+        for k, name in enumerate(CONTROLLERS):
+            inputs = self._probe.get(name)
+            if inputs is None:
+                continue
+            try:
+                trace = self._controllers[k].evaluate_trace(**inputs)
+            except (TypeError, ValueError):  # a structure edit renamed the inputs
+                continue
+            out[name] = (trace, "probe: inputs set by hand (Live input gives the trial's back)")
+        return out
+
+    def _live_traces(self, snap: Snapshot) -> dict[str, tuple[FuzzyTrace | None, str]]:
+        """Per controller: the trial's trace (or the push preview) and a note about it."""
         d = snap.decision
         got = {tr.controller: tr for tr in d.fuzzy} if d is not None else {}
         out: dict[str, tuple[FuzzyTrace | None, str]] = {}
@@ -1094,11 +1646,38 @@ class Workbench:
                         "x": uplot.Scale(time=False, auto=False, range=rng),
                         "y": uplot.Scale(auto=False, range=(0.0, 1.05)),
                     }
-            content = rules_html(name, spec, paper_rules(name), trace, note=note, seq=snap.seq)
+            content = rules_html(
+                name,
+                spec,
+                paper_rules(name),
+                trace,
+                note=note,
+                seq=snap.seq,
+                fresh=self.fresh_rules(name),
+                probe=name in self._probe,
+            )
             if self._rules_key.get(name) != content:
                 self._rules_key[name] = content
                 ui.rules.content = content
             self._surface_marker(name, ui, trace)
+        if not self._probe:
+            self._follow_live(traces)
+
+    def _follow_live(self, traces: Mapping[str, tuple[FuzzyTrace | None, str]]) -> None:
+        """Not probing: the probe sliders show the trial's inputs (a start for a probe)."""
+        for ed in list(self._editors.values()):
+            for name, pe in ed.probes.items():
+                trace = traces.get(name, (None, ""))[0]
+                if trace is None:
+                    continue
+                for n, slider in pe.sliders.items():
+                    x = trace.inputs.get(n)
+                    if x is None or not math.isfinite(x):
+                        continue
+                    u = unit_of(n)
+                    shown = min(max(_round(u.show(x), u), slider.min), slider.max)
+                    if abs(slider.value - shown) > 0.5 * u.step:
+                        slider.value = shown
 
     def _surface_marker(self, name: str, ui: _ControllerUI, trace: FuzzyTrace | None) -> None:
         """Draw the latest surface with the current inputs marked (when either changed)."""
@@ -1203,3 +1782,49 @@ def _snap(v: float, lo: float, hi: float) -> float:
     if abs(v - hi) <= tol:
         return float(hi)
     return v
+
+
+def _spec_edit(
+    name: ControllerName, edit: Callable[[ControllerSpec], ControllerSpec]
+) -> Callable[[Tuning], Tuning]:
+    """A tuning edit from a spec edit of controller ``name`` (core validates both)."""
+    return lambda t: t.with_spec(name, edit(t.spec(name)))
+
+
+def _shape_of(s: SetSpec, universe: tuple[float, float]) -> str:
+    """The shape a set shows as (:data:`core.fuzzy_spec.SHAPES`: a trapezoid whose flat
+    top reaches an edge is a shoulder)."""
+    return "shoulder" if shoulder_side(s, universe) else s.shape
+
+
+def _point_names(s: SetSpec) -> tuple[str, ...]:
+    return ("mean", "σ") if s.shape == "gaussian" else tuple("abcd"[: len(s.points)])
+
+
+def _slider_si(s: SetSpec, lo: float, hi: float) -> tuple[float, ...]:
+    """A set's slider handles [SI]: its breakpoints, or a Gaussian's mean - sigma and
+    mean + sigma (clamped into the universe)."""
+    if s.shape == "gaussian":
+        m, sigma = (float(p) for p in s.points)
+        return (max(lo, m - sigma), min(hi, m + sigma))
+    return tuple(float(p) for p in s.points)
+
+
+def _points_of_slider(s: SetSpec, handles: tuple[float, ...]) -> tuple[float, ...]:
+    """The set's points for slider handles [SI] (inverse of :func:`_slider_si`)."""
+    if s.shape == "gaussian":
+        u, v = handles
+        return ((u + v) / 2.0, abs(v - u) / 2.0)
+    return handles
+
+
+def _antecedent_text(when: Mapping[str, str], inputs: Sequence[str]) -> str:
+    return " AND ".join(f"{n} is {when[n]}" for n in inputs if n in when)
+
+
+def _rule_index(text: str) -> int:
+    """``"R5"`` -> 4."""
+    try:
+        return max(0, int(text.lstrip("R")) - 1)
+    except ValueError:
+        return 0

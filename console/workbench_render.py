@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -89,11 +89,12 @@ def membership_data(
     """uPlot data of a variable: x in the shown unit, each set's membership, and a
     vertical line at ``marker`` [SI] (NaN elsewhere; clamped into the universe).
 
-    Breakpoints are sampled exactly, with a point just either side, so corners and
-    vertical edges are drawn as they are.
+    Breakpoints (a Gaussian's mean) are sampled exactly, with a point just either side,
+    so corners and vertical edges are drawn as they are.
     """
     lo, hi = var.universe
-    pts = np.array([p for mf in var.terms.values() for p in mf.points], dtype=np.float64)
+    corners = [(mf.peak,) if mf.shape == "gaussian" else mf.points for mf in var.terms.values()]
+    pts = np.array([p for c in corners for p in c], dtype=np.float64)
     eps = 1e-9 * (hi - lo)
     xs = np.unique(
         np.clip(np.concatenate([np.linspace(lo, hi, samples), pts, pts - eps, pts + eps]), lo, hi)
@@ -344,6 +345,8 @@ def rules_html(
     *,
     note: str = "",
     seq: int | None = None,
+    fresh: Collection[int] = (),
+    probe: bool = False,
 ) -> str:
     """The rule table with each rule's firing strength as a bar.
 
@@ -356,10 +359,14 @@ def rules_html(
         seq: the :attr:`~console.snapshot.Snapshot.seq` of the snapshot ``trace`` came
             from, as the table's ``data-seq`` (the page's published state: a test
             waits for the table of a snapshot, then checks its firing against it).
+        fresh: indices of rules added or changed by adding or removing a set and not
+            edited since: marked new (``data-new="1"``) for the operator to review.
+        probe: ``trace`` comes from inputs set by hand, not the trial (``data-probe``).
     """
     inputs, outputs = list(spec.inputs), list(spec.outputs)
     firing = trace.firing if trace is not None and len(trace.firing) == len(spec.rules) else None
     top = max(firing) if firing else 0.0
+    weighed = any(r.weight != 1.0 for r in spec.rules)
     head = "".join(f"<th>{html.escape(n)}</th>" for n in inputs)
     head += "".join(
         f"<th>{'→ ' if i == 0 else ''}{html.escape(n)}</th>" for i, n in enumerate(outputs)
@@ -373,11 +380,17 @@ def rules_html(
             edited = k < len(paper) and paper[k].when == rule.when and paper[k].then.get(o) != label
             style = f' class="ed" title="edited (paper: {paper[k].then.get(o)})"' if edited else ""
             cells += f"<td{style}>{html.escape(label)}</td>"
+        if weighed:
+            cells += f"<td>{rule.weight:g}</td>"
         hot = " hot" if firing is not None and w > 0 and w == top else ""
+        new = k in fresh
+        badge = ' <span class="wbnew">new</span>' if new else ""
+        mark = ' data-new="1"' if new else ""
         rows.append(
-            f'<tr class="wbr{hot}" data-rule="{k}" data-firing="{w:.4f}"><td>{k + 1}</td>{cells}'
-            f'<td class="wbf"><div class="wbb"><div style="width:{100.0 * w:.1f}%"></div></div>'
-            f"<span>{w:.2f}</span></td></tr>"
+            f'<tr class="wbr{hot}{" new" if new else ""}" data-rule="{k}" '
+            f'data-firing="{w:.4f}"{mark}><td>{k + 1}{badge}</td>'
+            f'{cells}<td class="wbf"><div class="wbb"><div style="width:{100.0 * w:.1f}%">'
+            f"</div></div><span>{w:.2f}</span></td></tr>"
         )
     if trace is not None:
         ins = " · ".join(f"{n} {_shown(n, v)}" for n, v in trace.inputs.items())
@@ -390,6 +403,11 @@ def rules_html(
         io = '<div class="wbio">not evaluated yet</div>'
     extra = f'<div class="wbn">{html.escape(note)}</div>' if note else ""
     seq_attr = "" if seq is None else f' data-seq="{int(seq)}"'
+    if probe:
+        seq_attr += ' data-probe="1"'
+    if spec.and_method != "min":
+        extra += f'<div class="wbn">AND = {html.escape(spec.and_method)}</div>'
+    weight_head = "<th>weight</th>" if weighed else ""
     return (
         "<style>.wbt{width:100%;border-collapse:collapse;font-size:0.8em}"
         ".wbt th{color:#5c6c80;font-weight:600;text-align:left;padding:0 3px}"
@@ -398,9 +416,10 @@ def rules_html(
         ".wbb{display:inline-block;width:70%;height:8px;background:#e5e7eb;border-radius:2px;"
         "vertical-align:middle;margin-right:4px}.wbb div{height:8px;background:#16a34a;"
         "border-radius:2px}.wbio{font-size:0.82em;margin-top:3px}"
-        ".wbn{font-size:0.78em;color:#5c6c80}</style>"
+        ".wbn{font-size:0.78em;color:#5c6c80}.wbt .new td{background:#fef9c3}"
+        ".wbnew{font-size:0.75em;color:#a16207;font-weight:700}</style>"
         f'<table class="wbt" data-controller="{html.escape(name)}"{seq_attr}>'
-        f"<tr><th>#</th>{head}<th>firing</th></tr>{''.join(rows)}</table>"
+        f"<tr><th>#</th>{head}{weight_head}<th>firing</th></tr>{''.join(rows)}</table>"
         f"{io}{extra}"
     )
 

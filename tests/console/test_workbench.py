@@ -165,6 +165,38 @@ def test_rule_viewer_shows_each_rules_firing() -> None:
     assert '<table class="wbt" data-controller="sync" data-seq="41">' in named
 
 
+def test_rule_viewer_marks_new_rules_weights_products_and_probes() -> None:
+    spec = PAPER.spec("sync")
+    trace = PAPER.controller("sync").evaluate_trace(WL=0.8, WR=0.5)
+    page = rules_html("sync", spec, paper_sync_rules(), trace)
+    assert "data-new" not in page and "data-probe" not in page and "<th>weight</th>" not in page
+    marked = rules_html("sync", spec, paper_sync_rules(), trace, fresh=(2, 7), probe=True)
+    assert marked.count('data-new="1"') == 2 and 'data-rule="2" data-firing' in marked
+    assert '<table class="wbt" data-controller="sync" data-probe="1">' in marked
+    weighed = dataclasses.replace(spec, rules=(
+        dataclasses.replace(spec.rules[0], weight=0.25), *spec.rules[1:]),
+        and_method="product")  # fmt: skip
+    page = rules_html("sync", weighed, paper_sync_rules(), trace)
+    assert "<th>weight</th>" in page and "<td>0.25</td>" in page and "AND = product" in page
+
+
+def test_probing_and_the_evaluate_baseline_are_refused_where_they_must_be(
+    bench: Console,
+) -> None:
+    wb, op = bench.workbench, _operator(bench)
+    assert wb.probe(op, "sync", {"WL": 1.0, "WR": 0.2}) and "sync" in wb.probing
+    assert wb.probe(op, "push", {"theta": 0.3}) and wb.probing["push"] == {"theta": 0.3}
+    # a bad probe is a one-line refusal, and nothing changes
+    for bad in ({"WL": 1.0}, {"WL": math.nan, "WR": 0.0}):
+        assert not wb.probe(op, "sync", bad)
+    assert wb.probing["sync"] == {"WL": 1.0, "WR": 0.2}
+    assert wb.release(op, "sync") and wb.release(op, "push") and wb.probing == {}
+    # a baseline preset that does not exist, or is not a name, is refused
+    assert not wb.evaluate(op, 1, baseline="no-such-preset")
+    assert not wb.evaluate(op, 1, baseline="../../etc/passwd")
+    assert not wb.evaluator.running
+
+
 @pytest.mark.parametrize("defuzz", ["centre_average", "centroid"])
 def test_surface_equals_evaluate_on_its_grid(defuzz: str) -> None:
     t = PAPER.with_defuzz(defuzz).with_point("sync", "WL", "M", 1, 1.1)
@@ -410,6 +442,7 @@ def test_a_visitor_cannot_change_the_tuning() -> None:
         assert not wb.save(visitor, "sneaky")
         assert not wb.load(visitor, "anything")
         assert not wb.evaluate(visitor, 4)
+        assert not wb.probe(visitor, "sync", {"WL": 1.0, "WR": 1.0}) and wb.probing == {}
         assert wb.tuning is before and not wb.evaluator.running
         c.session.flush(GUARD_S)  # whatever reached the session is applied
         assert c.session._controller.sync is sync_before  # noqa: SLF001
@@ -417,6 +450,7 @@ def test_a_visitor_cannot_change_the_tuning() -> None:
         assert (
             "SetFuzzy" in refused and "save a preset" in refused and "evaluate a tuning" in refused
         )
+        assert "probe the fuzzy controllers" in refused
         assert not Path(c.config.console.presets_dir, "sneaky.toml").exists()
     finally:
         c.close()

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from conftest import (
     GUARD_S,
+    VIEWPORT,
     caught_up,
     forked_children,
     make_console,
@@ -514,6 +515,8 @@ def test_a_visitor_sees_the_tab_read_only_and_cannot_change_it(browser: Any) -> 
             assert page.get_by_text("Tuning and presets").count() == 0
             assert page.get_by_text("Edit WL", exact=True).count() == 0
             assert page.get_by_role("button", name="Evaluate").count() == 0
+            for tool in ("Probe by hand", "Wide workbench", "Shape", "Add set", "Baseline"):
+                assert page.get_by_text(tool, exact=True).count() == 0, tool
         # the operator unlocks the controls: the workbench's editors appear too
         unlock(operator, shared, oclient, PASSPHRASE)
         editor = wait_until(
@@ -590,3 +593,275 @@ def test_the_surfaces_are_drawn(fresh: tuple[Console, Any, Any, Any]) -> None:
         seen=lambda: (coloured(PALETTE.left), coloured(PALETTE.right)),
     )
     page.get_by_text("Pushing: theta → VL, VR").first.click()  # fold it again
+
+
+# ------------------------------------------- the designer's tools (issue 21, 5.7, 5.8, 6)
+
+SEND = """([uuid, value]) => window.__viserMutable.sendMessage(
+    {type: 'GuiUpdateMessage', uuid: uuid, updates: {value: value}})"""
+"""A widget's new value, sent as the page sends it when the operator moves it."""
+
+TABLE_JS = """([name, probe]) => {
+  const t = document.querySelector(`table.wbt[data-controller='${name}']`);
+  if (!t || (t.dataset.probe === '1') !== probe) return null;
+  return {rows: Array.from(t.querySelectorAll('tr.wbr')).map(r => r.dataset.firing),
+          fresh: Array.from(t.querySelectorAll('tr.wbr[data-new="1"]')).map(
+            r => Number(r.dataset.rule)),
+          io: t.parentElement.querySelector('.wbio').textContent};
+}"""
+"""A controller's rule table as the page shows it, once it is (or is not) a probe's."""
+
+
+def _table(page: Any, name: str, *, probe: bool, want: Any = None) -> Any:
+    """The page's rule table of ``name``, probe or live, once it equals ``want``'s
+    (a predicate on the table) if given."""
+    what = f"the {name} rule table ({'probe' if probe else 'live'})"
+    if want is None:
+        return wait_js(page, TABLE_JS, what, [name, probe])
+    return wait_until(
+        lambda: (got := page.evaluate(TABLE_JS, [name, probe])) is not None and want(got) and got,
+        what,
+        seen=lambda: page.evaluate(TABLE_JS, [name, probe]),
+    )
+
+
+def _unfold(page: Any, label: str, inside: Any) -> None:
+    """Open folder ``label`` unless the widget ``inside`` it is shown already."""
+    if not _by_id(page, inside).is_visible():
+        _open_folder(page, label)
+    wait_shown_locator(page, _by_id(page, inside), f"the {label} folder open")
+
+
+def _firing_text(ctrl: Any, **inputs: float) -> list[str]:
+    return [f"{w:.4f}" for w in ctrl.firing(**inputs)]
+
+
+def test_probing_drives_the_viewer_by_hand_and_gives_the_live_input_back(
+    fresh: tuple[Console, Any, Any, Any],
+) -> None:
+    console, page, _client, editor = fresh
+    wb, session = console.workbench, console.session
+    pe = editor.probes["sync"]
+    _unfold(page, "Probe by hand", pe.sliders["WL"])
+    before = session.latest
+    live = _table(page, "sync", probe=False)
+    # the operator sets WL = 1.2 m, WR = 0.4 m by hand (the run is ready, not running)
+    page.evaluate(SEND, [pe.sliders["WL"]._impl.uuid, 1.2])  # noqa: SLF001
+    page.evaluate(SEND, [pe.sliders["WR"]._impl.uuid, 0.4])  # noqa: SLF001
+    sync = wb.controllers[0]
+    want = _firing_text(sync, WL=1.2, WR=0.4)
+    got = _table(page, "sync", probe=True, want=lambda t: t["rows"] == want)
+    assert got["rows"] != live["rows"]
+    out = sync.evaluate(WL=1.2, WR=0.4)
+    assert f"VL {1000 * out['VL']:.0f} mm/s" in got["io"] and "WL 1.20 m" in got["io"]
+    assert wb.probing == {"sync": {"WL": 1.2, "WR": 0.4}}
+    # nothing was stepped or sent: the run is where it was, the session's controller too
+    session.flush()
+    after = session.latest
+    assert after.state is RunState.READY and after.time_s == before.time_s == 0.0
+    assert (session._controller.sync, session._controller.push) == wb.controllers  # noqa: SLF001
+    # the WL plot marks the probe's WL
+    plot = wb._ui["sync"].plots["WL"]  # noqa: SLF001
+    wait_until(lambda: _plot_marker(plot) == pytest.approx(1.2), "WL marked at 1.2 m",
+               seen=lambda: _plot_marker(plot))  # fmt: skip
+    # an edit while probing: the viewer shows the new sets at the same inputs
+    assert wb.change(_client.client_id, lambda t: t.with_point("sync", "WL", "M", 2, 2.1))
+    want2 = _firing_text(wb.controllers[0], WL=1.2, WR=0.4)
+    assert want2 != want
+    _table(page, "sync", probe=True, want=lambda t: t["rows"] == want2)
+    # Live input: the trial's inputs are back
+    page.get_by_role("button", name="Live input").first.click()
+    wait_until(lambda: wb.probing == {}, "the probe released", seen=lambda: wb.probing)
+    _table(page, "sync", probe=False)
+    # running: the sliders are disabled and a probe sent anyway is refused on the server
+    session.submit(Start())
+    snapshot(session, lambda s: s.running and s.ticks >= 2, "two ticks of the run")
+    wait_until(lambda: pe.sliders["WL"].disabled, "the probe sliders disabled while running")
+    page.evaluate(SEND, [pe.sliders["WL"]._impl.uuid, 2.0])  # noqa: SLF001
+    wait_text(page, "a run is under way: pause it to probe")
+    assert wb.probing == {}
+    _table(page, "sync", probe=False)
+    # paused again: probing works, and starting the run gives the live input back
+    session.submit(Pause())
+    snapshot(session, lambda s: not s.running, "the run paused")
+    wait_until(lambda: not pe.sliders["WL"].disabled, "the probe sliders enabled again")
+    page.evaluate(SEND, [pe.sliders["WL"]._impl.uuid, 2.0])  # noqa: SLF001
+    wait_until(lambda: "sync" in wb.probing, "probing again", seen=lambda: wb.probing)
+    session.submit(Start())
+    wait_until(lambda: wb.probing == {}, "the run's start releasing the probe")
+    _table(page, "sync", probe=False)
+    session.submit(Pause())
+
+
+def test_shapes_sets_antecedents_weights_and_and_in_the_browser(
+    fresh: tuple[Console, Any, Any, Any],
+) -> None:
+    console, page, client, editor = fresh
+    wb = console.workbench
+
+    def sync_spec() -> Any:
+        return wb.tuning.spec("sync")
+
+    # a set's shape: M of WL becomes a Gaussian over the same centre
+    ve = editor.variables[("sync", "WL")]
+    _unfold(page, "Edit WL", ve.pick)
+    _pick(page, ve.pick, "M")
+    wait_until(lambda: ve.shape.value == "triangle", "M shown as a triangle")
+    _pick(page, ve.shape, "gaussian")
+    wait_until(
+        lambda: sync_spec().inputs["WL"].sets["M"].shape == "gaussian",
+        "M a Gaussian",
+        seen=lambda: sync_spec().inputs["WL"].sets["M"],
+    )
+    assert sync_spec().inputs["WL"].sets["M"].points == (0.9, 0.375)
+    assert _taken(console).sync.variable("WL").terms["M"].shape == "gaussian"
+    # the editors were rebuilt around it, still open on M: mean and sigma to type
+    ve = wait_until(
+        lambda: (e := editor.variables.get(("sync", "WL"))) is not ve and e,
+        "the WL editor rebuilt",
+    )
+    wait_until(lambda: ve.pick.value == "M" and ve.shape.value == "gaussian", "M picked again")
+    wait_shown_locator(page, page.locator("label:text-is('σ [m]')").first, "the sigma field")
+    _by_id(page, ve.points[1]).fill("0.42")
+    wait_until(lambda: sync_spec().inputs["WL"].sets["M"].points == (0.9, 0.42), "sigma 0.42",
+               seen=lambda: sync_spec().inputs["WL"].sets["M"])  # fmt: skip
+
+    # a set added: the rule table grows, the new rules are marked until edited
+    _text_input(page, "New set").first.fill("XL")
+    wait_until(lambda: ve.new_label.value == "XL", "the name on the server")
+    page.get_by_role("button", name="Add set").first.click()
+    wait_until(lambda: "XL" in sync_spec().inputs["WL"].sets, "XL added",
+               seen=lambda: list(sync_spec().inputs["WL"].sets))  # fmt: skip
+    assert len(sync_spec().rules) == 12 and wb.fresh_rules("sync") == (9, 10, 11)
+    assert _taken(console).sync.rules == wb.controllers[0].rules
+    _table(page, "sync", probe=False, want=lambda t: t["fresh"] == [9, 10, 11])
+    editor_rules = wait_until(
+        lambda: len(r.rules) == 12 and r if (r := editor.rules.get("sync")) else None,
+        "the rule editor rebuilt with 12 rules",
+    )
+    wait_until(lambda: editor_rules.rules[9].label.endswith("● new"), "R10 marked new")
+    _unfold(page, "Edit rules", editor_rules.rules[9])
+    _pick(page, editor_rules.rules[9], "VL S · VR S")
+    wait_until(lambda: wb.fresh_rules("sync") == (10, 11), "R10 no longer new",
+               seen=lambda: wb.fresh_rules("sync"))  # fmt: skip
+    _table(page, "sync", probe=False, want=lambda t: t["fresh"] == [10, 11])
+
+    # a picked rule's antecedent and weight, and the AND operator
+    re_ = editor_rules
+    _pick(page, re_.pick, "R5")
+    wait_until(lambda: re_.when["WR"].value == "M", "R5's WR antecedent shown")
+    _pick(page, re_.when["WR"], "any")
+    wait_until(lambda: sync_spec().rules[4].when == {"WL": "M"}, "R5 asks about WL only",
+               seen=lambda: sync_spec().rules[4].when)  # fmt: skip
+    re_ = wait_until(
+        lambda: (r := editor.rules.get("sync")) is not editor_rules and r, "rules rebuilt"
+    )
+    wait_until(lambda: re_.pick.value == "R5", "R5 still picked", seen=lambda: re_.pick.value)
+    _by_id(page, re_.weight).fill("0.5")
+    wait_until(lambda: sync_spec().rules[4].weight == 0.5, "R5 weighs 0.5",
+               seen=lambda: sync_spec().rules[4].weight)  # fmt: skip
+    _pick(page, re_.and_method, "product")
+    wait_until(lambda: sync_spec().and_method == "product", "AND = product")
+    ctrl = _taken(console).sync
+    assert ctrl.and_method == "product" and ctrl.rules[4].weight == 0.5
+    t = ctrl.firing(WL=0.9, WR=2.0)
+    ml, mr = ctrl.variable("WL").memberships(0.9), ctrl.variable("WR").memberships(2.0)
+    assert t[4] == pytest.approx(0.5 * ml["M"]) and t[0] == pytest.approx(ml["L"] * mr["L"])
+
+    # the set removed again: its rules go with it
+    ve = editor.variables[("sync", "WL")]
+    _pick(page, ve.pick, "XL")
+    page.get_by_role("button", name="Remove picked set").first.click()
+    wait_until(lambda: "XL" not in sync_spec().inputs["WL"].sets, "XL removed")
+    assert len(sync_spec().rules) == 9 and wb.fresh_rules("sync") == ()
+
+    # all of it in a preset: saved, the paper's put back, loaded again
+    designed = wb.tuning.fuzzy
+    assert wb.save(client.client_id, "designer")
+    assert wb.reset_to_paper(client.client_id)
+    assert wb.load(client.client_id, "designer")
+    assert wb.tuning.fuzzy == designed
+    assert _taken(console).sync.evaluate(WL=0.9, WR=2.0) == ctrl.evaluate(WL=0.9, WR=2.0)
+
+
+def test_a_refused_number_shows_the_value_in_force_again(
+    fresh: tuple[Console, Any, Any, Any],
+) -> None:
+    console, page, _client, editor = fresh
+    ve = editor.variables[("sync", "WR")]
+    _unfold(page, "Edit WR", ve.pick)
+    _pick(page, ve.pick, "M")
+    wait_until(lambda: ve.points[1].value == pytest.approx(0.9), "M's b in the editor")
+    box = _by_id(page, ve.points[1])
+    box.fill("2.5")  # beyond c: refused
+    wait_until(lambda: "Refused" in ve.message.content, "the edit refused",
+               seen=lambda: ve.message.content)  # fmt: skip
+    assert "2.5" in ve.message.content  # the message names what was refused
+    # the field shows the value in force again, on the server and on the page
+    wait_until(lambda: ve.points[1].value == pytest.approx(0.9), "b put back on the server",
+               seen=lambda: ve.points[1].value)  # fmt: skip
+    wait_js(page, "(id) => document.getElementById(id)?.value === '0.9'",
+            "b put back on the page", ve.points[1]._impl.uuid)  # fmt: skip  # noqa: SLF001
+    assert console.workbench.tuning.spec("sync").inputs["WR"].sets["M"].points == (0.3, 0.9, 1.8)
+
+
+def test_the_wide_workbench_gives_the_plots_room(fresh: tuple[Console, Any, Any, Any]) -> None:
+    _console, page, _client, editor = fresh
+    page.set_viewport_size({"width": 1400, "height": 860})
+    plot = page.locator(".uplot", has=page.locator(".u-title", has_text="WL · cost")).first
+
+    def width() -> float:
+        box = plot.bounding_box()  # None while the plot is not laid out
+        return 0.0 if box is None else float(box["width"])
+
+    try:
+        wait_shown_locator(page, plot, "the WL plot")
+        narrow = wait_until(width, "the WL plot laid out")
+        page.get_by_text("Wide workbench", exact=True).first.click()
+        wait_until(lambda: editor.wide.value, "wide on the server")
+        wide = wait_until(
+            lambda: (w := width()) > 2.2 * narrow and w,
+            "the WL plot over 2.2x as wide",
+            seen=lambda: (narrow, width()),
+        )
+        # a 3 m universe over the plot's width: over 2 px per centimetre
+        assert wide / 300.0 > 2.0
+        page.get_by_text("Wide workbench", exact=True).first.click()
+        wait_until(lambda: 0 < width() < 1.1 * narrow, "narrow again",
+                   seen=lambda: (narrow, width()))  # fmt: skip
+    finally:
+        page.set_viewport_size(VIEWPORT)
+
+
+def test_evaluate_against_a_baseline_the_operator_picks(
+    fresh: tuple[Console, Any, Any, Any],
+) -> None:
+    console, page, client, editor = fresh
+    wb = console.workbench
+    op = client.client_id
+    # a tuning saved as a preset: Evaluate against "the last saved" would be itself
+    assert wb.change(op, lambda t: t.with_point("push", "VL", "S", 1, 0.03))
+    assert wb.save(op, "eval-base")
+    assert not wb.tuning.dirty
+    wait_until(lambda: "eval-base" in editor.baseline.options, "the preset as a baseline",
+               seen=lambda: editor.baseline.options)  # fmt: skip
+    _by_id(page, editor.trials).fill("1")
+    wait_until(lambda: editor.trials.value == 1, "1 trial", seen=lambda: editor.trials.value)
+    # the paper defaults as the baseline (the default choice)
+    assert editor.baseline.value == "paper defaults"
+    page.get_by_role("button", name="Evaluate").click()
+    status = wb.evaluator.wait(GUARD_S)
+    c = status.comparison
+    assert status.error is None and c is not None and not c.same
+    assert c.baseline_label == "paper defaults" and c.current_label == "preset “eval-base”"
+    wait_text(page, "won only by this tuning")
+    # the preset itself as the baseline: the tuning in force is the baseline
+    _pick(page, editor.baseline, "eval-base")
+    wait_until(lambda: editor.baseline.value == "eval-base", "the preset picked")
+    page.get_by_role("button", name="Evaluate").click()
+    wait_until(lambda: wb.evaluator.status.comparison is not c, "a new evaluation")
+    status = wb.evaluator.wait(GUARD_S)
+    c2 = status.comparison
+    assert c2 is not None and c2.same and c2.baseline_label == "preset “eval-base”"
+    wait_text(page, "the tuning in force is the baseline")
+    _pick(page, editor.baseline, "paper defaults")
