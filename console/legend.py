@@ -22,9 +22,11 @@ _W = 22
 def swatch_html(mark: Mark, rgb: RGB) -> str:
     """One swatch drawn like the mark (:data:`trials.palette.Mark`)."""
     c = css_hex(rgb)
+    edge = css_hex(PALETTE.box_edge)
     box = "display:inline-block;vertical-align:middle;margin-right:3px;"
     styles: dict[str, str] = {
         "body": f"width:{_W}px;height:7px;border-radius:4px;background:{c}",
+        "box": f"width:16px;height:11px;background:{c};border:1px solid {edge}",
         "disc": f"width:12px;height:12px;border-radius:50%;background:{c};opacity:0.7",
         "line": f"width:{_W}px;border-top:1.5px solid {c}",
         "thick": f"width:{_W}px;border-top:4px solid {c}",

@@ -124,8 +124,8 @@ class Palette:
 
 PALETTE = Palette()
 
-Mark = Literal["body", "disc", "line", "thick", "dashed", "faint", "faded", "ring", "dot"]
-"""How a legend swatch is drawn: a fish body, a filled disc (the goal), a thin line
+Mark = Literal["body", "box", "disc", "line", "thick", "dashed", "faint", "faded", "ring", "dot"]
+"""How a legend swatch is drawn: a fish body, the box, a filled disc (the goal), a thin line
 (comfortable circles), a thick line (paths), a dashed line (forbidden circles), a faint
 line (feasible directions), a faded line (trails), a ring (situations), a dot (attacking
 points)."""
@@ -163,7 +163,8 @@ def legend_entries(palette: Palette = PALETTE) -> tuple[LegendEntry, ...]:
     )
     return (
         LegendEntry("Fish 0 / fish 1", fish, "body", "yellow, orange", group="Marks"),
-        LegendEntry("Goal", (p.goal,), "disc", "drag it to move it", group="Marks"),
+        LegendEntry("Box", (p.box,), "box", "its arrow: the way it is pushed", group="Marks"),
+        LegendEntry("Goal", (p.goal,), "disc", "where the box is to go", group="Marks"),
         LegendEntry(
             "Comfortable circles", dark, "line", "each fish's turning circles", group="Marks"
         ),

@@ -71,6 +71,7 @@ _TRAIL_BOX = css_hex(PALETTE.trail(None))
 
 _DECISION_LEGEND = (
     "Fish 0 / fish 1",
+    "Box",
     "Goal",
     "Comfortable circles",
     "Planned paths",
@@ -81,7 +82,14 @@ _DECISION_LEGEND = (
     "Feasible directions",
 )
 """The palette's legend entries a decision's picture draws (and every situation ring)."""
-_TRIAL_LEGEND = ("Fish 0 / fish 1", "Goal", "Trails", "Attacking regions", "Attacking points")
+_TRIAL_LEGEND = (
+    "Fish 0 / fish 1",
+    "Box",
+    "Goal",
+    "Trails",
+    "Attacking regions",
+    "Attacking points",
+)
 """Those a run's picture draws."""
 
 
@@ -151,6 +159,7 @@ def _swatch(mark: str, rgb: RGB) -> Artist:
     c = css_hex(rgb)
     styles: dict[str, dict[str, Any]] = {
         "body": {"lw": 6, "solid_capstyle": "round"},
+        "box": {"lw": 0, "marker": "s", "ms": 10, "mec": _BOX_EDGE},
         "disc": {"lw": 0, "marker": "o", "ms": 11, "alpha": 0.6},
         "line": {"lw": 1.2},
         "thick": {"lw": 3.0},
