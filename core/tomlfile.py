@@ -3,26 +3,27 @@
 Every TOML file boxfish reads or writes (the config file, fuzzy presets, scenario
 files, the calibration the console saves into the config file) goes through here, so a
 missing or malformed file is the same :class:`~core.errors.ConfigError` everywhere and
-a crash while writing never leaves half a file (:func:`write_text_atomic`, the one
-atomic writer, writes the command line's JSON files too). What the data means is the
+a crash while writing never leaves half a file (:func:`atomic_file`, the one atomic
+writer, writes the command line's JSON files too). What the data means is the
 caller's business (the schema in :mod:`core.config`, :mod:`core.presets`,
 :mod:`core.scenarios`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import secrets
 import stat
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from core.errors import ConfigError
 
-__all__ = ["in_file", "read_toml", "write_text_atomic", "write_toml_atomic"]
+__all__ = ["atomic_file", "in_file", "read_toml", "write_text_atomic", "write_toml_atomic"]
 
 MAX_TOML_BYTES = 16_000_000
 """Larger files are refused unread (the default config is 10 kB; a preset, 5 kB)."""
@@ -95,15 +96,28 @@ def write_toml_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> 
 
 
 def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically: a temporary file in the same
-    folder, fsync, then rename over the target, so a crash leaves the old file or the
-    new one. The one atomic writer of boxfish (TOML files, ``boxfish ablate --out``).
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`atomic_file`)."""
+    with atomic_file(path) as tmp, tmp.open("w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """``with atomic_file(path) as tmp:`` write the file ``tmp``; when the block ends it
+    is fsynced and renamed over ``path``, so a crash leaves the old file or the new one,
+    and when the block raises (anything, KeyboardInterrupt included) it is removed.
+    The one atomic writer of boxfish: TOML files, the command line's JSON files, and
+    any file a writer of its own fills by name.
 
     The file's mode is that of any new file of the process (``0666`` less the umask,
     so the other accounts of a lab can read presets and results when the umask lets
     them), or, when it replaces a file, that file's mode (a config file made private
     stays private). A temporary file from ``tempfile.mkstemp`` would be ``0600``, and
     that mode would survive the rename.
+
+    Raises:
+        OSError: the folder cannot be made or written to, or ``path`` cannot be
+            replaced (a folder of that name).
     """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -113,11 +127,13 @@ def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
         keep = None
     fd, tmp = _new_temporary(p)
     try:
-        if keep is not None:
-            os.fchmod(fd, keep)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
+        try:
+            if keep is not None:
+                os.fchmod(fd, keep)
+        finally:
+            os.close(fd)
+        yield tmp
+        with tmp.open("rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, p)
     except BaseException:

@@ -13,7 +13,7 @@ import pytest
 
 from core.config import Config
 from core.presets import load_preset, save_preset
-from core.tomlfile import read_toml, write_text_atomic, write_toml_atomic
+from core.tomlfile import atomic_file, read_toml, write_text_atomic, write_toml_atomic
 
 
 @pytest.fixture
@@ -72,3 +72,28 @@ def test_a_failed_write_leaves_neither_a_temporary_nor_a_changed_file(
         write_text_atomic("\ud800", path)  # a lone surrogate is not UTF-8
     assert path.read_text(encoding="utf-8") == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["doc.json"]
+
+
+def test_a_writer_of_its_own_fills_the_file_by_name(umask: None, tmp_path: Path) -> None:
+    """atomic_file: what a writer puts into the temporary appears at once at the path,
+    with the umask's mode; a block that raises leaves the old file and no temporary."""
+    os.umask(0o002)
+    path = tmp_path / "log.mcap"
+    with atomic_file(path) as tmp:
+        assert tmp.parent == tmp_path and not path.exists()
+        tmp.write_bytes(b"\x89MCAP0\r\n")
+    assert path.read_bytes() == b"\x89MCAP0\r\n" and mode(path) == 0o664
+    with pytest.raises(KeyboardInterrupt), atomic_file(path) as tmp:
+        tmp.write_bytes(b"half")
+        raise KeyboardInterrupt
+    assert path.read_bytes() == b"\x89MCAP0\r\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["log.mcap"]
+
+
+def test_a_folder_in_the_way_is_an_oserror_and_leaves_no_temporary(
+    umask: None, tmp_path: Path
+) -> None:
+    (tmp_path / "out.json").mkdir()
+    with pytest.raises(IsADirectoryError):
+        write_text_atomic("{}\n", tmp_path / "out.json")
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
