@@ -651,11 +651,13 @@ def replace_antecedent(
         )
     old = spec.rules[rule_index]
     # the clauses stay in the inputs' order, whatever order they were set in
-    when = {
-        n: (label if n == variable else old.when[n])
-        for n in spec.inputs
-        if (n == variable and label is not None) or (n != variable and n in old.when)
-    }
+    when: dict[str, str] = {}
+    for n in spec.inputs:
+        if n == variable:
+            if label is not None:
+                when[n] = label
+        elif n in old.when:
+            when[n] = old.when[n]
     return _with_rule(spec, rule_index, dataclasses.replace(old, when=when), key)
 
 
