@@ -725,6 +725,12 @@ def test_shapes_sets_antecedents_weights_and_and_in_the_browser(
     _by_id(page, ve.points[1]).fill("0.42")
     wait_until(lambda: sync_spec().inputs["WL"].sets["M"].points == (0.9, 0.42), "sigma 0.42",
                seen=lambda: sync_spec().inputs["WL"].sets["M"])  # fmt: skip
+    # its slider spans mean +- sigma: dragged to (0.6, 1.4), the Gaussian is (1.0, 0.4)
+    wait_until(lambda: tuple(ve.sliders["M"].value) == pytest.approx((0.48, 1.32)),
+               "M's slider at mean +- sigma", seen=lambda: ve.sliders["M"].value)  # fmt: skip
+    page.evaluate(SEND, [ve.sliders["M"]._impl.uuid, [0.6, 1.4]])  # noqa: SLF001
+    wait_until(lambda: sync_spec().inputs["WL"].sets["M"].points == pytest.approx((1.0, 0.4)),
+               "M at (1.0, 0.4)", seen=lambda: sync_spec().inputs["WL"].sets["M"])  # fmt: skip
 
     # a set added: the rule table grows, the new rules are marked until edited
     _text_input(page, "New set").first.fill("XL")
