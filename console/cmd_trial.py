@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from core.config import Config
@@ -49,6 +50,11 @@ def run_trial(args: argparse.Namespace) -> int:
     extra: dict = {}
     diagnose = bool(args.diagnose)
     faults = tuple(getattr(args, "fault", None) or ())
+    if args.log:
+        problem = log_path_problem(args.log)
+        if problem:
+            print(f"boxfish: --log {args.log}: {problem}", file=sys.stderr)
+            return 2
     if args.hil:
         if diagnose:
             print("boxfish: --diagnose runs on the simulator only, not with --hil", file=sys.stderr)
@@ -323,3 +329,22 @@ def run_ablate(args: argparse.Namespace) -> int:
             f" {change:>9}"
         )
     return 0
+
+
+def log_path_problem(path: str) -> str:
+    """Why a trial log cannot be written at ``path`` ("" when it can): tried before the
+    run (the folders made, the file opened and, when new, removed again), so a typo in
+    the folder is one line, not a traceback."""
+    p = Path(path)
+    if p.is_dir():
+        return "is a folder, not a file"
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        existed = p.exists()
+        with open(p, "a", encoding="utf-8"):
+            pass
+        if not existed:
+            p.unlink()
+    except OSError as e:
+        return e.strerror or str(e)
+    return ""

@@ -23,7 +23,14 @@ from typing import Any
 
 from core.errors import ConfigError
 
-__all__ = ["atomic_file", "in_file", "read_toml", "write_text_atomic", "write_toml_atomic"]
+__all__ = [
+    "atomic_file",
+    "in_file",
+    "new_temporary",
+    "read_toml",
+    "write_text_atomic",
+    "write_toml_atomic",
+]
 
 MAX_TOML_BYTES = 16_000_000
 """Larger files are refused unread (the default config is 10 kB; a preset, 5 kB)."""
@@ -125,7 +132,7 @@ def atomic_file(path: str | os.PathLike[str]) -> Iterator[Path]:
         keep: int | None = stat.S_IMODE(p.stat().st_mode)
     except FileNotFoundError:
         keep = None
-    fd, tmp = _new_temporary(p)
+    fd, tmp = new_temporary(p)
     try:
         try:
             if keep is not None:
@@ -145,7 +152,7 @@ def atomic_file(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
-def _new_temporary(target: Path) -> tuple[int, Path]:
+def new_temporary(target: Path) -> tuple[int, Path]:
     """A new, empty ``.{name}.{random}.tmp`` next to ``target``, open for writing.
 
     Created with mode ``0666``, which the kernel reduces by the umask: reading the

@@ -141,7 +141,12 @@ class RecordWriter:
     ) -> None:
         """One control tick. ``manual``: the fish an operator steered by hand this tick
         (their command is the operator's; the record says ``"manual": true``)."""
-        self.write(tick_record(self._config, t, obs, decision, truth, manual))
+        self.write_tick(tick_record(self._config, t, obs, decision, truth, manual), decision)
+
+    def write_tick(self, record: Mapping[str, Any], decision: Decision) -> None:
+        """Write a tick record; ``decision`` is the live one it was built from, for a
+        writer that draws more than the record holds (the MCAP scene's geometry)."""
+        self.write(record)
 
     def action(self, t: float, who: str, what: str, detail: Mapping[str, Any]) -> None:
         """An operator's action at world time ``t`` (``what``: a short kind such as

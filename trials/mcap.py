@@ -49,7 +49,7 @@ import json
 import math
 import os
 import stat
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,8 +63,8 @@ from foxglove.mcap import MCAPWriteOptions
 from core.config import Config
 from core.decision import Decision, Role, Situation
 from core.geometry import LEFT, Circle, Pose, rectangle_corners
-from core.tomlfile import _new_temporary
-from core.world import ControllerFactory, GroundTruth, Observation
+from core.tomlfile import new_temporary
+from core.world import ControllerFactory
 from trials.log import RecordWriter, parse_log_lines, read_log
 from trials.palette import FORBIDDEN_DASH, PALETTE, RGB, RING_CENTRE_FL, RING_RADIUS_FL, Palette
 from trials.sampling import arc_points, circle_points, sample_path
@@ -665,20 +665,9 @@ class McapWriter(RecordWriter):
         self._closed = False
 
     # --- the RecordWriter side ---------------------------------------------------------
-    def tick(
-        self,
-        t: float,
-        obs: Observation,
-        decision: Decision,
-        truth: GroundTruth | None,
-        manual: Sequence[int] = (),
-    ) -> None:
+    def write_tick(self, record: Mapping[str, Any], decision: Decision) -> None:
         """One control tick, drawn with the live decision's geometry."""
-        self._live = decision
-        try:
-            super().tick(t, obs, decision, truth, manual)
-        finally:
-            self._live = None
+        self.write(record, decision=decision)
 
     def write(self, record: Mapping[str, Any], *, decision: Decision | None = None) -> None:
         """Write one record of :mod:`trials.log` as messages.
@@ -891,7 +880,7 @@ def convert_log(
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         keep: int | None = stat.S_IMODE(out.stat().st_mode) if out.is_file() else None
-        fd, tmp = _new_temporary(out)
+        fd, tmp = new_temporary(out)
         os.close(fd)
     except OSError as e:
         raise McapError(path, f"cannot write an MCAP log there ({_why(e)})") from None

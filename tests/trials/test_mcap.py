@@ -443,3 +443,42 @@ def test_the_foxglove_layout_imports_and_shows_what_the_files_hold(
     for want in ("/fish/0.speed_cmd", "/fish/1.speed", "/fish/0.W", "/box.theta_deg",
                  "/box.distance_m"):  # fmt: skip
         assert want in plotted
+
+
+def test_a_console_recording_to_mcap_draws_the_live_geometry(tmp_path: Path) -> None:
+    """``boxfish console --log x.mcap``: the recorder's thread hands the MCAP writer
+    each tick's live decision, so the scenes have the plans (comfortable circles and
+    paths), one scene per tick of the run's JSON-lines recording."""
+    from console.commands import SetSpeed, Start
+    from console.recorder import RunsFolder
+    from console.session import Session
+    from console.snapshot import RunState, Speed
+
+    out = tmp_path / "live.mcap"
+    s = Session(CONFIG, runs=RunsFolder(tmp_path / "runs", 10, 100.0), log_file=str(out))
+    s.start()
+    try:
+        s.wait_for(lambda x: x.decision is not None, 60.0)
+        s.submit(SetSpeed(Speed.MAX))
+        s.submit(Start())
+        s.wait_for(lambda x: x.state is RunState.SUCCESS, 120.0)
+        snap = s.flush(60.0)
+        while not (snap.recording is not None and snap.recording.closed):
+            snap = s.flush(60.0)  # each flush publishes the recorder's state anew
+        assert snap.recording.errors == ()
+        jsonl = snap.recording.path
+    finally:
+        s.close()
+    data = read_mcap(out)
+    scenes = of_topic(data, SCENE_TOPIC)
+    log = read_log(jsonl)
+    assert len(scenes) == len(log.ticks) > 100
+    with_paths = 0
+    for scene in scenes:
+        entities = {e.id: e for e in scene.entities}
+        for i in (0, 1):
+            lines = entities[f"plan/{i}"].lines
+            assert len(lines) >= 2  # the comfortable circles, live
+            with_paths += len(lines) == 3
+        assert len(entities["side/left"].spheres) == 1
+    assert with_paths > 0  # the approach's paths are drawn too
