@@ -20,7 +20,8 @@ candidate has the same shape, ordering and coverage as the baseline, and none is
 refused by :func:`core.fuzzy_spec.validate_spec` (the property tests check it).
 A parameter is named after the first set point that holds it, points lettered
 ``a b c d``: ``fuzzy.push.theta.PS.b`` (0.2 rad in the defaults; it also moves
-``NS.b``, ``PM.a`` and ``NM.c``).
+``NS.b``, ``PM.a`` and ``NM.c``). A Gaussian set (the Fuzzy tab can make one) is left
+as it is: its mean and sigma are not breakpoints.
 
 **The control gains** (``control`` space): the keys the schema declares with a
 ``tune=(lo, hi)`` range (:func:`core.config.extension`).
@@ -242,8 +243,10 @@ def _mirror(var: VariableSpec) -> bool:
 def _variable_params(ctl: str, role: str, group: Sequence[str], var: VariableSpec) -> list[Param]:
     lo, hi = var.universe
     mirror = role == "inputs" and _mirror(var)
+    # a Gaussian's (mean, sigma) are not breakpoints: such a set stays as it is
+    pointed = {label: s for label, s in var.sets.items() if s.shape != "gaussian"}
     values = sorted(
-        {p for s in var.sets.values() for p in s.points if lo < p < hi and (p > 0 or not mirror)}
+        {p for s in pointed.values() for p in s.points if lo < p < hi and (p > 0 or not mirror)}
     )
     edges = [0.0 if mirror else lo, *values, hi]
     out = []
@@ -251,7 +254,7 @@ def _variable_params(ctl: str, role: str, group: Sequence[str], var: VariableSpe
         left, right = edges[k], edges[k + 2]
         holders: list[tuple[str, str, str, str, int, int]] = []
         first = None
-        for label, s in var.sets.items():
+        for label, s in pointed.items():
             for i, p in enumerate(s.points):
                 for name in group:
                     if p == v:

@@ -363,3 +363,20 @@ def test_a_gain_on_its_bound_is_searched_evenly_and_u_gives_back_the_baseline() 
         assert p.value(0.0) == pytest.approx((p.lo + p.hi) / 2)
         assert p.unit(p.base) == -1.0
     assert space.apply(config, space.values(space.baseline_units())) == config
+
+
+def test_a_gaussian_set_is_left_out_of_the_fuzzy_space() -> None:
+    """A Gaussian's (mean, sigma) are not breakpoints: the space neither names them nor
+    moves them, and a candidate keeps the set exactly."""
+    import dataclasses
+
+    from core.fuzzy_spec import reshape_set
+
+    base = Config.default()
+    sync = reshape_set(base.fuzzy.sync, "VL", "M", "gaussian")
+    config = base.replace(fuzzy=dataclasses.replace(base.fuzzy, sync=sync))
+    space = load_space("fuzzy", config)
+    assert not any(p.name.startswith("fuzzy.sync.VL.M.") for p in space.params)
+    units = {p.name: 0.9 for p in space.params if p.kind == "float"}
+    moved = space.apply(config, space.values(units))
+    assert moved.fuzzy.sync.outputs["VL"].sets["M"] == sync.outputs["VL"].sets["M"]
