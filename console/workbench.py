@@ -1666,18 +1666,29 @@ class Workbench:
     def _follow_live(self, traces: Mapping[str, tuple[FuzzyTrace | None, str]]) -> None:
         """Not probing: the probe sliders show the trial's inputs (a start for a probe)."""
         for ed in list(self._editors.values()):
-            for name, pe in ed.probes.items():
-                trace = traces.get(name, (None, ""))[0]
-                if trace is None:
+            try:
+                self._follow_editor(ed, traces)
+            except RuntimeError as e:
+                # its browser left, or rebuilt its folder, since the list was taken:
+                # viser refuses writes to the removed handles
+                if "removed" not in str(e):
+                    raise
+
+    def _follow_editor(
+        self, ed: _Editor, traces: Mapping[str, tuple[FuzzyTrace | None, str]]
+    ) -> None:
+        for name, pe in ed.probes.items():
+            trace = traces.get(name, (None, ""))[0]
+            if trace is None:
+                continue
+            for n, slider in pe.sliders.items():
+                x = trace.inputs.get(n)
+                if x is None or not math.isfinite(x):
                     continue
-                for n, slider in pe.sliders.items():
-                    x = trace.inputs.get(n)
-                    if x is None or not math.isfinite(x):
-                        continue
-                    u = unit_of(n)
-                    shown = min(max(_round(u.show(x), u), slider.min), slider.max)
-                    if abs(slider.value - shown) > 0.5 * u.step:
-                        slider.value = shown
+                u = unit_of(n)
+                shown = min(max(_round(u.show(x), u), slider.min), slider.max)
+                if abs(slider.value - shown) > 0.5 * u.step:
+                    slider.value = shown
 
     def _surface_marker(self, name: str, ui: _ControllerUI, trace: FuzzyTrace | None) -> None:
         """Draw the latest surface with the current inputs marked (when either changed)."""
