@@ -68,7 +68,7 @@ from viser import _messages as _viser_messages
 from console.snapshot import Snapshot
 from core.config import Config
 from core.decision import AttackSide, Decision, FishDecision, Role, Situation
-from core.geometry import Arc, Circle, Line, Path, Pose
+from core.geometry import Circle, Path, Pose
 from trials.palette import (
     FAD_REACH_RADII,
     FORBIDDEN_DASH,
@@ -78,6 +78,8 @@ from trials.palette import (
     RING_RADIUS_FL,
     Palette,
 )
+from trials.sampling import circle_points, unit_circle
+from trials.sampling import sample_path as _sample_path
 
 __all__ = [
     "BOX",
@@ -203,13 +205,7 @@ _LABEL_OFFSET_M = 0.12
 """A fish's label is this far to the side of its body [m]."""
 _LABEL_TOL_M = 0.008
 """Labels follow their fish to within this [m] (about a pixel at 800 px)."""
-_UNIT = np.stack(
-    [
-        np.cos(np.linspace(0.0, 2.0 * np.pi, _CIRCLE_SEGS + 1)),
-        np.sin(np.linspace(0.0, 2.0 * np.pi, _CIRCLE_SEGS + 1)),
-    ],
-    axis=1,
-)
+_UNIT = unit_circle(_CIRCLE_SEGS)
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -273,42 +269,13 @@ def _as_segments(ends: np.ndarray, z: float) -> np.ndarray:
 
 
 def _circle_points(c: Circle) -> np.ndarray:
-    return np.array([c.cx, c.cy]) + c.radius * _UNIT
-
-
-def _segment_counts(lengths: list[float], total: int) -> list[int]:
-    """Split ``total`` samples over segments in proportion to their length (>= 1 each)."""
-    s = sum(lengths) or 1.0
-    counts = [max(1, int(round(total * v / s))) for v in lengths]
-    diff = total - sum(counts)
-    i = int(np.argmax(counts))
-    counts[i] = max(1, counts[i] + diff)
-    return counts
+    return circle_points(c, _CIRCLE_SEGS)
 
 
 def sample_path(path: Path, n: int = _PATH_SEGS) -> np.ndarray:
-    """``n + 1`` points along ``path`` (start to end, arcs sampled finely) [m].
-
-    The count is fixed so the node's arrays keep their shape from tick to tick.
-    """
-    segs = list(path.segments)
-    if not segs:
-        return np.repeat(np.array([path.start.xy]), n + 1, axis=0)
-    counts = _segment_counts([seg.length for seg in segs], n)
-    out = [np.array([path.start.xy])]
-    for seg, k in zip(segs, counts, strict=True):
-        f = np.arange(1, k + 1) / k
-        if isinstance(seg, Arc):
-            c = seg.circle
-            a = seg.start_angle + c.turn * seg.sweep * f
-            out.append(np.stack([c.cx + c.radius * np.cos(a), c.cy + c.radius * np.sin(a)], 1))
-        elif isinstance(seg, Line):
-            (x0, y0), (x1, y1) = seg.start, seg.end
-            out.append(np.stack([x0 + f * (x1 - x0), y0 + f * (y1 - y0)], 1))
-    pts = np.concatenate(out)
-    if pts.shape[0] < n + 1:  # a segment type we do not know: pad with the end
-        pts = np.concatenate([pts, np.repeat(pts[-1:], n + 1 - pts.shape[0], axis=0)])
-    return pts[: n + 1]
+    """``n + 1`` points along ``path`` (:func:`trials.sampling.sample_path`): the count
+    is fixed so the node's arrays keep their shape from tick to tick."""
+    return _sample_path(path, n)
 
 
 def _fan(
@@ -359,8 +326,11 @@ def fish_outline(length: float, width: float) -> tuple[np.ndarray, np.ndarray, n
     return body, tail, head
 
 
-def label_text(index: int, fish: FishDecision | None) -> str:
-    """Text of a fish's label: its index, role and situation."""
+def label_text(index: int, fish: FishDecision | None, manual: bool = False) -> str:
+    """Text of a fish's label: its index, role and situation (MANUAL when an operator
+    steers it by hand)."""
+    if manual:
+        return f"Fish {index} · MANUAL"
     if fish is None:
         return f"Fish {index}"
     return f"Fish {index} · {fish.role.value} · {fish.situation.value}"
@@ -411,6 +381,7 @@ class TankScene:
         self._shadows: dict[int, dict[str, viser.FrameHandle]] = {}
         self._last_seq = -1
         self._last_decision: Decision | None = None
+        self._last_manual: frozenset[int] = frozenset()
         self._last_trail_key: tuple[int, float] = (-1, 0.0)
         self._last_trail_time = 0.0
         self._props: dict[tuple[int, str], Any] = {}
@@ -774,9 +745,11 @@ class TankScene:
             self._last_seq = snap.seq
             with self.server.atomic():
                 self._draw_world(snap)
-                if snap.decision is not self._last_decision:
-                    self._draw_decision(snap.decision)
+                manual = frozenset(m.fish for m in snap.manual)
+                if snap.decision is not self._last_decision or manual != self._last_manual:
+                    self._draw_decision(snap.decision, manual)
                     self._last_decision = snap.decision
+                    self._last_manual = manual
                 self._draw_labels(snap)
                 self._draw_trails(snap)
                 self._shown.text = shown_text(snap)  # last: see the module docstring
@@ -797,7 +770,7 @@ class TankScene:
                 self._set_near(h, "wxyz", _yaw(pose.heading), _YAW_TOL)
             self._set(h, "visible", pose is not None)
 
-    def _draw_decision(self, d: Decision | None) -> None:
+    def _draw_decision(self, d: Decision | None, manual: frozenset[int] = frozenset()) -> None:
         pal = self.palette
         # the arrow shows the pushing heading: the box's own, turned to the face pushed
         # (cca.push_faces)
@@ -849,7 +822,7 @@ class TankScene:
                 assert f is not None and f.path is not None
                 self._set_array(ph, "points", _polyline_segments(sample_path(f.path), _Z_PATH))
             self._set(ph, "visible", has_path)
-            self._set(self._label[i], "text", label_text(i, f))
+            self._set(self._label[i], "text", label_text(i, f, i in manual))
         box = d.box if d is not None else None
         if d is not None and box is not None:
             dist = math.hypot(box.x - d.goal[0], box.y - d.goal[1])
