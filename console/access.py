@@ -15,6 +15,7 @@ Public names: :func:`is_loopback`, :class:`Access`, :class:`OperatorGate`,
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import logging
 import math
@@ -268,6 +269,32 @@ class ConsoleServer(viser.ViserServer):
         if not remote:
             return None
         return str(remote[0])
+
+    def ping(self, client_id: int, timeout: float) -> bool:
+        """Ping a browser's websocket and wait up to ``timeout`` [s] for its answer
+        (browsers answer pings themselves: a live tab does, a frozen or cut-off one
+        does not). The manual override's heartbeat (:mod:`console.manual_view`).
+        False when the browser is gone or does not answer in time."""
+        ws = self._websock_server
+        connection = ws._live_connections.get(client_id)
+        loop = ws._background_event_loop
+        if connection is None or loop is None or loop.is_closed():
+            return False
+
+        async def answered() -> bool:
+            waiter = await connection.ping()
+            await asyncio.wait_for(waiter, timeout)
+            return True
+
+        try:
+            future = asyncio.run_coroutine_threadsafe(answered(), loop)
+        except RuntimeError:  # the loop is closing
+            return False
+        try:
+            return bool(future.result(timeout + 0.5))
+        except Exception:  # gone, closed, timed out: not heard from
+            future.cancel()
+            return False
 
 
 class BrowserGuard:

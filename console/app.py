@@ -23,15 +23,25 @@ import time
 
 from console.access import Access, ConsoleServer, is_loopback
 from console.hwview import HardwareView
+from console.manual_view import ManualControls
 from console.panel import Panel
+from console.recorder import RunsFolder
 from console.replay import ReplayError, ReplayLog, load_replay
 from console.replay_view import ReplayControls
 from console.scene import TankScene
-from console.session import Session, WorldFactory, default_world_factory, hardware_available
+from console.session import (
+    Session,
+    WorldFactory,
+    _device_error,
+    default_world_factory,
+    hardware_available,
+)
 from console.snapshot import Snapshot, WorldKind
+from console.status import WORLD_LABELS
 from console.workbench import Workbench
 from core.config import Config, ConfigError, load_config, method_config
 from core.scenarios import resolve
+from core.world import World
 from trials.executor import TrialPool
 
 __all__ = ["Console", "run"]
@@ -45,8 +55,9 @@ class Console:
     Args:
         config: the configuration; ``config.console`` gives host, port, passphrase
             and render rate.
-        world: ``"sim"`` or ``"hw"`` (falls back to the simulator, and says so,
-            while the hardware world is unavailable).
+        world: ``"sim"``, ``"hil"`` or ``"hw"`` (falls back to the simulator, and
+            says so, while the hardware world is unavailable; :func:`run` refuses to
+            start instead).
         scenario: ``paper``, ``random`` or a TOML file.
         seed: seed of the random scenario and of the simulator.
         world_factory: builds the world (tests may inject one).
@@ -59,6 +70,8 @@ class Console:
             live run's controls are left out then.
         access: who may steer (tests pass one with their own clock); default: every
             browser on a loopback bind, else those that enter ``console.passphrase``.
+        record: record every run into ``console.runs_dir`` (:mod:`console.recorder`).
+        log_file: record every run to this file as well (``--log``; ``.mcap`` is MCAP).
 
     Raises:
         ConfigError: listening beyond loopback without a passphrase.
@@ -78,6 +91,8 @@ class Console:
         replay: ReplayLog | None = None,
         pool: TrialPool | None = None,
         access: Access | None = None,
+        record: bool = True,
+        log_file: str | None = None,
     ) -> None:
         cc = config.console
         loopback = is_loopback(cc.host)
@@ -90,8 +105,15 @@ class Console:
         self.config = config
         # the session first: it is started only once the GUI is built, so if building it
         # fails there is no thread yet (closing a session never started is harmless)
+        self.runs = RunsFolder(cc.runs_dir, cc.runs_keep, cc.runs_max_mb) if record else None
         self.session = Session(
-            config, world=world, scenario=scenario, seed=seed, world_factory=world_factory
+            config,
+            world=world,
+            scenario=scenario,
+            seed=seed,
+            world_factory=world_factory,
+            runs=self.runs,
+            log_file=log_file,
         )
         self.server = ConsoleServer(host=cc.host, port=cc.port, label="boxfish", verbose=verbose)
         self.pool = pool
@@ -123,7 +145,8 @@ class Console:
             access=self.access,
             live_controls=replay is None,
         )
-        self.replay = ReplayControls(self.server, self.panel, config, log=replay)
+        self.replay = ReplayControls(self.server, self.panel, config, log=replay, runs=self.runs)
+        self.manual = ManualControls(self.server, self.panel, self.session)
         self.hwview = HardwareView(
             self.server, self.session, self.panel, self.scene, config, config_path=config_path
         )
@@ -182,6 +205,7 @@ class Console:
                 drawn = self.scene.draw(snap)
                 self.panel.update(snap)
                 self.replay.update()
+                self.manual.update(self.session.latest)
                 self.workbench.update(snap)
                 self.hwview.update(snap)
                 if drawn:
@@ -200,6 +224,7 @@ class Console:
         self._stop.set()
         self.session.close()  # the fish first: nothing below may delay their stop
         self.replay.close()
+        self.manual.close()
         self.workbench.close()
         self._render_thread.join(2.0)
         self.server.stop()
@@ -238,9 +263,19 @@ def run(args: argparse.Namespace) -> int:
     scenario = args.scenario or "paper"
     seed = int(args.seed or 0)
     resolve(scenario, config, seed)  # a bad scenario is a one-line error, before binding
-    world: WorldKind = "hw" if args.world == "hw" and replay is None else "sim"
-    if world == "hw" and not hardware_available():
-        print("boxfish console: hardware world unavailable (hw.tank does not import)")
+    world: WorldKind = "sim"
+    if replay is None and args.world == "hil":
+        world = "hil"
+    elif replay is None and args.world == "hw":
+        world = "hw"
+    if world != "sim" and not hardware_available():
+        # asked for the camera and radio code, the simulator would be a silent swap
+        print(
+            f"boxfish console: --world {world}: the hardware world is unavailable "
+            "(hw.tank does not import)",
+            file=sys.stderr,
+        )
+        return 2
     if args.preset:
         from core.presets import apply_preset
 
@@ -261,27 +296,41 @@ def run(args: argparse.Namespace) -> int:
     interrupts = _Interrupts()
     previous = {sig: signal.signal(sig, interrupts) for sig in (signal.SIGINT, signal.SIGTERM)}
     console: Console | None = None
+    opened: list[World] = []
     try:
+        if world == "hw":
+            # opened before serving: a tank that cannot be opened (no camera, no radio
+            # port, no calibration) is one line and exit 2, never the simulator instead
+            try:
+                opened.append(default_world_factory("hw", config, seed))
+            except (RuntimeError, ValueError, OSError) as e:  # HardwareError, ConfigError
+                print(
+                    f"boxfish console: --world hw: the tank cannot be opened: {_device_error(e)}",
+                    file=sys.stderr,
+                )
+                return 2
         console = Console(
             config,
             world=world,
             scenario=scenario,
             seed=seed,
-            world_factory=default_world_factory,
+            world_factory=_handing_over(opened),
             preset=args.preset or None,
             config_path=args.config,
             replay=replay,
             pool=pool,
+            record=replay is None,
+            log_file=getattr(args, "log", None) or None,
         )
         if console.port != cc.port:
             print(f"boxfish console: port {cc.port} was busy, using {console.port}")
-        if world == "hw" and not interrupts.count:
+        if world != "sim" and not interrupts.count:
             snap = _first_decision(console, interrupts, timeout=30.0)
             if snap.decision is None and not snap.error and not interrupts.count:
-                print("boxfish console: the hardware world has not answered in 30 s")
-            elif snap.world_kind != "hw":
-                why = snap.error or "hardware world unavailable"
-                print(f"boxfish console: {why}; on the simulator")
+                print(f"boxfish console: the {WORLD_LABELS[world]} world has not answered in 30 s")
+            elif snap.decision is None and snap.error:
+                print(f"boxfish console: --world {world}: {snap.error}", file=sys.stderr)
+                return 2
         if not interrupts.count:
             print(f"boxfish console: {console.url}  ({access}; Ctrl-C to quit)", flush=True)
         while not interrupts.count:
@@ -295,9 +344,23 @@ def run(args: argparse.Namespace) -> int:
             console.close()
         elif pool is not None:
             pool.close()
+        for unused in opened:  # the tank opened for a console that never took it
+            unused.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def _handing_over(opened: list[World]) -> WorldFactory:
+    """The default world factory, except that the first tank asked for is the one
+    :func:`run` opened already (taken out of ``opened``)."""
+
+    def factory(kind: WorldKind, config: Config, seed: int) -> World:
+        if kind == "hw" and opened:
+            return opened.pop()
+        return default_world_factory(kind, config, seed)
+
+    return factory
 
 
 class _Interrupts:

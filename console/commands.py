@@ -9,8 +9,10 @@ ticks, in order.
 Public names: :class:`Start`, :class:`Pause`, :class:`Step`, :class:`Reset`,
 :class:`SetSpeed`, :class:`SetGoal`, :class:`SetPose`, :class:`StopAll`,
 :class:`SelectWorld`, :class:`SetFuzzy`, the camera commands (:class:`SetHsv`,
-:class:`SetVisionMode`, :class:`SetCorners`, :class:`SaveCamera`), the :data:`Command`
-union, :data:`HSV_NAMES` and :func:`vision_value`.
+:class:`SetVisionMode`, :class:`SetCorners`, :class:`SaveCamera`), manual override
+(:class:`TakeOver`, :class:`Release`, :class:`ManualDrive`, :class:`Heartbeat`,
+:class:`OperatorGone`), the :data:`Command` union, :class:`Origin` (who sent one),
+:data:`HSV_NAMES` and :func:`vision_value`.
 """
 
 from __future__ import annotations
@@ -26,9 +28,15 @@ from core.geometry import Pose
 from core.world import PoseTarget
 
 __all__ = [
+    "CONSOLE",
     "HSV_NAMES",
     "Command",
+    "Heartbeat",
+    "ManualDrive",
+    "OperatorGone",
+    "Origin",
     "Pause",
+    "Release",
     "Reset",
     "SaveCamera",
     "SelectWorld",
@@ -43,6 +51,7 @@ __all__ = [
     "Start",
     "Step",
     "StopAll",
+    "TakeOver",
     "vision_value",
 ]
 
@@ -126,6 +135,57 @@ class SetControl:
     trials that follow (the session's configuration changes too)."""
 
     control: ControlConfig
+
+
+@dataclass(frozen=True, slots=True)
+class TakeOver:
+    """Steer fish ``fish`` by hand from now on (it starts stopped: gears 0 and 7); the
+    controller keeps deciding for the other fish, around this one."""
+
+    fish: int
+
+
+@dataclass(frozen=True, slots=True)
+class Release:
+    """Give fish ``fish`` back to the controller, which picks up from its pose."""
+
+    fish: int
+
+
+@dataclass(frozen=True, slots=True)
+class ManualDrive:
+    """What the hand-steered fish is told: a speed gear 0-15 and a direction gear 0-14
+    (7 straight), mapped to a motion command through the one gear mapping
+    (:mod:`hw.gears`) and sent as the controller's commands are."""
+
+    fish: int
+    speed_gear: int
+    direction_gear: int
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """The operator's browser answered a ping: its hand-steered fish may go on."""
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorGone:
+    """The operator's browser is gone: every fish it steers by hand is stopped."""
+
+    reason: str = "the operator's browser disconnected"
+
+
+@dataclass(frozen=True, slots=True)
+class Origin:
+    """Who sent a command: the browser's client id (None: the console itself) and how
+    the recording names them (``operator 127.0.0.1``)."""
+
+    client_id: int | None
+    name: str
+
+
+CONSOLE = Origin(None, "console")
+"""Commands the console makes itself (at start, at exit, from a script)."""
 
 
 HSV_NAMES = (
@@ -216,6 +276,11 @@ Command = (
     | SetVisionMode
     | SetCorners
     | SaveCamera
+    | TakeOver
+    | Release
+    | ManualDrive
+    | Heartbeat
+    | OperatorGone
 )
 
 

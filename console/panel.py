@@ -37,9 +37,11 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from console.access import Access, ConsoleServer, OperatorGate, refuse
+from console.access import Access, ConsoleServer, OperatorGate, masked_input_html, refuse
 from console.commands import (
+    CONSOLE,
     Command,
+    Origin,
     Pause,
     Reset,
     SelectWorld,
@@ -50,6 +52,8 @@ from console.commands import (
     Step,
     StopAll,
 )
+from console.export import ExportError, export_name, plots_csv, plots_png, top_view_png
+from console.legend import legend_html
 from console.scene import (
     LAYER_DEFAULTS_OPERATOR,
     LAYER_DEFAULTS_VISITOR,
@@ -58,15 +62,28 @@ from console.scene import (
     TankScene,
 )
 from console.session import Session
+from console.shortcuts import add_shortcuts
 from console.snapshot import SITUATION_CODES, RunState, Snapshot, Speed
-from console.status import WORLD_LABELS, css_hex, status_html, telemetry_plots
+from console.status import (
+    WORLD_KINDS,
+    WORLD_LABELS,
+    css_hex,
+    status_html,
+    telemetry_plots,
+    world_options,
+)
 from core.config import Config
 from core.geometry import Pose
 
 __all__ = ["Panel"]
 
+EXPORTS: tuple[str, ...] = ("Top view PNG", "Plots PNG", "Plots CSV")
+"""The View folder's export buttons (:mod:`console.export`)."""
+
 logger = logging.getLogger(__name__)
 
+PANEL_WIDTH_PX = 340
+"""The docked panel's width [px] (the Fuzzy tab's wide workbench widens one browser's)."""
 SCENARIOS: tuple[str, ...] = ("paper", "random")
 MAX_SEED = 2**31 - 1
 
@@ -101,11 +118,16 @@ class _AccessWidgets:
 
 @dataclass(frozen=True, slots=True)
 class _ViewWidgets:
-    """Everyone's "View (this browser only)" folder: top view and layer checkboxes."""
+    """Everyone's "View (this browser only)" folder: top view and its lock, layer
+    checkboxes, the legend and the export buttons."""
 
     folder: viser.GuiFolderHandle
     top: viser.GuiButtonHandle
+    lock: viser.GuiCheckboxHandle
     layers: dict[str, viser.GuiCheckboxHandle]
+    legend: viser.GuiCheckboxHandle
+    legend_text: viser.GuiHtmlHandle
+    export: viser.GuiButtonGroupHandle
 
 
 @dataclass
@@ -198,7 +220,7 @@ class Panel:
         )
         gui.set_panel_label("boxfish · operator console")
         gui.main_panel.dock_right()
-        gui.main_panel.set_width(340)
+        gui.main_panel.set_width(PANEL_WIDTH_PX)
         self.tabs = gui.add_tab_group()
         self.run_tab = self.tabs.add_tab("Run", icon=viser.Icon.PLAYER_PLAY)
         self.fuzzy_tab = self.tabs.add_tab("Fuzzy", icon=viser.Icon.STACK_2)
@@ -417,9 +439,16 @@ class Panel:
 
     def _build_view(self, view: _ClientView) -> None:
         gui = view.client.gui
+        operator = self.access.is_operator(view.client.client_id)
         folder = gui.add_folder("View (this browser only)", order=80, expand_by_default=True)
         with folder:
             top = gui.add_button("Top view", icon=viser.Icon.FOCUS_CENTERED, order=80.0)
+            lock = gui.add_checkbox(
+                "Lock top view",
+                self.scene.top_view_locked(view.client.client_id),
+                hint="Keep the camera straight above the tank (pan and zoom still work)",
+                order=80.1,
+            )
             boxes = {
                 layer: gui.add_checkbox(
                     layer.capitalize(),
@@ -429,12 +458,59 @@ class Panel:
                 )
                 for k, layer in enumerate(LAYERS)
             }
-        view.view = _ViewWidgets(folder=folder, top=top, layers=boxes)
+            # a visitor comes to see the method: the legend is on for them at first
+            legend = gui.add_checkbox(
+                "Legend", not operator, hint="What each mark and colour means", order=88.0
+            )
+            legend_text = gui.add_html(legend_html(), order=88.1, visible=not operator)
+            export = gui.add_button_group(
+                "Export", EXPORTS, hint="Download the top view or the plots", order=89.0
+            )
+        view.view = _ViewWidgets(
+            folder=folder,
+            top=top,
+            lock=lock,
+            layers=boxes,
+            legend=legend,
+            legend_text=legend_text,
+            export=export,
+        )
+        if operator:
+            add_shortcuts(self, view.client)
 
         @top.on_click
         def _(event: viser.GuiEvent) -> None:
             if event.client is not None:
                 self.scene.fit_camera(event.client)
+
+        @lock.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                self.scene.lock_top_view(event.client, bool(event.target.value))
+
+        @legend.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                legend_text.visible = bool(event.target.value)
+
+        @export.on_click
+        def _(event: viser.GuiEvent) -> None:
+            client = event.client
+            if client is None:
+                return
+            snap = self.session.latest
+            what = str(event.target.value)
+            try:
+                if what == EXPORTS[0]:
+                    name, data = export_name(snap, "top", "png"), top_view_png(snap, self.config)
+                elif what == EXPORTS[1]:
+                    name, data = export_name(snap, "plots", "png"), plots_png(snap)
+                else:
+                    name, data = export_name(snap, "plots", "csv"), plots_csv(snap)
+            except ExportError as e:
+                refuse(client, str(e))
+                return
+            client.send_file_download(name, data, save_immediately=True)
 
         for layer, box in boxes.items():
 
@@ -456,6 +532,7 @@ class Panel:
         folder = gui.add_folder("Operator access", order=11, expand_by_default=False)
         with folder:
             text = gui.add_text("Passphrase", "", hint="Ask the lab operator", order=11.1)
+            gui.add_html(masked_input_html(text), order=11.15)  # shown as discs, typed as text
             unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN, order=11.2)
         view.access = _AccessWidgets(banner=banner, folder=folder, passphrase=text, unlock=unlock)
 
@@ -475,6 +552,7 @@ class Panel:
                     view.access = None
                 with self.in_run_tab():
                     self._build_controls(view)
+                add_shortcuts(self, client)
                 self._operator_hooks(client)
                 client.add_notification(
                     "Controls unlocked",
@@ -558,14 +636,11 @@ class Panel:
             reset = gui.add_button(
                 "Reset", icon=viser.Icon.REFRESH, hint="Start over from the scenario", order=70.3
             )
-            world_options = (
-                WORLD_LABELS["sim"],
-                WORLD_LABELS["hw"] if snap.hw_available else "Hardware (unavailable)",
-            )
+            worlds = world_options(snap.hw_available)
             world = gui.add_dropdown(
                 "World",
-                world_options,
-                initial_value=world_options[0 if snap.world_kind == "sim" else 1],
+                worlds,
+                initial_value=worlds[WORLD_KINDS.index(snap.world_kind)],
                 order=70.4,
             )
             gui.add_markdown(
@@ -662,8 +737,9 @@ class Panel:
             if event.client is None:
                 return
             value = str(event.target.value)
-            kind = "sim" if value == WORLD_LABELS["sim"] else "hw"
-            if kind == "hw" and not self.session.latest.hw_available:
+            options = tuple(event.target.options)
+            kind = WORLD_KINDS[options.index(value)] if value in options else "sim"
+            if kind != "sim" and not self.session.latest.hw_available:
                 refuse(event.client, "Hardware world unavailable: staying on the simulator.")
                 event.target.value = WORLD_LABELS["sim"]
                 return
@@ -707,8 +783,15 @@ class Panel:
         if self.hold is not None and not isinstance(command, StopAll):
             if self.hold(command, client):
                 return False
-        self.session.submit(command)
+        self.session.submit(command, self.origin(client_id))
         return True
+
+    def origin(self, client_id: int | None) -> Origin:
+        """Who a browser is, as the run's recording names them (``operator ADDRESS``)."""
+        if client_id is None:
+            return CONSOLE
+        address = self._remote_address(client_id) or f"client {client_id}"
+        return Origin(client_id, f"operator {address}")
 
     @property
     def refused(self) -> list[tuple[int | None, str]]:
@@ -766,7 +849,7 @@ class Panel:
         if view.last_world != world:
             view.last_world = world
             options = tuple(controls.world.options)
-            label = options[0] if snap.world_kind == "sim" else options[-1]
+            label = options[WORLD_KINDS.index(snap.world_kind)]
             if controls.world.value != label:
                 controls.world.value = label
 

@@ -54,7 +54,7 @@ from core.config import Config
 from core.decision import Decision
 from core.geometry import Pose
 from core.world import STOP, ControllerFactory
-from trials.log import LOG_VERSION, LogError, LoggedTick, read_log
+from trials.log import LOG_VERSION, LogError, LoggedAction, LoggedTick, read_log
 from trials.redecide import Mismatch, redecide
 
 __all__ = [
@@ -62,6 +62,7 @@ __all__ = [
     "REPLAY_SPEEDS",
     "ReplayCommand",
     "ReplayError",
+    "ReplayEvent",
     "ReplayLeave",
     "ReplayLog",
     "ReplayOpen",
@@ -89,6 +90,21 @@ class ReplayError(ValueError):
 # ----------------------------------------------------------------------- the log
 
 
+@dataclass(frozen=True, slots=True)
+class ReplayEvent:
+    """A moment of a replay to jump to.
+
+    Attributes:
+        time_s: its log time [s].
+        kind: ``"action"`` (an operator's) or ``"situation"`` (a fish's changed).
+        text: one line for the list (starts with the time).
+    """
+
+    time_s: float
+    kind: str
+    text: str
+
+
 @dataclass(frozen=True, eq=False)
 class ReplayLog:
     """A trial log read back, its decisions recomputed and checked.
@@ -104,6 +120,10 @@ class ReplayLog:
         result: the log's result record, or None when the run did not finish.
         notes: what the reader skipped or could not find (an incomplete last line,
             no result line).
+        actions: the operators' actions a console recording logged (none in a
+            ``boxfish trial`` log).
+        world: the world it was recorded on (``sim``, ``hil``, ``hw``), when the log
+            says (console recordings do), else None.
     """
 
     path: str
@@ -115,6 +135,29 @@ class ReplayLog:
     mismatches: tuple[Mismatch, ...]
     result: Mapping[str, Any] | None
     notes: tuple[str, ...] = ()
+    actions: tuple[LoggedAction, ...] = ()
+    world: str | None = None
+
+    @property
+    def events(self) -> tuple[ReplayEvent, ...]:
+        """What a replay can jump to, in time order: every operator action and every
+        change of a fish's situation (and of who steers it: MANUAL)."""
+        out = [ReplayEvent(a.time_s, "action", a.describe()) for a in self.actions]
+        before: tuple[str, ...] | None = None
+        for tick in self.ticks:
+            now = tuple("MANUAL" if f.manual else f.situation.value for f in tick.fish)
+            if before is not None and now != before:
+                changes = [
+                    f"fish {i} {a} → {b}" for i, (a, b) in enumerate(zip(before, now)) if a != b
+                ]
+                out.append(
+                    ReplayEvent(
+                        tick.time_s, "situation", f"{tick.time_s:.1f} s  " + ", ".join(changes)
+                    )
+                )
+            before = now
+        out.sort(key=lambda e: e.time_s)
+        return tuple(out)
 
     @property
     def name(self) -> str:
@@ -318,6 +361,8 @@ def load_replay(
         mismatches=run.mismatches,
         result=log.result,
         notes=log.notes,
+        actions=log.actions,
+        world=log.header.get("world") if isinstance(log.header.get("world"), str) else None,
     )
     # the tables snapshots are cut from, built here rather than on the player's thread
     _ = (replay._times, replay._window_start, replay._by_tick)

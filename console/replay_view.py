@@ -19,14 +19,17 @@ from dataclasses import dataclass
 from typing import TypeAlias
 
 import viser
+from viser._messages import GuiSliderMark  # (viser exports the type only here)
 
 from console.access import refuse
 from console.commands import Command, Pause
 from console.panel import Panel
+from console.recorder import Recording, RunsFolder
 from console.replay import (
     REPLAY_SPEEDS,
     ReplayCommand,
     Replayer,
+    ReplayEvent,
     ReplayLeave,
     ReplayLog,
     ReplayOpen,
@@ -38,12 +41,18 @@ from console.replay import (
     ReplayStep,
 )
 from console.snapshot import Snapshot, Speed
+from console.status import WORLD_KINDS, WORLD_LABELS
 from core.config import Config
 from core.world import ControllerFactory
 
 __all__ = ["ReplayControls", "report_html"]
 
 logger = logging.getLogger(__name__)
+
+NO_RECORDINGS = "(no recordings yet)"
+NO_JUMP: str = "(jump to an action or a situation change)"
+MAX_MARKS = 200
+"""At most this many operator actions are marked on the timeline slider."""
 
 _PlayerWidget: TypeAlias = (
     viser.GuiButtonHandle | viser.GuiDropdownHandle[str] | viser.GuiSliderHandle[float]
@@ -68,6 +77,14 @@ class _Operator:
     """Back to live (shown only on a console with a live run)."""
     path: viser.GuiTextHandle
     open: viser.GuiButtonHandle
+    recordings: viser.GuiDropdownHandle[str]
+    """The runs folder's recordings, newest first (:class:`console.recorder.RunsFolder`)."""
+    refresh: viser.GuiButtonHandle
+    open_recording: viser.GuiButtonHandle
+    jump: viser.GuiDropdownHandle[str]
+    """The replay's operator actions and situation changes, to jump to."""
+    listed: tuple[Recording, ...] = ()
+    events: tuple[ReplayEvent, ...] = ()
     last_key: tuple[bool, bool, Speed, ReplayLog | None] | None = None
     last_log: ReplayLog | None = None
     last_slider_s: float = 0.0
@@ -77,7 +94,16 @@ class _Operator:
     @property
     def shown(self) -> tuple[_PlayerWidget, ...]:
         """The widgets that exist only while a replay is shown."""
-        return (self.play, self.pause, self.speed, self.slider, self.back, self.forward, self.live)
+        return (
+            self.play,
+            self.pause,
+            self.speed,
+            self.slider,
+            self.back,
+            self.forward,
+            self.live,
+            self.jump,
+        )
 
 
 class ReplayControls:
@@ -89,8 +115,9 @@ class ReplayControls:
             replay pauses the live run through it).
         config: the console's configuration.
         log: a replay to show from the start (``--replay``): the console has no live
-            run then. None: start live; operators open logs by path.
+            run then. None: start live; operators open recordings or logs by path.
         controller_factory: re-decides logs opened later.
+        runs: the folder of the console's recordings, listed for operators to open.
     """
 
     def __init__(
@@ -101,8 +128,12 @@ class ReplayControls:
         *,
         log: ReplayLog | None = None,
         controller_factory: ControllerFactory | None = None,
+        runs: RunsFolder | None = None,
     ) -> None:
         self.server = server
+        self.runs = runs
+        self._listing: tuple[Recording, ...] = ()
+        self._listing_key: object = None
         self.panel = panel
         self.config = config
         self.live = log is None
@@ -144,7 +175,10 @@ class ReplayControls:
 
         The scene and the panel skip a snapshot whose ``seq`` they have drawn, and the
         two sources count separately; from the first switch on, every snapshot shown
-        is renumbered from one counter that only goes up. Render thread only.
+        is renumbered from one counter that only goes up, and a replayed one carries
+        the log's name and the world it was recorded on, when the log says
+        (:attr:`Snapshot.replay_of <console.snapshot.Snapshot.replay_of>`).
+        Render thread only.
         """
         st = self.replayer.latest
         src = st.snapshot if st.snapshot is not None else live
@@ -156,7 +190,14 @@ class ReplayControls:
         if src is not self._last_src or self._last_out is None:
             self._last_src = src
             self._out_seq += 1
-            self._last_out = dataclasses.replace(src, seq=self._out_seq)
+            # a replayed snapshot names its log: the header says what is shown
+            of = None
+            if src is not live and st.log is not None:
+                of = st.log.name
+                recorded = [WORLD_LABELS[k] for k in WORLD_KINDS if k == st.log.world]
+                if recorded:  # the log says which world it was recorded on
+                    of += f" (recorded on {recorded[0]})"
+            self._last_out = dataclasses.replace(src, seq=self._out_seq, replay_of=of)
         return self._last_out
 
     # --- live commands while a replay is shown ------------------------------------
@@ -220,10 +261,30 @@ class ReplayControls:
                 visible=self.live,
                 order=20.7,
             )
+            jump: viser.GuiDropdownHandle[str] = gui.add_dropdown(
+                "Jump to",
+                (NO_JUMP,),
+                hint="An operator action or a change of situation: the replay goes there",
+                order=20.65,
+            )
+            recordings = gui.add_dropdown(
+                "Recording",
+                self._recording_options(),
+                hint="Every run this console recorded (date · scenario · world · outcome · "
+                "duration), newest first",
+                order=20.75,
+            )
+            open_recording = gui.add_button(
+                "Open recording",
+                icon=viser.Icon.PLAYER_PLAY,
+                hint="Pauses the live run and replays the recording",
+                order=20.76,
+            )
+            refresh = gui.add_button("Refresh list", icon=viser.Icon.REFRESH, order=20.77)
             path = gui.add_text(
                 "Log file",
                 log.path if log is not None else "",
-                hint="A boxfish trial --log file on the console's machine",
+                hint="Or any boxfish trial --log file on the console's machine",
                 order=20.8,
             )
             open_ = gui.add_button(
@@ -244,6 +305,11 @@ class ReplayControls:
             live=live,
             path=path,
             open=open_,
+            recordings=recordings,
+            refresh=refresh,
+            open_recording=open_recording,
+            jump=jump,
+            listed=self._listing,
             last_log=log,
         )
         buttons: tuple[tuple[viser.GuiButtonHandle, ReplayCommand, str], ...] = (
@@ -283,6 +349,31 @@ class ReplayControls:
             op.seek_wall = time.monotonic()
             self._send(event, ReplaySeek(t), "scrub the replay")
 
+        @op.refresh.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self._refresh_listing(force=True)
+
+        @op.open_recording.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            label = str(op.recordings.value)
+            chosen = [r for r in op.listed if r.label() == label]
+            if not chosen:
+                refuse(event.client, "No recording chosen (the list is empty, or refresh it).")
+                return
+            self._open(event, chosen[0].path)
+
+        @op.jump.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            text = str(event.target.value)
+            hit = [e for e in op.events if e.text == text]
+            if hit:
+                op.seek_wall = time.monotonic()
+                self._send(event, ReplaySeek(hit[0].time_s), "jump in the replay")
+
         @op.open.on_click
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
@@ -291,19 +382,52 @@ class ReplayControls:
             if not path:
                 refuse(event.client, "Give the path of a log (boxfish trial --log FILE).")
                 return
-            if not self.panel.gate.allow(event.client_id, "open a replay", client=event.client):
-                return
-            # the live run must not go on unseen while the replay is shown
-            self.panel.submit(event.client_id, Pause(), client=event.client)
-            with self._ops_lock:
-                self._request_n += 1
-                request = self._request_n
-                self._requests[request] = event.client
-            self.replayer.submit(ReplayOpen(path, request))
+            self._open(event, path)
 
         with self._ops_lock:
             self._ops[client.client_id] = op
         self._sync_operator(op, st, force=True)
+
+    def _open(self, event: viser.GuiEvent, path: str) -> None:
+        """Open ``path`` for an operator: the gate, then pause the live run and load it."""
+        if event.client is None:
+            return
+        if not self.panel.gate.allow(event.client_id, "open a replay", client=event.client):
+            return
+        # the live run must not go on unseen while the replay is shown
+        self.panel.submit(event.client_id, Pause(), client=event.client)
+        with self._ops_lock:
+            self._request_n += 1
+            request = self._request_n
+            self._requests[request] = event.client
+        self.replayer.submit(ReplayOpen(path, request))
+
+    # --- the recordings list ----------------------------------------------------------
+    def _recording_options(self) -> tuple[str, ...]:
+        labels = tuple(r.label() for r in self._listing)
+        return labels or (NO_RECORDINGS,)
+
+    def _refresh_listing(self, *, force: bool = False) -> None:
+        """Read the runs folder again (at start, after each recorded run ends, and on
+        Refresh list) and give every operator's list the new entries."""
+        if self.runs is None:
+            return
+        rec = self.panel.session.latest.recording
+        key = (rec.path, rec.closed) if rec is not None else None
+        if not force and key == self._listing_key:
+            return
+        self._listing_key = key
+        self._listing = tuple(self.runs.list())
+        options = self._recording_options()
+        with self._ops_lock:
+            ops = list(self._ops.values())
+        for op in ops:
+            op.listed = self._listing
+            if tuple(op.recordings.options) != options:
+                current = str(op.recordings.value)
+                op.recordings.options = options
+                if current in options:
+                    op.recordings.value = current
 
     @staticmethod
     def _range(log: ReplayLog | None) -> tuple[float, float, float]:
@@ -329,6 +453,15 @@ class ReplayControls:
             op.slider.min = t0
             op.slider.max = t1
             op.path.value = st.log.path
+            # the timeline: operator actions as marks on the slider, and everything
+            # (actions and situation changes) in the jump list
+            op.events = st.log.events
+            acts = [e for e in op.events if e.kind == "action"][:MAX_MARKS]
+            # (viser sets a slider's marks only at creation: its private prop, synced
+            # like the public ones)
+            op.slider._marks = tuple(GuiSliderMark(e.time_s, None) for e in acts) or None
+            op.jump.options = (NO_JUMP,) + tuple(e.text for e in op.events)
+            op.jump.value = NO_JUMP
         if st.log is not None and time.monotonic() - op.seek_wall > 0.6:
             t = st.time_s
             if force or abs(t - op.last_slider_s) > 1e-6:
@@ -341,6 +474,7 @@ class ReplayControls:
         Call it every render tick."""
         st = self.replayer.latest
         self._update_report(st)
+        self._refresh_listing()
         if st.answer is not None and st.answer[0] > self._answered:
             request, ok, text = st.answer
             self._answered = request

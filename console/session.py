@@ -35,9 +35,11 @@ from __future__ import annotations
 import collections
 import dataclasses
 import importlib
+import json
 import logging
 import math
 import queue
+import re
 import threading
 import time
 import traceback
@@ -47,8 +49,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from console.commands import (
+    CONSOLE,
     Command,
+    Heartbeat,
+    ManualDrive,
+    OperatorGone,
+    Origin,
     Pause,
+    Release,
     Reset,
     SaveCamera,
     SelectWorld,
@@ -63,12 +71,16 @@ from console.commands import (
     Start,
     Step,
     StopAll,
+    TakeOver,
     vision_value,
 )
+from console.recorder import Recorder, RunsFolder
 from console.snapshot import (
     SITUATION_CODES,
     TELEMETRY_WINDOW_S,
     CameraState,
+    ManualState,
+    RecordingState,
     RunState,
     Snapshot,
     Speed,
@@ -76,7 +88,7 @@ from console.snapshot import (
     Trails,
     WorldKind,
 )
-from core.config import Config, ConfigError
+from core.config import Config, ConfigError, config_to_dict
 from core.controller import box_theta
 from core.decision import Decision
 from core.geometry import Pose
@@ -95,8 +107,9 @@ from core.world import (
     World,
 )
 from hw.capabilities import HasCamera
-from hw.gears import Gears, to_gears
+from hw.gears import STRAIGHT, Gears, steady_values, to_gears
 from trials.episode import Episode, Outcome, default_controller
+from trials.log import RecordWriter, open_writer
 from trials.results import TrialResult
 
 if TYPE_CHECKING:
@@ -120,6 +133,18 @@ TICK_TIMES_KEPT = 20000
 """How many of the latest step durations :meth:`Session.tick_times_ms` keeps."""
 
 # ------------------------------------------------------------------------ helpers
+
+
+@dataclasses.dataclass
+class _Manual:
+    """A fish steered by hand, as the session thread keeps it."""
+
+    owner: int | None
+    speed_gear: int = 0
+    direction_gear: int = STRAIGHT
+    heard: float = 0.0
+    """When input or the owner's ping answer last arrived [s, session clock]."""
+    stopped: str = ""
 
 
 class _Flush:
@@ -177,12 +202,17 @@ WorldFactory = Callable[[WorldKind, Config, int], World]
 
 
 def default_world_factory(kind: WorldKind, config: Config, seed: int) -> World:
-    """The simulator, or the tank when ``kind == "hw"`` and ``hw.tank`` exists."""
+    """The simulator, the hardware-in-the-loop world (``"hil"``: :class:`hw.hil.HilWorld`,
+    seeded with ``seed``) or the tank (``"hw"``)."""
+    # imported here: the simulator alone need not load the camera stack
     if kind == "hw":
-        # imported here: the simulator alone need not load the camera stack
         from hw.tank import TankWorld
 
         return TankWorld(config)
+    if kind == "hil":
+        from hw.hil import HilWorld
+
+        return HilWorld(config, seed=seed)
     from hw.sim.world import SimWorld
 
     return SimWorld(config, seed=seed)
@@ -207,19 +237,74 @@ def _device_error(e: BaseException) -> str:
 # ------------------------------------------------------------------------ session
 
 
+def _action_of(cmd: Command) -> tuple[str, dict[str, Any]] | None:
+    """What the recording says of an operator's command: its kind and data (None for
+    the browsers' heartbeats)."""
+    if isinstance(cmd, Heartbeat):
+        return None
+    if isinstance(cmd, SetGoal):
+        return "goal", {"x": cmd.x, "y": cmd.y, "text": f"({cmd.x:.2f}, {cmd.y:.2f}) m"}
+    if isinstance(cmd, SetPose):
+        p = cmd.pose
+        what = "box" if cmd.target == "box" else f"fish {cmd.target}"
+        return "drag", {
+            "target": cmd.target,
+            "pose": [p.x, p.y, p.heading],
+            "text": f"{what} to ({p.x:.2f}, {p.y:.2f}) m",
+        }
+    if isinstance(cmd, SetFuzzy | SetControl):
+        detail: dict[str, Any] = {}
+        if isinstance(cmd, SetFuzzy):
+            for name, fc in (("sync", cmd.sync), ("push", cmd.push)):
+                if fc is not None:
+                    detail[name] = config_to_dict(fc.spec)
+            return "fuzzy", {**detail, "text": " and ".join(detail) + " sets"}
+        return "gains", {"control": config_to_dict(cmd.control)}
+    if isinstance(cmd, StopAll):
+        return "stop", {"reason": cmd.reason, "text": cmd.reason}
+    if isinstance(cmd, ManualDrive):
+        return "manual", {
+            "fish": cmd.fish,
+            "speed_gear": cmd.speed_gear,
+            "direction_gear": cmd.direction_gear,
+            "text": f"fish {cmd.fish} gears {cmd.speed_gear}/{cmd.direction_gear}",
+        }
+    if isinstance(cmd, TakeOver | Release):
+        kind = "take over" if isinstance(cmd, TakeOver) else "release"
+        return kind, {"fish": cmd.fish, "text": f"fish {cmd.fish}"}
+    if isinstance(cmd, OperatorGone):
+        return "operator gone", {"text": cmd.reason}
+    name = type(cmd).__name__
+    detail = {}
+    for f in dataclasses.fields(cmd):
+        v = getattr(cmd, f.name)
+        detail[f.name] = v.value if hasattr(v, "value") else v
+    try:
+        json.dumps(detail)
+    except (TypeError, ValueError):
+        detail = {"text": repr(cmd)[:200]}
+    return re.sub(r"(?<!^)(?=[A-Z])", " ", name).lower(), detail
+
+
 class Session:
     """Owns the world and the controller; runs them on its own thread.
 
     Args:
         config: the configuration (validated).
-        world: ``"sim"`` or ``"hw"``; an unavailable hardware world falls back to
-            the simulator and says so in the snapshot.
+        world: ``"sim"``, ``"hil"`` or ``"hw"``; an unavailable tank falls back to
+            the simulator and says so in the snapshot (``boxfish console`` refuses to
+            start instead).
         scenario: ``paper``, ``random`` or a TOML file.
         seed: seed of the random scenario and of the simulator.
         world_factory: builds a world (tests inject their own).
         controller_factory: builds a controller.
         clock: the wall clock that paces the world at 1x-10x [s] (tests pass one they
             move by hand); :meth:`wait_for` and :meth:`flush` time out on the real one.
+            The manual dead-man (``console.manual_timeout_s``) counts on it too.
+        runs: where every run is recorded (:class:`console.recorder.RunsFolder`); None
+            records nothing there.
+        log_file: a file every run is recorded to as well (``boxfish console --log``;
+            ``.mcap`` writes MCAP), replaced by each new run.
     """
 
     def __init__(
@@ -232,10 +317,14 @@ class Session:
         world_factory: WorldFactory = default_world_factory,
         controller_factory: ControllerFactory = default_controller,
         clock: Callable[[], float] = time.monotonic,
+        runs: RunsFolder | None = None,
+        log_file: str | None = None,
     ) -> None:
         self.config = config
+        self._runs = runs
+        self._log_file = log_file
         self._clock = clock
-        self._queue: queue.SimpleQueue[Command | _Flush] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[tuple[Command, Origin] | _Flush] = queue.SimpleQueue()
         self._world_factory = world_factory
         self._controller_factory = controller_factory
         self._cond = threading.Condition()
@@ -278,6 +367,9 @@ class Session:
         self._flushes: list[_Flush] = []
         self._tick_ms: collections.deque[float] = collections.deque(maxlen=TICK_TIMES_KEPT)
         self._guard_reason = ""
+        self._manual: dict[int, _Manual] = {}
+        self._recorder: Recorder | None = None
+        self._recording: tuple[str, str | None] | None = None
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -313,9 +405,10 @@ class Session:
         99th percentile)."""
         return list(self._tick_ms)
 
-    def submit(self, command: Command) -> None:
-        """Queue an operator command for the session thread (never blocks)."""
-        self._queue.put(command)
+    def submit(self, command: Command, origin: Origin = CONSOLE) -> None:
+        """Queue an operator command for the session thread (never blocks); ``origin``
+        says who sent it (the run's recording logs it with each action)."""
+        self._queue.put((command, origin))
 
     def start(self) -> None:
         """Start the session thread (builds the world on it)."""
@@ -368,7 +461,7 @@ class Session:
     def close(self, timeout: float = 5.0) -> None:
         """Stop the fish, close the world and end the thread."""
         self._closing.set()
-        self._queue.put(Pause())  # wake the loop
+        self._queue.put((Pause(), CONSOLE))  # wake the loop
         if self._thread is not None:
             self._thread.join(timeout)
 
@@ -426,7 +519,9 @@ class Session:
             if isinstance(cmd, _Flush):
                 self._flushes.append(cmd)  # released once this iteration has published
             else:
-                self._guard(self._apply, cmd)
+                command, origin = cmd
+                self._note_action(command, origin)
+                self._guard(self._apply, command, origin)
                 changed = True
             try:
                 cmd = self._queue.get_nowait()
@@ -458,7 +553,9 @@ class Session:
             logger.exception("session: stopping the fish failed (%s)", reason)
 
     def _world_paced(self) -> bool:
-        """The tank's advance() waits on the real clock itself."""
+        """The tank's advance() waits on the real clock itself. (The hardware-in-the-loop
+        world runs on the simulator's clock, as in ``boxfish trial --hil``: it is paced
+        here like the simulator, at every speed the machine can keep up with.)"""
         return self._world_kind == "hw"
 
     def _pacing(self) -> tuple[int, float]:
@@ -477,7 +574,7 @@ class Session:
     def _open_world(self, kind: WorldKind, scenario: str, seed: int) -> None:
         """Build the world of ``kind`` (the new one first: if it cannot be built, the
         old one stays in charge) and reset it to ``scenario``."""
-        if kind == "hw" and not self._hw_available:
+        if kind != "sim" and not self._hw_available:  # HIL runs the tank's code too
             kind = "sim"
             self._error = "hardware world unavailable"
             self._message = "hardware world unavailable: running the simulator"
@@ -511,7 +608,9 @@ class Session:
         assert self._world is not None and self._controller is not None
         self._stop_fish("reset")
         if self._episode is not None:
-            self._episode.close()
+            self._episode.close()  # closes the recording of the run it held
+        self._closed_recording()
+        self._manual.clear()
         # a new episode each time: the config may have changed (the camera's settings)
         self._episode = Episode(self._world, self._controller, self.config, record_trace=False)
         self._obs = self._episode.reset(scen, seed)
@@ -526,6 +625,7 @@ class Session:
         self._ticks = 0
         self._guard_reason = ""
         self._success_time = None
+        self._mark_rate()
         self._commands = (STOP, STOP)
         self._tele.clear()
         self._trail.clear()
@@ -546,10 +646,14 @@ class Session:
         self._decision = self._controller.preview(self._obs)
 
     # --- commands --------------------------------------------------------------------
-    def _apply(self, cmd: Command) -> None:
+    def _apply(self, cmd: Command, origin: Origin = CONSOLE) -> None:
         world = self._world
+        if isinstance(cmd, TakeOver | Release | ManualDrive | Heartbeat | OperatorGone):
+            self._apply_manual(cmd, origin)
+            return
         if isinstance(cmd, StopAll):
             self._stop_fish(cmd.reason)
+            self._end_manual(f"STOP: {cmd.reason}")
             self._step_pending = False
             if self._state is not RunState.ERROR:
                 self._state = RunState.STOPPED
@@ -557,7 +661,7 @@ class Session:
             self._message = f"all fish stopped: {cmd.reason}"
             return
         if isinstance(cmd, SelectWorld):
-            if cmd.kind == "hw" and not self._hw_available:
+            if cmd.kind != "sim" and not self._hw_available:
                 self._error = "hardware world unavailable"
                 self._message = "hardware world unavailable"
                 return
@@ -620,6 +724,7 @@ class Session:
             self._substep = 0
             self._mark_rate()
             self._message = "running"
+            self._open_recording()
         elif isinstance(cmd, Pause):
             self._coasting = False
             if self._state is RunState.RUNNING:
@@ -637,6 +742,7 @@ class Session:
             self._substep = 0
             self._step_pending = True
             self._message = "single step"
+            self._open_recording()
         elif isinstance(cmd, SetGoal):
             goal = self._clamp_goal(cmd.x, cmd.y)
             world.set_goal(goal)
@@ -764,6 +870,155 @@ class Session:
         self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
         self._preview()
 
+    # --- manual override -------------------------------------------------------------
+    def _apply_manual(
+        self, cmd: TakeOver | Release | ManualDrive | Heartbeat | OperatorGone, origin: Origin
+    ) -> None:
+        """Take a fish over, steer it, hear its operator, give it back.
+
+        The commands are the operator's gears put through the one gear mapping
+        (:func:`hw.gears.steady_values` here, :func:`hw.gears.to_gears` on the way to
+        the radio), given to the episode in place of the controller's; the
+        controller still decides for the fish every tick, so the other one plans
+        around it and it is picked up from its pose when released.
+        """
+        now = self._clock()
+        if isinstance(cmd, Heartbeat):
+            for m in self._manual.values():
+                if m.owner == origin.client_id and origin.client_id is not None:
+                    m.heard = now
+            return
+        if isinstance(cmd, OperatorGone):
+            for i, m in self._manual.items():
+                if m.owner == origin.client_id:
+                    m.owner = None
+                    self._hold_manual(i, m, cmd.reason)
+            return
+        n_fish = 2 if self._obs is None else len(self._obs.fish)
+        if not (isinstance(cmd.fish, int) and 0 <= cmd.fish < n_fish):
+            raise ConfigError("manual.fish", f"no fish {cmd.fish!r} (0-{n_fish - 1})")
+        if isinstance(cmd, TakeOver):
+            m = self._manual.get(cmd.fish)
+            if m is None:
+                m = self._manual[cmd.fish] = _Manual(owner=origin.client_id, heard=now)
+            else:  # another operator (or the same after a reload) takes it on
+                m.owner, m.heard = origin.client_id, now
+            self._message = f"fish {cmd.fish} is steered by hand ({origin.name}); stopped"
+            m.speed_gear, m.direction_gear, m.stopped = 0, STRAIGHT, ""
+            return
+        if isinstance(cmd, Release):
+            if self._manual.pop(cmd.fish, None) is not None:
+                self._message = f"fish {cmd.fish} handed back to the controller"
+            return
+        assert isinstance(cmd, ManualDrive)
+        m = self._manual.get(cmd.fish)
+        if m is None:
+            raise ConfigError("manual", f"take fish {cmd.fish} over first")
+        if m.owner != origin.client_id:
+            raise ConfigError("manual", f"fish {cmd.fish} is steered from another browser")
+        sg, dg = cmd.speed_gear, cmd.direction_gear
+        if not (isinstance(sg, int) and 0 <= sg <= 15):
+            raise ConfigError("manual.speed_gear", f"must be 0-15, got {sg!r}")
+        if not (isinstance(dg, int) and 0 <= dg <= 14):
+            raise ConfigError("manual.direction_gear", f"must be 0-14, got {dg!r}")
+        m.speed_gear, m.direction_gear, m.heard = sg, dg, now
+        if m.stopped:
+            self._message = f"fish {cmd.fish}: manual input again"
+        m.stopped = ""
+
+    def _hold_manual(self, i: int, m: _Manual, reason: str) -> None:
+        if not m.stopped:
+            m.stopped = reason
+            self._message = f"fish {i} stopped: {reason}"
+
+    def _dead_man(self) -> None:
+        """Stop every hand-steered fish whose operator has not been heard from for
+        ``console.manual_timeout_s`` (no input, no ping answered)."""
+        limit = self.config.console.manual_timeout_s
+        now = self._clock()
+        for i, m in self._manual.items():
+            if m.owner is not None and now - m.heard > limit:
+                self._hold_manual(
+                    i, m, f"no input or heartbeat from the operator for {limit:g} s"
+                )
+
+    def _manual_commands(self) -> dict[int, MotionCommand]:
+        out = {}
+        for i, m in self._manual.items():
+            if m.stopped or m.speed_gear == 0 and m.direction_gear == STRAIGHT:
+                out[i] = STOP
+            else:
+                v, w = steady_values(Gears(m.speed_gear, m.direction_gear), self.config.fish)
+                out[i] = MotionCommand(v, w)
+        return out
+
+    def _end_manual(self, reason: str) -> None:
+        """STOP overrides manual control: every fish goes back to the controller
+        (which is stopped too); an operator takes one over again to steer it."""
+        if self._manual:
+            fish = ", ".join(str(i) for i in sorted(self._manual))
+            self._manual.clear()
+            logger.info("manual control of fish %s ended by %s", fish, reason)
+
+    # --- recording ---------------------------------------------------------------------
+    def _note_action(self, cmd: Command, origin: Origin) -> None:
+        """Log an operator's command into the run's recording (before it is applied:
+        a reset's goes into the run it ends)."""
+        rec = self._recorder
+        if rec is None:
+            return
+        action = _action_of(cmd)
+        if action is None:
+            return
+        what, detail = action
+        t = self._world.time_s if self._world is not None else 0.0
+        rec.action(t, origin.name, what, detail)
+
+    def _open_recording(self) -> None:
+        """A run starts: record it (the runs folder, and ``--log``), unless this
+        episode is recorded already."""
+        episode = self._episode
+        if episode is None or episode.log is not None:
+            return
+        if self._runs is None and self._log_file is None:
+            return
+        writers: list[RecordWriter] = []
+        path: str | None = None
+        try:
+            if self._runs is not None:
+                p = self._runs.new_path(self._scenario_name)
+                writers.append(open_writer(p, self.config))
+                path = str(p)
+                self._runs.prune(keep_also=p)
+            if self._log_file is not None:
+                writers.append(open_writer(self._log_file, self.config))
+        except OSError as e:  # a full or read-only disk must not stop the run
+            for w in writers:
+                w.close()
+            self._message = f"running, NOT recorded: {e}"
+            logger.error("session: cannot open the recording (%s)", e)
+            return
+        rec = Recorder(writers, self.config)
+        episode.attach_log(
+            rec,
+            world=self._world_kind,
+            started=time.strftime("%Y-%m-%d %H:%M:%S"),
+        )
+        self._recorder = rec
+        self._recording = (path or self._log_file or "", self._log_file)
+
+    def _closed_recording(self) -> None:
+        self._recorder = None
+        self._recording = None
+
+    def _recording_state(self) -> RecordingState | None:
+        rec, paths = self._recorder, self._recording
+        if rec is None or paths is None:
+            return None
+        return RecordingState(
+            paths[0], paths[1], rec.written, rec.dropped, rec.errors, rec.finished
+        )
+
     # --- one tick -----------------------------------------------------------------------
     def _substep_once(self, n: int) -> None:
         """One display step of the run: a control period begins (the episode judges,
@@ -773,6 +1028,9 @@ class Session:
         assert episode is not None
         period = episode.period_s
         if self._substep == 0:
+            if self._manual:
+                self._dead_man()
+            episode.set_manual(self._manual_commands())  # {} hands every fish back
             decision = episode.control()
             obs = episode.observation
             assert obs is not None  # control() observed
@@ -827,7 +1085,7 @@ class Session:
     def _start_coasting(self) -> None:
         """After a stop the simulated fish glide to rest, as real ones do: keep the
         physics (not the controller) running until they are still."""
-        if self._world_kind == "sim" and self._world is not None:
+        if self._world_kind != "hw" and self._world is not None:  # simulated water
             self._coasting = True
             self._substep = 0
             self._coast_until = self._world.time_s + COAST_LIMIT_S
@@ -916,10 +1174,15 @@ class Session:
         return (out[0], out[1])
 
     def _mark_rate(self) -> None:
+        """Measure the rate afresh from now (Start, a new speed, Reset): until the first
+        measurement there is none, not the last run's or the last speed's."""
         self._rate_wall0 = self._clock()
         self._rate_world0 = self._world.time_s if self._world is not None else 0.0
+        self._rtf = 0.0
 
     def _measure_rate(self, world_time: float) -> None:
+        if self._state is not RunState.RUNNING:
+            return  # a single step is no run: its period over the idle wall time is no rate
         wall = self._clock() - self._rate_wall0
         if wall >= 2.0:
             self._rtf = (world_time - self._rate_world0) / wall
@@ -1012,6 +1275,11 @@ class Session:
             ticks=self._ticks,
             camera=camera,
             result=self._result,
+            manual=tuple(
+                ManualState(i, m.owner, m.speed_gear, m.direction_gear, m.stopped)
+                for i, m in sorted(self._manual.items())
+            ),
+            recording=self._recording_state(),
         )
         with self._cond:
             self._latest = snap
@@ -1035,6 +1303,10 @@ class Session:
             if self._flushes:
                 self._release_flushes()
         finally:
+            if self._episode is not None:
+                self._episode.close()
+            if self._recorder is not None:  # its thread is a daemon: let it finish
+                self._recorder.wait_closed(5.0)
             if self._world is not None:
                 try:
                     self._world.close()

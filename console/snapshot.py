@@ -39,6 +39,8 @@ __all__ = [
     "SITUATION_CODES",
     "TELEMETRY_WINDOW_S",
     "CameraState",
+    "ManualState",
+    "RecordingState",
     "RunState",
     "Snapshot",
     "Speed",
@@ -47,8 +49,10 @@ __all__ = [
     "WorldKind",
 ]
 
-WorldKind = Literal["sim", "hw"]
-"""Which world the session drives: the simulator or the tank."""
+WorldKind = Literal["sim", "hil", "hw"]
+"""Which world the session drives: the simulator, the hardware-in-the-loop world
+(:class:`hw.hil.HilWorld`: the simulator seen by the tank's camera and vision code and
+driven through its radio over a pty), or the tank."""
 
 TELEMETRY_WINDOW_S = 60.0
 """Telemetry and trails cover the last minute of world time [s]."""
@@ -160,6 +164,49 @@ class CameraState:
     note: str = ""
 
 
+@dataclass(frozen=True, slots=True)
+class ManualState:
+    """A fish steered by an operator's hand.
+
+    Attributes:
+        fish: its index.
+        owner: the browser (client id) that took it over; None once that browser is
+            gone (any operator may release it).
+        speed_gear: the speed gear asked for (0-15).
+        direction_gear: the direction gear asked for (0-14, 7 straight).
+        stopped: why it is held stopped ("" while it swims as asked): the dead-man
+            (no input or ping answered for ``console.manual_timeout_s``), the
+            operator's browser gone, or STOP.
+    """
+
+    fish: int
+    owner: int | None
+    speed_gear: int
+    direction_gear: int
+    stopped: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingState:
+    """The recording of the run under way.
+
+    Attributes:
+        path: the recording in the runs folder.
+        extra: the ``--log`` file written as well, or None.
+        written: records written so far.
+        dropped: records dropped because the writer fell behind (0 unless it did).
+        errors: one line per writer that failed.
+        closed: everything is written and the files are closed (the run ended).
+    """
+
+    path: str
+    extra: str | None
+    written: int
+    dropped: int
+    errors: tuple[str, ...] = ()
+    closed: bool = False
+
+
 def _empty_telemetry() -> Telemetry:
     z = np.zeros(0)
     return Telemetry(z, (z, z), (z, z), z, z, (z, z))
@@ -178,7 +225,7 @@ class Snapshot:
         seq: publication counter (increases by one per snapshot).
         state: run state.
         speed: simulation speed.
-        world_kind: ``"sim"`` or ``"hw"``.
+        world_kind: ``"sim"``, ``"hil"`` or ``"hw"``.
         scenario: scenario name; ``seed`` its seed.
         time_s: world time [s].
         goal: goal position [m].
@@ -199,6 +246,11 @@ class Snapshot:
         camera: what the camera sees and the camera settings in force.
         result: the episode's metrics once it is over (success or the time limit),
             as ``boxfish trial`` reports them; None while it goes on.
+        replay_of: what a replayed snapshot shows: the log's file name and, when the
+            log says, the world it was recorded on; None for the live run. A replay
+            shows a recording, not ``world_kind``'s world.
+        manual: the fish steered by hand (:class:`ManualState`), by fish index.
+        recording: the run's recording, or None when none is open.
     """
 
     seq: int
@@ -225,6 +277,16 @@ class Snapshot:
     ticks: int = 0
     camera: CameraState | None = None
     result: TrialResult | None = None
+    replay_of: str | None = None
+    manual: tuple[ManualState, ...] = ()
+    recording: RecordingState | None = None
+
+    def manual_of(self, fish: int) -> ManualState | None:
+        """The hand-steering of ``fish``, or None when the controller steers it."""
+        for m in self.manual:
+            if m.fish == fish:
+                return m
+        return None
 
     @property
     def running(self) -> bool:

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from console.scene import PALETTE
-from console.snapshot import SITUATION_CODES, RunState, Snapshot, Telemetry
+from console.snapshot import SITUATION_CODES, RunState, Snapshot, Telemetry, WorldKind
 from core.decision import Role
+from trials.palette import PALETTE, css_hex
 
 __all__ = [
+    "WORLD_KINDS",
     "WORLD_LABELS",
     "TelemetryPlots",
     "css_hex",
@@ -28,10 +29,26 @@ __all__ = [
     "situation_name",
     "status_html",
     "telemetry_plots",
+    "world_options",
 ]
 
-WORLD_LABELS = {"sim": "Simulator", "hw": "Hardware (tank)"}
+WORLD_LABELS: dict[WorldKind, str] = {
+    "sim": "Simulator",
+    "hil": "Hardware in the loop",
+    "hw": "Hardware (tank)",
+}
 """How each world kind is named in the panel."""
+WORLD_KINDS: tuple[WorldKind, ...] = ("sim", "hil", "hw")
+"""The worlds the panel's World picker offers, in its order."""
+
+
+def world_options(hw_available: bool) -> tuple[str, ...]:
+    """The World picker's labels, one per :data:`WORLD_KINDS`; without ``hw.tank``
+    the two worlds that run the camera and radio code are marked unavailable."""
+    return tuple(
+        WORLD_LABELS[k] if k == "sim" or hw_available else f"{WORLD_LABELS[k]} (unavailable)"
+        for k in WORLD_KINDS
+    )
 
 _STATE_COLOURS = {
     RunState.READY: "#5c6c80",
@@ -42,11 +59,6 @@ _STATE_COLOURS = {
     RunState.TIMEOUT: "#b91c1c",
     RunState.ERROR: "#b91c1c",
 }
-
-
-def css_hex(rgb: tuple[int, int, int]) -> str:
-    """``#rrggbb`` of an sRGB 0-255 colour."""
-    return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
 def situation_name(code: float) -> str:
@@ -76,6 +88,13 @@ def _fish_rows(snap: Snapshot, i: int) -> str:
         w_txt = f"{'WL' if f.role is Role.LEFT else 'WR'} {w:.2f} m"
     else:
         badge, role, w_txt = "—", "—", "—"
+    manual = snap.manual_of(i)
+    if manual is not None:  # an operator steers it: say so before anything else
+        held = f" · stopped: {html.escape(manual.stopped)}" if manual.stopped else ""
+        badge = (
+            '<span style="background:#b8500f;color:#fff;border-radius:3px;padding:0 4px;'
+            f'font-weight:700">MANUAL</span>{held}'
+        )
     if cmd is not None:
         cmd_txt = f"{cmd.speed * 1000:.0f} mm/s, {math.degrees(cmd.turn_rate):+.0f}°/s"
     else:
@@ -119,7 +138,8 @@ def measured_rate_text(snap: Snapshot) -> str:
 def status_html(snap: Snapshot) -> str:
     """The status table of ``snap``, as the Run tab shows it (HTML)."""
     state_colour = _STATE_COLOURS[snap.state]
-    world = WORLD_LABELS[snap.world_kind]
+    # a replay shows a recording, whatever world it was recorded on
+    world = f"Replay of {snap.replay_of}" if snap.replay_of else WORLD_LABELS[snap.world_kind]
     d = snap.decision
     rows = [_fish_rows(snap, i) for i in (0, 1)]
     box = snap.box_pose
@@ -135,7 +155,7 @@ def status_html(snap: Snapshot) -> str:
         success = '<b style="color:#15803d">yes</b>'
     else:
         success = "not yet"
-    speed = snap.speed.value if snap.world_kind == "sim" else "real time"
+    speed = snap.speed.value if snap.world_kind != "hw" or snap.replay_of else "real time"
     rtf = measured_rate_text(snap)
     err = ""
     if snap.error:
@@ -144,6 +164,7 @@ def status_html(snap: Snapshot) -> str:
             f'border-radius:4px">{html.escape(snap.error)}</div>'
         )
     note = html.escape(d.note) if d is not None and d.note else ""
+    rec = recording_html(snap)
     return (
         "<style>.bf td{padding:1px 4px;vertical-align:top}.bf .sub td{color:#5c6c80;"
         "font-size:0.85em;padding-bottom:4px}</style>"
@@ -151,14 +172,32 @@ def status_html(snap: Snapshot) -> str:
         f'<div><span style="background:{state_colour};color:#fff;border-radius:4px;'
         f'padding:1px 6px;font-weight:600">{snap.state.value.upper()}</span> '
         f"<b>{header_clock_s(snap):6.1f} s</b> · {html.escape(snap.scenario)} "
-        f"(seed {snap.seed}) · {world} · {speed}{rtf}</div>"
+        f"(seed {snap.seed}) · {html.escape(world)} · {speed}{rtf}</div>"
         f'<table class="bf" style="width:100%;margin-top:4px">{"".join(rows)}</table>'
         f"<div>Box: {box_txt}</div>"
         f"<div>Success: {success}</div>"
         f'<div style="color:#5c6c80;font-size:0.85em">{html.escape(snap.message)}'
         f"{' · ' + note if note else ''}</div>"
-        f"{err}</div>"
+        f"{rec}{err}</div>"
     )
+
+
+def recording_html(snap: Snapshot) -> str:
+    """The status table's recording line: where the run is recorded, and, only when
+    there are any, the records dropped and the writers that failed."""
+    r = snap.recording
+    if r is None or snap.replay_of:
+        return ""
+    extra = f" and {html.escape(r.extra)}" if r.extra and r.extra != r.path else ""
+    line = (
+        '<div style="color:#5c6c80;font-size:0.85em"><span style="color:#dc2626">●</span> '
+        f"recorded to {html.escape(r.path)}{extra}"
+    )
+    if r.dropped:
+        line += f' · <b style="color:#b45309">{r.dropped} records dropped</b> (disk too slow)'
+    for e in r.errors:
+        line += f'<br><b style="color:#991b1b">{html.escape(e)}</b>'
+    return line + "</div>"
 
 
 @dataclass(frozen=True, slots=True)

@@ -839,10 +839,21 @@ class ConsoleConfig:
     """A goal dragged or clicked in the console is kept this far inside the walls [m]."""
     drag_margin_m: float = 0.1
     """The box or a fish placed by hand is kept this far inside the walls [m]."""
+    runs_dir: str = "runs"
+    """Where every run is recorded (a JSON-lines trial log per run; Replay lists them)."""
+    runs_keep: int = 200
+    """At most this many recordings are kept (the oldest are removed first)..."""
+    runs_max_mb: float = 500.0
+    """...and at most this many megabytes of them."""
+    manual_timeout_s: float = 1.0
+    """A fish steered by hand is stopped when neither input nor the operator's browser
+    (a websocket ping answered) has been heard for this long [s]."""
 
     def validate(self, key: str) -> None:
         if not 0 < self.port < 65536:
             raise ConfigError(f"{key}.port", "must be in 1-65535")
+        if not self.runs_dir.strip():
+            raise ConfigError(f"{key}.runs_dir", "must name a folder")
         _positive(key, "render_hz", self.render_hz)
         _nonneg(key, "goal_margin_m", self.goal_margin_m)
         _nonneg(key, "drag_margin_m", self.drag_margin_m)
@@ -972,6 +983,9 @@ RANGES: dict[type, dict[str, _R]] = {
         "render_hz": (1.0, 1000.0),  # tests render at 300 Hz: three advances a period
         "goal_margin_m": (0.0, 1.0),
         "drag_margin_m": (0.0, 1.0),
+        "runs_keep": (1, 100000),
+        "runs_max_mb": (1.0, 1e6),
+        "manual_timeout_s": (0.2, 10.0),
     },
 }
 """The sane range ``[lo, hi]`` of every number in the schema, by section and key (each

@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import os
 import socket
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -69,7 +70,11 @@ def make_console(*, host: str = "127.0.0.1", passphrase: str = "", **kwargs: Any
     cfg = Config.default()
     cfg = cfg.replace(
         console=dataclasses.replace(
-            cfg.console, host=host, port=free_port(host), passphrase=passphrase
+            cfg.console,
+            host=host,
+            port=free_port(host),
+            passphrase=passphrase,
+            runs_dir=tempfile.mkdtemp(prefix="boxfish-runs-"),  # not the checkout's runs/
         )
     )
     console = Console(cfg, **kwargs)

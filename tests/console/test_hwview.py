@@ -613,34 +613,27 @@ def test_a_missing_port_or_camera_is_one_line_and_the_ui_says_so(tmp_path: Path,
         assert not c.hwview.image.visible
     finally:
         c.close()
-    # on the command line: a missing camera (the port exists) is one line too
+    # on the command line: a missing camera (the port exists) is one line, and the
+    # console does not start (it never serves the simulator in the tank's place)
     pty3, slave = open_pty()
     try:
         text = lab.path.read_text().replace(str(lab.video), str(tmp_path / "no-camera.avi"))
         cfg = tmp_path / "nocam.toml"
         cfg.write_text(text.replace(load_config(lab.path).radio.port, slave))
-        proc = subprocess.Popen(
+        proc = subprocess.run(
             [sys.executable, "-m", "console.cli", "console", "--world", "hw", "--config",
              str(cfg), "--port", str(free_port())],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            capture_output=True, text=True, timeout=GUARD_S,
             cwd=Path(__file__).resolve().parents[2],
         )  # fmt: skip
-        lines = []
-        assert proc.stdout is not None
-        for line in proc.stdout:  # until it serves (or exits)
-            lines.append(line.strip())
-            if "Ctrl-C to quit" in line:
-                break
-        proc.terminate()
-        _, err = proc.communicate(timeout=GUARD_S)
     finally:
         pty3.close()
-    said = [s for s in lines if s.startswith("boxfish console:")]
-    assert said[0] == (
-        f"boxfish console: hardware world unavailable: cannot open camera source "
-        f"'{tmp_path / 'no-camera.avi'}'; on the simulator"
-    ), lines
-    assert "Traceback" not in err, err
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert proc.stderr.strip().splitlines() == [
+        f"boxfish console: --world hw: the tank cannot be opened: cannot open camera source "
+        f"'{tmp_path / 'no-camera.avi'}'"
+    ], proc.stderr
+    assert "Ctrl-C to quit" not in proc.stdout, proc.stdout
 
 
 def test_ctrl_c_as_soon_as_the_console_serves_stops_the_fish(lab: Lab, tmp_path: Path) -> None:
