@@ -865,9 +865,18 @@ class Session:
         m = self.config.console.drag_margin_m
         pose = Pose(min(max(p.x, m), t.length_m - m), min(max(p.y, m), t.width_m - m), p.heading)
         self._coasting = False
+        truth = self._truth_poses()
+        before = None
+        if truth is not None:
+            before = truth[0] if cmd.target == "box" else truth[1 + int(cmd.target)]
         world.set_pose(cmd.target, pose)
         name = "box" if cmd.target == "box" else f"fish {cmd.target}"
-        self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
+        if before is not None and math.hypot(pose.x - before.x, pose.y - before.y) < 1e-6:
+            # a shift-drag turns it where it is
+            heading = math.degrees(math.atan2(math.sin(pose.heading), math.cos(pose.heading)))
+            self._message = f"{name} turned to {heading:+.0f}° at ({pose.x:.2f}, {pose.y:.2f}) m"
+        else:
+            self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
         self._preview()
 
     # --- manual override -------------------------------------------------------------

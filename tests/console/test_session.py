@@ -223,6 +223,10 @@ def test_pose_can_be_set_while_paused_but_not_while_running(session: Session) ->
     session.submit(SetPose(1, Pose(0.5, 0.5, 1.0)))
     snap = snapshot(session, lambda s: "fish 1 placed" in s.message, "fish 1 placed")
     assert snap.fish_poses[1] is not None and snap.fish_poses[1].y == pytest.approx(0.5, abs=1e-6)
+    # a shift-drag turns a fish where it is: the console says it turned, not placed
+    session.submit(SetPose(1, Pose(0.5, 0.5, math.radians(-60.0))))
+    snap = snapshot(session, lambda s: "fish 1 turned" in s.message, "fish 1 turned")
+    assert snap.message.startswith("fish 1 turned to -60°"), snap.message
     session.submit(Start())
     snapshot(session, lambda s: s.running, "running")
     session.submit(SetPose("box", Pose(2.5, 1.5, 0.0)))
