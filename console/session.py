@@ -129,6 +129,8 @@ REST_SPEED_M_S = 0.005
 """After a stop the simulator coasts until every fish is slower than this [m/s]..."""
 COAST_LIMIT_S = 10.0
 """...or for at most this long [s of world time]."""
+RECORDING_CLOSE_S = 2.0
+"""At a reset, how long the session waits at most for the last run's writer [s]."""
 TICK_TIMES_KEPT = 20000
 """How many of the latest step durations :meth:`Session.tick_times_ms` keeps."""
 
@@ -947,9 +949,7 @@ class Session:
         now = self._clock()
         for i, m in self._manual.items():
             if m.owner is not None and now - m.heard > limit:
-                self._hold_manual(
-                    i, m, f"no input or heartbeat from the operator for {limit:g} s"
-                )
+                self._hold_manual(i, m, f"no input or heartbeat from the operator for {limit:g} s")
 
     def _manual_commands(self) -> dict[int, MotionCommand]:
         out = {}
@@ -1017,6 +1017,14 @@ class Session:
         self._recording = (path or self._log_file or "", self._log_file)
 
     def _closed_recording(self) -> None:
+        """The episode closed its recording (a reset, another world): let the writer
+        finish its last batch before the next run starts, so a recording is whole once
+        the reset is published; bounded, and only at a reset, never during a run."""
+        rec = self._recorder
+        if rec is not None and not rec.wait_closed(RECORDING_CLOSE_S):
+            logger.warning(
+                "session: the recording is still being written after %s s", RECORDING_CLOSE_S
+            )
         self._recorder = None
         self._recording = None
 
