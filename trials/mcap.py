@@ -48,7 +48,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import stat
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,7 +62,7 @@ from foxglove.mcap import MCAPWriteOptions
 from core.config import Config
 from core.decision import Decision, Role, Situation
 from core.geometry import LEFT, Circle, Pose, rectangle_corners
-from core.tomlfile import new_temporary
+from core.tomlfile import atomic_file
 from core.world import ControllerFactory
 from trials.log import RecordWriter, parse_log_lines, read_log
 from trials.palette import FORBIDDEN_DASH, PALETTE, RGB, RING_CENTRE_FL, RING_RADIUS_FL, Palette
@@ -877,40 +876,26 @@ def convert_log(
     records, _ = parse_log_lines(
         data.splitlines(), where, ends_with_newline=data.endswith((b"\n", b"\r"))
     )
+    ticks = actions = 0
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        keep: int | None = stat.S_IMODE(out.stat().st_mode) if out.is_file() else None
-        fd, tmp = new_temporary(out)
-        os.close(fd)
-    except OSError as e:
-        raise McapError(path, f"cannot write an MCAP log there ({_why(e)})") from None
-    try:
-        if keep is not None:
-            os.chmod(tmp, keep)
-        writer = McapWriter(tmp, log.config)
-        ticks = actions = 0
-        try:
-            for line, record in records:
-                if record.get("type") == "tick":
-                    if line not in decisions:
-                        continue  # past the ticks read_log kept
-                    writer.write(record, decision=decisions[line])
-                    ticks += 1
-                else:
-                    writer.write(record)
-                    actions += record.get("type") == "action"
-        finally:
-            writer.close()
-        try:
-            os.replace(tmp, out)
-        except OSError as e:  # OUT is a folder, or its folder is read-only
-            raise McapError(path, f"cannot write an MCAP log there ({_why(e)})") from None
+        with atomic_file(out) as tmp:  # the one atomic writer: nothing half written stays
+            writer = McapWriter(tmp, log.config)
+            try:
+                for line, record in records:
+                    if record.get("type") == "tick":
+                        if line not in decisions:
+                            continue  # past the ticks read_log kept
+                        writer.write(record, decision=decisions[line])
+                        ticks += 1
+                    else:
+                        writer.write(record)
+                        actions += record.get("type") == "action"
+            finally:
+                writer.close()
     except McapError as e:
-        _unlink(tmp)
         raise McapError(path, e.why) from None  # the output's name, not the temporary's
-    except BaseException:
-        _unlink(tmp)  # nothing half written is left behind, whatever stopped it
-        raise
+    except OSError as e:  # OUT is a folder, or its folder is read-only
+        raise McapError(path, f"cannot write an MCAP log there ({_why(e)})") from None
     return Conversion(
         source=where,
         path=os.fspath(out),
@@ -920,10 +905,3 @@ def convert_log(
         mismatches=len(mismatched),
         notes=log.notes,
     )
-
-
-def _unlink(path: Path) -> None:
-    try:
-        os.unlink(path)
-    except FileNotFoundError:
-        pass
