@@ -31,8 +31,6 @@ from console.snapshot import RunState, Speed
 
 pytestmark = pytest.mark.browser
 
-SHOTS = "/tmp/shots"
-
 
 @pytest.fixture(scope="module")
 def console() -> Iterator[Console]:
@@ -103,7 +101,6 @@ def test_an_operator_steers_a_fish_by_hand_and_the_tab_closing_stops_it(
         "() => document.body.innerText.includes('MANUAL')",
         "MANUAL in the status table",
     )
-    page.screenshot(path=f"{SHOTS}/manual-override.png")
     # the tab lives: the console's pings are answered and keep the fish going well past
     # the 1 s dead-man, though no input comes (counted, not timed)
     start = console.manual.pings_answered

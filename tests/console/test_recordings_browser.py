@@ -39,9 +39,7 @@ def console() -> Iterator[Console]:
     c.close()
 
 
-def test_a_recorded_run_is_listed_opened_and_jumped_through(
-    console: Console, browser: Any
-) -> None:
+def test_a_recorded_run_is_listed_opened_and_jumped_through(console: Console, browser: Any) -> None:
     s = console.session
     who = Origin(None, "operator 127.0.0.1")
     s.submit(Reset("paper", 0))
@@ -79,7 +77,6 @@ def test_a_recorded_run_is_listed_opened_and_jumped_through(
         page, page.get_by_role("button", name="Open recording", exact=True), "Open recording"
     )
     page.get_by_text("Recording", exact=True).first.scroll_into_view_if_needed()
-    page.screenshot(path="/tmp/shots/recordings-list.png")
     page.get_by_role("button", name="Open recording", exact=True).click()
     st = snapshot(console.replay.replayer, lambda x: x.showing, "the recording replayed")
     assert st.log is not None and st.log.path == recorded and st.log.matches
