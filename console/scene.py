@@ -817,7 +817,10 @@ class TankScene:
                     )
             self._set(ring, "visible", f is not None)
             ph = self._path[i]
-            has_path = f is not None and f.path is not None and bool(f.path.segments)
+            # a hand-steered fish follows no plan: its path would only mislead
+            has_path = (
+                f is not None and f.path is not None and bool(f.path.segments) and i not in manual
+            )
             if has_path:
                 assert f is not None and f.path is not None
                 self._set_array(ph, "points", _polyline_segments(sample_path(f.path), _Z_PATH))

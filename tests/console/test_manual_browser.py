@@ -25,6 +25,7 @@ from conftest import (
     wait_until,
 )
 
+from console import scene as S
 from console.app import Console
 from console.commands import Reset, SetSpeed, Start
 from console.snapshot import RunState, Speed
@@ -77,6 +78,12 @@ def test_an_operator_steers_a_fish_by_hand_and_the_tab_closing_stops_it(
         page,
         "() => document.body.innerText.includes('You steer fish 0')",
         "the folder saying 'You steer fish 0'",
+    )
+    # a hand-steered fish follows no plan: its planned path is not drawn
+    wait_js(
+        page,
+        f"() => window.__viserMutable.nodeRefFromName['{S.path_node(0)}']?.visible === false",
+        "fish 0's planned path hidden",
     )
     # the slider, as an operator moves it: the page sends its new value
     w = console.manual.widgets(cid)

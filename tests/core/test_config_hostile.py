@@ -332,7 +332,7 @@ def mutated_toml(draw: st.DrawFn) -> bytes:
     """The defaults (a few sections of them) mutated in one to four ways."""
     data: dict[str, Any] = {}
     for name in draw(st.sets(st.sampled_from(list(_BASE)), max_size=4)):
-        data[name] = dict(_BASE[name]) if isinstance(_BASE[name], dict) else _BASE[name]
+        data[name] = _deep(_BASE[name])  # never the base itself: examples must not share it
     rng = random.Random(draw(st.integers(0, 2**32 - 1)))
     # two examples in three only move numbers within their ranges (to their ends,
     # mostly): the configurations a trial must survive; the third is hostile as well
