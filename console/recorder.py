@@ -30,6 +30,7 @@ import os
 import queue
 import re
 import threading
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,7 +146,9 @@ class Recorder(RecordWriter):
         # In batches, BATCH_S apart: a thread that woke for every record would take
         # the GIL from the session thread at every tick (measured: 1.8-2.9 times its
         # median step time on a loaded machine); a killed console loses at most the
-        # last batch.
+        # last batch. Between records the GIL goes back to the session thread: without
+        # that a batch doubled the session's 99th-percentile step at full speed
+        # (docs/experiments/2026-12-22-recording-overhead.md).
         done = False
         while not done:
             try:
@@ -170,6 +173,7 @@ class Recorder(RecordWriter):
                         else:
                             assert isinstance(record, Mapping)
                             w.write(record)
+                        time.sleep(0)  # the GIL to the session thread between records
                 except Exception as e:  # the thread's boundary: a full disk must not end the run
                     self._fail(w, f"recording: writing failed ({e}); that file is incomplete")
             with self._lock:
