@@ -94,6 +94,15 @@ def browser() -> Iterator[Any]:
         b.close()
 
 
+@pytest.fixture
+def own_pages() -> Iterator[list[Any]]:
+    """Browser contexts a test opens for itself, closed after it (any module's)."""
+    opened: list[Any] = []
+    yield opened
+    for ctx in opened:
+        ctx.close()
+
+
 class HandClock:
     """A wall clock for a session or a replayer that only moves when the test moves it [s]."""
 

@@ -375,15 +375,6 @@ def shared() -> Iterator[Console]:
     c.close()
 
 
-@pytest.fixture
-def own_pages() -> Iterator[list[Any]]:
-    """Browser contexts a test opens for itself, closed after it."""
-    opened: list[Any] = []
-    yield opened
-    for ctx in opened:
-        ctx.close()
-
-
 def test_visitor_sees_no_controls_and_cannot_steer_by_sending_messages(
     shared: Console, browser: Any, own_pages: list[Any]
 ) -> None:

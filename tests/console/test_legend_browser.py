@@ -69,15 +69,6 @@ def shared() -> Iterator[Console]:
     c.close()
 
 
-@pytest.fixture
-def own_pages() -> Iterator[list[Any]]:
-    """Browser contexts a test opens for itself, closed after it."""
-    opened: list[Any] = []
-    yield opened
-    for ctx in opened:
-        ctx.close()
-
-
 def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
     def open_page() -> Any:
         ctx = new_context(browser)
