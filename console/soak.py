@@ -24,9 +24,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -147,8 +149,11 @@ def soak(
     except OSError as e:
         raise ConfigError("soak", f"cannot read resident memory: {e}") from None
     host = "127.0.0.1"
+    # every run is recorded, as in any console, into a folder of its own that goes at
+    # the end: the memory measured includes the recorder, the checkout gets no files
+    runs = tempfile.mkdtemp(prefix="boxfish-soak-runs-")
     cfg = config.replace(
-        console=dataclasses.replace(config.console, host=host, port=_free_port(host))
+        console=dataclasses.replace(config.console, host=host, port=_free_port(host), runs_dir=runs)
     )
     errors = _ErrorCount()
     logging.getLogger().addHandler(errors)
@@ -182,6 +187,7 @@ def soak(
             _out, err = clients_proc.communicate()
             console.close()
             logging.getLogger().removeHandler(errors)
+            shutil.rmtree(runs, ignore_errors=True)
             raise ConfigError("clients", f"the headless clients did not connect: {err.strip()}")
     session = console.session
     samples: list[tuple[float, float]] = []
@@ -237,6 +243,7 @@ def soak(
             dropped.extend(line for line in err.splitlines() if line.startswith("error:"))
         console.close()
         logging.getLogger().removeHandler(errors)
+        shutil.rmtree(runs, ignore_errors=True)
     threads_max = threads_seen[0]
     total_s = samples[-1][0]
     after = 60.0 if total_s >= 120.0 else total_s / 2.0

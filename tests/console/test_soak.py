@@ -4,8 +4,12 @@ judged here, the 30-minute soak's are quoted in docs/performance.md)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
 
 KEYS = {
     "minutes",
@@ -20,17 +24,21 @@ KEYS = {
 }
 
 
-def soak(*args: str) -> subprocess.CompletedProcess[str]:
+def soak(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "console.cli", "soak", *args],
         capture_output=True,
         text=True,
         timeout=600,
+        cwd=cwd,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
 
 
-def test_a_one_minute_soak_with_two_clients_reports_every_figure() -> None:
-    done = soak("--minutes", "1", "--clients", "2", "--json")
+def test_a_one_minute_soak_with_two_clients_reports_every_figure(tmp_path: Path) -> None:
+    done = soak("--minutes", "1", "--clients", "2", "--json", cwd=tmp_path)
+    # its runs are recorded, as in any console, but into a folder of its own it removes
+    assert list(tmp_path.iterdir()) == [], list(tmp_path.iterdir())
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert KEYS <= set(result)
