@@ -19,6 +19,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 from typing import Any
@@ -65,7 +66,11 @@ def hil_config(port: int = 0) -> Config:
     cfg = Config.default()
     return cfg.replace(
         vision=dataclasses.replace(cfg.vision, mode="colour"),
-        console=dataclasses.replace(cfg.console, port=port or free_port()),
+        console=dataclasses.replace(
+            cfg.console,
+            port=port or free_port(),
+            runs_dir=tempfile.mkdtemp(prefix="boxfish-runs-"),  # not the checkout's runs/
+        ),
     )
 
 
