@@ -27,6 +27,7 @@ import viser.transforms as tf
 
 from console import scene as S
 from console.app import Console
+from console.session import Session
 from core.config import Config
 
 CHROMIUM = "/usr/bin/chromium"
@@ -117,6 +118,18 @@ class HandClock:
     def advance(self, dt: float) -> None:
         with self._lock:
             self._t += dt
+
+
+@pytest.fixture
+def clocked() -> Iterator[tuple[Session, HandClock]]:
+    """A session on the default config, paced by a clock the test moves (a module may
+    define its own, e.g. one that records)."""
+    clock = HandClock()
+    s = Session(Config.default(), clock=clock)
+    s.start()
+    snapshot(s, lambda snap: snap.decision is not None, "the first decision")
+    yield s, clock
+    s.close()
 
 
 # ---------------------------------------------------------------------------- waits
@@ -267,6 +280,21 @@ def sent_through(page: Any, field: Any) -> None:
 
 
 # -------------------------------------------------------------------------- pages
+
+
+def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
+    """A function that opens a page on ``url`` in a new context (kept in ``pages`` to be
+    closed) and returns it once its scene has the fish, the water and the box."""
+
+    def open_page() -> Any:
+        ctx = new_context(browser)
+        pages.append(ctx)
+        page = ctx.new_page()
+        page.goto(url)
+        wait_js(page, SCENE_READY_JS, "the fish, the water and the box in its scene")
+        return page
+
+    return open_page
 
 
 def new_context(browser: Any) -> Any:

@@ -11,19 +11,18 @@ from __future__ import annotations
 import io
 import math
 import re
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 from conftest import (
-    SCENE_READY_JS,
     caught_up,
     drag,
     make_console,
     new_client,
-    new_context,
     node_position,
+    opener,
     sent_through,
     snapshot,
     summary,
@@ -70,18 +69,6 @@ def fresh(console: Console) -> Console:
         "the paper scenario reset and ready at 1x",
     )
     return console
-
-
-def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
-    def open_page() -> Any:
-        ctx = new_context(browser)
-        pages.append(ctx)
-        page = ctx.new_page()
-        page.goto(url)
-        wait_js(page, SCENE_READY_JS, "the fish, the water and the box in its scene")
-        return page
-
-    return open_page
 
 
 @pytest.fixture(scope="module")

@@ -12,22 +12,20 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 from conftest import (
-    SCENE_READY_JS,
     caught_up,
     make_console,
     new_client,
-    new_context,
+    opener,
     sent_through,
     snapshot,
     summary,
     unlock,
-    wait_js,
     wait_shown_locator,
     wait_text,
     wait_until,
@@ -67,18 +65,6 @@ def shared() -> Iterator[Console]:
     c = make_console(host="127.0.0.2", passphrase=PASSPHRASE)
     yield c
     c.close()
-
-
-def opener(browser: Any, url: str, pages: list[Any]) -> Callable[[], Any]:
-    def open_page() -> Any:
-        ctx = new_context(browser)
-        pages.append(ctx)
-        page = ctx.new_page()
-        page.goto(url)
-        wait_js(page, SCENE_READY_JS, "the fish, the water and the box in its scene")
-        return page
-
-    return open_page
 
 
 def fresh(console: Console) -> Console:

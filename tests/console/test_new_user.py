@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import html
 import re
-from collections.abc import Iterator
 
 import pytest
 from conftest import GUARD_S, HandClock, snapshot, summary
@@ -111,17 +110,6 @@ def test_the_header_shows_a_measured_rate_only_while_running_and_once_there_is_o
     ):
         assert measured_rate_text(snap) == "", snap.state
         assert "measured" not in header(snap) and header(snap).endswith("· 1x"), header(snap)
-
-
-@pytest.fixture
-def clocked() -> Iterator[tuple[Session, HandClock]]:
-    """A session paced by a clock the test moves."""
-    clock = HandClock()
-    s = Session(CONFIG, clock=clock)
-    s.start()
-    snapshot(s, lambda snap: snap.decision is not None, "the first decision")
-    yield s, clock
-    s.close()
 
 
 def run_for(s: Session, clock: HandClock, wall_s: float) -> Snapshot:

@@ -43,17 +43,6 @@ def session() -> Iterator[Session]:
     s.close()
 
 
-@pytest.fixture
-def clocked() -> Iterator[tuple[Session, HandClock]]:
-    """A session paced by a clock the test moves."""
-    clock = HandClock()
-    s = Session(CONFIG, clock=clock)
-    s.start()
-    snapshot(s, lambda snap: snap.decision is not None, "the first decision")
-    yield s, clock
-    s.close()
-
-
 def world_of(s: Session):
     """The session's world (tests only: the session thread owns it)."""
     return s._world  # noqa: SLF001
