@@ -202,9 +202,11 @@ def test_via_poses_ring_the_box_inside_the_tank() -> None:
         assert math.hypot(v.x - box.x, v.y - box.y) == pytest.approx(r)
         radial = math.atan2(v.y - box.y, v.x - box.x)
         assert abs(wrap_angle(v.heading - radial)) == pytest.approx(math.pi / 2)
+    # near a corner the ring loses the poses the walls cut off, but not all of them
+    # (a count of poses, not of time)
     near_wall = via_poses(Pose(0.7, 0.7, 0.0), CFG)
     m = CFG.tank.wall_margin_m + CFG.comfortable_radius
-    assert 0 < len(near_wall) < 16
+    assert 0 < len(near_wall) < len(vias)
     assert all(v.x >= m and v.y >= m for v in near_wall)
 
 
