@@ -261,10 +261,6 @@ class Episode:
         """
         self._manual = dict(manual)
 
-    @property
-    def manual(self) -> dict[int, MotionCommand]:
-        return dict(self._manual)
-
     def observe(self) -> Observation:
         """Observe the world again (after an operator moved the goal, the box or a
         fish); the next :meth:`control` decides on this observation."""
