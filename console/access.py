@@ -175,6 +175,13 @@ class _Tries:
     locked_until: float = -math.inf
 
 
+def handle_removed(e: BaseException) -> bool:
+    """Whether ``e`` is viser refusing a write to a GUI handle already removed: the
+    render thread took a browser's widgets just before that browser left or rebuilt
+    them. Nothing is wrong then; the next render tick no longer has them."""
+    return isinstance(e, RuntimeError) and "on a removed" in str(e)
+
+
 def refuse(client: viser.ClientHandle | None, message: str) -> None:
     """A red "Refused" notice in one browser (nothing when it is unknown).
 

@@ -37,7 +37,14 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from console.access import Access, ConsoleServer, OperatorGate, masked_input_html, refuse
+from console.access import (
+    Access,
+    ConsoleServer,
+    OperatorGate,
+    handle_removed,
+    masked_input_html,
+    refuse,
+)
 from console.commands import (
     CONSOLE,
     Command,
@@ -825,8 +832,11 @@ class Panel:
             if controls is not None:
                 try:
                     self._sync_controls(view, controls, snap)
-                except Exception:  # one browser's failure must not stop the others' updates
-                    logger.exception("syncing the run controls of client %d", view.client.client_id)
+                except Exception as e:  # one browser's failure must not stop the others'
+                    if not handle_removed(e):  # (a browser that just left is no failure)
+                        logger.exception(
+                            "syncing the run controls of client %d", view.client.client_id
+                        )
 
     def _sync_controls(self, view: _ClientView, controls: _RunControls, snap: Snapshot) -> None:
         if view.last_state is not snap.state:

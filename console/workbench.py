@@ -59,6 +59,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from console.access import handle_removed
 from console.autotune import AutoTuner
 from console.autotune_view import AutoTuneView
 from console.commands import SetControl, SetFuzzy
@@ -1669,9 +1670,7 @@ class Workbench:
             try:
                 self._follow_editor(ed, traces)
             except RuntimeError as e:
-                # its browser left, or rebuilt its folder, since the list was taken:
-                # viser refuses writes to the removed handles
-                if "removed" not in str(e):
+                if not handle_removed(e):  # its browser left or rebuilt its folder
                     raise
 
     def _follow_editor(

@@ -63,3 +63,24 @@ def test_listening_beyond_loopback_without_a_passphrase_is_refused() -> None:
     with pytest.raises(ConfigError) as e:
         Console(c)
     assert e.value.key == "console.passphrase"
+
+
+def test_a_write_to_a_removed_handle_is_told_apart_from_a_failure() -> None:
+    """The render thread may hold a browser's widgets a moment after they are removed:
+    viser's refusal is recognised (and skipped by the panel and the Fuzzy tab), anything
+    else is not."""
+    from conftest import free_port
+
+    from console.access import ConsoleServer, handle_removed
+
+    server = ConsoleServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        button = server.gui.add_button("gone")
+        button.remove()
+        with pytest.raises(RuntimeError) as caught:
+            button.disabled = True
+        assert handle_removed(caught.value)
+        assert not handle_removed(RuntimeError("something else"))
+        assert not handle_removed(ValueError("on a removed GuiButtonHandle"))
+    finally:
+        server.stop()
