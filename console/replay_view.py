@@ -455,13 +455,14 @@ class ReplayControls:
             op.path.value = st.log.path
             # the timeline: operator actions as marks on the slider, and everything
             # (actions and situation changes) in the jump list
-            op.events = st.log.events
-            acts = [e for e in op.events if e.kind == "action"][:MAX_MARKS]
+            events = st.log.events
+            acts = [e for e in events if e.kind == "action"][:MAX_MARKS]
             # (viser sets a slider's marks only at creation: its private prop, synced
             # like the public ones)
             op.slider._marks = tuple(GuiSliderMark(e.time_s, None) for e in acts) or None
-            op.jump.options = (NO_JUMP,) + tuple(e.text for e in op.events)
+            op.jump.options = (NO_JUMP,) + tuple(e.text for e in events)
             op.jump.value = NO_JUMP
+            op.events = events  # last: the widgets above already show them
         if st.log is not None and time.monotonic() - op.seek_wall > 0.6:
             t = st.time_s
             if force or abs(t - op.last_slider_s) > 1e-6:
