@@ -65,8 +65,8 @@ def decision_summary(decision: Decision, config: Config) -> dict:
     """A JSON-ready summary of a decision (what `plan` prints)."""
     from hw.gears import to_gears  # the one gear mapping (edge of the core)
 
-    def gears(cmd) -> list[int]:
-        g = to_gears(cmd, config.fish)
+    def gears(cmd, index: int) -> list[int]:
+        g = to_gears(cmd, config.fish_for(index))
         return [g.speed_gear, g.direction_gear, g.turn_mode]
 
     return {
@@ -86,7 +86,7 @@ def decision_summary(decision: Decision, config: Config) -> dict:
                 "W": round(f.cost, 4),
                 "speed_m_s": round(f.command.speed, 4),
                 "turn_rate_rad_s": round(f.command.turn_rate, 4),
-                "gears": gears(f.command),
+                "gears": gears(f.command, f.index),
                 "behaviour": f.behaviour,
             }
             for f in decision.fish

@@ -957,7 +957,9 @@ class Session:
             if m.stopped or m.speed_gear == 0 and m.direction_gear == STRAIGHT:
                 out[i] = STOP
             else:
-                v, w = steady_values(Gears(m.speed_gear, m.direction_gear), self.config.fish)
+                v, w = steady_values(
+                    Gears(m.speed_gear, m.direction_gear), self.config.fish_for(i)
+                )
                 out[i] = MotionCommand(v, w)
         return out
 
@@ -1234,7 +1236,7 @@ class Session:
                 logger.exception("session: reading the fish speeds failed")
         # the one gear mapping, as the radio would send these commands
         gears: tuple[Gears, ...] | None = tuple(
-            to_gears(c, self.config.fish) for c in self._commands
+            to_gears(c, self.config.fish_for(i)) for i, c in enumerate(self._commands)
         )
         self._seq += 1
         cam = camera_world(world)

@@ -49,7 +49,10 @@ __all__ = [
     "Extension",
     "METHODS",
     "NOT_IN_PAPER",
+    "FISH_INDICES",
+    "FISH_MODEL_KEYS",
     "FishConfig",
+    "FishModels",
     "FuzzyConfig",
     "RadioConfig",
     "SimConfig",
@@ -232,6 +235,34 @@ DEFAULT_TURN_TABLE_RAD_S: tuple[float, ...] = (
 )
 
 
+FISH_MODEL_KEYS: tuple[str, ...] = (
+    "speed_table_mm_s",
+    "turn_table_rad_s",
+    "sharp_turn_factor",
+    "speed_tau_s",
+    "turn_tau_s",
+)
+"""The keys a ``[fish.0]`` or ``[fish.1]`` table may set for that fish alone: its swimming
+model, what ``boxfish fit`` identifies from recorded runs (the body and the limits the
+controller plans with stay shared)."""
+FISH_INDICES: tuple[int, ...] = (0, 1)
+"""The fish a per-fish table may name."""
+
+
+@dataclass(frozen=True)
+class FishModels:
+    """The per-fish tables of ``[fish]``: ``(index, ((key, value), ...))`` pairs, sorted,
+    each key one of :data:`FISH_MODEL_KEYS` (read them with :meth:`Config.fish_for`)."""
+
+    tables: tuple[tuple[int, tuple[tuple[str, Any], ...]], ...] = ()
+
+    def get(self, index: int) -> tuple[tuple[str, Any], ...]:
+        for i, items in self.tables:
+            if i == index:
+                return items
+        return ()
+
+
 @dataclass(frozen=True)
 class FishConfig:
     length_m: float = 0.30
@@ -249,6 +280,22 @@ class FishConfig:
     turn_tau_s: float = 0.3
     tail_beat_hz: float = 1.5
     """Tail-beat frequency at full speed [Hz]; scales with speed."""
+    per_fish: FishModels = field(default_factory=FishModels)
+    """One fish's own swimming model over these values: the TOML tables ``[fish.0]`` and
+    ``[fish.1]``, each setting any of :data:`FISH_MODEL_KEYS` for that fish (``boxfish fit
+    --out`` writes them where the fish differ). Read a fish's model with
+    :meth:`Config.fish_for`; the controller plans with the shared values."""
+
+    def model_of(self, index: int) -> FishConfig:
+        """Fish ``index``'s model: these values with its ``[fish.N]`` table over them."""
+        return self._models.get(index, self)
+
+    @functools.cached_property
+    def _models(self) -> dict[int, FishConfig]:
+        return {
+            i: dataclasses.replace(self, **dict(items), per_fish=FishModels())
+            for i, items in self.per_fish.tables
+        }
 
     @functools.cached_property
     def max_turn_rate_rad_s(self) -> float:
@@ -281,6 +328,12 @@ class FishConfig:
         _positive(key, "speed_tau_s", self.speed_tau_s)
         _positive(key, "turn_tau_s", self.turn_tau_s)
         _nonneg(key, "tail_beat_hz", self.tail_beat_hz)
+        for i, _ in self.per_fish.tables:
+            if i not in FISH_INDICES:
+                raise ConfigError(f"{key}.{i}", "there are two fish, 0 and 1")
+            model = self.model_of(i)
+            model.validate(f"{key}.{i}")
+            check_ranges(model, f"{key}.{i}")
 
 
 # ------------------------------------------------------------------------- method
@@ -1074,6 +1127,11 @@ class Config:
         III at its paper value (:func:`extensions`, ``docs/deviations.md``)."""
         return with_paper_method(Config())
 
+    def fish_for(self, index: int) -> FishConfig:
+        """Fish ``index``'s own model: ``[fish]`` with its ``[fish.N]`` table over it
+        (what the simulator swims and the gear mapping uses for that fish)."""
+        return self.fish.model_of(index)
+
     # derived values (never stored copies)
     @property
     def comfortable_radius(self) -> float:
@@ -1337,9 +1395,49 @@ REMOVED_KEYS: frozenset[str] = frozenset(
 """Keys that are gone: an old file that still sets one is told so, and why."""
 
 
+def _per_fish(
+    data: Mapping[str, Any], prefix: str, base: FishConfig | None
+) -> tuple[dict[str, Any], FishModels]:
+    """Split ``[fish]``'s per-fish tables (``"0"``, ``"1"``) from its keys; the tables
+    merged key by key over ``base``'s."""
+    hints = typing.get_type_hints(FishConfig)
+    shared: dict[str, Any] = {}
+    tables = {i: dict(items) for i, items in (base.per_fish.tables if base else ())}
+    for k, v in data.items():
+        if k == "per_fish":
+            raise ConfigError(
+                f"{prefix}.{k}",
+                "unknown key (one fish's own model is a [fish.0] or [fish.1] table)",
+            )
+        if not k.isdigit():
+            shared[k] = v
+            continue
+        where = f"{prefix}.{k}"
+        if int(k) not in FISH_INDICES:
+            raise ConfigError(where, "there are two fish, 0 and 1")
+        if not isinstance(v, Mapping):
+            raise ConfigError(where, f"must be a table, got {type(v).__name__}")
+        table = tables.setdefault(int(k), {})
+        for name, value in v.items():
+            if name not in FISH_MODEL_KEYS:
+                raise ConfigError(
+                    f"{where}.{name}",
+                    f"cannot differ per fish (a fish's own table sets only "
+                    f"{', '.join(FISH_MODEL_KEYS)})",
+                )
+            table[name] = _convert(hints[name], value, f"{where}.{name}")
+    models = FishModels(
+        tuple((i, tuple(sorted(t.items()))) for i, t in sorted(tables.items()) if t)
+    )
+    return shared, models
+
+
 def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
+    if cls is FishConfig:
+        data, models = _per_fish(data, prefix, base)
+        data = {**data, "per_fish": models}
     for k in data:
         if k not in names:
             where = f"{prefix}.{k}" if prefix else k
@@ -1357,7 +1455,11 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str, base: Any = None) ->
             tp = hints[f.name]
             value = data[f.name]
             sub_base = getattr(base, f.name) if base is not None else None
-            if dataclasses.is_dataclass(tp) and isinstance(value, Mapping) and sub_base is not None:
+            if isinstance(value, FishModels):
+                kwargs[f.name] = value
+            elif (
+                dataclasses.is_dataclass(tp) and isinstance(value, Mapping) and sub_base is not None
+            ):
                 kwargs[f.name] = _build(tp, value, key, sub_base)  # type: ignore[arg-type]
             else:
                 kwargs[f.name] = _convert(tp, value, key)
@@ -1386,6 +1488,9 @@ def _plain(value: Any) -> Any:
             v = getattr(value, f.name)
             if v is None:
                 continue  # TOML has no null: absent means default (None)
+            if isinstance(v, FishModels):  # the [fish.0] / [fish.1] tables
+                out.update({str(i): _plain(dict(items)) for i, items in v.tables})
+                continue
             out[f.name] = _plain(v)
         return out
     if isinstance(value, dict):

@@ -280,5 +280,10 @@ class FishEmulator:
                     self._gears[i] = fr.gears
                     changed = True
         if changed:
-            fish = self._config.fish
-            self._world.act([MotionCommand(*steady_values(g, fish)) for g in self._gears])
+            cfg = self._config
+            self._world.act(
+                [
+                    MotionCommand(*steady_values(g, cfg.fish_for(i)))
+                    for i, g in enumerate(self._gears)
+                ]
+            )

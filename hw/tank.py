@@ -177,7 +177,7 @@ class TankWorld:
         """
         if len(commands) != self._fish_count:
             raise ValueError(f"need {self._fish_count} commands, got {len(commands)}")
-        gears = [to_gears(c, self._config.fish) for c in commands]
+        gears = [to_gears(c, self._config.fish_for(i)) for i, c in enumerate(commands)]
         fish = self._obs.fish if self._obs is not None else (None,) * self._fish_count
         # judged at the next tick: stop now if by then the newest frame or a fish's last
         # sighting would be older than watchdog_s (the promise is "within watchdog_s")

@@ -166,10 +166,9 @@ def tick_record(
     manual: Sequence[int] = (),
 ) -> dict[str, Any]:
     """The tick record of the format (module docstring) as a plain dict."""
-    fish_cfg = config.fish
     fish = []
     for fd in decision.fish:
-        g = to_gears(fd.command, fish_cfg)
+        g = to_gears(fd.command, config.fish_for(fd.index))
         entry: dict[str, Any] = {
             "role": fd.role.value,
             "situation": fd.situation.value,

@@ -64,7 +64,7 @@ import pymunk
 from numpy.random import default_rng
 from pymunk.constraints import DampedRotarySpring, DampedSpring
 
-from core.config import Config
+from core.config import Config, FishConfig
 from core.geometry import Pose, wrap_angle
 from core.world import MotionCommand, Observation, Scenario, Tracked
 from hw.gears import STOP_GEARS, Gears, steady_values, to_gears
@@ -158,9 +158,21 @@ class _Fish:
         "cref",
         "cyaw_ref",
         "cforward",
+        "model",
+        "v_max",
+        "a_v",
+        "a_w",
+        "own",
     )
 
-    def __init__(self, body: pymunk.Body, ref: pymunk.Body, yaw_ref: pymunk.Body) -> None:
+    def __init__(
+        self,
+        body: pymunk.Body,
+        ref: pymunk.Body,
+        yaw_ref: pymunk.Body,
+        model: FishConfig,
+        drive_dt: float,
+    ) -> None:
         self.body = body
         self.ref = ref
         self.yaw_ref = yaw_ref
@@ -179,6 +191,13 @@ class _Fish:
         self.cref = cp.body(ref)
         self.cyaw_ref = cp.body(yaw_ref)
         self.cforward: cp.Handle = None
+        # this fish's own swimming model (Config.fish_for) and the drive constants of it
+        self.model = model
+        self.v_max = max(model.speed_table_mm_s) / 1000.0  # its top speed [m/s]
+        self.a_v = 1.0 - math.exp(-drive_dt / model.speed_tau_s)
+        self.a_w = 1.0 - math.exp(-drive_dt / model.turn_tau_s)
+        self.own = model.mass_kg / model.speed_tau_s
+        """Its own linear water drag [N/(m/s)]: unpowered, it slows with speed_tau_s."""
 
 
 class _Track:
@@ -260,13 +279,8 @@ class SimWorld:
         self._drive_dt = self._n_drive * self._h
         self._n_slow = max(1, round(DRIVE_HZ / SLOW_HZ))
         self._slow_dt = self._n_slow * self._drive_dt
-        # constants of the drive, derived once
-        self._v_max = max(fc.speed_table_mm_s) / 1000.0
+        # constants of the drive, derived once (each fish's own model: _Fish)
         self._d = 0.5 * fc.length_m
-        self._a_v = 1.0 - math.exp(-self._drive_dt / fc.speed_tau_s)
-        self._a_w = 1.0 - math.exp(-self._drive_dt / fc.turn_tau_s)
-        self._own_drag = fc.mass_kg / fc.speed_tau_s
-        """The fish's own linear water drag [N/(m/s)]: unpowered, it slows with speed_tau_s."""
         moment = pymunk.moment_for_box(fc.mass_kg, (fc.length_m, fc.width_m))
         self._fish_moment = moment
         self._yaw_gain = (moment + fc.mass_kg * self._d**2) / _TURN_SERVO_TAU_S
@@ -367,14 +381,16 @@ class SimWorld:
         """
         if len(commands) != len(self._fish):
             raise ValueError(f"need {len(self._fish)} commands, got {len(commands)}")
-        fish_cfg = self.config.fish
-        v_max = self._v_max
-        w_max = fish_cfg.max_turn_rate_rad_s
         for f, cmd in zip(self._fish, commands, strict=True):
+            model = f.model
             # Robotarium-style: what a fish cannot do is clamped by the gears, and counted
-            if cmd.speed < 0.0 or cmd.speed > v_max + 1e-9 or abs(cmd.turn_rate) > w_max + 1e-9:
+            if (
+                cmd.speed < 0.0
+                or cmd.speed > f.v_max + 1e-9
+                or abs(cmd.turn_rate) > model.max_turn_rate_rad_s + 1e-9
+            ):
                 self._saturated += 1
-            self._set_gears(f, to_gears(cmd, fish_cfg))
+            self._set_gears(f, to_gears(cmd, model))
 
     def advance(self, dt: float) -> None:
         """Integrate ``dt`` seconds at the fixed physics step (time is kept in whole
@@ -589,7 +605,8 @@ class SimWorld:
         m = fc.mass_kg
         d = self._d
         rad = 0.5 * fc.width_m
-        for pose in scenario.fish:
+        for i, pose in enumerate(scenario.fish):
+            model = cfg.fish_for(i)
             body = pymunk.Body(m, self._fish_moment)
             c, s = math.cos(pose.heading), math.sin(pose.heading)
             body.position = (pose.x - d * c, pose.y - d * s)
@@ -602,16 +619,16 @@ class SimWorld:
             ref.angle = pose.heading
             yaw_ref = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             space.add(body, seg, ref, yaw_ref)
-            f = _Fish(body, ref, yaw_ref)
+            f = _Fish(body, ref, yaw_ref, model, self._drive_dt)
             f.forward = DampedSpring(ref, body, (_FAR_M, 0.0), (d, 0.0), _FAR_M, 0.0, 0.0)
             f.cforward = cp.constraint(f.forward)
             # the drive's authority: what it takes to hold full speed from standstill
-            f.forward.max_force = (sim.fish_thrust_gain + self._own_drag) * self._v_max
+            f.forward.max_force = (sim.fish_thrust_gain + f.own) * f.v_max
             f.lateral = DampedSpring(
                 ref, body, (0.0, _FAR_M), (d, 0.0), _FAR_M, 0.0, sim.fish_lateral_drag
             )
             f.yaw = DampedRotarySpring(yaw_ref, body, 0.0, 0.0, self._yaw_gain)
-            f.yaw.max_force = 2.0 * self._yaw_gain * fc.max_turn_rate_rad_s
+            f.yaw.max_force = 2.0 * self._yaw_gain * model.max_turn_rate_rad_s
             space.add(f.forward, f.lateral, f.yaw)
             self._fish.append(f)
 
@@ -630,7 +647,7 @@ class SimWorld:
 
     def _set_gears(self, f: _Fish, g: Gears) -> None:
         f.gears = g
-        f.v_goal, f.w_goal = steady_values(g, self.config.fish)
+        f.v_goal, f.w_goal = steady_values(g, f.model)
 
     # ------------------------------------------------------------------ the physics
     def _slow(self) -> None:
@@ -678,7 +695,7 @@ class SimWorld:
             # minus half widths: cheap, and the force is small).
             rng_m = sim.wave_range_m
             for i in range(n):
-                strength = sim.wave_force_n * max(speeds[i], 0.0) / self._v_max
+                strength = sim.wave_force_n * max(speeds[i], 0.0) / self._fish[i].v_max
                 if strength <= 0.0:
                     continue
                 ox, oy, _ = centres[i + 1]
@@ -722,27 +739,25 @@ class SimWorld:
             set_angular_velocity(self._cbox_yaw_water, self._torque / sim.box_angular_drag)
 
         gain = sim.fish_thrust_gain
-        own = self._own_drag
         lat = sim.fish_lateral_drag
         yaw_gain = self._yaw_gain
         md = self.config.fish.mass_kg * self._d
-        v_max = self._v_max
-        a_v, a_w = self._a_v, self._a_w
         wave = sim.body_wave
         amp = sim.head_amplitude_m
         wave_k = 2.0 * math.pi * self.config.fish.tail_beat_hz
         dt = self._drive_dt
-        thrust_above = 1.0 + own / gain if gain > 0.0 else 0.0
         cos, sin = math.cos, math.sin
         for i, f in enumerate(self._fish):
+            own = f.own
+            thrust_above = 1.0 + own / gain if gain > 0.0 else 0.0
             cb = f.cb
             ang = get_angle(cb)
             vel = get_velocity(cb)
             c, s = cos(ang), sin(ang)
             speed = vel.x * c + vel.y * s
             f.speed = speed
-            f.v += (f.v_goal - f.v) * a_v
-            f.w += (f.w_goal - f.w) * a_w
+            f.v += (f.v_goal - f.v) * f.a_v
+            f.w += (f.w_goal - f.w) * f.a_w
             v, w = f.v, f.w
             # Drive: thrust = gain * (v + own*v/gain - speed) >= 0, the feed-forward term
             # holding the table speed against the fish's own drag. Thrust and drag make one
@@ -761,7 +776,7 @@ class SimWorld:
             if wave and v > 0.0:
                 # eqs. (1)-(2): the travelling wave's recoil swings the head sideways at
                 # the tail-beat frequency; frequency and amplitude grow with speed
-                ratio = v / v_max
+                ratio = v / f.v_max
                 omega = wave_k * ratio
                 f.phase += omega * dt
                 u = amp * ratio * omega * cos(f.phase)

@@ -149,3 +149,58 @@ def test_a_config_error_survives_a_worker_process() -> None:
         and e.key == "cca.k"
         and str(e) == ("cca.k: must be a positive number")
     )
+
+
+# ------------------------------------------------------------ one fish's own model
+
+
+def test_a_fish_table_gives_that_fish_its_own_model_over_the_shared_one() -> None:
+    import tomllib
+
+    from core.config import config_from_dict, config_to_dict
+
+    data = tomllib.loads(
+        "[fish]\nspeed_tau_s = 0.7\n[fish.1]\nspeed_tau_s = 1.2\n"
+        "speed_table_mm_s = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140, 150]\n"
+    )
+    cfg = config_from_dict(data)
+    assert cfg.fish.speed_tau_s == cfg.fish_for(0).speed_tau_s == 0.7
+    assert cfg.fish_for(1).speed_tau_s == 1.2
+    assert cfg.fish_for(1).speed_table_mm_s[15] == 150.0
+    assert cfg.fish_for(0).speed_table_mm_s == cfg.fish.speed_table_mm_s
+    assert cfg.fish_for(1).turn_tau_s == cfg.fish.turn_tau_s  # what the table leaves alone
+    # written out as the same [fish.1] table, and read back equal
+    out = config_to_dict(cfg)["fish"]
+    assert out["1"] == {"speed_table_mm_s": list(cfg.fish_for(1).speed_table_mm_s),
+                        "speed_tau_s": 1.2}
+    assert "per_fish" not in out and "0" not in out
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+    # a file over a base with a table merges key by key
+    over = config_from_dict(tomllib.loads("[fish.1]\nturn_tau_s = 0.5\n"), base=cfg)
+    assert (over.fish_for(1).speed_tau_s, over.fish_for(1).turn_tau_s) == (1.2, 0.5)
+    # the defaults have no table: every fish is the shared model
+    plain = Config()
+    assert plain.fish_for(1) is plain.fish
+
+
+@pytest.mark.parametrize(
+    ("toml", "message"),
+    [
+        ("[fish.2]\nspeed_tau_s = 1", "fish.2: there are two fish, 0 and 1"),
+        ("[fish.1]\nlength_m = 0.4", "fish.1.length_m: cannot differ per fish"),
+        ("[fish.1]\nspeed_tau_s = -1", "fish.1.speed_tau_s: must be a positive number"),
+        ("[fish.0]\nspeed_tau_s = 1e9", "fish.0.speed_tau_s: must be in [0.01, 10]"),
+        ("[fish.1]\nturn_table_rad_s = [1, 2]", "fish.1.turn_table_rad_s: needs 15 entries"),
+        ("[fish]\nper_fish = 1", "fish.per_fish: unknown key"),
+        ("[fish]\n1 = 3", "fish.1: must be a table"),
+    ],
+)
+def test_a_bad_fish_table_is_one_line_naming_its_key(toml: str, message: str) -> None:
+    import tomllib
+
+    from core.config import config_from_dict
+
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(tomllib.loads(toml))
+    assert str(e.value).startswith(message), str(e.value)
+    assert "\n" not in str(e.value)

@@ -15,12 +15,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core import behaviours
-from core.config import Config
+from core.config import Config, FishModels
 from core.geometry import Pose, wrap_angle
 from core.regions import task_regions
 from core.scenarios import paper
 from core.world import STOP, MotionCommand, Observation, Scenario, Tracked, World
-from hw.gears import STOP_GEARS
+from hw.gears import STOP_GEARS, Gears, steady_values
 from hw.sim.world import SimWorld
 
 CFG = Config.default()
@@ -98,6 +98,39 @@ def test_glide_grows_with_the_speed_lag() -> None:
     d2, t2 = glide(slow)
     assert d2 / d1 == pytest.approx(1.9, rel=0.1)
     assert t2 > 1.7 * t1
+
+
+def test_each_fish_swims_its_own_model() -> None:
+    """A [fish.1] table: fish 1 swims its own speed table and glides by its own lag under
+    the same gears, fish 0 is unchanged (and both are as without the table)."""
+    slow = tuple(0.8 * v for v in CFG.fish.speed_table_mm_s)
+    own = QUIET.replace(
+        fish=dataclasses.replace(
+            CFG.fish,
+            per_fish=FishModels(((1, (("speed_table_mm_s", slow), ("speed_tau_s", 1.2))),)),
+        )
+    )
+    starts = (Pose(0.4, 0.9, 0.0), Pose(0.4, 1.5, 0.0))
+
+    def swim(config: Config) -> list:
+        w = world(config)
+        w.reset(Scenario("open", Pose(2.9, 0.3, 0.0), (0.3, 1.9), starts))
+        # speed gear 10 for both: each fish's own steady speed of it
+        gear10 = [MotionCommand(*steady_values(Gears(10, 7), config.fish_for(i))) for i in (0, 1)]
+        run(w, gear10, 9.0)
+        assert [g.speed_gear for g in w.gears] == [10, 10]
+        steady = w.truth()
+        run(w, [STOP, STOP], 1.2)
+        glided = w.truth()
+        return [steady, glided]
+
+    (steady, glided), (ref, ref_glided) = swim(own), swim(QUIET)
+    assert steady.fish[0] == ref.fish[0] and glided.fish[0] == ref_glided.fish[0]
+    assert steady.fish[0].speed == pytest.approx(CFG.fish.speed_table_mm_s[10] / 1000, rel=0.01)
+    assert steady.fish[1].speed == pytest.approx(slow[10] / 1000, rel=0.01)
+    # after 1.2 s unpowered: exp(-1.2 / 0.6) of its speed left for fish 0, exp(-1) for 1
+    left = [glided.fish[i].speed / steady.fish[i].speed for i in (0, 1)]
+    assert left[1] / left[0] == pytest.approx(math.exp(-1.0 + 2.0), rel=0.15)
 
 
 def circle_radius(points: np.ndarray) -> float:
