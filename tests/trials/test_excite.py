@@ -1,0 +1,215 @@
+"""The excitation (trials.excite): its plan, its safety on the simulator, its log."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from core.config import Config
+from core.geometry import Pose
+from hw.gears import STOP_GEARS, STRAIGHT, to_gears
+from hw.sim.world import SimWorld
+from trials.excite import (
+    ExciteController,
+    ExciteSafety,
+    excitation_plan,
+    excitation_scenario,
+    fish_model,
+    run_excitation,
+)
+from trials.log import read_log
+
+
+@pytest.fixture(scope="module")
+def config() -> Config:
+    return Config()
+
+
+def test_every_step_round_trips_and_the_plan_visits_every_reachable_gear(config: Config) -> None:
+    model = fish_model(config, 0)
+    plan = excitation_plan(model, seed=3)
+    for s in plan.steps:
+        assert to_gears(s.command, model) == s.gears, s.name
+    assert plan.speed_gears == frozenset(range(15))  # 15's speed is 14's: a tie goes to 14
+    normal = {d for d, mode in plan.direction_gears if mode == 0}
+    sharp = {d for d, mode in plan.direction_gears if mode == 1}
+    assert normal == set(range(15))
+    # sharp mode is chosen only beyond the strongest normal gear on each side
+    assert sharp == {0, 1, 13, 14}
+    assert any(u.startswith("speed gear 15:") for u in plan.unreachable)
+    assert len(plan.unreachable) == 1 + 10
+    # each turning direction gear at three speeds, glides from several speeds
+    for d in range(15):
+        speeds = {s.gears.speed_gear for s in plan.steps if s.gears.direction_gear == d}
+        assert len(speeds - {0}) >= 3 if d != STRAIGHT else len(speeds) == 15
+    glides = [s for s in plan.steps if s.kind == "glide"]
+    assert len(glides) >= 6 and all(s.hold_s >= 6 * model.speed_tau_s - 1e-9 for s in glides)
+    assert all(s.hold_s >= 5 * model.speed_tau_s - 1e-9 for s in plan.steps)
+
+
+def test_a_table_without_ties_gets_every_speed_gear(config: Config) -> None:
+    table = list(config.fish.speed_table_mm_s)
+    table[15] = table[14] + 10.0
+    model = dataclasses.replace(config.fish, speed_table_mm_s=tuple(table))
+    plan = excitation_plan(model, seed=0)
+    assert plan.speed_gears == frozenset(range(16))
+    assert not any(u.startswith("speed gear") for u in plan.unreachable)
+
+
+def test_the_plan_is_seeded(config: Config) -> None:
+    model = fish_model(config, 1)
+    a, b = excitation_plan(model, seed=5), excitation_plan(model, seed=5)
+    c = excitation_plan(model, seed=6)
+    assert a.steps == b.steps and a.steps != c.steps
+    # the holds follow the model's time constants
+    slow = dataclasses.replace(model, speed_tau_s=1.2)
+    assert excitation_plan(slow, seed=5).total_s > a.total_s
+    with pytest.raises(ValueError, match="hold_scale"):
+        excitation_plan(model, hold_scale=0.0)
+
+
+def test_the_whole_plan_runs_and_its_log_reads_back(config: Config, tmp_path) -> None:
+    log = tmp_path / "excite.jsonl"
+    world = SimWorld(config, seed=11)
+    r = run_excitation(world, config, 1, seed=11, log_path=log)
+    assert r.outcome == "done"
+    assert r.progress.done and r.progress.steps_done == r.progress.total
+    assert not r.progress.skipped
+    plan = excitation_plan(fish_model(config, 1), seed=11)
+    assert set(r.speed_gears) == set(plan.speed_gears)
+    assert set(r.direction_gears) == set(plan.direction_gears)
+    margin = 2 * config.fish.length_m
+    assert r.closest_wall_m >= margin
+    got = read_log(log)
+    assert got.result is not None and not got.notes
+    assert got.scenario.name == "excite-fish1"
+    sent = {f.gears for t in got.ticks for f in t.fish[1:2] if f.gears is not None}
+    held = {(t.fish[0].gears) for t in got.ticks}
+    assert held == {STOP_GEARS}  # the other fish is held stopped
+    assert {g.speed_gear for g in sent} >= set(plan.speed_gears)
+    assert {(g.direction_gear, g.turn_mode) for g in sent} >= set(plan.direction_gears)
+    assert any("recover" in t.fish[1].behaviour for t in got.ticks)
+    assert all(t.fish[1].behaviour.startswith("excite: ") for t in got.ticks)
+
+
+def _starts(config: Config, n: int) -> list[Pose]:
+    """Starts at the edge of the safe area (near walls and in its corners, facing the
+    wall or along it: 1 cm beyond the margin and the camera's allowance, ExciteSafety's
+    ``slack_m``) and seeded ones inside it."""
+    t, m = config.tank, 2 * config.fish.length_m + ExciteSafety().slack_m + 0.01
+    lo_x, hi_x, lo_y, hi_y = m, t.length_m - m, m, t.width_m - m
+    edge = [
+        Pose(lo_x, lo_y, math.radians(225)),
+        Pose(hi_x, lo_y, math.radians(-45)),
+        Pose(hi_x, hi_y, math.radians(45)),
+        Pose(lo_x, hi_y, math.radians(135)),
+        Pose(lo_x, 0.5 * t.width_m, math.pi),
+        Pose(hi_x, 0.5 * t.width_m, 0.0),
+        Pose(0.5 * t.length_m, lo_y, -math.pi / 2),
+        Pose(0.5 * t.length_m, hi_y, math.pi / 2),
+        Pose(lo_x, lo_y, 0.0),
+        Pose(hi_x, hi_y, math.pi / 2),
+        Pose(lo_x + 0.2, hi_y, math.pi),
+        Pose(hi_x - 0.2, lo_y, 0.0),
+    ]
+    rng = np.random.default_rng(2026)
+    while len(edge) < n:
+        edge.append(
+            Pose(rng.uniform(lo_x, hi_x), rng.uniform(lo_y, hi_y), rng.uniform(-math.pi, math.pi))
+        )
+    return edge[:n]
+
+
+def test_the_fish_never_leaves_the_wall_margin_from_50_starts(config: Config) -> None:
+    """50 seeded starts, each running a different window of 8 steps of the real plan
+    (together every step of it, several times over), the TRUE head pose checked every
+    control tick."""
+    margin = 2 * config.fish.length_m
+    model = fish_model(config, 0)
+    worst = math.inf
+    for i, start in enumerate(_starts(config, 50)):
+        plan = excitation_plan(model, seed=i).window(7 * i, 8)
+        world = SimWorld(config, seed=i)
+        closest = [math.inf]
+
+        def on_tick(c: ExciteController, t: float, wall: float, closest=closest) -> bool:
+            closest[0] = min(closest[0], wall)
+            return True
+
+        r = run_excitation(
+            world,
+            config,
+            0,
+            plan=plan,
+            seed=i,
+            scenario=excitation_scenario(config, 0, start),
+            on_tick=on_tick,
+        )
+        assert r.outcome == "done", (i, start, r.progress)
+        assert not r.progress.skipped, (i, r.progress.skipped)
+        assert closest[0] >= margin, (i, start, closest[0])
+        worst = min(worst, closest[0], r.closest_wall_m)
+    assert worst >= margin
+
+
+@pytest.mark.parametrize(
+    "start",
+    # (the parked box and the other fish take the two lower corners)
+    [Pose(0.3, 1.9, math.radians(135)), Pose(2.9, 1.9, math.radians(45)), Pose(1.6, 1.85, 1.5)],
+)
+def test_a_fish_started_in_the_margin_gets_no_closer_and_comes_out(
+    config: Config, start: Pose
+) -> None:
+    margin = 2 * config.fish.length_m
+    t = config.tank
+    start_wall = min(start.x, t.length_m - start.x, start.y, t.width_m - start.y)
+    plan = excitation_plan(fish_model(config, 1), seed=1).window(20, 3)
+    walls: list[float] = []
+    r = run_excitation(
+        SimWorld(config, seed=1),
+        config,
+        1,
+        plan=plan,
+        scenario=excitation_scenario(config, 1, start),
+        on_tick=lambda c, tt, wall: walls.append(wall) or True,
+    )
+    assert r.outcome == "done"
+    assert min(walls) >= start_wall - 0.02
+    assert walls[-1] >= margin
+
+
+def test_the_time_limit_and_a_stop_end_it_with_the_fish_stopped(config: Config, tmp_path) -> None:
+    world = SimWorld(config, seed=2)
+    r = run_excitation(world, config, 0, seed=2, time_limit_s=12.0, log_path=tmp_path / "a.jsonl")
+    assert r.outcome == "time limit" and 12.0 <= r.duration_s < 12.2
+    assert world.gears[0] == STOP_GEARS
+    assert read_log(tmp_path / "a.jsonl").result is not None
+
+    world = SimWorld(config, seed=2)
+    r = run_excitation(
+        world, config, 0, seed=2, on_tick=lambda c, t, w: t < 6.0, log_path=tmp_path / "b.jsonl"
+    )
+    assert r.outcome == "stopped" and 6.0 <= r.duration_s < 6.2
+    assert world.gears == (STOP_GEARS, STOP_GEARS)
+    assert not r.progress.done and r.progress.steps_done >= 1
+
+
+def test_a_fish_the_camera_loses_is_stopped_and_its_step_held_again(config: Config) -> None:
+    from core.world import Observation
+
+    c = ExciteController(config, 0, seed=0)
+    world = SimWorld(config, seed=0)
+    obs = world.reset(excitation_scenario(config, 0), seed=0)
+    d = c.step(obs)
+    assert d.fish[0].command.speed > 0 and d.fish[1].command.speed == 0
+    assert d.box is None and d.note == f"excitation of fish 0: step 1/{c.progress.total}"
+    blind = Observation(obs.time_s + 1.0, obs.frame + 25, obs.box, (None, obs.fish[1]), obs.goal)
+    d = c.step(blind)
+    assert d.fish[0].command.speed == 0 and c.progress.segment == "waiting"
+    # preview leaves the state as it was
+    before = c.progress
+    c.preview(obs)
+    assert c.progress == before
