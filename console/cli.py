@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "soak": "console.soak:run",
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
+    "excite": "console.cmd_excite:run",
 }
 
 
@@ -375,6 +376,46 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--host", default="127.0.0.1", help="bind address of the clicking page")
     p.add_argument("--port", type=int, default=8081, help="port of the clicking page")
+
+    p = sub.add_parser(
+        "excite",
+        help="drive one fish through gear steps kept off the walls, recorded for `boxfish fit`",
+    )
+    _common(p)
+    p.add_argument("--fish", required=True, help="the fish to excite: 0 or 1")
+    p.add_argument(
+        "--world",
+        default="sim",
+        help="sim (the simulator), hil (hardware in the loop) or hw (the tank)",
+    )
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        help="write the trial log here, JSON lines or .mcap (default: a new recording in "
+        "console.runs_dir, runs/YYYYmmdd-HHMMSS-excite-fishN.jsonl)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the plan's order and the world")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON, not text")
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="keep the head this far from every wall [m] (default: two fish lengths)",
+    )
+    p.add_argument(
+        "--hold-scale",
+        type=float,
+        default=1.0,
+        help="every step's hold times this (below 1 the steps do not reach steady state: "
+        "for trying it out)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=_time_limit,
+        default=None,
+        help="world seconds at most (default: five times the plan's holds plus two minutes)",
+    )
     return parser
 
 

@@ -132,14 +132,9 @@ _MAX_RECOVERS_PER_STEP = 6
 
 
 def fish_model(config: Config, fish: int) -> FishConfig:
-    """Fish ``fish``'s own model: ``config.fish_for(fish)`` where the schema has per-fish
-    models, else the shared ``config.fish``."""
-    fish_for = getattr(config, "fish_for", None)
-    if callable(fish_for):
-        model = fish_for(fish)
-        if isinstance(model, FishConfig):
-            return model
-    return config.fish
+    """Fish ``fish``'s own model (``config.fish_for``: ``[fish]`` with its ``[fish.N]``
+    table over it): its tables and lags size the plan and the predictions."""
+    return config.fish_for(fish)
 
 
 def _command_for(g: Gears, model: FishConfig) -> MotionCommand | None:
