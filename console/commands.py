@@ -11,8 +11,8 @@ Public names: :class:`Start`, :class:`Pause`, :class:`Step`, :class:`Reset`,
 :class:`SelectWorld`, :class:`SetFuzzy`, the camera commands (:class:`SetHsv`,
 :class:`SetVisionMode`, :class:`SetCorners`, :class:`SaveCamera`), manual override
 (:class:`TakeOver`, :class:`Release`, :class:`ManualDrive`, :class:`Heartbeat`,
-:class:`OperatorGone`), the :data:`Command` union, :class:`Origin` (who sent one),
-:data:`HSV_NAMES` and :func:`vision_value`.
+:class:`OperatorGone`), :class:`Excite` (the Model folder), the :data:`Command` union,
+:class:`Origin` (who sent one), :data:`HSV_NAMES` and :func:`vision_value`.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ __all__ = [
     "CONSOLE",
     "HSV_NAMES",
     "Command",
+    "Excite",
     "Heartbeat",
     "ManualDrive",
     "OperatorGone",
@@ -176,6 +177,17 @@ class OperatorGone:
 
 
 @dataclass(frozen=True, slots=True)
+class Excite:
+    """Excite fish ``fish`` (:mod:`trials.excite`) in the session's world, recorded like
+    every run: the plan seeded with ``seed``, every hold times ``hold_scale``. STOP (and
+    STOP ALL FISH) ends it; Reset returns to the scenario."""
+
+    fish: int
+    seed: int = 0
+    hold_scale: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
 class Origin:
     """Who sent a command: the browser's client id (None: the console itself) and how
     the recording names them (``operator 127.0.0.1``)."""
@@ -281,6 +293,7 @@ Command = (
     | ManualDrive
     | Heartbeat
     | OperatorGone
+    | Excite
 )
 
 

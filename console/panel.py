@@ -213,6 +213,10 @@ class Panel:
         self._drags_ended: dict[int, int] = {}
         self._build_shared()
         self._bind_scene()
+        from console.model_view import ModelControls  # (it imports this module's types)
+
+        self.model = ModelControls(server, self, session)
+        """The Run tab's Model folder (operators): excite a fish, fit it."""
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
 
@@ -837,6 +841,7 @@ class Panel:
                         logger.exception(
                             "syncing the run controls of client %d", view.client.client_id
                         )
+        self.model.update(self.session.latest)  # the live run's, even while a replay shows
 
     def _sync_controls(self, view: _ClientView, controls: _RunControls, snap: Snapshot) -> None:
         if view.last_state is not snap.state:

@@ -328,11 +328,13 @@ def fish_outline(length: float, width: float) -> tuple[np.ndarray, np.ndarray, n
 
 def label_text(index: int, fish: FishDecision | None, manual: bool = False) -> str:
     """Text of a fish's label: its index, role and situation (MANUAL when an operator
-    steers it by hand)."""
+    steers it by hand; EXCITE or HELD in an excitation, :mod:`trials.excite`)."""
     if manual:
         return f"Fish {index} · MANUAL"
     if fish is None:
         return f"Fish {index}"
+    if fish.behaviour.startswith("excite: "):  # trials.excite: no role, no situation
+        return f"Fish {index} · {'HELD' if fish.behaviour == 'excite: held stopped' else 'EXCITE'}"
     return f"Fish {index} · {fish.role.value} · {fish.situation.value}"
 
 

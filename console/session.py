@@ -51,6 +51,7 @@ import numpy as np
 from console.commands import (
     CONSOLE,
     Command,
+    Excite,
     Heartbeat,
     ManualDrive,
     OperatorGone,
@@ -79,6 +80,7 @@ from console.snapshot import (
     SITUATION_CODES,
     TELEMETRY_WINDOW_S,
     CameraState,
+    ExcitationState,
     ManualState,
     RecordingState,
     RunState,
@@ -109,6 +111,13 @@ from core.world import (
 from hw.capabilities import HasCamera
 from hw.gears import STRAIGHT, Gears, steady_values, to_gears
 from trials.episode import Episode, Outcome, default_controller
+from trials.excite import (
+    ExciteController,
+    excitation_plan,
+    excitation_scenario,
+    finish_episode,
+    fish_model,
+)
 from trials.log import RecordWriter, open_writer
 from trials.results import TrialResult
 
@@ -372,6 +381,10 @@ class Session:
         self._manual: dict[int, _Manual] = {}
         self._recorder: Recorder | None = None
         self._recording: tuple[str, str | None] | None = None
+        self._excite: ExciteController | None = None
+        """The excitation the episode runs (the Model folder), until the next reset."""
+        self._excite_outcome = ""
+        self._excite_log: str | None = None
         window = int(math.ceil(TELEMETRY_WINDOW_S * config.control.rate_hz)) + 1
         self._tele = _Ring(window, 11)
         self._trail = _Ring(window, 6)
@@ -605,16 +618,33 @@ class Session:
             self._controller = self._controller_factory(self.config)
         self._reset(scenario, seed)
 
-    def _reset(self, scenario_name: str, seed: int) -> None:
-        scen: Scenario = resolve(scenario_name, self.config, seed)
+    def _reset(
+        self,
+        scenario_name: str,
+        seed: int,
+        *,
+        excite: ExciteController | None = None,
+        layout: Scenario | None = None,
+    ) -> None:
+        """Start over from ``scenario_name`` (or the ``layout`` given), driven by the
+        controller, or by ``excite`` (an excitation: the scenario's name is kept for
+        the next reset)."""
+        scen: Scenario = layout if layout is not None else resolve(scenario_name, self.config, seed)
         assert self._world is not None and self._controller is not None
         self._stop_fish("reset")
         if self._episode is not None:
             self._episode.close()  # closes the recording of the run it held
         self._closed_recording()
         self._manual.clear()
+        self._excite, self._excite_outcome, self._excite_log = excite, "", None
         # a new episode each time: the config may have changed (the camera's settings)
-        self._episode = Episode(self._world, self._controller, self.config, record_trace=False)
+        self._episode = Episode(
+            self._world,
+            excite if excite is not None else self._controller,
+            self.config,
+            record_trace=False,
+            time_limit_s=5.0 * excite.plan.total_s + 120.0 if excite is not None else None,
+        )
         self._obs = self._episode.reset(scen, seed)
         self._result = None
         self._scenario_name = scenario_name
@@ -645,7 +675,8 @@ class Session:
         if self._episode is None or self._controller is None:
             return
         self._obs = self._episode.observe()
-        self._decision = self._controller.preview(self._obs)
+        deciding = self._excite if self._excite is not None else self._controller
+        self._decision = deciding.preview(self._obs)
 
     # --- commands --------------------------------------------------------------------
     def _apply(self, cmd: Command, origin: Origin = CONSOLE) -> None:
@@ -654,6 +685,8 @@ class Session:
             self._apply_manual(cmd, origin)
             return
         if isinstance(cmd, StopAll):
+            if self._excite is not None and not self._excite_outcome:
+                self._finish_excitation("stopped")
             self._stop_fish(cmd.reason)
             self._end_manual(f"STOP: {cmd.reason}")
             self._step_pending = False
@@ -716,6 +749,12 @@ class Session:
             return
         if world is None:
             raise RuntimeError("no world (reset to try again)")
+        if isinstance(cmd, Excite):
+            self._start_excitation(cmd)
+            return
+        if isinstance(cmd, Start | Step) and self._excite_outcome:
+            self._message = f"refused: the excitation is over ({self._excite_outcome}); reset first"
+            return
         if isinstance(cmd, Start):
             if self._state is RunState.ERROR:
                 self._message = "refused: reset after an error"
@@ -881,6 +920,66 @@ class Session:
             self._message = f"{name} placed at ({pose.x:.2f}, {pose.y:.2f}) m"
         self._preview()
 
+    # --- excitation (the Model folder) -------------------------------------------------
+    def _start_excitation(self, cmd: Excite) -> None:
+        """Excite ``cmd.fish`` (:mod:`trials.excite`) in this world, as a new run from
+        where the fish is (in the simulator the box and the other fish are first parked
+        in corners, as a lab clears the tank; the tank's are avoided where they are),
+        recorded like every run."""
+        if self._state is RunState.ERROR:
+            self._message = "refused: reset after an error"
+            return
+        obs = self._obs
+        n_fish = 2 if obs is None else len(obs.fish)
+        if not (isinstance(cmd.fish, int) and 0 <= cmd.fish < n_fish):
+            raise ConfigError("excite.fish", f"no fish {cmd.fish!r} (0-{n_fish - 1})")
+        plan = excitation_plan(
+            fish_model(self.config, cmd.fish), seed=cmd.seed, hold_scale=cmd.hold_scale
+        )
+        excite = ExciteController(self.config, cmd.fish, plan=plan)
+        truth = self._truth_poses()
+        if truth is not None:  # a world that places its objects: park the others
+            layout = excitation_scenario(self.config, cmd.fish, start=truth[1 + cmd.fish])
+        else:  # the tank: nothing moves, the scenario only names the run
+            base = resolve(self._scenario_name, self.config, self._seed)
+            seen = obs.fish if obs is not None else ()
+            fish = (
+                tuple(f.pose if f is not None else p for f, p in zip(seen, base.fish, strict=False))
+                or base.fish
+            )
+            box = obs.box.pose if obs is not None and obs.box is not None else base.box
+            layout = Scenario(f"excite-fish{cmd.fish}", box, self._goal, fish)
+        self._reset(self._scenario_name, cmd.seed, excite=excite, layout=layout)
+        assert self._world is not None
+        _release_stop(self._world)
+        self._state = RunState.RUNNING
+        self._coasting = False
+        self._substep = 0
+        self._mark_rate()
+        self._open_recording(layout.name)
+        self._excite_log = self._recording[0] if self._recording is not None else None
+        self._message = f"excitation of fish {cmd.fish}: {len(plan.steps)} steps"
+
+    def _finish_excitation(self, outcome: str) -> None:
+        """End the excitation's episode (its result recorded) and stop the fish."""
+        episode, excite = self._episode, self._excite
+        if episode is None or excite is None or self._excite_outcome:
+            return
+        if not episode.over:
+            finish_episode(episode)
+        self._excite_outcome = outcome
+        self._stop_fish(f"excitation {outcome}")
+        self._result = episode.result()
+        self._step_pending = False
+        self._state = RunState.STOPPED
+        self._message = f"excitation {outcome}: {excite.progress.line()}"
+        self._start_coasting()
+
+    def _excitation_state(self) -> ExcitationState | None:
+        if self._excite is None:
+            return None
+        return ExcitationState(self._excite.progress, self._excite_outcome, self._excite_log)
+
     # --- manual override -------------------------------------------------------------
     def _apply_manual(
         self, cmd: TakeOver | Release | ManualDrive | Heartbeat | OperatorGone, origin: Origin
@@ -985,9 +1084,9 @@ class Session:
         t = self._world.time_s if self._world is not None else 0.0
         rec.action(t, origin.name, what, detail)
 
-    def _open_recording(self) -> None:
+    def _open_recording(self, name: str | None = None) -> None:
         """A run starts: record it (the runs folder, and ``--log``), unless this
-        episode is recorded already."""
+        episode is recorded already; ``name`` names the file (default: the scenario)."""
         episode = self._episode
         if episode is None or episode.log is not None:
             return
@@ -997,7 +1096,7 @@ class Session:
         path: str | None = None
         try:
             if self._runs is not None:
-                p = self._runs.new_path(self._scenario_name)
+                p = self._runs.new_path(name or self._scenario_name)
                 writers.append(open_writer(p, self.config))
                 path = str(p)
                 self._runs.prune(keep_also=p)
@@ -1047,6 +1146,9 @@ class Session:
         assert episode is not None
         period = episode.period_s
         if self._substep == 0:
+            if self._excite is not None and self._excite.done and not self._excite_outcome:
+                self._finish_excitation("done")
+                return
             if self._manual:
                 self._dead_man()
             episode.set_manual(self._manual_commands())  # {} hands every fish back
@@ -1089,6 +1191,8 @@ class Session:
         """The episode judged itself over: stop the fish, say why, let them glide."""
         outcome = episode.outcome
         self._stop_fish("goal reached" if outcome is Outcome.SUCCESS else "time limit")
+        if self._excite is not None and not self._excite_outcome:
+            self._excite_outcome = "goal reached" if outcome is Outcome.SUCCESS else "time limit"
         self._record(obs, self._decision, self._commands)
         self._result = episode.result()
         self._step_pending = False
@@ -1299,6 +1403,7 @@ class Session:
                 for i, m in sorted(self._manual.items())
             ),
             recording=self._recording_state(),
+            excitation=self._excitation_state(),
         )
         with self._cond:
             self._latest = snap

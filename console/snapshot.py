@@ -34,11 +34,13 @@ if TYPE_CHECKING:
     from hw.vision.calibration import Calibration
     from hw.vision.capture import Frame
     from hw.vision.detect import Detection
+    from trials.excite import ExciteProgress
 
 __all__ = [
     "SITUATION_CODES",
     "TELEMETRY_WINDOW_S",
     "CameraState",
+    "ExcitationState",
     "ManualState",
     "RecordingState",
     "RunState",
@@ -207,6 +209,25 @@ class RecordingState:
     closed: bool = False
 
 
+@dataclass(frozen=True, slots=True)
+class ExcitationState:
+    """The excitation under way or just ended (the Model folder, :mod:`trials.excite`).
+
+    Attributes:
+        progress: where the plan is (``trials.excite.ExciteProgress``).
+        outcome: "" while it runs; ``done``, ``stopped`` or ``time limit`` once over.
+        log: its recording (None when the run is not recorded).
+    """
+
+    progress: ExciteProgress
+    outcome: str = ""
+    log: str | None = None
+
+    @property
+    def over(self) -> bool:
+        return bool(self.outcome)
+
+
 def _empty_telemetry() -> Telemetry:
     z = np.zeros(0)
     return Telemetry(z, (z, z), (z, z), z, z, (z, z))
@@ -251,6 +272,8 @@ class Snapshot:
             shows a recording, not ``world_kind``'s world.
         manual: the fish steered by hand (:class:`ManualState`), by fish index.
         recording: the run's recording, or None when none is open.
+        excitation: the excitation under way or last ended since the reset
+            (:class:`ExcitationState`), or None.
     """
 
     seq: int
@@ -280,6 +303,7 @@ class Snapshot:
     replay_of: str | None = None
     manual: tuple[ManualState, ...] = ()
     recording: RecordingState | None = None
+    excitation: ExcitationState | None = None
 
     def manual_of(self, fish: int) -> ManualState | None:
         """The hand-steering of ``fish``, or None when the controller steers it."""
