@@ -201,9 +201,9 @@ class ModelControls:
             assert ex.log is not None
             result = fit.fit_logs([ex.log], fish=i, base=config)
             fitted = result.config(config)
-            validation = fit.validate([ex.log], fitted, config)
+            validation = fit.validate([ex.log], fitted, config, fish=[i])
             w.fit_text = _fit_text(result, validation, i, config)
-            self._draw_overlay(w, validation)
+            self._draw_overlay(w, validation, i)
         except Exception as e:  # the fit's own thread: say it in the folder
             logger.exception("Model folder: the fit failed")
             first = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -212,7 +212,7 @@ class ModelControls:
             w.fitting = False
             self.fits_done += 1
 
-    def _draw_overlay(self, w: _Widgets, validation: Any) -> None:
+    def _draw_overlay(self, w: _Widgets, validation: Any, fish: int) -> None:
         """Recorded vs simulated paths on this browser's top view."""
         for h in w.overlay:
             try:
@@ -220,7 +220,7 @@ class ModelControls:
             except Exception:  # gone with its browser
                 pass
         w.overlay = []
-        paths = _paths(validation)
+        paths = _paths(validation, fish)
         for kind, polylines in paths.items():
             segs = [_segments(np.asarray(p, dtype=float)) for p in polylines if len(p) >= 2]
             if not segs:
@@ -284,17 +284,44 @@ def status_text(ex: ExcitationState | None, fit_missing: str = "") -> str:
     return line
 
 
-def _paths(validation: Any) -> dict[str, list[Any]]:
-    """The validation's per-window paths by kind (``recorded``, ``fitted``, ``start``):
-    ``validation.windows``, each with ``recorded``, ``fitted`` and ``start`` arrays of
-    ``(x, y)`` rows [m] (as :func:`trials.fit.validate` gives them)."""
+def _paths(validation: Any, fish: int) -> dict[str, list[Any]]:
+    """Fish ``fish``'s open-loop windows as paths by kind (``recorded``, ``fitted``,
+    ``start``): ``(n, 2+)`` arrays of x, y [m] (``trials.fit.Validation``: per fish its
+    ``windows``, each with ``recorded``, ``fitted`` and ``start_model`` poses)."""
     out: dict[str, list[Any]] = {k: [] for k in _OVERLAY_RGB}
-    for win in getattr(validation, "windows", ()) or ():
-        for k in out:
-            p = getattr(win, k, None)
-            if p is not None:
-                out[k].append(p)
+    for fv in getattr(validation, "fish", ()) or ():
+        if getattr(fv, "index", None) != fish:
+            continue
+        for win in fv.windows:
+            out["recorded"].append(win.recorded)
+            out["fitted"].append(win.fitted)
+            out["start"].append(win.start_model)
     return out
+
+
+def _errors_text(validation: Any, fish: int) -> list[str]:
+    """The open-loop errors after each horizon, fitted beside starting model."""
+    for fv in getattr(validation, "fish", ()) or ():
+        if getattr(fv, "index", None) != fish:
+            continue
+        errors = fv.errors
+        rows = [
+            "| after | fitted: position, heading | start: position, heading |",
+            "|---:|---:|---:|",
+        ]
+        for h in validation.horizons_s:
+            cells = []
+            for m in ("fitted", "start"):
+                e = errors.get(m, {}).get(f"{h:g}") or {}
+                pos, head = e.get("position_m"), e.get("heading_deg")
+                cells.append(
+                    "-"
+                    if pos is None or head is None
+                    else f"{pos['median'] * 1000:.0f} mm, {head['median']:.1f}°"
+                )
+            rows.append(f"| {h:g} s | {cells[0]} | {cells[1]} |")
+        return ["", "Open-loop replay (medians over the windows):", "", *rows]
+    return []
 
 
 def _segments(xy: np.ndarray) -> np.ndarray:
@@ -323,9 +350,7 @@ def _fit_text(result: Any, validation: Any, fish: int, config: Any) -> str:
         "",
         *rows,
     ]
-    summary = getattr(validation, "summary", None)
-    if callable(summary):
-        lines += ["", str(summary())]
+    lines += _errors_text(validation, fish)
     lines += [
         "",
         "Top view: recorded path (white), fitted model (green), starting model (orange).",

@@ -967,6 +967,9 @@ class Session:
             return
         if not episode.over:
             finish_episode(episode)
+        rec = self._recorder  # the recording whole once the end is published (Fit reads it)
+        if rec is not None and not rec.wait_closed(RECORDING_CLOSE_S):
+            logger.warning("session: the excitation's recording is still being written")
         self._excite_outcome = outcome
         self._stop_fish(f"excitation {outcome}")
         self._result = episode.result()

@@ -36,8 +36,7 @@ def test_an_excitation_runs_to_its_end_recorded_and_a_reset_ends_it(tmp_path: Pa
         assert snap.state is RunState.STOPPED and "excitation done" in snap.message
         assert all(c.speed == 0.0 for c in snap.commands)
         assert snap.scenario == "paper"  # the scenario a reset goes back to
-        snapshot(s, lambda x: x.recording is None or x.recording.closed, "the recording closed")
-        got = read_log(ex.log)
+        got = read_log(ex.log)  # whole once the end is published
         assert got.result is not None and got.header["world"] == "sim"
         assert got.scenario.name == "excite-fish1"
         assert {t.fish[0].behaviour for t in got.ticks} == {"excite: held stopped"}

@@ -101,8 +101,7 @@ def test_an_operator_excites_a_fish_sees_progress_and_stop_stops_it(
     _text(page, "stopped", "the folder saying it stopped")
     log = snap.excitation.log
     assert log is not None
-    snapshot(s, lambda x: x.recording is None or x.recording.closed, "the recording closed")
-    got = read_log(log)
+    got = read_log(log)  # whole once the end is published
     assert got.result is not None and got.scenario.name == "excite-fish0"
     # STOP ALL FISH ends an excitation too (fish 1 this time)
     s.submit(Excite(1, hold_scale=0.5), console.panel.origin(client.client_id))
@@ -147,3 +146,41 @@ def test_a_visitor_has_no_model_folder_and_excite_is_refused(browser: Any) -> No
         page.context.close()
     finally:
         c.close()
+
+
+def test_fit_after_an_excitation_overlays_recorded_and_simulated_paths(
+    console: Console, browser: Any
+) -> None:
+    from console.model_view import OVERLAY, fit_available
+
+    if fit_available():
+        pytest.skip(fit_available())
+    s = console.session
+    s.submit(Reset("paper", 0))
+    s.submit(SetSpeed(Speed.MAX))
+    snapshot(s, lambda x: x.state is RunState.READY and x.time_s == 0.0, "the paper reset")
+    page, client = _open(console, browser)
+    _model_folder(page)
+    w = console.panel.model.widgets(client.client_id)
+    assert w is not None
+    s.submit(Excite(0, seed=1, hold_scale=0.4), console.panel.origin(client.client_id))
+    snapshot(
+        s,
+        lambda x: x.excitation is not None and x.excitation.outcome == "done",
+        "the excitation done",
+    )
+    fit = page.get_by_role("button", name="Fit", exact=True)
+    wait_js(page, "(b) => b && !b.disabled", "the Fit button enabled", fit.element_handle())
+    done = console.panel.model.fits_done
+    fit.click()
+    wait_js(
+        page,
+        f"""() => {{ const r = window.__viserMutable.nodeRefFromName;
+                  return !!(r['{OVERLAY}/recorded'] && r['{OVERLAY}/fitted']
+                            && r['{OVERLAY}/start']); }}""",
+        "the recorded, fitted and starting paths on the top view",
+    )
+    assert console.panel.model.fits_done == done + 1
+    assert w.fit_text.startswith("**Fit of fish 0**"), w.fit_text
+    _text(page, "Open-loop replay", "the validation's errors in the folder")
+    page.context.close()
