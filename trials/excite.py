@@ -23,8 +23,8 @@ constants from such logs.
 A step is held ``max(min_hold_s, settle_taus x max(speed_tau_s, turn_tau_s))`` (a glide
 ``max(min_hold_s, glide_taus x speed_tau_s)``: the speed has decayed to e^-6, about 0),
 both times ``hold_scale``, from the fish's own model (``config.fish_for(fish)``). With
-the default model that is 3.0 s a step and 3.6 s a glide, 89 steps, about 4 min 50 s
-before recoveries.
+the default model that is 3.0 s a step and 3.6 s a glide: 84 steps, 256 s of holds;
+with the recover segments the simulator takes about 740 s for it (seed 1).
 
 **Commands are gears.** The world sends gears through :func:`hw.gears.to_gears`, so a
 step's command is the steady values of its gears (:func:`hw.gears.steady_values`) and is
@@ -51,7 +51,12 @@ which the step fits, or, when it fits nowhere from here, turn toward, swim to an
 at the nearest place from which it fits (a grid over the safe area); then the plan
 resumes with that step. A step that fits nowhere in the safe area is skipped and listed
 (:attr:`ExciteProgress.skipped`). Recover segments are excluded from nothing: they are
-recorded like the rest, just more data.
+recorded like the rest, just more data. A recover turn eases off as the heading nears
+(the turn lags; the camera's turn rate tells when the fish lags more than its model).
+Where even a slow turn has no room, the fish stops, and once still turns with speed gear
+0 (on the spot in the simulator; a real fish that cannot turn without swimming waits
+there until the time limit, stopped). A fish that starts inside the margin is brought
+out without getting closer to a wall than it started (less 1 cm).
 
 **The decision of an excitation tick.** There is no box to push and no plan to it, so
 every tick's :class:`core.decision.Decision` is built as the paper's controller builds
@@ -124,7 +129,8 @@ _ROOM_M = 0.10
 """Extra clearance asked of the place a recover segment aims for, so that the step
 still fits from where the fish really ends up [m]."""
 _ARRIVE_M = 0.06
-"""A recover swim is done this close to its place [m]."""
+"""A recover swim is done this close to its place [m] (or closer than 2.5 turning radii
+of the slow gear, whichever is more)."""
 _MAX_RETRIES = 4
 """A step put off (it stopped fitting while held) more often than this is skipped."""
 _MAX_RECOVERS_PER_STEP = 6
@@ -427,6 +433,8 @@ class _State:
     """Indices of the steps held to the end."""
     last_t: float | None = None
     last_seen_t: float | None = None
+    w_seen: float = 0.0
+    """The camera's turn rate of the fish [rad/s]."""
     v_lag: float = 0.0
     w_lag: float = 0.0
     cmd: MotionCommand = STOP
@@ -491,6 +499,10 @@ class ExciteController:
         v_slow = steady_values(Gears(self._slow_gear, STRAIGHT), m)[0] * s.speed_factor
         self._v_slow = v_slow
         """The slow gear's speed as predictions take it [m/s]."""
+        w_sharp = max(abs(steady_values(g, m)[1]) for g in self._turn_gears.values())
+        self._arrive_m = max(_ARRIVE_M, 2.5 * v_slow / max(w_sharp, 1e-6))
+        """A recover swim is done this close to its place: a fish that turns toward a
+        place nearer than its turning circle circles round it [m]."""
         w_slow = min(abs(steady_values(g, m)[1]) for g in self._turn_gears.values())
         self.turn_room_m = 2.0 * v_slow / max(w_slow, 1e-6) + v_slow * self._tau_v
         self._st = _State()
@@ -639,6 +651,7 @@ class ExciteController:
             cmd, what = st.cmd, st.activity
         else:
             st.last_seen_t = t
+            st.w_seen = seen.angular_velocity
             pose = seen.pose
             tank = self.config.tank
             wall = min(pose.x, tank.length_m - pose.x, pose.y, tank.width_m - pose.y)
@@ -699,6 +712,20 @@ class ExciteController:
         st.step_t0 = None
         st.recover = []
 
+    def _start_need(self, k: int) -> tuple[np.ndarray, float]:
+        """Step ``k``'s path from a slow start, and the clearance a place to start it
+        must have: what the step needs to start (the check in :meth:`_tick`) and what a
+        recover segment ends off by (its heading tolerance swings the far end sideways)."""
+        v_start = steady_values(Gears(self._slow_gear, STRAIGHT), self.model)[0]
+        traj = self._step_traj(k, round(v_start * self.safety.speed_factor, 3))
+        reach = float(np.hypot(traj[:, 0], traj[:, 1]).max())
+        return traj, self._plan_need + 2.0 * self.safety.slack_m + reach * math.sin(_TURN_TOL_RAD)
+
+    def _fits_from(self, k: int, x: float, y: float, h: float, area: _Area) -> bool:
+        """Whether step ``k`` fits started at ``(x, y)`` heading ``h``."""
+        traj, need = self._start_need(k)
+        return float(area.clearance(_place(traj, np.array([[x, y, h]])))[0]) >= need
+
     def _begin_recover(self, st: _State, pose: Pose, area: _Area) -> None:
         """Plan a recover segment for the pending step: a turn toward where it fits from
         here, else turn, swim and turn to the nearest place it fits; else skip it."""
@@ -709,9 +736,7 @@ class ExciteController:
         if n > _MAX_RECOVERS_PER_STEP:
             self._skip(st, f"{step.name}: did not fit after {n - 1} recover segments")
             return
-        v_start = steady_values(Gears(self._slow_gear, STRAIGHT), self.model)[0]
-        traj = self._step_traj(k, round(v_start * self.safety.speed_factor, 3))
-        need = self._plan_need + 2.0 * self.safety.slack_m
+        traj, need = self._start_need(k)
         heads = np.linspace(-math.pi, math.pi, _HEADINGS, endpoint=False)
         here = np.stack([np.full_like(heads, pose.x), np.full_like(heads, pose.y), heads], 1)
         clear = area.clearance(_place(traj, here))
@@ -747,14 +772,14 @@ class ExciteController:
         best = cands[int(np.argmax(score))]
         x, y, h = float(best[0]), float(best[1]), float(best[2])
         bearing = math.atan2(y - pose.y, x - pose.x)
-        st.recover = [("turn", bearing, 0.0, 0.0), ("swim", x, y, 0.0), ("turn", h, 0.0, 0.0)]
+        st.recover = [("turn", bearing, 0.0, 0.0), ("swim", x, y, h), ("turn", h, 0.0, 0.0)]
         st.recovers += 1
 
     def _recover_tick(
         self, st: _State, pose: Pose, v0: float, w0: float, area: _Area
     ) -> tuple[MotionCommand, str] | None:
         """One tick of the recover segment's first sub-goal; None when it is reached."""
-        kind, a, b, _ = st.recover[0]
+        kind, a, b, c = st.recover[0]
         # a fish in the margin already (it started there) may move as long as it gets
         # no closer to a wall than it is
         here = float(area.clearance(np.array([[pose.x, pose.y]])))
@@ -762,23 +787,29 @@ class ExciteController:
         if kind == "turn":
             err = wrap_angle(a - pose.heading)
             what = f"recover: turn to {math.degrees(a):.0f}°"
-            if abs(err) <= _TURN_TOL_RAD:
+            # the turn rate: the camera's where it sees faster than the model says (a
+            # fish that lags more than its model); the lag still turns it rate x tau
+            w_turn = st.w_seen if abs(st.w_seen) > abs(w0) else w0
+            coast = w_turn * self._tau_w * self.safety.tau_factor
+            settled = abs(w_turn) < _TURN_SETTLED_RAD_S
+            easing = err * coast > 0.0 and abs(coast) >= abs(err) - _TURN_TOL_RAD
+            if abs(err) <= _TURN_TOL_RAD or easing:
                 # done once it turns no more and is as slow as the search for where the
                 # step fits assumed (a fast fish runs on further)
-                if abs(w0) < _TURN_SETTLED_RAD_S and v0 <= 1.5 * self._v_slow:
+                if abs(err) <= _TURN_TOL_RAD and settled and v0 <= 1.5 * self._v_slow:
                     st.recover.pop(0)
                     return None
                 slow = _command_for(Gears(self._slow_gear, STRAIGHT), self.model) or STOP
                 if self._clear(pose, v0, w0, self._then_stop(slow, self.safety.react_s), area) >= (
                     slack
                 ):
-                    return slow, what + " (slowing)"
-                return STOP, what + " (slowing)"
+                    return slow, what + " (easing)"
+                return STOP, what + " (easing)"
             # the turn to the heading at the slow gear, then a glide, must stay inside;
             # near the heading the turn eases off (the turn lags: no overshoot)
             for side in (LEFT, RIGHT) if err >= 0 else (RIGHT, LEFT):
                 sweep = abs(err) if side * err >= 0 else 2.0 * math.pi - abs(err)
-                cmd = self._turn_command(side, sweep, self._slow_gear)
+                cmd = self._turn_command(side, max(sweep - side * coast, 0.0), self._slow_gear)
                 dur = sweep / abs(cmd.turn_rate)
                 if self._clear(pose, v0, w0, self._then_stop(cmd, dur), area) >= slack:
                     return cmd, what
@@ -788,13 +819,18 @@ class ExciteController:
             if spot.turn_rate != 0.0 and v0 < 0.02:
                 return spot, what + " (on the spot)"
             return STOP, "recover: paused (no room to turn)"
-        # swim to (a, b)
+        # swim to (a, b), to start the step heading c: done where it fits from, at the
+        # place, or when the place is passed within a turning circle (no circling round)
         dist = math.hypot(a - pose.x, b - pose.y)
-        if dist <= _ARRIVE_M:
-            st.recover.pop(0)
-            return None
         bearing = math.atan2(b - pose.y, a - pose.x)
         err = wrap_angle(bearing - pose.heading)
+        if (
+            dist <= _ARRIVE_M
+            or (dist <= self._arrive_m and abs(err) > math.pi / 2)
+            or self._fits_from(st.k, pose.x, pose.y, c, area)
+        ):
+            st.recover.pop(0)
+            return None
         if abs(err) > math.radians(30.0):
             st.recover.insert(0, ("turn", bearing, 0.0, 0.0))
             return None
@@ -951,7 +987,7 @@ def run_excitation(
         log_path: write the trial log here.
         time_limit_s: the episode's time limit [s]; default five times the plan's
             hold times plus two minutes (the recover segments about double the
-            plan's time: 841 s for the default plan of 256 s on the simulator).
+            plan's time: 742 s for the default plan of 256 s on the simulator).
         on_tick: called after every control tick with the controller, the world time
             [s] and the excited fish's true wall clearance [m] (inf where unknown);
             returning False stops the run (the fish are stopped).

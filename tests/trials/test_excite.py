@@ -213,3 +213,35 @@ def test_a_fish_the_camera_loses_is_stopped_and_its_step_held_again(config: Conf
     before = c.progress
     c.preview(obs)
     assert c.progress == before
+
+
+@pytest.mark.parametrize(("speed", "lags"), [(1.3, 1.0), (0.8, 2.0), (1.2, 2.0)])
+def test_a_fish_unlike_its_model_is_kept_off_the_walls_too(
+    config: Config, speed: float, lags: float
+) -> None:
+    """The fish to be fitted is not its starting model: the simulator swims a fish with
+    the speed table times ``speed`` and both lags times ``lags`` while the excitation
+    plans with the defaults (8 of the starts, the same windows of the real plan)."""
+    f = config.fish
+    true = dataclasses.replace(
+        f,
+        speed_table_mm_s=tuple(v * speed for v in f.speed_table_mm_s),
+        speed_tau_s=f.speed_tau_s * lags,
+        turn_tau_s=f.turn_tau_s * lags,
+    )
+    world_config = config.replace(fish=true)
+    margin = 2 * f.length_m
+    for i, start in enumerate(_starts(config, 8)):
+        plan = excitation_plan(fish_model(config, 0), seed=i).window(7 * i, 8)
+        walls: list[float] = []
+        r = run_excitation(
+            SimWorld(world_config, seed=i),
+            config,
+            0,
+            plan=plan,
+            seed=i,
+            scenario=excitation_scenario(config, 0, start),
+            on_tick=lambda c, t, wall, walls=walls: walls.append(wall) or True,
+        )
+        assert r.outcome == "done" and not r.progress.skipped, (i, r.progress)
+        assert min(walls) >= margin, (i, start, min(walls))
