@@ -1112,10 +1112,12 @@ class Session:
             logger.error("session: cannot open the recording (%s)", e)
             return
         rec = Recorder(writers, self.config)
+        extra = {"excite": self._excite.header()} if self._excite is not None else {}
         episode.attach_log(
             rec,
             world=self._world_kind,
             started=time.strftime("%Y-%m-%d %H:%M:%S"),
+            **extra,
         )
         self._recorder = rec
         self._recording = (path or self._log_file or "", self._log_file)

@@ -82,17 +82,26 @@ import copy
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from core.config import Config, FishConfig
 from core.decision import Decision, FishDecision, Role, Situation
 from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
-from core.world import STOP, KnowsTruth, MotionCommand, Observation, Scenario, World
+from core.world import (
+    STOP,
+    ControllerFactory,
+    KnowsTruth,
+    MotionCommand,
+    Observation,
+    Scenario,
+    World,
+)
 from hw.gears import STRAIGHT, Gears, steady_values, to_gears
+from trials.log import open_writer
 
 __all__ = [
     "ExcitePlan",
@@ -101,6 +110,7 @@ __all__ = [
     "ExciteResult",
     "ExciteSafety",
     "ExciteStep",
+    "controller_for_log",
     "excitation_plan",
     "excitation_scenario",
     "finish_episode",
@@ -184,11 +194,15 @@ class ExcitePlan:
         steps: in order.
         seed: the seed that ordered them.
         unreachable: gears left out because no command maps to them (one line each).
+        hold_scale: the holds' scale it was made with.
+        window_of: ``(start, count)`` when it is a part of the plan (:meth:`window`).
     """
 
     steps: tuple[ExciteStep, ...]
     seed: int
     unreachable: tuple[str, ...] = ()
+    hold_scale: float = 1.0
+    window_of: tuple[int, int] | None = None
 
     @property
     def total_s(self) -> float:
@@ -208,7 +222,7 @@ class ExcitePlan:
         """``count`` steps from ``start`` (wrapping round): a truthful part of the plan."""
         n = len(self.steps)
         steps = tuple(self.steps[(start + i) % n] for i in range(min(count, n)))
-        return dataclasses.replace(self, steps=steps)
+        return dataclasses.replace(self, steps=steps, window_of=(start, count))
 
 
 def excitation_plan(
@@ -286,7 +300,7 @@ def excitation_plan(
         dg = int(dg)
         add("sharp", Gears(sg, dg, 1), f"sharp {dg} at speed gear {sg}", hold)
     glide_from(sg)
-    return ExcitePlan(tuple(steps), seed, tuple(unreachable))
+    return ExcitePlan(tuple(steps), seed, tuple(unreachable), hold_scale)
 
 
 # ----------------------------------------------------------------------------- safety
@@ -434,7 +448,8 @@ class _State:
     last_t: float | None = None
     last_seen_t: float | None = None
     w_seen: float = 0.0
-    """The camera's turn rate of the fish [rad/s]."""
+    """The fish's turn rate from the camera's headings [rad/s]."""
+    last_heading: float = 0.0
     v_lag: float = 0.0
     w_lag: float = 0.0
     cmd: MotionCommand = STOP
@@ -539,6 +554,19 @@ class ExciteController:
             closest_wall_m=st.closest,
             done=done,
         )
+
+    def header(self) -> dict[str, object]:
+        """What a log's header says of this excitation (``"excite"``): enough to make
+        the controller again (:func:`controller_for_log`)."""
+        p = self.plan
+        return {
+            "fish": self.fish,
+            "seed": p.seed,
+            "hold_scale": p.hold_scale,
+            "window": list(p.window_of) if p.window_of is not None else None,
+            "margin_m": self.safety.margin_m,
+            "steps": len(p.steps),
+        }
 
     @property
     def held_steps(self) -> tuple[ExciteStep, ...]:
@@ -650,8 +678,13 @@ class ExciteController:
         elif seen.lost:  # a dropped frame or two: go on as told
             cmd, what = st.cmd, st.activity
         else:
+            # the turn rate from the observed headings (smoothed): what the log keeps, so
+            # a recorded run decides the same again (trials.redecide)
+            if st.last_seen_t is not None and t - st.last_seen_t > 1e-6:
+                w_fd = wrap_angle(seen.pose.heading - st.last_heading) / (t - st.last_seen_t)
+                st.w_seen += 0.5 * (w_fd - st.w_seen)
             st.last_seen_t = t
-            st.w_seen = seen.angular_velocity
+            st.last_heading = seen.pose.heading
             pose = seen.pose
             tank = self.config.tank
             wall = min(pose.x, tank.length_m - pose.x, pose.y, tank.width_m - pose.y)
@@ -787,8 +820,8 @@ class ExciteController:
         if kind == "turn":
             err = wrap_angle(a - pose.heading)
             what = f"recover: turn to {math.degrees(a):.0f}°"
-            # the turn rate: the camera's where it sees faster than the model says (a
-            # fish that lags more than its model); the lag still turns it rate x tau
+            # the turn rate: the camera's where it is faster than the model's (a fish
+            # that lags more than its model); the lag still turns it rate x tau
             w_turn = st.w_seen if abs(st.w_seen) > abs(w0) else w0
             coast = w_turn * self._tau_w * self.safety.tau_factor
             settled = abs(w_turn) < _TURN_SETTLED_RAD_S
@@ -886,6 +919,32 @@ class ExciteController:
 
 
 # ------------------------------------------------------------------------------ running
+
+
+def controller_for_log(header: Mapping[str, Any]) -> ControllerFactory | None:
+    """The excitation controller a log was recorded with (its header's ``"excite"``,
+    :meth:`ExciteController.header`), as a factory for :func:`trials.redecide.redecide`;
+    None for a log that is no excitation (or one it cannot make again)."""
+    ex = header.get("excite")
+    if not isinstance(ex, Mapping):
+        return None
+    try:
+        fish, seed = int(ex["fish"]), int(ex["seed"])
+        scale = float(ex.get("hold_scale", 1.0))
+        window = ex.get("window")
+        margin = ex.get("margin_m")
+        margin_m = None if margin is None else float(margin)
+        win = None if window is None else (int(window[0]), int(window[1]))
+    except (KeyError, TypeError, ValueError, IndexError):
+        return None
+
+    def factory(config: Config) -> ExciteController:
+        plan = excitation_plan(fish_model(config, fish), seed=seed, hold_scale=scale)
+        if win is not None:
+            plan = plan.window(*win)
+        return ExciteController(config, fish, plan=plan, safety=ExciteSafety(margin_m=margin_m))
+
+    return factory
 
 
 def excitation_scenario(config: Config, fish: int, start: Pose | None = None) -> Scenario:
@@ -996,9 +1055,7 @@ def run_excitation(
 
     controller = ExciteController(config, fish, plan=plan, seed=seed, safety=safety)
     limit = time_limit_s if time_limit_s is not None else 5.0 * controller.plan.total_s + 120.0
-    episode = Episode(
-        world, controller, config, time_limit_s=limit, log_path=log_path, record_trace=False
-    )
+    episode = Episode(world, controller, config, time_limit_s=limit, record_trace=False)
     scen = scenario if scenario is not None else excitation_scenario(config, fish)
     closest = math.inf
     outcome = "stopped"
@@ -1006,6 +1063,8 @@ def run_excitation(
     truth_world = world if isinstance(world, KnowsTruth) else None
     try:
         episode.reset(scen, seed)
+        if log_path is not None:  # the header says how to make the controller again
+            episode.attach_log(open_writer(log_path, config), excite=controller.header())
         while True:
             if truth_world is not None:
                 p = truth_world.truth().fish_poses[fish]

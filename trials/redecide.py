@@ -202,7 +202,8 @@ def redecide(
     Args:
         log: a log read by :func:`trials.log.read_log`, or its path.
         controller_factory: builds the controller from the log's config; default the
-            paper's controller (what ``boxfish trial`` runs).
+            paper's controller (what ``boxfish trial`` runs), or for an excitation's log
+            (its header's ``excite``) the excitation's (:mod:`trials.excite`).
         progress: called with ``(ticks done, ticks)`` while re-deciding.
 
     Raises:
@@ -214,6 +215,10 @@ def redecide(
     if not log.ticks:
         raise ValueError(f"{log.path}: no complete tick to re-decide")
     world = log_world(log)
+    if controller_factory is None:  # an excitation's log: its own controller again
+        from trials.excite import controller_for_log
+
+        controller_factory = controller_for_log(log.header)
     controller = (controller_factory or default_controller)(log.config)
     episode = Episode(
         world, controller, log.config, time_limit_s=log.time_limit_s, record_trace=False

@@ -17,6 +17,7 @@ from console.session import Session
 from console.snapshot import RunState, Speed
 from core.config import Config, ConfigError
 from trials.log import read_log
+from trials.redecide import redecide
 
 
 def test_an_excitation_runs_to_its_end_recorded_and_a_reset_ends_it(tmp_path: Path) -> None:
@@ -40,6 +41,8 @@ def test_an_excitation_runs_to_its_end_recorded_and_a_reset_ends_it(tmp_path: Pa
         assert got.result is not None and got.header["world"] == "sim"
         assert got.scenario.name == "excite-fish1"
         assert {t.fish[0].behaviour for t in got.ticks} == {"excite: held stopped"}
+        assert got.header["excite"]["hold_scale"] == 0.1
+        assert redecide(got).mismatches == ()  # the replay decides it the same again
         s.submit(Start())
         assert "refused: the excitation is over" in s.flush(GUARD_S).message
         s.submit(Reset())

@@ -21,6 +21,7 @@ from trials.excite import (
     run_excitation,
 )
 from trials.log import read_log
+from trials.redecide import redecide
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +94,10 @@ def test_the_whole_plan_runs_and_its_log_reads_back(config: Config, tmp_path) ->
     assert {(g.direction_gear, g.turn_mode) for g in sent} >= set(plan.direction_gears)
     assert any("recover" in t.fish[1].behaviour for t in got.ticks)
     assert all(t.fish[1].behaviour.startswith("excite: ") for t in got.ticks)
+    # the header says how to make the controller again: the run decides the same again
+    assert got.header["excite"]["fish"] == 1 and got.header["excite"]["seed"] == 11
+    again = redecide(got)
+    assert again.mismatches == () and len(again.decisions) == len(got.ticks)
 
 
 def _starts(config: Config, n: int) -> list[Pose]:
