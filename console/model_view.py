@@ -49,7 +49,8 @@ OVERLAY = "/model"
 """Scene nodes of the fit's overlay (per browser): ``/model/recorded``,
 ``/model/fitted``, ``/model/start``."""
 _OVERLAY_RGB = {"recorded": (240, 240, 240), "fitted": (60, 200, 90), "start": (255, 150, 40)}
-_Z_OVERLAY = 0.012
+_Z_OVERLAY = {"start": 0.010, "fitted": 0.011, "recorded": 0.012}
+"""Heights of the overlay's paths [m]: the recorded one on top, the fitted one next."""
 
 
 def fit_available() -> str:
@@ -222,7 +223,8 @@ class ModelControls:
         w.overlay = []
         paths = _paths(validation, fish)
         for kind, polylines in paths.items():
-            segs = [_segments(np.asarray(p, dtype=float)) for p in polylines if len(p) >= 2]
+            z = _Z_OVERLAY[kind]
+            segs = [_segments(np.asarray(p, dtype=float), z) for p in polylines if len(p) >= 2]
             if not segs:
                 continue
             h = w.client.scene.add_line_segments(
@@ -324,10 +326,11 @@ def _errors_text(validation: Any, fish: int) -> list[str]:
     return []
 
 
-def _segments(xy: np.ndarray) -> np.ndarray:
+def _segments(xy: np.ndarray, z: float) -> np.ndarray:
+    """``(N, 2+)`` path points -> ``(N-1, 2, 3)`` line segments at height ``z``."""
     p = np.empty((xy.shape[0], 3), dtype=np.float32)
     p[:, :2] = xy[:, :2]
-    p[:, 2] = _Z_OVERLAY
+    p[:, 2] = z
     return np.stack([p[:-1], p[1:]], axis=1)
 
 

@@ -24,7 +24,7 @@ A step is held ``max(min_hold_s, settle_taus x max(speed_tau_s, turn_tau_s))`` (
 ``max(min_hold_s, glide_taus x speed_tau_s)``: the speed has decayed to e^-6, about 0),
 both times ``hold_scale``, from the fish's own model (``config.fish_for(fish)``). With
 the default model that is 3.0 s a step and 3.6 s a glide: 84 steps, 256 s of holds;
-with the recover segments the simulator takes about 740 s for it (seed 1).
+with the recover segments the simulator takes about 780 s for it (seed 1: 779 s).
 
 **Commands are gears.** The world sends gears through :func:`hw.gears.to_gears`, so a
 step's command is the steady values of its gears (:func:`hw.gears.steady_values`) and is
@@ -1046,7 +1046,7 @@ def run_excitation(
         log_path: write the trial log here.
         time_limit_s: the episode's time limit [s]; default five times the plan's
             hold times plus two minutes (the recover segments about double the
-            plan's time: 742 s for the default plan of 256 s on the simulator).
+            plan's time: 779 s for the default plan of 256 s on the simulator, seed 1).
         on_tick: called after every control tick with the controller, the world time
             [s] and the excited fish's true wall clearance [m] (inf where unknown);
             returning False stops the run (the fish are stopped).
