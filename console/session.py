@@ -685,9 +685,9 @@ class Session:
             self._apply_manual(cmd, origin)
             return
         if isinstance(cmd, StopAll):
-            if self._excite is not None and not self._excite_outcome:
-                self._finish_excitation("stopped")
             self._stop_fish(cmd.reason)
+            if self._excite is not None and not self._excite_outcome:
+                self._finish_excitation("stopped")  # after the stop: it waits on the writer
             self._end_manual(f"STOP: {cmd.reason}")
             self._step_pending = False
             if self._state is not RunState.ERROR:
@@ -965,13 +965,13 @@ class Session:
         episode, excite = self._episode, self._excite
         if episode is None or excite is None or self._excite_outcome:
             return
+        self._stop_fish(f"excitation {outcome}")  # first: nothing below may delay it
         if not episode.over:
             finish_episode(episode)
         rec = self._recorder  # the recording whole once the end is published (Fit reads it)
         if rec is not None and not rec.wait_closed(RECORDING_CLOSE_S):
             logger.warning("session: the excitation's recording is still being written")
         self._excite_outcome = outcome
-        self._stop_fish(f"excitation {outcome}")
         self._result = episode.result()
         self._step_pending = False
         self._state = RunState.STOPPED
