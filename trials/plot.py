@@ -42,6 +42,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from trials.fit import Validation
+
 __all__ = [
     "FISH_COLOURS",
     "SITUATION_COLOURS",
@@ -49,6 +51,7 @@ __all__ = [
     "plot_decision",
     "plot_trial",
     "plot_trials",
+    "plot_validation",
     "telemetry_png",
 ]
 
@@ -512,3 +515,45 @@ def _draw_trace(ax: Axes, trace: TrialTrace, outline_every_s: float) -> None:
             xytext=(last.x - 0.08 * math.cos(last.heading), last.y - 0.08 * math.sin(last.heading)),
             arrowprops={"arrowstyle": "->", "color": col, "lw": 2.0},
         )
+
+
+def plot_validation(
+    validation: Validation,
+    tank: tuple[float, float],
+    path: str | os.PathLike[str],
+    *,
+    max_windows: int = 12,
+) -> Path:
+    """The open-loop check of a fit (:func:`trials.fit.validate`, ``boxfish fit
+    --png``): per fish, the recorded head paths of its replay windows (solid, the fish's
+    colour), the simulator's with the fitted model (dashed) and with the starting model
+    (dotted), each from the window's start (a dot), at most ``max_windows`` windows
+    spread over the log.
+
+    Raises:
+        ValueError: no window to draw.
+    """
+    from matplotlib.lines import Line2D
+
+    panels = [f for f in validation.fish if f.windows]
+    if not panels:
+        raise ValueError("plot_validation: nothing to draw (no replay windows)")
+    fig = _new_figure((7.2 * len(panels), 5.6), 100)
+    for k, fv in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        _tank(ax, tank)
+        colour, dark = FISH_COLOURS[fv.index % 2], _DARK[fv.index % 2]
+        step = max(1, -(-len(fv.windows) // max_windows))
+        for w in fv.windows[::step]:
+            ax.plot(w.recorded[:, 0], w.recorded[:, 1], color=colour, lw=2.0)
+            ax.plot(w.fitted[:, 0], w.fitted[:, 1], color=dark, lw=1.2, ls="--")
+            ax.plot(w.start_model[:, 0], w.start_model[:, 1], color="#666666", lw=1.0, ls=":")
+            ax.plot(w.recorded[0, 0], w.recorded[0, 1], "o", color=dark, ms=3)
+        ax.set_title(f"fish {fv.index}: recorded vs open-loop replay", fontsize=10)
+        handles = [
+            Line2D([], [], color=colour, lw=2.0, label="recorded"),
+            Line2D([], [], color=dark, lw=1.2, ls="--", label="fitted model"),
+            Line2D([], [], color="#666666", lw=1.0, ls=":", label="starting model"),
+        ]
+        ax.legend(handles=handles, loc="upper right", fontsize=8)
+    return _save(fig, path)
