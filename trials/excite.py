@@ -447,6 +447,9 @@ class _State:
     """Indices of the steps held to the end."""
     last_t: float | None = None
     last_seen_t: float | None = None
+    last_frame: int = -1
+    same_frames: int = 0
+    """Control ticks in a row that saw the same camera frame."""
     w_seen: float = 0.0
     """The fish's turn rate from the camera's headings [rad/s]."""
     last_heading: float = 0.0
@@ -520,6 +523,7 @@ class ExciteController:
         place nearer than its turning circle circles round it [m]."""
         w_slow = min(abs(steady_values(g, m)[1]) for g in self._turn_gears.values())
         self.turn_room_m = 2.0 * v_slow / max(w_slow, 1e-6) + v_slow * self._tau_v
+        self._period_s = 1.0 / config.control.rate_hz
         self._st = _State()
         self._traj_cache: dict[tuple[int, float], np.ndarray] = {}
 
@@ -664,16 +668,27 @@ class ExciteController:
                 1.0 - math.exp(-dt / self.model.turn_tau_s)
             )
         st.last_t = t
+        # a camera that sends no new frame (frozen, gone): after most of the watchdog's
+        # time the fish counts as not seen, so the log says stop as the guard does
+        if obs.frame == st.last_frame:
+            st.same_frames += 1
+        else:
+            st.last_frame, st.same_frames = obs.frame, 0
+        stale = st.same_frames * self._period_s >= 0.8 * self.config.radio.watchdog_s
         seen = obs.fish[self.fish] if self.fish < len(obs.fish) else None
         if st.k >= len(self.plan.steps):
             cmd, what = STOP, "done"
             st.segment = "done"
-        elif seen is None or (
-            seen.lost and (st.last_seen_t is None or t - st.last_seen_t > _LOST_HOLD_S)
+        elif (
+            seen is None
+            or stale
+            or (seen.lost and (st.last_seen_t is None or t - st.last_seen_t > _LOST_HOLD_S))
         ):
             st.step_t0 = None  # the step is held again from the start
             st.recover = []
             cmd, what = STOP, f"fish {self.fish} not seen: stopped"
+            if stale:
+                cmd, what = STOP, "no new camera frame: stopped"
             st.segment = "waiting"
         elif seen.lost:  # a dropped frame or two: go on as told
             cmd, what = st.cmd, st.activity

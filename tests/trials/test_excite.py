@@ -250,3 +250,22 @@ def test_a_fish_unlike_its_model_is_kept_off_the_walls_too(
         )
         assert r.outcome == "done" and not r.progress.skipped, (i, r.progress)
         assert min(walls) >= margin, (i, start, min(walls))
+
+
+@pytest.mark.parametrize("kind", ["camera-freeze", "camera-blackout"])
+def test_a_camera_fault_stops_the_fish_in_the_log_as_the_guard_does_and_it_goes_on(
+    config: Config, kind: str, tmp_path
+) -> None:
+    from hw.faults import FaultyWorld, parse_fault
+
+    fault = parse_fault(f"{kind}:8:3")
+    world = FaultyWorld(SimWorld(config, seed=3), [fault], watchdog_s=config.radio.watchdog_s)
+    log = tmp_path / "f.jsonl"
+    plan = excitation_plan(fish_model(config, 0), seed=3).window(0, 6)
+    r = run_excitation(world, config, 0, plan=plan, seed=3, log_path=log)
+    assert r.outcome == "done"
+    assert world.report(r.duration_s)[0]["violations"] == 0
+    ticks = read_log(log).ticks
+    during = [t for t in ticks if 8.0 + config.radio.watchdog_s <= t.time_s < 11.0]
+    assert during and all(t.fish[0].command.speed == 0.0 for t in during)
+    assert any("stopped" in t.fish[0].behaviour for t in during)
