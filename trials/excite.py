@@ -95,6 +95,7 @@ from core.world import (
     STOP,
     ControllerFactory,
     KnowsTruth,
+    LatchesStop,
     MotionCommand,
     Observation,
     Scenario,
@@ -1078,6 +1079,8 @@ def run_excitation(
     truth_world = world if isinstance(world, KnowsTruth) else None
     try:
         episode.reset(scen, seed)
+        if isinstance(world, LatchesStop):  # a stop latched before (the tank's): released
+            world.resume()
         if log_path is not None:  # the header says how to make the controller again
             episode.attach_log(open_writer(log_path, config), excite=controller.header())
         while True:
