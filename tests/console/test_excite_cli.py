@@ -72,3 +72,26 @@ def test_bad_input_is_one_line_and_exit_2(
     assert len(err) == 1 and err[0].startswith(says), err
     assert not captured.out
     assert not (tmp_path / "runs").exists()  # nothing half-written
+
+
+def test_it_runs_on_the_hardware_in_the_loop_world(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Rendered camera images, vision, the radio over a pty: the world the console opens
+    for ``--world hil``; the fish keeps its margin on what the vision sees."""
+    from console.session import hardware_available
+
+    if not hardware_available():
+        pytest.skip("hw.tank does not import here")
+    log = tmp_path / "hil.jsonl"
+    args = ["excite", "--fish", "1", "--world", "hil", "--hold-scale", "0.3"]
+    assert cli.main([*args, "--time-limit", "20", "--json", "--log", str(log)]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["outcome"] == "time limit" and out["steps_done"] >= 5
+    assert out["closest_wall_m"] >= 0.6
+    got = read_log(log)
+    assert got.result is not None and got.header["excite"]["fish"] == 1
+    # the observations are the vision's (noisy), not the simulator's truth
+    tick = got.ticks[-1]
+    seen, true = tick.observation.fish[1], tick.truth[2] if tick.truth else None
+    assert seen is not None and true is not None and (seen.pose.x, seen.pose.y) != (true.x, true.y)
