@@ -439,7 +439,8 @@ class _State:
     k: int = 0
     step_t0: float | None = None
     recover: list[tuple[str, float, float, float]] = field(default_factory=list)
-    """Recover sub-goals: ("turn", heading, 0, 0) or ("swim", x, y, 0)."""
+    """Recover sub-goals: ("turn", heading, 0, 0) or ("swim", x, y, heading of the step
+    to start there)."""
     retries: dict[int, int] = field(default_factory=dict)
     recovers_for: dict[int, int] = field(default_factory=dict)
     recovers: int = 0
@@ -524,6 +525,8 @@ class ExciteController:
         place nearer than its turning circle circles round it [m]."""
         w_slow = min(abs(steady_values(g, m)[1]) for g in self._turn_gears.values())
         self.turn_room_m = 2.0 * v_slow / max(w_slow, 1e-6) + v_slow * self._tau_v
+        """Room a recover turn needs [m]: the slow turning circle and the glide after it;
+        a step must end this far inside the margin (and the slack)."""
         self._period_s = 1.0 / config.control.rate_hz
         self._st = _State()
         self._traj_cache: dict[tuple[int, float], np.ndarray] = {}
