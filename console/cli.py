@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "emulate-fish": "console.cmd_hw:run_emulator",
     "calibrate": "console.cmd_hw:run_calibrate",
     "excite": "console.cmd_excite:run",
+    "fit": "console.cmd_fit:run",
 }
 
 
@@ -415,6 +416,36 @@ def build_parser() -> argparse.ArgumentParser:
         type=_time_limit,
         default=None,
         help="world seconds at most (default: five times the plan's holds plus two minutes)",
+    )
+
+    p = sub.add_parser(
+        "fit",
+        help="fit the fish's gear tables and lags to recorded runs; replay them open-loop "
+        "(docs/model.md)",
+    )
+    _common(p)
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        help="trial logs with poses and commanded gears (excite, trial --log, recordings)",
+    )
+    p.add_argument(
+        "--fish", default=None, help="fit only this fish, 0 or 1 (default: every fish it can)"
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        default=None,
+        help="merge the fitted [fish] values into this config file, atomically, keeping "
+        "the rest (default: none, print only)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument(
+        "--png",
+        metavar="FILE",
+        default=None,
+        help="draw recorded vs replayed paths (default: none)",
     )
     return parser
 
