@@ -389,6 +389,14 @@ class CCAConfig:
     """Weight of the total approach cost in eq. (3)."""
     C: float = extension(1.0, paper=NOT_IN_PAPER, why="eq. (3)'s positive constant C")
     """Penalty of an obstructed planned path in eq. (3) [m]."""
+    count_crossing: bool = extension(
+        True,
+        paper=False,
+        why="two fish whose paths cross meet on the way and lose their paths avoiding "
+        "each other (judged: docs/experiments/2026-12-22-crossing.md)",
+    )
+    """Eq. (3) counts two approach paths that cross as one more obstructed path (+ C):
+    of two assignments near in cost, the fish take the one where they do not meet."""
     keep_engaged_roles: bool = extension(
         True,
         paper=False,

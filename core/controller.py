@@ -22,7 +22,7 @@ from core import behaviours
 from core.config import Config, ControlConfig
 from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
 from core.fuzzy import FuzzyController, push_controller, sync_controller
-from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, wrap_angle
+from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, paths_cross, wrap_angle
 from core.paths import (
     Obstacles,
     Plan,
@@ -33,7 +33,7 @@ from core.paths import (
     word_lengths,
 )
 from core.regions import TaskRegions, in_region, task_regions
-from core.roles import Assignment, best_assignment, eq3
+from core.roles import Assignment, both_assignments, eq3
 from core.situations import Classification, classify_in_region, in_fad
 from core.world import STOP, MotionCommand, Observation, Tracked
 
@@ -302,13 +302,32 @@ class Controller:
             return costs[key]
 
         k = cfg.cca.k
+        cross_penalty = cfg.cca.C if cfg.cca.count_crossing else 0.0
+
+        def approach_path(i: int, role: Role) -> Path | None:
+            """The path fish ``i`` would swim to ``role``'s point (None once it is in the
+            attacking region: it only closes in)."""
+            if in_region(fish[i], region_side(i, role), cfg):
+                return None
+            return niar(i, role)[0].path
+
+        def crossing(a: Assignment) -> float:
+            """The crossing penalty of ``a``: its two approach paths cross."""
+            if cross_penalty <= 0.0:
+                return 0.0
+            pl, pr = approach_path(a.left, Role.LEFT), approach_path(a.right, Role.RIGHT)
+            if pl is None or pr is None or not paths_cross(pl, pr):
+                return 0.0
+            return cross_penalty
+
         current = st.assignment
         role_changes = st.role_changes
         if current is None:
             for i in (0, 1):
                 for role in (Role.LEFT, Role.RIGHT):
                     cost(i, role)
-            chosen = best_assignment(costs, k)
+            a, b = both_assignments(costs, k)
+            chosen = a if a.cost + crossing(a) <= b.cost + crossing(b) else b
         else:
             wl = cost(current.left, Role.LEFT)
             wr = cost(current.right, Role.RIGHT)
@@ -331,11 +350,14 @@ class Controller:
                 swl_est = word_lengths(fish[now.right], regions.left, rc)[0].length
                 swr_est = word_lengths(fish[now.left], regions.right, rc)[0].length
                 bound = eq3(swl_est, swr_est, k)
-                if bound < now.cost:
+                now_cost = now.cost
+                if bound < now_cost + cross_penalty:
+                    now_cost += crossing(now)
+                if bound < now_cost:
                     swl = cost(now.right, Role.LEFT)
                     swr = cost(now.left, Role.RIGHT)
                     swapped = Assignment(now.right, now.left, swl, swr, eq3(swl, swr, k))
-                    if swapped.cost < now.cost:
+                    if swapped.cost + crossing(swapped) < now_cost:
                         chosen = swapped
                         role_changes += 1
         roles = (chosen.role_of(0), chosen.role_of(1))

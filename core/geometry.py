@@ -532,6 +532,40 @@ def segment_bounds(seg: Segment) -> tuple[float, float, float, float]:
     return (xmin, ymin, xmax, ymax)
 
 
+def polyline(path: Path, step: float = 0.05) -> list[tuple[float, float]]:
+    """The path as points: a line's ends, an arc every ``step`` metres or less [m]."""
+    pts: list[tuple[float, float]] = [path.start.xy]
+    for seg in path.segments:
+        if isinstance(seg, Line):
+            pts.append(seg.end)
+            continue
+        n = max(1, math.ceil(seg.length / step))
+        for k in range(1, n + 1):
+            pts.append(seg.pose_at(seg.length * k / n).xy)
+    return pts
+
+
+def paths_cross(a: Path, b: Path, step: float = 0.05) -> bool:
+    """Whether two paths cross each other (as polylines, arcs every ``step`` m)."""
+    pa, pb = polyline(a, step), polyline(b, step)
+    for i in range(len(pa) - 1):
+        ax, ay = pa[i]
+        bx, by = pa[i + 1]
+        x0, x1 = (ax, bx) if ax < bx else (bx, ax)
+        y0, y1 = (ay, by) if ay < by else (by, ay)
+        for j in range(len(pb) - 1):
+            cx, cy = pb[j]
+            dx, dy = pb[j + 1]
+            # bounding boxes first: most pairs are far apart
+            if (cx > x1 and dx > x1) or (cx < x0 and dx < x0):
+                continue
+            if (cy > y1 and dy > y1) or (cy < y0 and dy < y0):
+                continue
+            if _segments_intersect(ax, ay, bx, by, cx, cy, dx, dy):
+                return True
+    return False
+
+
 def rectangle_corners(
     center: Pose, length: float, width: float
 ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float], tuple[float, float]]:

@@ -21,7 +21,14 @@ from core.paths import Plan, obstacles_for, plan_path, via_poses
 from core.regions import TaskRegions, task_regions
 from core.situations import in_fad
 
-__all__ = ["Role", "Assignment", "assign_roles", "approach_cost", "best_assignment"]
+__all__ = [
+    "Role",
+    "Assignment",
+    "assign_roles",
+    "approach_cost",
+    "best_assignment",
+    "both_assignments",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,12 +62,20 @@ def eq3(wl: float, wr: float, k: float) -> float:
     return abs(wl - wr) + k * (wl + wr)
 
 
+def both_assignments(
+    costs: dict[tuple[int, Role], float], k: float
+) -> tuple[Assignment, Assignment]:
+    """Both assignments of two fish (fish 0 left first) with their F, from W for every
+    (fish, role)."""
+    wl, wr = costs[(0, Role.LEFT)], costs[(1, Role.RIGHT)]
+    a = Assignment(0, 1, wl, wr, eq3(wl, wr, k))
+    wl, wr = costs[(1, Role.LEFT)], costs[(0, Role.RIGHT)]
+    return a, Assignment(1, 0, wl, wr, eq3(wl, wr, k))
+
+
 def best_assignment(costs: dict[tuple[int, Role], float], k: float) -> Assignment:
     """The assignment of two fish minimising F, from W for every (fish, role)."""
-    a = Assignment(0, 1, costs[(0, Role.LEFT)], costs[(1, Role.RIGHT)], 0.0)
-    b = Assignment(1, 0, costs[(1, Role.LEFT)], costs[(0, Role.RIGHT)], 0.0)
-    a = Assignment(a.left, a.right, a.WL, a.WR, eq3(a.WL, a.WR, k))
-    b = Assignment(b.left, b.right, b.WL, b.WR, eq3(b.WL, b.WR, k))
+    a, b = both_assignments(costs, k)
     return a if a.cost <= b.cost else b
 
 

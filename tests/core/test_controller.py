@@ -65,6 +65,32 @@ def test_both_in_fad_push_with_the_push_controller() -> None:
     assert push.outputs["VR"] > push.outputs["VL"]
 
 
+@pytest.mark.parametrize("seed", [20000, 20013, 20014])
+def test_counting_a_crossing_gives_the_fish_paths_that_do_not_cross(seed: int) -> None:
+    """On these layouts eq. (3) alone sends the fish along paths that cross; counting the
+    crossing as an obstruction (cca.count_crossing) the other assignment wins, and its
+    paths do not cross."""
+    from core.geometry import paths_cross
+    from core.scenarios import resolve
+
+    sc = resolve("random", CFG, seed)
+    o = obs(sc.box, sc.fish, sc.goal)  # type: ignore[arg-type]
+
+    def first(count: bool):
+        config = CFG.replace(cca=dataclasses.replace(CFG.cca, count_crossing=count))
+        d = Controller(config).preview(o)
+        paths = [f.path for f in d.fish]
+        assert paths[0] is not None and paths[1] is not None
+        return d.fish[0].role, paths_cross(paths[0], paths[1]), d.assignment_cost
+
+    role, crossed, cost = first(False)
+    role2, crossed2, cost2 = first(True)
+    assert crossed and not crossed2
+    assert role2 is not role
+    # eq. (3) itself is unchanged: the other assignment costs more by it, less than C
+    assert cost < cost2 < cost + CFG.cca.C
+
+
 def test_goal_reached_stops_every_fish_and_latches() -> None:
     s = paper()
     c = Controller(CFG)

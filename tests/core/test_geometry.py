@@ -19,7 +19,9 @@ from core.geometry import (
     ccw_sweep,
     comfortable_circle,
     csc_path,
+    paths_cross,
     point_arc_distance,
+    polyline,
     segment_bounds,
     segment_distance,
     segment_segment_distance,
@@ -284,3 +286,34 @@ def test_project_matches_dense_sampling_and_remaining(start, end, r, px, py, fra
     assert rest.length == pytest.approx(p.length - cut, abs=1e-9)
     assert rest.pose_at(0).xy == pytest.approx(p.pose_at(cut).xy, abs=1e-9)
     assert rest.pose_at(rest.length).xy == pytest.approx(end.xy, abs=1e-6)
+
+
+# ------------------------------------------------------------------ crossing paths
+
+
+def _line_path(a: tuple[float, float], b: tuple[float, float]):
+    from core.geometry import Path
+
+    h = math.atan2(b[1] - a[1], b[0] - a[0])
+    return Path((Line(a, b),), Pose(a[0], a[1], h), Pose(b[0], b[1], h))
+
+
+def test_paths_cross_when_their_lines_or_arcs_do() -> None:
+    x1 = _line_path((0.0, 0.0), (1.0, 1.0))
+    x2 = _line_path((0.0, 1.0), (1.0, 0.0))
+    parallel = _line_path((0.0, 0.1), (1.0, 1.1))
+    assert paths_cross(x1, x2) and paths_cross(x2, x1)
+    assert not paths_cross(x1, parallel)
+    # a semi-circle from (1, 0) round to (-1, 0) through (0, 1) meets the line x = 0
+    # from (0, 0.5) to (0, 2), and not the line y = 1.5
+    start = Pose(1.0, 0.0, math.pi / 2)
+    arc = Arc(Circle(0.0, 0.0, 1.0, LEFT), 0.0, math.pi)
+    from core.geometry import Path
+
+    semi = Path((arc,), start, Pose(-1.0, 0.0, -math.pi / 2))
+    assert paths_cross(semi, _line_path((0.0, 0.5), (0.0, 2.0)))
+    assert not paths_cross(semi, _line_path((-2.0, 1.5), (2.0, 1.5)))
+    # the polyline of an arc keeps its points on the circle, every step or less
+    pts = polyline(semi, 0.05)
+    assert len(pts) == math.ceil(math.pi / 0.05) + 1
+    assert all(abs(math.hypot(x, y) - 1.0) < 1e-9 for x, y in pts)
