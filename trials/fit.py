@@ -60,7 +60,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from core.config import (
@@ -538,6 +537,54 @@ def _covariance(
     return cov * _inflation(r * np.sqrt(w), chunks, n_lag)
 
 
+def _soft_l1(r: np.ndarray, scale: float) -> float:
+    """The soft_l1 cost ``sum 2 s^2 (sqrt(1 + (r/s)^2) - 1)``."""
+    return float(np.sum(2.0 * scale * scale * (np.sqrt(1.0 + (r / scale) ** 2) - 1.0)))
+
+
+def _levenberg_marquardt(
+    residual: Any,
+    jacobian: Any,
+    p: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    scale: float,
+    max_iter: int = 40,
+) -> np.ndarray:
+    """Minimise the soft_l1 cost of ``residual(p)`` within ``[lo, hi]``: Levenberg-
+    Marquardt on the reweighted normal equations (``J' W J`` is one matrix product;
+    the SVD a general solver does per step costs ten times more on these tall ``J``)."""
+    r = residual(p)
+    cost = _soft_l1(r, scale)
+    lam = 1e-3
+    for _ in range(max_iter):
+        J = jacobian(p)
+        w = 1.0 / np.sqrt(1.0 + (r / scale) ** 2)  # soft_l1's IRLS weights
+        A = J.T @ (J * w[:, None])
+        g = J.T @ (w * r)
+        d = np.maximum(np.diag(A), 1e-12)
+        improved = False
+        while lam < 1e10:
+            try:
+                step = np.linalg.solve(A + lam * np.diag(d), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            q = np.clip(p + step, lo, hi)
+            rq = residual(q)
+            cq = _soft_l1(rq, scale)
+            if cq < cost:
+                improved = True
+                done = cost - cq < 1e-7 * cost or np.all(np.abs(q - p) <= 1e-8 * (1.0 + np.abs(p)))
+                p, r, cost = q, rq, cq
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 4.0
+        if not improved or done:
+            break
+    return p
+
+
 class _Problem:
     """One stage of the fit (turn, then speed) over all tracks of one fish.
 
@@ -745,22 +792,8 @@ class _Problem:
         p = np.clip(p, lo + 1e-9, hi - 1e-9)
         scale = 3.0 * _robust_scale(self.residual(p))
         for _ in range(2):
-            res = least_squares(
-                self.residual,
-                p,
-                jac=self.jacobian,  # pyright: ignore[reportArgumentType] (a callable is allowed)
-                bounds=(lo, hi),
-                loss="soft_l1",
-                f_scale=scale,
-                x_scale="jac",
-                # an SVD per step while the problem is small; iterative beyond
-                tr_solver="exact" if len(p) < 300 else "lsmr",
-                ftol=1e-6,
-                xtol=1e-6,
-                max_nfev=60,
-            )
-            p = res.x
-            scale = 3.0 * _robust_scale(res.fun)
+            p = _levenberg_marquardt(self.residual, self.jacobian, p, lo, hi, scale)
+            scale = 3.0 * _robust_scale(self.residual(p))
         r = self.residual(p)
         t0 = self.grids[0].tr.t
         dt = float(np.median(np.diff(t0))) if len(t0) > 1 else 0.1

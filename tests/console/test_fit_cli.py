@@ -34,25 +34,34 @@ def _one_line(err: str) -> str:
     return lines[0]
 
 
-def test_fit_prints_the_tables_and_the_open_loop_check(
+def test_one_fish_text_png_and_out_into_the_shared_model(
     logs: list[Path], capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     png = tmp_path / "fit.png"
+    lab = tmp_path / "lab.toml"
+    lab.write_text('[radio]\nport = "loop://"\n')
     capsys.readouterr()
-    assert cli.main(["fit", *map(str, logs), "--png", str(png)]) == 0
+    args = ["fit", str(logs[1]), "--fish", "1", "--png", str(png), "--out", str(lab)]
+    assert cli.main(args) == 0
     out = capsys.readouterr().out
-    for fish in (0, 1):
-        assert f"fish {fish}: " in out
+    assert "fish 1: " in out and "fish 0: " not in out
     assert "speed_tau_s " in out and "sharp-turn factor" in out
     assert "open-loop replay" in out and "fitted " in out and "start " in out
+    assert f"wrote the fitted [fish] values into {lab}" in out
     assert png.read_bytes()[:4] == b"\x89PNG"
+    text = lab.read_text()
+    assert 'port = "loop://"' in text and "[fish]" in text  # one fish: the shared model
+    back = load_config(lab)
+    assert back.radio.port == "loop://"
+    assert back.fish.speed_tau_s == pytest.approx(Config().fish.speed_tau_s, rel=0.2)
 
 
-def test_json_is_the_documented_shape_and_recovers_the_default_fish(
-    logs: list[Path], capsys: pytest.CaptureFixture[str]
+def test_json_of_both_fish_recovers_the_default_fish_and_out_per_fish(
+    logs: list[Path], capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
+    lab = tmp_path / "lab.toml"
     capsys.readouterr()
-    assert cli.main(["fit", *map(str, logs), "--json"]) == 0
+    assert cli.main(["fit", *map(str, logs), "--json", "--out", str(lab)]) == 0
     d = json.loads(capsys.readouterr().out)
     assert set(d) == {"fish", "validation"} and set(d["fish"]) == {"0", "1"}
     true = Config().fish
@@ -68,21 +77,13 @@ def test_json_is_the_documented_shape_and_recovers_the_default_fish(
                 assert v == pytest.approx(true.speed_table_mm_s[g], rel=0.05), g
     v = d["validation"]["fish"]["0"]
     assert set(v) == {"fitted", "start"} and set(v["fitted"]) == {"2", "5", "10"}
-
-
-def test_one_fish_and_out_merges_into_the_config_file(
-    logs: list[Path], capsys: pytest.CaptureFixture[str], tmp_path: Path
-) -> None:
-    lab = tmp_path / "lab.toml"
-    lab.write_text('[radio]\nport = "loop://"\n')
-    capsys.readouterr()
-    assert cli.main(["fit", str(logs[1]), "--fish", "1", "--out", str(lab), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
-    assert set(d["fish"]) == {"1"}
     text = lab.read_text()
-    assert 'port = "loop://"' in text and "[fish]" in text  # one fish: the shared model
+    assert "[fish.0]" in text and "[fish.1]" in text  # two fish: each its own table
     back = load_config(lab)
-    assert back.fish.speed_tau_s == pytest.approx(d["fish"]["1"]["speed_tau_s"], rel=1e-3)
+    for i in (0, 1):
+        assert back.fish_for(i).speed_tau_s == pytest.approx(
+            d["fish"][str(i)]["speed_tau_s"], rel=1e-3
+        )
 
 
 def test_a_broken_out_file_is_refused_and_left_alone(
