@@ -24,7 +24,7 @@ A step is held ``max(min_hold_s, settle_taus x max(speed_tau_s, turn_tau_s))`` (
 ``max(min_hold_s, glide_taus x speed_tau_s)``: the speed has decayed to e^-6, about 0),
 both times ``hold_scale``, from the fish's own model (``config.fish_for(fish)``). With
 the default model that is 3.0 s a step and 3.6 s a glide: 84 steps, 256 s of holds;
-with the recover segments the simulator takes about 780 s for it (seed 1: 779 s).
+with the recover segments the simulator takes about 690 s for it (seed 1: 686 s).
 
 **Commands are gears.** The world sends gears through :func:`hw.gears.to_gears`, so a
 step's command is the steady values of its gears (:func:`hw.gears.steady_values`) and is
@@ -49,14 +49,15 @@ during a step, the path of stopping now must. When it does not, the step is put 
 a **recover** segment begins: turn on the spot at a low speed toward the heading from
 which the step fits, or, when it fits nowhere from here, turn toward, swim to and turn
 at the nearest place from which it fits (a grid over the safe area); then the plan
-resumes with that step. A step that fits nowhere in the safe area is skipped and listed
-(:attr:`ExciteProgress.skipped`). Recover segments are excluded from nothing: they are
-recorded like the rest, just more data. A recover turn eases off as the heading nears
-(the turn lags; the camera's turn rate tells when the fish lags more than its model).
-Where even a slow turn has no room, the fish stops, and once still turns with speed gear
-0 (on the spot in the simulator; a real fish that cannot turn without swimming waits
-there until the time limit, stopped). A fish that starts inside the margin is brought
-out without getting closer to a wall than it started (less 1 cm).
+resumes with that step. A step that fits nowhere in the safe area is held shorter, down
+to three time constants (95 % of its step), and when it fits nowhere even so it is
+skipped and listed (:attr:`ExciteProgress.skipped`). Recover segments are excluded
+from nothing: they are recorded like the rest, just more data. A recover turn eases
+off as the heading nears (the turn lags; the camera's turn rate tells when the fish lags
+more than its model). Where even a slow turn has no room, the fish stops, and once still
+turns with speed gear 0 (on the spot in the simulator; a real fish that cannot turn
+without swimming waits there until the time limit, stopped). A fish that starts inside
+the margin is brought out without getting closer to a wall than it started (less 1 cm).
 
 **The decision of an excitation tick.** There is no box to push and no plan to it, so
 every tick's :class:`core.decision.Decision` is built as the paper's controller builds
@@ -318,7 +319,8 @@ class ExciteSafety:
             length, round their centres [m]; None = one fish length.
         slack_m: allowance for the camera's noise and the head's sway [m].
         speed_factor: predictions take the fish this much faster than its model.
-        tau_factor: and its speed lag (the glide) this much longer.
+        tau_factor: and its speed lag this much longer while it slows (the glide), the
+            square root of it shorter while it speeds up.
         react_s: a command is assumed held this long before a correction takes hold
             (a control period, the camera's latency) [s].
     """
@@ -341,22 +343,25 @@ def _rollout(
     v0: float,
     w0: float,
     segments: Sequence[tuple[float, float, float]],
-    tau_v: float,
+    tau_up: float,
+    tau_down: float,
     tau_w: float,
 ) -> np.ndarray:
     """Head positions ``(N, 2)`` of a fish starting at the origin heading +x with speed
     ``v0`` [m/s] and turn rate ``w0`` [rad/s], driven through ``segments`` of (steady
-    speed, steady turn rate, duration [s]) by first-order lags (the simulator's model),
-    sampled every :data:`_PREDICT_DT_S`."""
+    speed, steady turn rate, duration [s]) by first-order lags (the simulator's model:
+    ``tau_up`` while the speed rises, ``tau_down`` while it falls, ``tau_w`` for the
+    turn rate), sampled every :data:`_PREDICT_DT_S`."""
     dt = _PREDICT_DT_S
-    av = 1.0 - math.exp(-dt / tau_v)
+    a_up = 1.0 - math.exp(-dt / tau_up)
+    a_down = 1.0 - math.exp(-dt / tau_down)
     aw = 1.0 - math.exp(-dt / tau_w)
     x = y = h = 0.0
     v, w = v0, w0
     pts = [(0.0, 0.0)]
     for vt, wt, dur in segments:
         for _ in range(max(1, math.ceil(dur / dt - 1e-9))):
-            v += (vt - v) * av
+            v += (vt - v) * (a_up if vt > v else a_down)
             w += (wt - w) * aw
             h += w * dt
             x += v * math.cos(h) * dt
@@ -442,6 +447,8 @@ class _State:
     """Recover sub-goals: ("turn", heading, 0, 0) or ("swim", x, y, heading of the step
     to start there)."""
     retries: dict[int, int] = field(default_factory=dict)
+    holds: dict[int, float] = field(default_factory=dict)
+    """Steps held shorter than the plan says (they fit nowhere held so long) [s]."""
     recovers_for: dict[int, int] = field(default_factory=dict)
     recovers: int = 0
     skipped: list[str] = field(default_factory=list)
@@ -511,11 +518,14 @@ class ExciteController:
                 f"{tank.length_m:g} x {tank.width_m:g} m tank"
             )
         self._tau_v = m.speed_tau_s * s.tau_factor
+        """The speed lag predictions take while the fish slows (a longer glide) [s]..."""
+        self._tau_up = m.speed_tau_s / math.sqrt(s.tau_factor)
+        """...and while it speeds up (it gets going sooner) [s]."""
         self._tau_w = m.turn_tau_s
         self._swim_gear = self._gear_near(0.10)
-        self._slow_gear = self._gear_near(0.03)
+        self._slow_gear = self._gear_near(0.02)
         self._turn_gears = {side: self._strongest_turn(side) for side in (LEFT, RIGHT)}
-        # the room a recover turn needs: a low-speed circle and the glide after it
+        # the room a recover turn needs: a low-speed turning radius and the glide
         v_slow = steady_values(Gears(self._slow_gear, STRAIGHT), m)[0] * s.speed_factor
         self._v_slow = v_slow
         """The slow gear's speed as predictions take it [m/s]."""
@@ -524,12 +534,18 @@ class ExciteController:
         """A recover swim is done this close to its place: a fish that turns toward a
         place nearer than its turning circle circles round it [m]."""
         w_slow = min(abs(steady_values(g, m)[1]) for g in self._turn_gears.values())
-        self.turn_room_m = 2.0 * v_slow / max(w_slow, 1e-6) + v_slow * self._tau_v
-        """Room a recover turn needs [m]: the slow turning circle and the glide after it;
-        a step must end this far inside the margin (and the slack)."""
+        self.turn_room_m = v_slow / max(w_slow, 1e-6) + v_slow * self._tau_v
+        """Room a recover turn needs [m]: the radius of the slow turning circle (a fish
+        turning round from a wall comes that much nearer it, turning away from the
+        nearest side wall) and the glide from the slow speed; a step must end this far
+        inside the margin (and the slack)."""
         self._period_s = 1.0 / config.control.rate_hz
         self._st = _State()
-        self._traj_cache: dict[tuple[int, float], np.ndarray] = {}
+        self._traj_cache: dict[tuple[int, float, float], np.ndarray] = {}
+        hold_floor = 3.0 * max(m.speed_tau_s, m.turn_tau_s) * self.plan.hold_scale
+        self._hold_floor_s = hold_floor
+        """A step that fits nowhere with its hold is held shorter, down to this (three
+        time constants: 95 % of the step) [s]."""
 
     # --- the Controller protocol ------------------------------------------------------
     def reset(self) -> None:
@@ -643,15 +659,16 @@ class ExciteController:
         return [(cmd.speed * f, cmd.turn_rate, hold_s), (0.0, 0.0, self._glide_s())]
 
     def _clear(self, pose: Pose, v0: float, w0: float, segs, area: _Area) -> float:
-        traj = _rollout(v0, w0, segs, self._tau_v, self._tau_w)
+        traj = _rollout(v0, w0, segs, self._tau_up, self._tau_v, self._tau_w)
         return float(area.clearance(_place(traj, np.array([[pose.x, pose.y, pose.heading]])))[0])
 
-    def _step_traj(self, k: int, v0: float) -> np.ndarray:
-        key = (k, round(v0, 2))
+    def _step_traj(self, k: int, v0: float, hold_s: float) -> np.ndarray:
+        key = (k, round(v0, 2), round(hold_s, 3))
         traj = self._traj_cache.get(key)
         if traj is None:
             s = self.plan.steps[k]
-            traj = _rollout(v0, 0.0, self._then_stop(s.command, s.hold_s), self._tau_v, self._tau_w)
+            segs = self._then_stop(s.command, hold_s)
+            traj = _rollout(v0, 0.0, segs, self._tau_up, self._tau_v, self._tau_w)
             if len(self._traj_cache) > 512:
                 self._traj_cache.clear()
             self._traj_cache[key] = traj
@@ -726,6 +743,8 @@ class ExciteController:
                 st.segment = "done"
                 return STOP, "done"
             step = steps[st.k]
+            hold = self._hold(st, st.k)
+            name = step.name if hold >= step.hold_s else f"{step.name} (held {hold:.1f} s)"
             if st.recover:
                 st.segment = "recover"
                 out = self._recover_tick(st, pose, v0, w0, area)
@@ -734,20 +753,20 @@ class ExciteController:
                 continue  # this sub-goal is reached
             st.segment = "plan"
             if st.step_t0 is None:
-                segs = self._then_stop(step.command, step.hold_s)
+                segs = self._then_stop(step.command, hold)
                 if self._clear(pose, v0, w0, segs, area) >= self._plan_need + slack:
                     st.step_t0 = t
-                    return step.command, step.name
+                    return step.command, name
                 self._begin_recover(st, pose, area)
                 continue
-            if t - st.step_t0 >= step.hold_s - 1e-9:
+            if t - st.step_t0 >= hold - 1e-9:
                 st.held.append(st.k)
                 st.k += 1
                 st.step_t0 = None
                 continue
             segs = self._then_stop(step.command, self.safety.react_s)
             if self._clear(pose, v0, w0, segs, area) >= self._plan_need:
-                return step.command, step.name
+                return step.command, name
             # it no longer fits (a disturbance, a model that is off): put it off
             st.step_t0 = None
             n = st.retries.get(st.k, 0) + 1
@@ -764,18 +783,22 @@ class ExciteController:
         st.step_t0 = None
         st.recover = []
 
-    def _start_need(self, k: int) -> tuple[np.ndarray, float]:
+    def _hold(self, st: _State, k: int) -> float:
+        """Step ``k``'s hold [s]: the plan's, or shorter where it fits nowhere."""
+        return st.holds.get(k, self.plan.steps[k].hold_s)
+
+    def _start_need(self, k: int, hold_s: float) -> tuple[np.ndarray, float]:
         """Step ``k``'s path from a slow start, and the clearance a place to start it
         must have: what the step needs to start (the check in :meth:`_tick`) and what a
         recover segment ends off by (its heading tolerance swings the far end sideways)."""
         v_start = steady_values(Gears(self._slow_gear, STRAIGHT), self.model)[0]
-        traj = self._step_traj(k, round(v_start * self.safety.speed_factor, 3))
+        traj = self._step_traj(k, round(v_start * self.safety.speed_factor, 3), hold_s)
         reach = float(np.hypot(traj[:, 0], traj[:, 1]).max())
         return traj, self._plan_need + 2.0 * self.safety.slack_m + reach * math.sin(_TURN_TOL_RAD)
 
-    def _fits_from(self, k: int, x: float, y: float, h: float, area: _Area) -> bool:
-        """Whether step ``k`` fits started at ``(x, y)`` heading ``h``."""
-        traj, need = self._start_need(k)
+    def _fits_from(self, k: int, x: float, y: float, h: float, area: _Area, hold_s: float) -> bool:
+        """Whether step ``k`` held ``hold_s`` fits started at ``(x, y)`` heading ``h``."""
+        traj, need = self._start_need(k, hold_s)
         return float(area.clearance(_place(traj, np.array([[x, y, h]])))[0]) >= need
 
     def _begin_recover(self, st: _State, pose: Pose, area: _Area) -> None:
@@ -788,7 +811,26 @@ class ExciteController:
         if n > _MAX_RECOVERS_PER_STEP:
             self._skip(st, f"{step.name}: did not fit after {n - 1} recover segments")
             return
-        traj, need = self._start_need(k)
+        while True:
+            hold = self._hold(st, k)
+            plan = self._find_start(pose, area, k, hold)
+            if plan is not None:
+                st.recover = plan
+                st.recovers += 1
+                return
+            if hold <= self._hold_floor_s + 1e-9:
+                self._skip(st, f"{step.name}: fits nowhere in the safe area")
+                return
+            # fits nowhere held this long: held shorter (down to three time constants)
+            st.holds[k] = max(self._hold_floor_s, 0.8 * hold)
+
+    def _find_start(
+        self, pose: Pose, area: _Area, k: int, hold_s: float
+    ) -> list[tuple[str, float, float, float]] | None:
+        """Recover sub-goals to where step ``k`` held ``hold_s`` fits: a turn where it
+        fits from here, else turn, swim and turn to the nearest place it fits; None
+        when it fits nowhere."""
+        traj, need = self._start_need(k, hold_s)
         heads = np.linspace(-math.pi, math.pi, _HEADINGS, endpoint=False)
         here = np.stack([np.full_like(heads, pose.x), np.full_like(heads, pose.y), heads], 1)
         clear = area.clearance(_place(traj, here))
@@ -799,14 +841,11 @@ class ExciteController:
             bar = need + _ROOM_M if clear.max() >= need + _ROOM_M else need
             score = np.where(clear >= bar, clear - 0.05 * turn, -np.inf)
             h = float(heads[int(np.argmax(score))])
-            st.recover = [("turn", h, 0.0, 0.0)]
-            st.recovers += 1
-            return
+            return [("turn", h, 0.0, 0.0)]
         lo = np.array(area.lo) + self._plan_need
         hi = np.array(area.hi) - self._plan_need
         if np.any(hi < lo):
-            self._skip(st, f"{step.name}: no room in the safe area")
-            return
+            return None
         xs = np.arange(lo[0], hi[0] + 1e-9, _GRID_M)
         ys = np.arange(lo[1], hi[1] + 1e-9, _GRID_M)
         gx, gy, gh = np.meshgrid(xs, ys, heads, indexing="ij")
@@ -815,8 +854,7 @@ class ExciteController:
         spot = area.clearance(cands[:, None, :2])
         clear = np.where(spot >= self._plan_need, area.clearance(_place(traj, cands)), -np.inf)
         if clear.max() < need:
-            self._skip(st, f"{step.name}: fits nowhere in the safe area")
-            return
+            return None
         # the roomiest place, a little in favour of the nearer ones
         dist = np.hypot(cands[:, 0] - pose.x, cands[:, 1] - pose.y)
         bar = need + _ROOM_M if clear.max() >= need + _ROOM_M else need
@@ -824,8 +862,7 @@ class ExciteController:
         best = cands[int(np.argmax(score))]
         x, y, h = float(best[0]), float(best[1]), float(best[2])
         bearing = math.atan2(y - pose.y, x - pose.x)
-        st.recover = [("turn", bearing, 0.0, 0.0), ("swim", x, y, h), ("turn", h, 0.0, 0.0)]
-        st.recovers += 1
+        return [("turn", bearing, 0.0, 0.0), ("swim", x, y, h), ("turn", h, 0.0, 0.0)]
 
     def _recover_tick(
         self, st: _State, pose: Pose, v0: float, w0: float, area: _Area
@@ -843,7 +880,8 @@ class ExciteController:
             # that lags more than its model); the lag still turns it rate x tau
             w_turn = st.w_seen if abs(st.w_seen) > abs(w0) else w0
             coast = w_turn * self._tau_w * self.safety.tau_factor
-            settled = abs(w_turn) < _TURN_SETTLED_RAD_S
+            # settled: by the model's lag, and no clear turn in the camera's (noisy) rate
+            settled = abs(w0) < _TURN_SETTLED_RAD_S and abs(st.w_seen) < 2.5 * _TURN_SETTLED_RAD_S
             easing = err * coast > 0.0 and abs(coast) >= abs(err) - _TURN_TOL_RAD
             if abs(err) <= _TURN_TOL_RAD or easing:
                 # done once it turns no more and is as slow as the search for where the
@@ -879,7 +917,7 @@ class ExciteController:
         if (
             dist <= _ARRIVE_M
             or (dist <= self._arrive_m and abs(err) > math.pi / 2)
-            or self._fits_from(st.k, pose.x, pose.y, c, area)
+            or self._fits_from(st.k, pose.x, pose.y, c, area, self._hold(st, st.k))
         ):
             st.recover.pop(0)
             return None
@@ -981,7 +1019,8 @@ def excitation_scenario(config: Config, fish: int, start: Pose | None = None) ->
     bx = 0.5 * b.length_m + 0.08
     by = 0.5 * b.width_m + 0.08
     box = Pose(bx, by, 0.0)
-    other = Pose(t.length_m - 0.12, 0.5 * config.fish.length_m + 0.1, math.pi / 2.0)
+    other_len = config.fish_for(1 - fish).length_m
+    other = Pose(t.length_m - 0.12, other_len + 0.1, math.pi / 2.0)  # its tail 0.1 m off
     me = start if start is not None else Pose(0.5 * t.length_m, 0.5 * t.width_m, 0.0)
     poses = (me, other) if fish == 0 else (other, me)
     return Scenario(
@@ -1065,7 +1104,7 @@ def run_excitation(
         log_path: write the trial log here.
         time_limit_s: the episode's time limit [s]; default five times the plan's
             hold times plus two minutes (the recover segments about double the
-            plan's time: 779 s for the default plan of 256 s on the simulator, seed 1).
+            plan's time: 686 s for the default plan of 256 s on the simulator, seed 1).
         on_tick: called after every control tick with the controller, the world time
             [s] and the excited fish's true wall clearance [m] (inf where unknown);
             returning False stops the run (the fish are stopped).

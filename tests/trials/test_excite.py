@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -269,3 +270,68 @@ def test_a_camera_fault_stops_the_fish_in_the_log_as_the_guard_does_and_it_goes_
     during = [t for t in ticks if 8.0 + config.radio.watchdog_s <= t.time_s < 11.0]
     assert during and all(t.fish[0].command.speed == 0.0 for t in during)
     assert any("stopped" in t.fish[0].behaviour for t in during)
+
+
+def _lab_fish(base: Config) -> Config:
+    """Fish unlike the defaults and each other (the fit's ground truth, issue 23): fish
+    0's speed table x0.8 and bent, turns x1.2, sharp 1.7, both lags doubled; fish 1's
+    speeds x0.9 bent the other way, turns x0.85, sharp 1.4, lags x1.5 and x2.5."""
+    from core.config import config_from_dict, config_to_dict
+
+    b = base.fish
+    d = config_to_dict(base)
+    d["fish"].update(
+        speed_table_mm_s=[
+            0.8 * v * (1 + 0.15 * math.sin(math.pi * g / 15))
+            for g, v in enumerate(b.speed_table_mm_s)
+        ],
+        turn_table_rad_s=[1.2 * v for v in b.turn_table_rad_s],
+        sharp_turn_factor=1.7,
+        speed_tau_s=2 * b.speed_tau_s,
+        turn_tau_s=2 * b.turn_tau_s,
+    )
+    d["fish"]["1"] = {
+        "speed_table_mm_s": [
+            0.9 * v * (1 - 0.1 * math.sin(math.pi * g / 15))
+            for g, v in enumerate(b.speed_table_mm_s)
+        ],
+        "turn_table_rad_s": [0.85 * v for v in b.turn_table_rad_s],
+        "sharp_turn_factor": 1.4,
+        "speed_tau_s": 1.5 * b.speed_tau_s,
+        "turn_tau_s": 2.5 * b.turn_tau_s,
+    }
+    return config_from_dict(d)
+
+
+@pytest.mark.parametrize("fish", [0, 1])
+def test_each_fish_by_its_own_model_gets_every_step_kept_off_the_walls(
+    config: Config, fish: int
+) -> None:
+    """Per-fish models (``[fish.1]``): the plan's holds and the predictions are the
+    fish's own; slow fish whose longest steps fit nowhere get them held shorter (down to
+    three time constants) before they are skipped. Windows of 10 steps from 8 starts."""
+    lab = _lab_fish(config)
+    model = fish_model(lab, fish)
+    assert model != fish_model(lab, 1 - fish)
+    margin = 2 * model.length_m
+    for i, start in enumerate(_starts(config, 8)):
+        plan = excitation_plan(model, seed=i).window(11 * i, 10)
+        walls: list[float] = []
+        r = run_excitation(
+            SimWorld(lab, seed=i),
+            lab,
+            fish,
+            plan=plan,
+            seed=i,
+            scenario=excitation_scenario(lab, fish, start),
+            # a window starts with a swim to where its first step fits, and these fish
+            # turn slowly: more time than the default limit gives a window
+            time_limit_s=10.0 * plan.total_s + 300.0,
+            on_tick=lambda c, t, wall, walls=walls: walls.append(wall) or True,
+        )
+        assert r.outcome == "done", (i, r.progress)
+        # only the fastest straight steps may fit nowhere (even held three time
+        # constants, 3.6 s for fish 0's doubled lag): skipped, and said so
+        others = [x for x in r.progress.skipped if not re.match(r"speed gear 1[0-5]: fits", x)]
+        assert not others, (i, r.progress.skipped)
+        assert min(walls) >= margin, (i, start, min(walls))
