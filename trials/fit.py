@@ -374,7 +374,8 @@ class FishFit:
         turn_table_rad_s: steady turn rate per direction gear 0-14 [rad/s, + left]
             (gear 7 is 0), None where not visited.
         sharp_turn_factor: sharp mode's factor, None when no gear was seen both ways.
-        speed_tau_s, turn_tau_s: the lags [s].
+        speed_tau_s, turn_tau_s: the lags [s]; None when no speed (direction) gear
+            was visited.
         speed_delay_s, turn_delay_s: the fitted dead times [s] (no config key).
         uncertainty: standard errors under the same keys (lists with None).
         dwell_s: seconds spent per speed gear (``speed``), direction gear in normal
@@ -388,8 +389,8 @@ class FishFit:
     speed_table_mm_s: tuple[float | None, ...]
     turn_table_rad_s: tuple[float | None, ...]
     sharp_turn_factor: float | None
-    speed_tau_s: float
-    turn_tau_s: float
+    speed_tau_s: float | None
+    turn_tau_s: float | None
     speed_delay_s: float
     turn_delay_s: float
     uncertainty: Mapping[str, Any]
@@ -438,8 +439,8 @@ class FishFit:
             speed_table_mm_s=speed,
             turn_table_rad_s=tuple(turn),
             sharp_turn_factor=factor,
-            speed_tau_s=self.speed_tau_s,
-            turn_tau_s=self.turn_tau_s,
+            speed_tau_s=base.speed_tau_s if self.speed_tau_s is None else self.speed_tau_s,
+            turn_tau_s=base.turn_tau_s if self.turn_tau_s is None else self.turn_tau_s,
         )
 
 
@@ -740,24 +741,6 @@ class _Problem:
         J[:, self.n_nl :] = self.design(cols)
         return J
 
-    def linear(self, nl: np.ndarray, lin0: np.ndarray, scale: float) -> np.ndarray:
-        """For fixed lags (and factor) ``nl``: the linear parameters by iteratively
-        reweighted least squares under the soft_l1 loss, from ``lin0``; the full vector."""
-        p = np.concatenate((nl, lin0))
-        cols = self._blocks(*self.split(p)[:3])
-        A = self.design(cols)
-        b0 = self.predict(p, cols) - A @ lin0  # what the free linear values do not move
-        x = lin0
-        for _ in range(3):
-            pred = A @ x + b0
-            r = pred - self.obs
-            if self.kind == "turn":
-                r = _wrap(r)
-            sw = (1.0 + (r / scale) ** 2) ** -0.25  # the square root of soft_l1's weight
-            target = pred - r - b0  # the observations (headings unwrapped to the model)
-            x, *_ = np.linalg.lstsq(A * sw[:, None], target * sw, rcond=None)
-        return np.concatenate((nl, x))
-
     def initial(self, tau: float, delay: float) -> np.ndarray:
         """A start: the base's lags and factor, the linear values by least squares."""
         nl = [tau, delay] + ([self.base.sharp_turn_factor] if self.fit_factor else [])
@@ -951,7 +934,7 @@ def _fit_fish(i: int, tracks: list[_Track], base: FishConfig, min_dwell: float) 
         "speed_table_mm_s": tuple(speed_se),
         "turn_table_rad_s": tuple(turn_se),
         "sharp_turn_factor": float(se_t[2]) if fit_factor else None,
-        "speed_tau_s": float(se_s[0]),
+        "speed_tau_s": float(se_s[0]) if len(speed_vis) else None,
         "turn_tau_s": float(se_t[0]) if len(turn_vis) else None,
         "speed_delay_s": float(se_s[1]),
         "turn_delay_s": float(se_t[1]) if len(turn_vis) else None,
@@ -961,8 +944,8 @@ def _fit_fish(i: int, tracks: list[_Track], base: FishConfig, min_dwell: float) 
         speed_table_mm_s=tuple(speed_tab),
         turn_table_rad_s=tuple(turn_tab),
         sharp_turn_factor=float(factor) if fit_factor else None,
-        speed_tau_s=float(tau_v),
-        turn_tau_s=float(tau_w) if len(turn_vis) else base.turn_tau_s,
+        speed_tau_s=float(tau_v) if len(speed_vis) else None,
+        turn_tau_s=float(tau_w) if len(turn_vis) else None,
         speed_delay_s=float(d_v),
         turn_delay_s=float(d_w),
         uncertainty=uncertainty,

@@ -289,6 +289,7 @@ def _recovers_both_fish_from_noisy_simulated_logs(
         assert f.sharp_turn_factor is not None
         # and the start was far off: the fit moved every value it recovered
         s = start.fish_for(f.index)
+        assert f.speed_tau_s is not None and f.turn_tau_s is not None
         assert abs(f.speed_tau_s - s.speed_tau_s) > 0.25 * s.speed_tau_s
         # every fitted value has a finite, positive uncertainty
         u = f.uncertainty
@@ -481,3 +482,23 @@ def _write_fit_merges_into_a_config_file_keeping_the_rest(
     with pytest.raises(ConfigError, match="speed_tau_s"):
         write_fit(sim_fit, lab, Config())
     assert lab.read_text() == "[fish]\nspeed_tau_s = -1\n"
+
+
+def test_a_lag_no_gear_excited_is_null_and_the_config_keeps_the_start(tmp_path: Path) -> None:
+    steps = [
+        (Gears(3, STRAIGHT, 0), 4.0),
+        (Gears(6, STRAIGHT, 0), 4.0),
+        (Gears(0, STRAIGHT, 0), 4.0),
+    ]
+    log = _short_log(tmp_path, "straight.jsonl", steps)
+    result = fit_logs([log], fish=0)
+    (f,) = result.fish
+    assert f.speed_tau_s is not None and f.turn_tau_s is None  # straight only: no turn lag
+    assert f.sharp_turn_factor is None
+    assert all(v is None for g, v in enumerate(f.turn_table_rad_s) if g != STRAIGHT)
+    assert f.speed_table_mm_s[3] is not None and f.speed_table_mm_s[1] is None
+    d = result.to_json()["fish"]["0"]
+    assert d["turn_tau_s"] is None and d["uncertainty"]["turn_tau_s"] is None
+    fitted = result.config(Config())
+    assert fitted.fish.turn_tau_s == Config().fish.turn_tau_s
+    assert fitted.fish.turn_table_rad_s == Config().fish.turn_table_rad_s
