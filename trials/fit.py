@@ -1089,27 +1089,10 @@ class _Replayer:
     def start(self, pose: Pose, speed: float, turn_rate: float) -> None:
         w = self.world
         w.reset(self.scenario, seed=0)
-        try:
-            w.set_pose(0, pose, speed=speed, turn_rate=turn_rate)  # type: ignore[call-arg]
-        except TypeError:
-            # until SimWorld.set_pose takes a speed (request-F): the same by hand
-            w.set_pose(0, pose)
-            f = w._fish[0]  # noqa: SLF001
-            c, s = math.cos(pose.heading), math.sin(pose.heading)
-            d = w._d  # noqa: SLF001
-            # the head moves along the heading; the centre, d behind it, swings out
-            f.body.velocity = (speed * c + turn_rate * d * s, speed * s - turn_rate * d * c)
-            f.body.angular_velocity = turn_rate
-            f.v = f.speed = speed
-            f.w = turn_rate
+        w.set_pose(0, pose, speed=speed, turn_rate=turn_rate)
 
     def gears(self, g: Gears) -> None:
-        w = self.world
-        setter = getattr(w, "set_gears", None)
-        if setter is not None:
-            setter(0, g)
-        else:
-            w._set_gears(w._fish[0], g)  # noqa: SLF001  (until SimWorld.set_gears: request-F)
+        self.world.set_gears(0, g)
 
     def pose(self) -> tuple[float, float, float]:
         p = self.world.truth().fish[0].pose

@@ -476,14 +476,23 @@ class SimWorld:
             "saturated_commands": self._saturated,
         }
 
-    def set_pose(self, obj: Target, pose: Pose) -> None:
+    def set_pose(
+        self, obj: Target, pose: Pose, *, speed: float = 0.0, turn_rate: float = 0.0
+    ) -> None:
         """Put ``"box"`` or fish ``0``/``1`` (its head point) at ``pose``, at rest (the
-        operator drags it while paused). The camera's memory is cleared and a fresh frame
-        is captured, so the next observation shows the new layout.
+        operator drags it while paused), or a fish swimming: its head at ``speed`` along
+        the heading [m/s] and turning at ``turn_rate`` [rad/s], its lagged drive there
+        too (an open-loop replay from the middle of a run, :mod:`trials.fit`). The
+        camera's memory is cleared and a fresh frame is captured, so the next
+        observation shows the new layout.
 
         Raises:
-            ValueError: unknown object.
+            ValueError: unknown object, a swimming box, or a speed that is not finite.
         """
+        if not (math.isfinite(speed) and math.isfinite(turn_rate)):
+            raise ValueError(f"set_pose: speed {speed!r} and turn rate {turn_rate!r}")
+        if obj == "box" and (speed or turn_rate):
+            raise ValueError("set_pose: only a fish can be placed swimming")
         space = self._require_space()
         if obj == "box":
             body = self._box
@@ -498,11 +507,15 @@ class SimWorld:
             body.angle = pose.heading
             f.ref.position = pose.xy
             f.ref.angle = pose.heading
-            f.v = f.w = f.speed = 0.0
+            f.v = f.speed = speed
+            f.w = turn_rate
         else:
             raise ValueError(f'set_pose: unknown object {obj!r} ("box", 0 or 1)')
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
+        # the head moves along the heading; the centre, d behind it, swings out
+        c, s = math.cos(pose.heading), math.sin(pose.heading)
+        d = self._d
+        body.velocity = (speed * c + turn_rate * d * s, speed * s - turn_rate * d * c)
+        body.angular_velocity = turn_rate
         space.reindex_shapes_for_body(body)
         self._tracks = [_Track() for _ in range(1 + len(self._fish))]
         self._history.clear()
@@ -644,6 +657,24 @@ class SimWorld:
         space.on_collision(_FISH, _WALL, begin=counter("fish_wall"))
         space.on_collision(_FISH, _BOX, begin=counter("fish_box"))
         space.on_collision(_FISH, _FISH, begin=counter("fish_fish"))
+
+    def set_gears(self, index: int, gears: Gears) -> None:
+        """Put fish ``index`` on these radio gears, as :meth:`act` does after the gear
+        mapping (an open-loop replay of logged gears, :mod:`trials.fit`: a logged gear
+        need not be what the mapping would pick for its steady values).
+
+        Raises:
+            ValueError: no such fish, or a gear out of range.
+        """
+        if not (0 <= index < len(self._fish)):
+            raise ValueError(f"set_gears: no fish {index!r}")
+        if not (
+            0 <= gears.speed_gear <= 15
+            and 0 <= gears.direction_gear <= 14
+            and gears.turn_mode in (0, 1)
+        ):
+            raise ValueError(f"set_gears: gears out of range: {gears}")
+        self._set_gears(self._fish[index], gears)
 
     def _set_gears(self, f: _Fish, g: Gears) -> None:
         f.gears = g

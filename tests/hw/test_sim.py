@@ -509,3 +509,26 @@ def test_drawing_normals_in_runs_gives_the_numbers_one_at_a_time_would() -> None
     for _ in range(700):
         drawn += runs.normals(3)
     assert drawn == singles
+
+
+def test_a_fish_placed_swimming_swims_on_and_gears_set_directly_hold() -> None:
+    """set_pose(speed=, turn_rate=) starts a fish mid-run (an open-loop replay), and
+    set_gears puts it on logged gears as they are."""
+    w = world()
+    w.reset(open_water(Pose(0.6, 0.9, 0.0)))
+    g = Gears(10, 7)
+    v10 = CFG.fish.speed_table_mm_s[10] / 1000.0
+    w.set_gears(0, g)
+    w.set_pose(0, Pose(0.6, 0.9, 0.0), speed=v10)
+    assert w.gears[0] == g
+    w.advance(0.2)
+    t = w.truth()
+    # at speed at once: 0.2 s of it, no spin-up from rest
+    assert t.fish[0].speed == pytest.approx(v10, rel=0.03)
+    assert t.fish[0].pose.x - 0.6 == pytest.approx(0.2 * v10, rel=0.05)
+    with pytest.raises(ValueError, match="gears out of range"):
+        w.set_gears(0, Gears(16, 7))
+    with pytest.raises(ValueError, match="no fish 2"):
+        w.set_gears(2, g)
+    with pytest.raises(ValueError, match="only a fish"):
+        w.set_pose("box", Pose(2.0, 1.0, 0.0), speed=0.1)
