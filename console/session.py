@@ -115,7 +115,6 @@ from trials.excite import (
     ExciteController,
     excitation_plan,
     excitation_scenario,
-    finish_episode,
     fish_model,
 )
 from trials.log import RecordWriter, open_writer
@@ -967,7 +966,7 @@ class Session:
             return
         self._stop_fish(f"excitation {outcome}")  # first: nothing below may delay it
         if not episode.over:
-            finish_episode(episode)
+            episode.finish()
         rec = self._recorder  # the recording whole once the end is published (Fit reads it)
         if rec is not None and not rec.wait_closed(RECORDING_CLOSE_S):
             logger.warning("session: the excitation's recording is still being written")
@@ -1059,9 +1058,7 @@ class Session:
             if m.stopped or m.speed_gear == 0 and m.direction_gear == STRAIGHT:
                 out[i] = STOP
             else:
-                v, w = steady_values(
-                    Gears(m.speed_gear, m.direction_gear), self.config.fish_for(i)
-                )
+                v, w = steady_values(Gears(m.speed_gear, m.direction_gear), self.config.fish_for(i))
                 out[i] = MotionCommand(v, w)
         return out
 

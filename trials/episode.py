@@ -82,6 +82,9 @@ class Outcome(enum.Enum):
     """The box's centre came within the goal radius."""
     TIME_LIMIT = "time limit"
     """The time limit was reached first."""
+    DONE = "done"
+    """The controller's work was done first (:meth:`Episode.finish`: an excitation's
+    plan, :mod:`trials.excite`)."""
 
 
 def default_controller(config: Config) -> Controller:
@@ -361,6 +364,15 @@ class Episode:
         while self.control() is not None:
             self.advance(period)
         return self.result()
+
+    def finish(self) -> None:
+        """End the episode now, its result recorded: the controller's work is done
+        (:attr:`Outcome.DONE`; the fish are left as they are, the caller stops them).
+        Nothing happens to an episode already over."""
+        if not self._started:
+            raise RuntimeError("Episode: call reset() first")
+        if self._outcome is None:
+            self._finish(Outcome.DONE)
 
     def _finish(self, outcome: Outcome) -> None:
         self._outcome = outcome

@@ -69,11 +69,11 @@ fish's ``excite: held stopped``, and the note says ``excitation of fish N: step 
 The log reader and the console's scene take it as they take a stopped controller's.
 
 **Ending.** :attr:`ExciteController.done` turns true when the plan is done; the
-episode then ends at that tick (:func:`finish_episode`: the episode's time limit is set
-to now, so it ends as at a time limit, the result record written). Public names:
+episode then ends at that tick with :meth:`trials.episode.Episode.finish` (outcome
+``done``, the result record written). Public names:
 :class:`ExciteStep`, :class:`ExcitePlan`, :func:`excitation_plan`,
 :class:`ExciteSafety`, :class:`ExciteProgress`, :class:`ExciteController`,
-:func:`excitation_scenario`, :func:`finish_episode`, :class:`ExciteResult`,
+:func:`excitation_scenario`, :class:`ExciteResult`,
 :func:`run_excitation`, :func:`fish_model`.
 """
 
@@ -115,7 +115,6 @@ __all__ = [
     "controller_for_log",
     "excitation_plan",
     "excitation_scenario",
-    "finish_episode",
     "fish_model",
     "run_excitation",
 ]
@@ -1028,13 +1027,6 @@ def excitation_scenario(config: Config, fish: int, start: Pose | None = None) ->
     )
 
 
-def finish_episode(episode) -> None:  # noqa: ANN001 (trials.episode.Episode; no import cycle)
-    """End ``episode`` at this tick as at a time limit (its result record written): the
-    plan is done. The episode's time limit is set to now and judged once more."""
-    episode.time_limit_s = min(episode.time_limit_s, episode.time_s)
-    episode.control()
-
-
 @dataclass(frozen=True)
 class ExciteResult:
     """What an excitation run did.
@@ -1138,7 +1130,7 @@ def run_excitation(
                     wall = min(p.x, tank.length_m - p.x, p.y, tank.width_m - p.y)
             closest = min(closest, wall)
             if controller.done:
-                finish_episode(episode)
+                episode.finish()
                 outcome = "done"
                 break
             if episode.control() is None:

@@ -292,3 +292,30 @@ def test_paper_scenario_succeeds() -> None:
     counts = r.situation_counts
     assert counts["SYN"] > counts["NSYN"] + counts["NFAD"], counts
     assert abs(r.final_heading_error_deg) < 30.0, r.to_json()
+
+
+def test_a_controller_that_is_done_ends_the_episode_with_its_result_logged(
+    tmp_path: Path,
+) -> None:
+    """Episode.finish: the outcome is done (not success, not a time limit), the result
+    record is written, and the episode decides nothing more."""
+    from hw.sim.world import SimWorld
+    from trials.episode import Episode, Outcome, default_controller
+
+    cfg = Config()
+    world = SimWorld(cfg, seed=3)
+    log = tmp_path / "done.jsonl"
+    ep = Episode(world, default_controller(cfg), cfg, log_path=log)
+    ep.reset(paper(), 3)
+    for _ in range(5):
+        assert ep.control() is not None
+        ep.advance(ep.period_s)
+    ep.finish()
+    assert ep.outcome is Outcome.DONE and ep.over
+    assert ep.control() is None
+    ep.finish()  # once over, nothing more happens
+    result = ep.result()
+    assert not result.success and result.time_s == pytest.approx(0.5)
+    logged = read_log(log)
+    assert logged.result is not None and len(logged.ticks) == 5
+    world.close()
