@@ -20,7 +20,15 @@ from dataclasses import dataclass
 
 from core import behaviours
 from core.config import Config, ControlConfig
-from core.decision import AttackSide, Decision, FishDecision, FuzzyTrace, Role, Situation
+from core.decision import (
+    AttackSide,
+    Decision,
+    FishDecision,
+    FuzzyTrace,
+    Role,
+    Situation,
+    unplanned,
+)
 from core.fuzzy import FuzzyController, push_controller, sync_controller
 from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, paths_cross, wrap_angle
 from core.paths import (
@@ -730,39 +738,20 @@ class Controller:
 
     def _stopped(self, obs: Observation, note: str) -> Decision:
         """Every fish stopped: the box or a fish is not seen, so nothing can be planned."""
-        cfg = self.config
-        rc = cfg.comfortable_radius
         a = self._state.assignment
-        fds = []
-        for i, t in enumerate(obs.fish):
-            pose = t.pose if t is not None else Pose(0.0, 0.0, 0.0)
-            role = a.role_of(i) if a is not None else (Role.LEFT if i == 0 else Role.RIGHT)
-            fds.append(
-                FishDecision(
-                    index=i,
-                    role=role,
-                    situation=Situation.NFP,
-                    path=None,
-                    comfortable=(
-                        comfortable_circle(pose, rc, LEFT),
-                        comfortable_circle(pose, rc, RIGHT),
-                    ),
-                    cost=0.0,
-                    command=STOP,
-                    behaviour="stop: " + note,
-                )
-            )
-        return Decision(
-            time_s=obs.time_s,
-            goal=obs.goal,
-            box=None,
-            sides=None,
-            fish=tuple(fds),
+        n = len(obs.fish)
+        roles = [
+            a.role_of(i) if a is not None else (Role.LEFT if i == 0 else Role.RIGHT)
+            for i in range(n)
+        ]
+        return unplanned(
+            obs,
+            self.config.comfortable_radius,
+            [STOP] * n,
+            ["stop: " + note] * n,
+            roles=roles,
+            note=note,
             WL=a.WL if a else 0.0,
             WR=a.WR if a else 0.0,
             assignment_cost=a.cost if a else 0.0,
-            theta=0.0,
-            fuzzy=(),
-            goal_reached=False,
-            note=note,
         )

@@ -6,10 +6,12 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
-from core.geometry import Circle, Path, Pose
-from core.world import MotionCommand
+from core.geometry import LEFT, RIGHT, Circle, Path, Pose, comfortable_circle
+from core.world import MotionCommand, Observation
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from core.config import BoxConfig
 
 __all__ = [
@@ -19,6 +21,7 @@ __all__ = [
     "FuzzyTrace",
     "Role",
     "Situation",
+    "unplanned",
 ]
 
 
@@ -123,3 +126,53 @@ class Decision:
     @property
     def commands(self) -> tuple[MotionCommand, ...]:
         return tuple(f.command for f in self.fish)
+
+
+def unplanned(
+    obs: Observation,
+    comfortable_radius: float,
+    commands: Sequence[MotionCommand],
+    behaviours: Sequence[str],
+    *,
+    roles: Sequence[Role] = (Role.LEFT, Role.RIGHT),
+    note: str = "",
+    WL: float = 0.0,
+    WR: float = 0.0,
+    assignment_cost: float = 0.0,
+) -> Decision:
+    """A decision that plans nothing: no box or sides, each fish NFP with its comfortable
+    circles, no path, cost 0, its command and behaviour (the controller's stop while
+    the camera misses something, an excitation's step). A fish the camera does not see
+    is drawn at the origin."""
+    fish = []
+    for i, tracked in enumerate(obs.fish):
+        pose = tracked.pose if tracked is not None else Pose(0.0, 0.0, 0.0)
+        fish.append(
+            FishDecision(
+                index=i,
+                role=roles[i],
+                situation=Situation.NFP,
+                path=None,
+                comfortable=(
+                    comfortable_circle(pose, comfortable_radius, LEFT),
+                    comfortable_circle(pose, comfortable_radius, RIGHT),
+                ),
+                cost=0.0,
+                command=commands[i],
+                behaviour=behaviours[i],
+            )
+        )
+    return Decision(
+        time_s=obs.time_s,
+        goal=obs.goal,
+        box=None,
+        sides=None,
+        fish=tuple(fish),
+        WL=WL,
+        WR=WR,
+        assignment_cost=assignment_cost,
+        theta=0.0,
+        fuzzy=(),
+        goal_reached=False,
+        note=note,
+    )

@@ -90,8 +90,8 @@ from typing import Any, Literal
 import numpy as np
 
 from core.config import Config, FishConfig
-from core.decision import Decision, FishDecision, Role, Situation
-from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
+from core.decision import Decision, unplanned
+from core.geometry import LEFT, RIGHT, Pose, wrap_angle
 from core.world import (
     STOP,
     ControllerFactory,
@@ -937,39 +937,13 @@ class ExciteController:
 
     # --- the decision ----------------------------------------------------------------------
     def _decision(self, obs: Observation, cmd: MotionCommand, what: str, st: _State) -> Decision:
-        rc = self.config.comfortable_radius
         n = len(self.plan.steps)
-        fds = []
-        for i, tr in enumerate(obs.fish):
-            pose = tr.pose if tr is not None else Pose(0.0, 0.0, 0.0)
-            mine = i == self.fish
-            fds.append(
-                FishDecision(
-                    index=i,
-                    role=Role.LEFT if i == 0 else Role.RIGHT,
-                    situation=Situation.NFP,
-                    path=None,
-                    comfortable=(
-                        comfortable_circle(pose, rc, LEFT),
-                        comfortable_circle(pose, rc, RIGHT),
-                    ),
-                    cost=0.0,
-                    command=cmd if mine else STOP,
-                    behaviour=f"excite: {what}" if mine else "excite: held stopped",
-                )
-            )
-        return Decision(
-            time_s=obs.time_s,
-            goal=obs.goal,
-            box=None,
-            sides=None,
-            fish=tuple(fds),
-            WL=0.0,
-            WR=0.0,
-            assignment_cost=0.0,
-            theta=0.0,
-            fuzzy=(),
-            goal_reached=False,
+        mine = [i == self.fish for i in range(len(obs.fish))]
+        return unplanned(
+            obs,
+            self.config.comfortable_radius,
+            [cmd if m else STOP for m in mine],
+            [f"excite: {what}" if m else "excite: held stopped" for m in mine],
             note=f"excitation of fish {self.fish}: step {min(st.k + 1, n)}/{n}",
         )
 

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from core.config import Config, ConfigError, FishConfig, config_from_dict, config_to_dict
-from core.decision import Decision, FishDecision, Role, Situation
-from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, wrap_angle
+from core.decision import Decision, unplanned
+from core.geometry import Pose, wrap_angle
 from core.world import STOP, MotionCommand, Observation, Scenario
 from hw.gears import STRAIGHT, Gears, steady_values, to_gears
 from hw.sim.world import SimWorld
@@ -173,37 +173,12 @@ class GearSequence:
 
     def step(self, obs: Observation) -> Decision:
         g = self._gears(obs)
-        rc = self.config.comfortable_radius
-        fish = []
-        for i, t in enumerate(obs.fish):
-            pose = t.pose if t is not None else Pose(0.0, 0.0, 0.0)
-            fish.append(
-                FishDecision(
-                    index=i,
-                    role=Role.LEFT if i == 0 else Role.RIGHT,
-                    situation=Situation.NFP,
-                    path=None,
-                    comfortable=(
-                        comfortable_circle(pose, rc, LEFT),
-                        comfortable_circle(pose, rc, RIGHT),
-                    ),
-                    cost=0.0,
-                    command=self._command(g) if i == self.fish else STOP,
-                    behaviour="gear sequence" if i == self.fish else "held stopped",
-                )
-            )
-        return Decision(
-            time_s=obs.time_s,
-            goal=obs.goal,
-            box=None,
-            sides=None,
-            fish=tuple(fish),
-            WL=0.0,
-            WR=0.0,
-            assignment_cost=0.0,
-            theta=0.0,
-            fuzzy=(),
-            goal_reached=False,
+        mine = [i == self.fish for i in range(len(obs.fish))]
+        return unplanned(
+            obs,
+            self.config.comfortable_radius,
+            [self._command(g) if m else STOP for m in mine],
+            ["gear sequence" if m else "held stopped" for m in mine],
         )
 
     def preview(self, obs: Observation) -> Decision:
