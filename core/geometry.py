@@ -534,34 +534,50 @@ def segment_bounds(seg: Segment) -> tuple[float, float, float, float]:
 
 def polyline(path: Path, step: float = 0.05) -> list[tuple[float, float]]:
     """The path as points: a line's ends, an arc every ``step`` metres or less [m]."""
-    pts: list[tuple[float, float]] = [path.start.xy]
+    xs, ys = _polyline_xy(path, step)
+    return list(zip(xs, ys, strict=True))
+
+
+def _polyline_xy(path: Path, step: float) -> tuple[list[float], list[float]]:
+    start = path.start
+    xs, ys = [start.x], [start.y]
     for seg in path.segments:
         if isinstance(seg, Line):
-            pts.append(seg.end)
+            xs.append(seg.end[0])
+            ys.append(seg.end[1])
             continue
+        c = seg.circle
+        r, turn, a0 = c.radius, c.turn, seg.start_angle
         n = max(1, math.ceil(seg.length / step))
         for k in range(1, n + 1):
-            pts.append(seg.pose_at(seg.length * k / n).xy)
-    return pts
+            # Arc.pose_at's point, without the pose
+            a = a0 + turn * ((seg.length * k / n) / r)
+            xs.append(c.cx + r * math.cos(a))
+            ys.append(c.cy + r * math.sin(a))
+    return xs, ys
 
 
 def paths_cross(a: Path, b: Path, step: float = 0.05) -> bool:
     """Whether two paths cross each other (as polylines, arcs every ``step`` m)."""
-    pa, pb = polyline(a, step), polyline(b, step)
-    for i in range(len(pa) - 1):
-        ax, ay = pa[i]
-        bx, by = pa[i + 1]
-        x0, x1 = (ax, bx) if ax < bx else (bx, ax)
-        y0, y1 = (ay, by) if ay < by else (by, ay)
-        for j in range(len(pb) - 1):
-            cx, cy = pb[j]
-            dx, dy = pb[j + 1]
+    ax, ay = _polyline_xy(a, step)
+    bx, by = _polyline_xy(b, step)
+    if min(ax) > max(bx) or max(ax) < min(bx) or min(ay) > max(by) or max(ay) < min(by):
+        return False  # their bounding boxes are apart
+    nb = len(bx) - 1
+    # each of b's pieces' bounding box, once
+    lo_x = [bx[j] if bx[j] < bx[j + 1] else bx[j + 1] for j in range(nb)]
+    hi_x = [bx[j] if bx[j] > bx[j + 1] else bx[j + 1] for j in range(nb)]
+    lo_y = [by[j] if by[j] < by[j + 1] else by[j + 1] for j in range(nb)]
+    hi_y = [by[j] if by[j] > by[j + 1] else by[j + 1] for j in range(nb)]
+    for i in range(len(ax) - 1):
+        px, py, qx, qy = ax[i], ay[i], ax[i + 1], ay[i + 1]
+        x0, x1 = (px, qx) if px < qx else (qx, px)
+        y0, y1 = (py, qy) if py < qy else (qy, py)
+        for j in range(nb):
             # bounding boxes first: most pairs are far apart
-            if (cx > x1 and dx > x1) or (cx < x0 and dx < x0):
+            if lo_x[j] > x1 or hi_x[j] < x0 or lo_y[j] > y1 or hi_y[j] < y0:
                 continue
-            if (cy > y1 and dy > y1) or (cy < y0 and dy < y0):
-                continue
-            if _segments_intersect(ax, ay, bx, by, cx, cy, dx, dy):
+            if _segments_intersect(px, py, qx, qy, bx[j], by[j], bx[j + 1], by[j + 1]):
                 return True
     return False
 
