@@ -42,7 +42,6 @@ def run(args: argparse.Namespace) -> int:
         ExciteSafety,
         excitation_plan,
         excitation_scenario,
-        fish_model,
         run_excitation,
     )
 
@@ -86,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as e:
             return _fail(f"cannot write into {cc.runs_dir}: {e.strerror or e}")
     seed = int(args.seed)
-    plan = excitation_plan(fish_model(config, fish), seed=seed, hold_scale=hold_scale)
+    plan = excitation_plan(config.fish_for(fish), seed=seed, hold_scale=hold_scale)
     safety = ExciteSafety(margin_m=margin)
     try:
         world = default_world_factory(world_kind, config, seed)  # type: ignore[arg-type]
@@ -146,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  direction gears visited: {_ranges(normal)}; sharp: {_ranges(sharp)}")
         print(
             f"  closest approach of the head to a wall: {result.closest_wall_m:.3f} m "
-            f"(margin {safety.margin(fish_model(config, fish)):.2f} m)"
+            f"(margin {safety.margin(config.fish_for(fish)):.2f} m)"
         )
         for s in p.skipped:
             print(f"  skipped: {s}")

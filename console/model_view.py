@@ -15,15 +15,13 @@ simulator with the fitted model and with the starting model (:func:`trials.fit.v
 the folder then shows the fitted values beside the starting ones and the errors, and
 draws on this browser's top view the recorded path (white), the fitted model's
 (green) and the starting model's (orange). The fit runs on a thread of its own (it
-reads a closed file; no control state). While ``trials.fit`` is not there, the button
-is disabled and says so.
+reads a closed file; no control state).
 
-Public names: :class:`ModelControls`, :func:`status_text`, :func:`fit_available`.
+Public names: :class:`ModelControls`, :func:`status_text`.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -39,8 +37,10 @@ from console.snapshot import ExcitationState, Snapshot
 if TYPE_CHECKING:
     from console.panel import Panel
     from console.session import Session
+    from core.config import Config
+    from trials.fit import FitResult, Validation
 
-__all__ = ["OVERLAY", "ModelControls", "fit_available", "status_text"]
+__all__ = ["OVERLAY", "ModelControls", "status_text"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,19 +51,6 @@ OVERLAY = "/model"
 _OVERLAY_RGB = {"recorded": (240, 240, 240), "fitted": (60, 200, 90), "start": (255, 150, 40)}
 _Z_OVERLAY = {"start": 0.010, "fitted": 0.011, "recorded": 0.012}
 """Heights of the overlay's paths [m]: the recorded one on top, the fitted one next."""
-
-
-def fit_available() -> str:
-    """Why Fit cannot run here ("" when ``trials.fit`` offers ``fit_logs`` and
-    ``validate``)."""
-    try:
-        mod = importlib.import_module("trials.fit")
-    except ImportError:
-        return "Fit needs trials.fit, which this build does not have yet."
-    missing = [n for n in ("fit_logs", "validate") if not hasattr(mod, n)]
-    if missing:
-        return f"Fit needs trials.fit.{' and '.join(missing)}, not in this build yet."
-    return ""
 
 
 @dataclass
@@ -104,7 +91,6 @@ class ModelControls:
         self._lock = threading.Lock()
         self.fits_done = 0
         """Fits finished (shown or failed), for tests to wait on."""
-        self.fit_missing = fit_available()
         """Why Fit cannot run in this console ("" when it can), checked once."""
         panel.operator_hooks.append(self._on_operator)
         server.on_client_disconnect(self._on_disconnect)
@@ -177,9 +163,8 @@ class ModelControls:
             if not self.panel.gate.allow(event.client_id, "Fit", client=event.client):
                 return
             ex = self.session.latest.excitation
-            why = self.fit_missing
-            if why or ex is None or not ex.over or not ex.log:
-                refuse(event.client, why or "Excite a fish (to the end or STOP) first.")
+            if ex is None or not ex.over or not ex.log:
+                refuse(event.client, "Excite a fish (to the end or STOP) first.")
                 return
             if w.fitting:
                 return
@@ -196,7 +181,8 @@ class ModelControls:
     # --- fit (its own thread) -------------------------------------------------------------
     def _fit(self, w: _Widgets, ex: ExcitationState) -> None:
         try:
-            fit = importlib.import_module("trials.fit")
+            from trials import fit  # numpy/scipy work: loaded when first fitted
+
             config = self.session.config
             i = ex.progress.fish
             assert ex.log is not None
@@ -213,7 +199,7 @@ class ModelControls:
             w.fitting = False
             self.fits_done += 1
 
-    def _draw_overlay(self, w: _Widgets, validation: Any, fish: int) -> None:
+    def _draw_overlay(self, w: _Widgets, validation: Validation, fish: int) -> None:
         """Recorded vs simulated paths on this browser's top view."""
         for h in w.overlay:
             try:
@@ -241,21 +227,20 @@ class ModelControls:
         """Keep each folder's status (and the Fit button) as the session says."""
         with self._lock:
             widgets = list(self._widgets.values())
-        why = self.fit_missing
         for w in widgets:
             try:
-                self._sync(w, snap, why)
+                self._sync(w, snap)
             except Exception as e:  # one browser's failure must not stop the others
                 if not handle_removed(e):
                     logger.exception("syncing the Model folder of client %d", w.client.client_id)
 
-    def _sync(self, w: _Widgets, snap: Snapshot, why: str) -> None:
+    def _sync(self, w: _Widgets, snap: Snapshot) -> None:
         ex = snap.excitation
-        text = status_text(ex, why)
+        text = status_text(ex)
         if text != w.shown:
             w.shown = text
             w.status.content = text
-        enabled = not why and ex is not None and ex.over and bool(ex.log) and not w.fitting
+        enabled = ex is not None and ex.over and bool(ex.log) and not w.fitting
         if enabled != w.fit_enabled:
             w.fit_enabled = enabled
             w.fit.disabled = not enabled
@@ -264,7 +249,7 @@ class ModelControls:
             w.result.content = w.fit_text
 
 
-def status_text(ex: ExcitationState | None, fit_missing: str = "") -> str:
+def status_text(ex: ExcitationState | None) -> str:
     """The Model folder's status line."""
     if ex is None:
         line = "No excitation since the last reset."
@@ -281,18 +266,16 @@ def status_text(ex: ExcitationState | None, fit_missing: str = "") -> str:
             line += f" · skipped {len(p.skipped)}"
         if ex.log:
             line += f"  \nrecording `{ex.log}`"
-    if fit_missing:
-        line += f"  \n_{fit_missing}_"
     return line
 
 
-def _paths(validation: Any, fish: int) -> dict[str, list[Any]]:
+def _paths(validation: Validation, fish: int) -> dict[str, list[Any]]:
     """Fish ``fish``'s open-loop windows as paths by kind (``recorded``, ``fitted``,
     ``start``): ``(n, 2+)`` arrays of x, y [m] (``trials.fit.Validation``: per fish its
     ``windows``, each with ``recorded``, ``fitted`` and ``start_model`` poses)."""
     out: dict[str, list[Any]] = {k: [] for k in _OVERLAY_RGB}
-    for fv in getattr(validation, "fish", ()) or ():
-        if getattr(fv, "index", None) != fish:
+    for fv in validation.fish:
+        if fv.index != fish:
             continue
         for win in fv.windows:
             out["recorded"].append(win.recorded)
@@ -301,10 +284,10 @@ def _paths(validation: Any, fish: int) -> dict[str, list[Any]]:
     return out
 
 
-def _errors_text(validation: Any, fish: int) -> list[str]:
+def _errors_text(validation: Validation, fish: int) -> list[str]:
     """The open-loop errors after each horizon, fitted beside starting model."""
-    for fv in getattr(validation, "fish", ()) or ():
-        if getattr(fv, "index", None) != fish:
+    for fv in validation.fish:
+        if fv.index != fish:
             continue
         errors = fv.errors
         rows = [
@@ -334,12 +317,10 @@ def _segments(xy: np.ndarray, z: float) -> np.ndarray:
     return np.stack([p[:-1], p[1:]], axis=1)
 
 
-def _fit_text(result: Any, validation: Any, fish: int, config: Any) -> str:
+def _fit_text(result: FitResult, validation: Validation, fish: int, config: Config) -> str:
     """The fitted values beside the starting model's, and the validation's errors."""
-    from trials.excite import fish_model
-
-    start = fish_model(config, fish)
-    fits = [f for f in getattr(result, "fish", ()) if getattr(f, "index", None) == fish]
+    start = config.fish_for(fish)
+    fits = [f for f in result.fish if f.index == fish]
     if not fits:
         return f"**Fit:** nothing could be fitted for fish {fish}."
     f = fits[0]

@@ -115,7 +115,6 @@ from trials.excite import (
     ExciteController,
     excitation_plan,
     excitation_scenario,
-    fish_model,
 )
 from trials.log import RecordWriter, open_writer
 from trials.results import TrialResult
@@ -933,7 +932,7 @@ class Session:
         if not (isinstance(cmd.fish, int) and 0 <= cmd.fish < n_fish):
             raise ConfigError("excite.fish", f"no fish {cmd.fish!r} (0-{n_fish - 1})")
         plan = excitation_plan(
-            fish_model(self.config, cmd.fish), seed=cmd.seed, hold_scale=cmd.hold_scale
+            self.config.fish_for(cmd.fish), seed=cmd.seed, hold_scale=cmd.hold_scale
         )
         excite = ExciteController(self.config, cmd.fish, plan=plan)
         truth = self._truth_poses()

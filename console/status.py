@@ -50,6 +50,7 @@ def world_options(hw_available: bool) -> tuple[str, ...]:
         for k in WORLD_KINDS
     )
 
+
 _STATE_COLOURS = {
     RunState.READY: "#5c6c80",
     RunState.RUNNING: "#16a34a",

@@ -74,7 +74,7 @@ episode then ends at that tick with :meth:`trials.episode.Episode.finish` (outco
 :class:`ExciteStep`, :class:`ExcitePlan`, :func:`excitation_plan`,
 :class:`ExciteSafety`, :class:`ExciteProgress`, :class:`ExciteController`,
 :func:`excitation_scenario`, :class:`ExciteResult`,
-:func:`run_excitation`, :func:`fish_model`.
+:func:`run_excitation`.
 """
 
 from __future__ import annotations
@@ -115,7 +115,6 @@ __all__ = [
     "controller_for_log",
     "excitation_plan",
     "excitation_scenario",
-    "fish_model",
     "run_excitation",
 ]
 
@@ -146,12 +145,6 @@ _MAX_RETRIES = 4
 """A step put off (it stopped fitting while held) more often than this is skipped."""
 _MAX_RECOVERS_PER_STEP = 6
 """A step that still does not fit after this many recover segments is skipped."""
-
-
-def fish_model(config: Config, fish: int) -> FishConfig:
-    """Fish ``fish``'s own model (``config.fish_for``: ``[fish]`` with its ``[fish.N]``
-    table over it): its tables and lags size the plan and the predictions."""
-    return config.fish_for(fish)
 
 
 def _command_for(g: Gears, model: FishConfig) -> MotionCommand | None:
@@ -502,7 +495,7 @@ class ExciteController:
             raise ValueError(f"no fish {fish}")
         self.config = config
         self.fish = fish
-        self.model = fish_model(config, fish)
+        self.model = config.fish_for(fish)
         self.plan = plan if plan is not None else excitation_plan(self.model, seed=seed)
         if not self.plan.steps:
             raise ValueError("the excitation plan has no steps")
@@ -969,7 +962,7 @@ def controller_for_log(header: Mapping[str, Any]) -> ControllerFactory | None:
         return None
 
     def factory(config: Config) -> ExciteController:
-        plan = excitation_plan(fish_model(config, fish), seed=seed, hold_scale=scale)
+        plan = excitation_plan(config.fish_for(fish), seed=seed, hold_scale=scale)
         if win is not None:
             plan = plan.window(*win)
         return ExciteController(config, fish, plan=plan, safety=ExciteSafety(margin_m=margin_m))

@@ -120,11 +120,6 @@ class FitError(ValueError):
 # ---------------------------------------------------------------------------- the data
 
 
-def fish_model(config: Config, index: int) -> FishConfig:
-    """Fish ``index``'s own swimming model (``Config.fish_for``)."""
-    return config.fish_for(index)
-
-
 @dataclass(frozen=True)
 class _Track:
     """One fish in one log, ready to fit.
@@ -210,7 +205,7 @@ def _track(log: TrialLog, i: int) -> _Track | str:
         return f"no ticks: the log ends after its header{cut}"
     if i >= len(log.scenario.fish):
         return f"the log has {len(log.scenario.fish)} fish"
-    model = fish_model(log.config, i)
+    model = log.config.fish_for(i)
     cmd_t, cmd_g = [], []
     ts, xs, ys, hs, near = [], [], [], [], []
     frames: set[int] = set()
@@ -481,8 +476,8 @@ class FitResult:
         base = base or self.base
         if len(self.fish) == 1:
             f = self.fish[0]
-            return _model_items(f.model(fish_model(base, f.index)))
-        return {str(f.index): _model_items(f.model(fish_model(base, f.index))) for f in self.fish}
+            return _model_items(f.model(base.fish_for(f.index)))
+        return {str(f.index): _model_items(f.model(base.fish_for(f.index))) for f in self.fish}
 
     def config(self, base: Config | None = None) -> Config:
         """``base`` (default: the one the fit started from) with the fitted values:
@@ -848,7 +843,7 @@ def fit_logs(
                 f"between gears"
             )
             continue
-        fits.append(_fit_fish(i, tracks, fish_model(base, i), min_dwell_s))
+        fits.append(_fit_fish(i, tracks, base.fish_for(i), min_dwell_s))
     if not fits:
         if len(skipped) == 1:
             ((i, why_one),) = skipped.items()
@@ -1056,7 +1051,7 @@ class Validation:
 def _replay_config(config: Config, i: int) -> Config:
     """A one-fish simulator of fish ``i``'s model, noise and disturbances off."""
     # fish i's own model as the one fish's shared model (the replay swims one fish)
-    model = dataclasses.replace(fish_model(config, i), per_fish=FishModels())
+    model = dataclasses.replace(config.fish_for(i), per_fish=FishModels())
     sim = dataclasses.replace(
         config.sim,
         position_noise_m=0.0,

@@ -151,10 +151,8 @@ def test_a_visitor_has_no_model_folder_and_excite_is_refused(browser: Any) -> No
 def test_fit_after_an_excitation_overlays_recorded_and_simulated_paths(
     console: Console, browser: Any
 ) -> None:
-    from console.model_view import OVERLAY, fit_available
+    from console.model_view import OVERLAY
 
-    if fit_available():
-        pytest.skip(fit_available())
     s = console.session
     s.submit(Reset("paper", 0))
     s.submit(SetSpeed(Speed.MAX))

@@ -171,8 +171,10 @@ def test_a_fish_table_gives_that_fish_its_own_model_over_the_shared_one() -> Non
     assert cfg.fish_for(1).turn_tau_s == cfg.fish.turn_tau_s  # what the table leaves alone
     # written out as the same [fish.1] table, and read back equal
     out = config_to_dict(cfg)["fish"]
-    assert out["1"] == {"speed_table_mm_s": list(cfg.fish_for(1).speed_table_mm_s),
-                        "speed_tau_s": 1.2}
+    assert out["1"] == {
+        "speed_table_mm_s": list(cfg.fish_for(1).speed_table_mm_s),
+        "speed_tau_s": 1.2,
+    }
     assert "per_fish" not in out and "0" not in out
     assert config_from_dict(config_to_dict(cfg)) == cfg
     # a file over a base with a table merges key by key

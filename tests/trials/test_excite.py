@@ -18,7 +18,6 @@ from trials.excite import (
     ExciteSafety,
     excitation_plan,
     excitation_scenario,
-    fish_model,
     run_excitation,
 )
 from trials.log import read_log
@@ -31,7 +30,7 @@ def config() -> Config:
 
 
 def test_every_step_round_trips_and_the_plan_visits_every_reachable_gear(config: Config) -> None:
-    model = fish_model(config, 0)
+    model = config.fish_for(0)
     plan = excitation_plan(model, seed=3)
     for s in plan.steps:
         assert to_gears(s.command, model) == s.gears, s.name
@@ -62,7 +61,7 @@ def test_a_table_without_ties_gets_every_speed_gear(config: Config) -> None:
 
 
 def test_the_plan_is_seeded(config: Config) -> None:
-    model = fish_model(config, 1)
+    model = config.fish_for(1)
     a, b = excitation_plan(model, seed=5), excitation_plan(model, seed=5)
     c = excitation_plan(model, seed=6)
     assert a.steps == b.steps and a.steps != c.steps
@@ -80,7 +79,7 @@ def test_the_whole_plan_runs_and_its_log_reads_back(config: Config, tmp_path) ->
     assert r.outcome == "done"
     assert r.progress.done and r.progress.steps_done == r.progress.total
     assert not r.progress.skipped
-    plan = excitation_plan(fish_model(config, 1), seed=11)
+    plan = excitation_plan(config.fish_for(1), seed=11)
     assert set(r.speed_gears) == set(plan.speed_gears)
     assert set(r.direction_gears) == set(plan.direction_gears)
     margin = 2 * config.fish.length_m
@@ -134,7 +133,7 @@ def test_the_fish_never_leaves_the_wall_margin_from_50_starts(config: Config) ->
     (together every step of it, several times over), the TRUE head pose checked every
     control tick."""
     margin = 2 * config.fish.length_m
-    model = fish_model(config, 0)
+    model = config.fish_for(0)
     worst = math.inf
     for i, start in enumerate(_starts(config, 50)):
         plan = excitation_plan(model, seed=i).window(7 * i, 8)
@@ -172,7 +171,7 @@ def test_a_fish_started_in_the_margin_gets_no_closer_and_comes_out(
     margin = 2 * config.fish.length_m
     t = config.tank
     start_wall = min(start.x, t.length_m - start.x, start.y, t.width_m - start.y)
-    plan = excitation_plan(fish_model(config, 1), seed=1).window(20, 3)
+    plan = excitation_plan(config.fish_for(1), seed=1).window(20, 3)
     walls: list[float] = []
     r = run_excitation(
         SimWorld(config, seed=1),
@@ -188,9 +187,12 @@ def test_a_fish_started_in_the_margin_gets_no_closer_and_comes_out(
 
 
 def test_the_time_limit_and_a_stop_end_it_with_the_fish_stopped(config: Config, tmp_path) -> None:
+    # durations are world time (the simulator's clock), counted in control periods: the
+    # run ends at the first period that sees the limit (or the stop), within two of it
+    period = 1.0 / config.control.rate_hz
     world = SimWorld(config, seed=2)
     r = run_excitation(world, config, 0, seed=2, time_limit_s=12.0, log_path=tmp_path / "a.jsonl")
-    assert r.outcome == "time limit" and 12.0 <= r.duration_s < 12.2
+    assert r.outcome == "time limit" and 12.0 <= r.duration_s < 12.0 + 2 * period
     assert world.gears[0] == STOP_GEARS
     assert read_log(tmp_path / "a.jsonl").result is not None
 
@@ -198,7 +200,7 @@ def test_the_time_limit_and_a_stop_end_it_with_the_fish_stopped(config: Config, 
     r = run_excitation(
         world, config, 0, seed=2, on_tick=lambda c, t, w: t < 6.0, log_path=tmp_path / "b.jsonl"
     )
-    assert r.outcome == "stopped" and 6.0 <= r.duration_s < 6.2
+    assert r.outcome == "stopped" and 6.0 <= r.duration_s < 6.0 + 2 * period
     assert world.gears == (STOP_GEARS, STOP_GEARS)
     assert not r.progress.done and r.progress.steps_done >= 1
 
@@ -238,7 +240,7 @@ def test_a_fish_unlike_its_model_is_kept_off_the_walls_too(
     world_config = config.replace(fish=true)
     margin = 2 * f.length_m
     for i, start in enumerate(_starts(config, 8)):
-        plan = excitation_plan(fish_model(config, 0), seed=i).window(7 * i, 8)
+        plan = excitation_plan(config.fish_for(0), seed=i).window(7 * i, 8)
         walls: list[float] = []
         r = run_excitation(
             SimWorld(world_config, seed=i),
@@ -262,7 +264,7 @@ def test_a_camera_fault_stops_the_fish_in_the_log_as_the_guard_does_and_it_goes_
     fault = parse_fault(f"{kind}:8:3")
     world = FaultyWorld(SimWorld(config, seed=3), [fault], watchdog_s=config.radio.watchdog_s)
     log = tmp_path / "f.jsonl"
-    plan = excitation_plan(fish_model(config, 0), seed=3).window(0, 6)
+    plan = excitation_plan(config.fish_for(0), seed=3).window(0, 6)
     r = run_excitation(world, config, 0, plan=plan, seed=3, log_path=log)
     assert r.outcome == "done"
     assert world.report(r.duration_s)[0]["violations"] == 0
@@ -311,8 +313,8 @@ def test_each_fish_by_its_own_model_gets_every_step_kept_off_the_walls(
     fish's own; slow fish whose longest steps fit nowhere get them held shorter (down to
     three time constants) before they are skipped. Windows of 10 steps from 8 starts."""
     lab = _lab_fish(config)
-    model = fish_model(lab, fish)
-    assert model != fish_model(lab, 1 - fish)
+    model = lab.fish_for(fish)
+    assert model != lab.fish_for(1 - fish)
     margin = 2 * model.length_m
     for i, start in enumerate(_starts(config, 8)):
         plan = excitation_plan(model, seed=i).window(11 * i, 10)
