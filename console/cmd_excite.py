@@ -21,7 +21,8 @@ import math
 import sys
 from typing import IO
 
-from console.cmd_trial import _config, log_path_problem
+from console.cmd_plan import load_run_config
+from console.cmd_trial import log_path_problem
 
 __all__ = ["WORLDS", "run"]
 
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(hold_scale) and 0.0 < hold_scale <= 10.0):
         return _fail(f"--hold-scale {args.hold_scale}: must be in (0, 10]")
     margin = args.margin
-    config = _config(args)  # a bad or missing file: ConfigError, one line from the CLI
+    config = load_run_config(args)  # a bad or missing file: ConfigError, one line from the CLI
     if margin is not None:
         tank = config.tank
         if not (math.isfinite(margin) and 0.0 <= margin < 0.5 * min(tank.length_m, tank.width_m)):

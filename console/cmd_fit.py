@@ -19,20 +19,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from console.cmd_plan import load_run_config
 from core.config import Config, load_config
 from trials.fit import FishFit, FitError, FitResult, Validation, fit_logs, load_logs, validate
 
 __all__ = ["run"]
-
-
-def _config(args: argparse.Namespace) -> Config:
-    from core.presets import load_run_config
-
-    return load_run_config(
-        getattr(args, "config", None),
-        getattr(args, "preset", None),
-        getattr(args, "method", None) or "defaults",
-    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             print(f"boxfish: fit: --fish {args.fish}: not a fish (0 or 1)", file=sys.stderr)
             return 2
-    base = _config(args)
+    base = load_run_config(args)
     if args.out and Path(args.out).exists():
         load_config(args.out, base)  # a broken file: refused (one line) before any work
     try:

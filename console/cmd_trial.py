@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
+from console.cmd_plan import load_run_config
 from core.config import Config
 from core.scenarios import resolve
 
@@ -24,28 +25,12 @@ if TYPE_CHECKING:
 __all__ = ["run_ablate", "run_batch", "run_trial", "trial_pool"]
 
 
-def _config(args: argparse.Namespace) -> Config:
-    """The configuration: ``--config`` over the defaults, then ``--preset`` (a name in
-    the console's presets folder, or a path to a .toml) over its fuzzy tuning.
-
-    Raises:
-        ConfigError: a bad file or an unknown preset (the CLI prints it, exit 2).
-    """
-    from core.presets import load_run_config
-
-    return load_run_config(
-        getattr(args, "config", None),
-        getattr(args, "preset", None),
-        getattr(args, "method", None) or "defaults",
-    )
-
-
 def run_trial(args: argparse.Namespace) -> int:
     """Run one trial; print its metrics (``--json``: the JSON object)."""
     from trials.episode import run_trial as trial
     from trials.plot import plot_trial
 
-    config = _config(args)
+    config = load_run_config(args)
     scenario = resolve(args.scenario, config, args.seed)
     extra: dict = {}
     diagnose = bool(args.diagnose)
@@ -188,7 +173,7 @@ def run_batch(args: argparse.Namespace) -> int:
     print the aggregate."""
     from trials.batch import run_batch as batch
 
-    config = _config(args)
+    config = load_run_config(args)
     if args.trials < 1:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2
@@ -295,7 +280,7 @@ def run_ablate(args: argparse.Namespace) -> int:
     from core.tomlfile import write_text_atomic
     from trials.ablation import run_ablation
 
-    config = _config(args)
+    config = load_run_config(args)
     if args.trials < 1:
         print("boxfish: --trials must be at least 1", file=sys.stderr)
         return 2

@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from console.cmd_trial import _config, trial_pool
+from console.cmd_plan import load_run_config
+from console.cmd_trial import trial_pool
 
 __all__ = ["run"]
 
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from trials.tune import Report, Search, TuneSettings, default_study_dir, describe_params
     from trials.tune_plot import plot_search, plot_sets
 
-    config = _config(args)
+    config = load_run_config(args)
     settings = TuneSettings(
         budget=args.budget,
         per_candidate=args.trials_per_candidate,
