@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 import viser
 
-from console.access import refuse
+from console.access import handle_removed, refuse
 from console.commands import HSV_NAMES, SaveCamera, SetCorners, SetHsv, SetVisionMode, vision_value
 from console.corner_clicks import CORNER_NAMES, CornerClicks, ray_on_plane
 from console.panel import Panel
@@ -867,8 +867,9 @@ class HardwareView:
                 continue
             try:
                 self._show_range(op, self._range_of(op))
-            except Exception:  # one browser's failure must not stop the others' updates
-                logger.exception("syncing the thresholds of client %d", op.client.client_id)
+            except Exception as e:  # one browser's failure must not stop the others'
+                if not handle_removed(e):  # its browser left while this frame ran
+                    logger.exception("syncing the thresholds of client %d", op.client.client_id)
 
     def _status(self, snap: Snapshot) -> str:
         cam = snap.camera

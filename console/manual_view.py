@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import viser
 from viser._messages import HotkeyKey  # (viser exports the type only here)
 
-from console.access import ConsoleServer, refuse
+from console.access import ConsoleServer, handle_removed, refuse
 from console.commands import (
     Command,
     Heartbeat,
@@ -226,8 +226,9 @@ class ManualControls:
         for w in widgets:
             try:
                 self._sync(w, snap)
-            except Exception:  # one browser's failure must not stop the others' updates
-                logger.exception("syncing the Manual folder of client %d", w.client.client_id)
+            except Exception as e:  # one browser's failure must not stop the others'
+                if not handle_removed(e):  # its browser left while this frame ran
+                    logger.exception("syncing the Manual folder of client %d", w.client.client_id)
 
     def _sync(self, w: _Widgets, snap: Snapshot) -> None:
         i = self._fish(w)

@@ -21,7 +21,7 @@ from typing import TypeAlias
 import viser
 from viser._messages import GuiSliderMark  # (viser exports the type only here)
 
-from console.access import refuse
+from console.access import handle_removed, refuse
 from console.commands import Command, Pause
 from console.panel import Panel
 from console.recorder import Recording, RunsFolder
@@ -495,8 +495,9 @@ class ReplayControls:
         for op in ops:
             try:
                 self._sync_operator(op, st)
-            except Exception:  # one browser's failure must not stop the others' updates
-                logger.exception("syncing the replay widgets of client %d", op.client.client_id)
+            except Exception as e:  # one browser's failure must not stop the others'
+                if not handle_removed(e):  # its browser left while this frame ran
+                    logger.exception("syncing the replay widgets of client %d", op.client.client_id)
 
     def _update_report(self, st: ReplayState) -> None:
         key = (st.log, st.index, st.playing, st.speed, st.loading, st.note)

@@ -1468,8 +1468,11 @@ class Workbench:
             for ed in list(self._editors.values()):
                 try:
                     self._sync_editor(ed, t, snap)
-                except Exception:  # one browser's failure must not stop the others' updates
-                    logger.exception("syncing the fuzzy editors of client %d", ed.client.client_id)
+                except Exception as e:  # one browser's failure must not stop the others'
+                    if not handle_removed(e):  # its browser left while this frame ran
+                        logger.exception(
+                            "syncing the fuzzy editors of client %d", ed.client.client_id
+                        )
             now = time.monotonic()
             if now - self._last_plot >= self._plot_period:
                 self._last_plot = now
