@@ -397,6 +397,16 @@ class CCAConfig:
     )
     """Eq. (3) counts two approach paths that cross as one more obstructed path (+ C):
     of two assignments near in cost, the fish take the one where they do not meet."""
+    arrival_slack_deg: float = extension(
+        20.0,
+        paper=0.0,
+        why="a fish near its point that strays off its path gets a 2 m loop to arrive along "
+        "the box heading; 20 deg off it is feasible too",
+        judged="experiments/2026-12-22-approach-floor.md",
+    )
+    """A planned path may end at the attacking point with a heading up to this far off
+    the box heading (the decision tree takes any feasible heading there) [deg]; 0 = the
+    paper's paths, which end along it."""
     keep_engaged_roles: bool = extension(
         True,
         paper=False,
@@ -520,10 +530,12 @@ class ControlConfig:
     )
     """B_SYN heading correction: turn rate per rad of heading error [1/s]."""
     approach_speed_min_m_s: float = extension(
-        0.05,
+        0.10,
         paper=0.0,
-        why="an approaching fish must keep moving; the sync controller's S set peaks lower",
-        tune=(0.02, 0.08),
+        why="an approaching fish must keep moving; one slowed to the sync controller's S "
+        "set crawls in the other's way",
+        tune=(0.04, 0.14),
+        judged="experiments/2026-12-22-approach-floor.md",
     )
     """Slowest speed a fish approaching its point is commanded [m/s]."""
     nfad_speed_m_s: float = extension(
@@ -959,6 +971,7 @@ RANGES: dict[type, dict[str, _R]] = {
         "goal_radius_m": (0.01, 5.0),
         "push_faces": (1, 4),
         "face_switch_margin_deg": (0.0, 180.0),
+        "arrival_slack_deg": (0.0, 40.0),
         "wall_block_m": (0.0, 1.0),
         "hold_region_factor": (1.0, 4.0),
     },

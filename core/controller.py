@@ -37,8 +37,8 @@ from core.paths import (
     is_free,
     obstacles_for,
     plan_path,
+    shortest_length,
     via_poses,
-    word_lengths,
 )
 from core.regions import TaskRegions, in_region, task_regions
 from core.roles import Assignment, both_assignments, eq3
@@ -257,6 +257,8 @@ class Controller:
                     rc,
                     vias[0],
                     prefer_clear=cfg.cca.prefer_clear_path,
+                    slack=math.radians(cfg.cca.arrival_slack_deg),
+                    slack_price=cfg.cca.C,
                 )
             return plans[key]
 
@@ -355,8 +357,9 @@ class Controller:
                 # plan the swap only if its estimate from the shortest words (numbers
                 # only: a planned path is never shorter than its shortest word, and C
                 # only adds) could be cheaper
-                swl_est = word_lengths(fish[now.right], regions.left, rc)[0].length
-                swr_est = word_lengths(fish[now.left], regions.right, rc)[0].length
+                slack = math.radians(cfg.cca.arrival_slack_deg)
+                swl_est = shortest_length(fish[now.right], regions.left, rc, slack)
+                swr_est = shortest_length(fish[now.left], regions.right, rc, slack)
                 bound = eq3(swl_est, swr_est, k)
                 now_cost = now.cost
                 if bound < now_cost + cross_penalty:

@@ -43,6 +43,9 @@ __all__ = [
     "Obstacles",
     "Plan",
     "semi_feasible_paths",
+    "arrival_targets",
+    "shortest_length",
+    "turned",
     "clearance",
     "is_free",
     "plan_path",
@@ -137,6 +140,30 @@ def build_path(fish: Pose, side: AttackSide, radius: float, word: Word) -> Path:
     if word.sweep2 * second.radius > 1e-12:
         segs.append(Arc(second, word.tangent_heading - word.t2 * half, word.sweep2))
     return Path(tuple(segs), fish, side.point, word.kind)
+
+
+def turned(side: AttackSide, delta: float, radius: float) -> AttackSide:
+    """``side`` with its point's heading turned by ``delta`` [rad] and the forbidden
+    circles through the point tangent to that heading."""
+    p = Pose(side.point.x, side.point.y, side.point.heading + delta)
+    circles = (comfortable_circle(p, radius, LEFT), comfortable_circle(p, radius, RIGHT))
+    return AttackSide(side.role, p, side.region_radius, circles)
+
+
+def arrival_targets(side: AttackSide, radius: float, slack: float) -> tuple[AttackSide, ...]:
+    """The point with the box heading and, with ``cca.arrival_slack_deg`` (``slack``
+    [rad] > 0), with the headings that far to either side: the decision tree takes a
+    fish at its point with any feasible heading, so a path may end with one."""
+    if slack <= 0.0:
+        return (side,)
+    return (side, turned(side, slack, radius), turned(side, -slack, radius))
+
+
+def shortest_length(fish: Pose, side: AttackSide, radius: float, slack: float = 0.0) -> float:
+    """The length of the shortest semi-feasible path to any of :func:`arrival_targets`
+    (numbers only: a lower bound of every planned path) [m]."""
+    targets = arrival_targets(side, radius, slack)
+    return min((w.length for t in targets for w in word_lengths(fish, t, radius)), default=math.inf)
 
 
 def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Path]:
@@ -392,6 +419,8 @@ def plan_path(
     vias: Sequence[Pose] = (),
     *,
     prefer_clear: bool = True,
+    slack: float = 0.0,
+    slack_price: float = 0.0,
 ) -> Plan:
     """Shortest feasible and shortest semi-feasible path from ``fish`` to ``side``.
 
@@ -399,13 +428,24 @@ def plan_path(
     When every one meets the box or a wall and ``vias`` are given, the shortest free
     chain of two semi-feasible paths through one of the via poses (see
     :func:`via_path`) is the feasible path. ``prefer_clear``: see :class:`Plan`.
+    ``slack`` [rad]: paths may also end with the point's heading turned that far either
+    way (:func:`arrival_targets`); such a path is taken only when it is shorter by more
+    than ``slack_price`` [m] (eq. (3)'s C: it saves a loop, not a few centimetres).
     """
     words = word_lengths(fish, side, radius)
+    targets = arrival_targets(side, radius, slack)
+    if len(targets) == 1:
+        cands = [(w, side) for w in words]
+    else:
+        cands = [(w, side) for w in words] + [
+            (w, t) for t in targets[1:] for w in word_lengths(fish, t, radius)
+        ]
+        cands.sort(key=lambda wt: wt[0].length + (0.0 if wt[1] is side else slack_price))
     semi: Path | None = None
     feasible: Path | None = None
     clear: Path | None = None
-    for i, word in enumerate(words):
-        p = build_path(fish, side, radius, word)
+    for i, (word, target) in enumerate(cands):
+        p = build_path(fish, target, radius, word)
         if i == 0:
             semi = p
         c_ok, f_ok = clearance(p, obs)

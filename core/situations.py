@@ -8,6 +8,7 @@ reaches exactly one leaf.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -100,6 +101,8 @@ def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> 
             config.comfortable_radius,
             vias,
             prefer_clear=config.cca.prefer_clear_path,
+            slack=math.radians(config.cca.arrival_slack_deg),
+            slack_price=config.cca.C,
         ),
         config,
     )

@@ -177,7 +177,10 @@ def test_leaves_are_exclusive_and_complete(state) -> None:
     )
     vias = via_poses(box, CFG) if CFG.cca.via_paths else ()  # as the controller plans
     obstacles = obstacles_for(fish, (other,), box, CFG)
-    plan = plan_path(fish, side, obstacles, CFG.comfortable_radius, vias)
+    slack = math.radians(CFG.cca.arrival_slack_deg)
+    plan = plan_path(
+        fish, side, obstacles, CFG.comfortable_radius, vias, slack=slack, slack_price=CFG.cca.C
+    )
     leaves = {
         Situation.SYN: iar and fad and other_fad,
         Situation.NSYN: iar and fad and not other_fad,
@@ -192,7 +195,9 @@ def test_leaves_are_exclusive_and_complete(state) -> None:
         assert c.path is not None
         e = c.path.end
         assert e.xy == pytest.approx(side.point.xy, abs=1e-6)
-        assert abs(wrap_angle(e.heading - box.heading)) < 1e-9
+        # along the box heading, or cca.arrival_slack_deg off it
+        off = abs(wrap_angle(e.heading - box.heading))
+        assert off < 1e-9 or off == pytest.approx(slack)
     else:
         assert c.path is None
 
@@ -284,3 +289,53 @@ def test_word_lengths_equal_built_path_lengths(fish, bx, by, bh) -> None:
         assert p.kind == w.kind
         for s in (0.0, 0.3 * p.length, 0.7 * p.length, p.length):
             assert p.point_at(s) == pytest.approx(ref.point_at(s), abs=1e-7)
+
+
+def test_arrival_slack_takes_the_short_path_that_ends_off_the_box_heading() -> None:
+    """0.3 m behind its point, 5 cm to the side and 20 deg off: the paper's path ends along
+    the box heading and needs a loop (1.96 m); with cca.arrival_slack_deg 20 the path may
+    end 20 deg off it (still a feasible heading at the point) and is 0.31 m."""
+    side = attack_side(BOX, Role.LEFT, CFG)
+    p = side.point
+    x, y = p.to_world(-0.3, -0.05)
+    fish = Pose(x, y, p.heading - math.radians(20))
+    obs = obstacles_for(fish, (Pose(0.3, 0.3, 0.0),), BOX, CFG)
+    rc = CFG.comfortable_radius
+    paper = plan_path(fish, side, obs, rc)
+    slack = plan_path(fish, side, obs, rc, slack=math.radians(20), slack_price=CFG.cca.C)
+    assert paper.feasible is not None and slack.feasible is not None
+    assert paper.feasible.length == pytest.approx(1.958, abs=1e-3)
+    assert slack.feasible.length == pytest.approx(0.314, abs=1e-3)
+    end = slack.feasible.end
+    assert (end.x, end.y) == pytest.approx((p.x, p.y))
+    assert math.degrees(wrap_angle(end.heading - p.heading)) == pytest.approx(20.0)
+    assert slack.path is slack.feasible and not slack.obstructed
+    # priced at C: a path that saves less than C keeps the paper's arrival
+    dear = plan_path(fish, side, obs, rc, slack=math.radians(20), slack_price=2.0)
+    assert dear.feasible is not None
+    assert dear.feasible.length == pytest.approx(paper.feasible.length)
+
+
+@settings(max_examples=100, deadline=None)
+@given(fish_poses, st.floats(0.6, 2.6), st.floats(0.6, 1.6), st.floats(-math.pi, math.pi))
+def test_arrival_slack_never_plans_longer_and_only_saves_more_than_its_price(
+    fish, bx, by, bh
+) -> None:
+    from core.paths import shortest_length
+
+    box = Pose(bx, by, bh)
+    side = attack_side(box, Role.RIGHT, CFG)
+    obs = obstacles_for(fish, (Pose(0.2, 0.2, 0.0),), box, CFG)
+    rc, s, c = CFG.comfortable_radius, math.radians(20), CFG.cca.C
+    paper = plan_path(fish, side, obs, rc)
+    slack = plan_path(fish, side, obs, rc, slack=s, slack_price=c)
+    assert shortest_length(fish, side, rc, s) <= min(p.length for p in slack.paths) + 1e-9
+    if slack.feasible is not None:
+        assert shortest_length(fish, side, rc, s) <= slack.feasible.length + 1e-9
+        off = abs(wrap_angle(slack.feasible.end.heading - side.point.heading))
+        assert off == pytest.approx(0.0, abs=1e-9) or off == pytest.approx(s)
+    if paper.feasible is not None and not paper.feasible.kind.count("+"):
+        assert slack.feasible is not None
+        assert slack.feasible.length <= paper.feasible.length + 1e-9
+        if slack.feasible.length < paper.feasible.length - 1e-9:
+            assert slack.feasible.length + c < paper.feasible.length + 1e-9
