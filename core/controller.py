@@ -358,8 +358,9 @@ class Controller:
                 # only: a planned path is never shorter than its shortest word, and C
                 # only adds) could be cheaper
                 slack = math.radians(cfg.cca.arrival_slack_deg)
-                swl_est = shortest_length(fish[now.right], regions.left, rc, slack)
-                swr_est = shortest_length(fish[now.left], regions.right, rc, slack)
+                price = cfg.cca.C
+                swl_est = shortest_length(fish[now.right], regions.left, rc, slack, price)
+                swr_est = shortest_length(fish[now.left], regions.right, rc, slack, price)
                 bound = eq3(swl_est, swr_est, k)
                 now_cost = now.cost
                 if bound < now_cost + cross_penalty:

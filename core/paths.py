@@ -46,6 +46,7 @@ __all__ = [
     "arrival_targets",
     "shortest_length",
     "turned",
+    "turned_words",
     "clearance",
     "is_free",
     "plan_path",
@@ -159,11 +160,37 @@ def arrival_targets(side: AttackSide, radius: float, slack: float) -> tuple[Atta
     return (side, turned(side, slack, radius), turned(side, -slack, radius))
 
 
-def shortest_length(fish: Pose, side: AttackSide, radius: float, slack: float = 0.0) -> float:
-    """The length of the shortest semi-feasible path to any of :func:`arrival_targets`
-    (numbers only: a lower bound of every planned path) [m]."""
-    targets = arrival_targets(side, radius, slack)
-    return min((w.length for t in targets for w in word_lengths(fish, t, radius)), default=math.inf)
+def turned_words(
+    fish: Pose, side: AttackSide, radius: float, slack: float, price: float, shortest: float
+) -> list[tuple[Word, AttackSide]]:
+    """The semi-feasible paths to the turned :func:`arrival_targets` that are shorter by
+    more than ``price`` [m] than ``shortest``, the shortest one to ``side`` itself: an
+    arrival off the box heading only where it saves a loop."""
+    worth = shortest - price
+    if worth <= fish.distance_to(side.point.x, side.point.y):
+        return []  # no path is shorter than the straight line: nothing to build
+    return [
+        (w, t)
+        for t in arrival_targets(side, radius, slack)[1:]
+        for w in word_lengths(fish, t, radius)
+        if w.length < worth
+    ]
+
+
+def shortest_length(
+    fish: Pose, side: AttackSide, radius: float, slack: float = 0.0, price: float = 0.0
+) -> float:
+    """The length of the shortest path :func:`plan_path` may plan to ``side`` (numbers
+    only: a lower bound of every planned path) [m]."""
+    words = word_lengths(fish, side, radius)
+    if not words:
+        return math.inf
+    best = words[0].length
+    if slack > 0.0:
+        best = min(
+            [best] + [w.length for w, _ in turned_words(fish, side, radius, slack, price, best)]
+        )
+    return best
 
 
 def semi_feasible_paths(fish: Pose, side: AttackSide, radius: float) -> list[Path]:
@@ -429,18 +456,18 @@ def plan_path(
     chain of two semi-feasible paths through one of the via poses (see
     :func:`via_path`) is the feasible path. ``prefer_clear``: see :class:`Plan`.
     ``slack`` [rad]: paths may also end with the point's heading turned that far either
-    way (:func:`arrival_targets`); such a path is taken only when it is shorter by more
-    than ``slack_price`` [m] (eq. (3)'s C: it saves a loop, not a few centimetres).
+    way (:func:`arrival_targets`) where one is shorter by more than ``slack_price`` [m]
+    (eq. (3)'s C: it saves a loop, not a few centimetres) than the shortest path that
+    ends along it; such a path is then tested in its place in the order, its length +
+    the price.
     """
     words = word_lengths(fish, side, radius)
-    targets = arrival_targets(side, radius, slack)
-    if len(targets) == 1:
-        cands = [(w, side) for w in words]
-    else:
-        cands = [(w, side) for w in words] + [
-            (w, t) for t in targets[1:] for w in word_lengths(fish, t, radius)
-        ]
-        cands.sort(key=lambda wt: wt[0].length + (0.0 if wt[1] is side else slack_price))
+    cands = [(w, side) for w in words]
+    if slack > 0.0 and words:
+        extra = turned_words(fish, side, radius, slack, slack_price, words[0].length)
+        if extra:
+            cands += extra
+            cands.sort(key=lambda wt: wt[0].length + (0.0 if wt[1] is side else slack_price))
     semi: Path | None = None
     feasible: Path | None = None
     clear: Path | None = None

@@ -329,9 +329,10 @@ def test_arrival_slack_never_plans_longer_and_only_saves_more_than_its_price(
     rc, s, c = CFG.comfortable_radius, math.radians(20), CFG.cca.C
     paper = plan_path(fish, side, obs, rc)
     slack = plan_path(fish, side, obs, rc, slack=s, slack_price=c)
-    assert shortest_length(fish, side, rc, s) <= min(p.length for p in slack.paths) + 1e-9
+    bound = shortest_length(fish, side, rc, s, c)
+    assert bound <= min(p.length for p in slack.paths) + 1e-9
     if slack.feasible is not None:
-        assert shortest_length(fish, side, rc, s) <= slack.feasible.length + 1e-9
+        assert bound <= slack.feasible.length + 1e-9
         off = abs(wrap_angle(slack.feasible.end.heading - side.point.heading))
         assert off == pytest.approx(0.0, abs=1e-9) or off == pytest.approx(s)
     if paper.feasible is not None and not paper.feasible.kind.count("+"):
