@@ -187,20 +187,25 @@ def test_a_fish_started_in_the_margin_gets_no_closer_and_comes_out(
 
 
 def test_the_time_limit_and_a_stop_end_it_with_the_fish_stopped(config: Config, tmp_path) -> None:
-    # durations are world time (the simulator's clock), counted in control periods: the
-    # run ends at the first period that sees the limit (or the stop), within two of it
-    period = 1.0 / config.control.rate_hz
+    # the run ends at the first control tick that sees the limit (or the stop), within two:
+    # counted in control ticks of the simulator's clock (10 per simulated second), in the
+    # run's duration and in its log
+    rate = config.control.rate_hz
     world = SimWorld(config, seed=2)
     r = run_excitation(world, config, 0, seed=2, time_limit_s=12.0, log_path=tmp_path / "a.jsonl")
-    assert r.outcome == "time limit" and 12.0 <= r.duration_s < 12.0 + 2 * period
+    log = read_log(tmp_path / "a.jsonl")
+    assert r.outcome == "time limit" and log.result is not None
+    periods = round(r.duration_s * rate)
+    assert 12.0 * rate <= periods < 12.0 * rate + 2 and len(log.ticks) == periods
     assert world.gears[0] == STOP_GEARS
-    assert read_log(tmp_path / "a.jsonl").result is not None
 
     world = SimWorld(config, seed=2)
     r = run_excitation(
         world, config, 0, seed=2, on_tick=lambda c, t, w: t < 6.0, log_path=tmp_path / "b.jsonl"
     )
-    assert r.outcome == "stopped" and 6.0 <= r.duration_s < 6.0 + 2 * period
+    periods = round(r.duration_s * rate)
+    assert r.outcome == "stopped" and 6.0 * rate <= periods < 6.0 * rate + 2
+    assert len(read_log(tmp_path / "b.jsonl").ticks) == periods + 1  # the stopping tick too
     assert world.gears == (STOP_GEARS, STOP_GEARS)
     assert not r.progress.done and r.progress.steps_done >= 1
 
