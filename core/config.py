@@ -466,6 +466,11 @@ class CCAConfig:
     def feasible_angle(self) -> float:
         return math.radians(self.feasible_angle_deg)
 
+    @property
+    def arrival_slack(self) -> float:
+        """``arrival_slack_deg`` [rad]."""
+        return math.radians(self.arrival_slack_deg)
+
     def validate(self, key: str) -> None:
         if self.comfortable_factor < 1.0:
             raise ConfigError(f"{key}.comfortable_factor", "must be >= 1")

@@ -30,7 +30,7 @@ from core.decision import (
     unplanned,
 )
 from core.fuzzy import FuzzyController, push_controller, sync_controller
-from core.geometry import LEFT, RIGHT, Path, Pose, comfortable_circle, paths_cross, wrap_angle
+from core.geometry import Path, Pose, comfortable_circles, paths_cross, wrap_angle
 from core.paths import (
     Obstacles,
     Plan,
@@ -257,7 +257,7 @@ class Controller:
                     rc,
                     vias[0],
                     prefer_clear=cfg.cca.prefer_clear_path,
-                    slack=math.radians(cfg.cca.arrival_slack_deg),
+                    slack=cfg.cca.arrival_slack,
                     slack_price=cfg.cca.C,
                 )
             return plans[key]
@@ -357,8 +357,7 @@ class Controller:
                 # plan the swap only if its estimate from the shortest words (numbers
                 # only: a planned path is never shorter than its shortest word, and C
                 # only adds) could be cheaper
-                slack = math.radians(cfg.cca.arrival_slack_deg)
-                price = cfg.cca.C
+                slack, price = cfg.cca.arrival_slack, cfg.cca.C
                 swl_est = shortest_length(fish[now.right], regions.left, rc, slack, price)
                 swr_est = shortest_length(fish[now.left], regions.right, rc, slack, price)
                 bound = eq3(swl_est, swr_est, k)
@@ -443,10 +442,7 @@ class Controller:
                     role=role,
                     situation=c.situation,
                     path=c.path,
-                    comfortable=(
-                        comfortable_circle(fish[i], rc, LEFT),
-                        comfortable_circle(fish[i], rc, RIGHT),
-                    ),
+                    comfortable=comfortable_circles(fish[i], rc),
                     cost=costs[(i, role)],
                     command=cmd,
                     behaviour=what,

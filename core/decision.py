@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
-from core.geometry import LEFT, RIGHT, Circle, Path, Pose, comfortable_circle
+from core.geometry import Circle, Path, Pose, comfortable_circles
 from core.world import MotionCommand, Observation
 
 if TYPE_CHECKING:
@@ -153,10 +153,7 @@ def unplanned(
                 role=roles[i],
                 situation=Situation.NFP,
                 path=None,
-                comfortable=(
-                    comfortable_circle(pose, comfortable_radius, LEFT),
-                    comfortable_circle(pose, comfortable_radius, RIGHT),
-                ),
+                comfortable=comfortable_circles(pose, comfortable_radius),
                 cost=0.0,
                 command=commands[i],
                 behaviour=behaviours[i],

@@ -114,6 +114,11 @@ def comfortable_circle(pose: Pose, radius: float, turn: Turn) -> Circle:
     return Circle(pose.x - turn * radius * s, pose.y + turn * radius * c, radius, turn)
 
 
+def comfortable_circles(pose: Pose, radius: float) -> tuple[Circle, Circle]:
+    """Both directed circles of ``radius`` through ``pose``: (turning left, turning right)."""
+    return comfortable_circle(pose, radius, LEFT), comfortable_circle(pose, radius, RIGHT)
+
+
 @dataclass(frozen=True, slots=True)
 class Tangent:
     """A directed common tangent from circle ``a`` to circle ``b``."""

@@ -28,6 +28,7 @@ from core.geometry import (
     Turn,
     ccw_sweep,
     comfortable_circle,
+    comfortable_circles,
     point_segment_distance,
     segment_bounds,
     segment_distance,
@@ -45,7 +46,6 @@ __all__ = [
     "semi_feasible_paths",
     "arrival_targets",
     "shortest_length",
-    "turned",
     "turned_words",
     "clearance",
     "is_free",
@@ -143,12 +143,11 @@ def build_path(fish: Pose, side: AttackSide, radius: float, word: Word) -> Path:
     return Path(tuple(segs), fish, side.point, word.kind)
 
 
-def turned(side: AttackSide, delta: float, radius: float) -> AttackSide:
+def _turned(side: AttackSide, delta: float, radius: float) -> AttackSide:
     """``side`` with its point's heading turned by ``delta`` [rad] and the forbidden
     circles through the point tangent to that heading."""
     p = Pose(side.point.x, side.point.y, side.point.heading + delta)
-    circles = (comfortable_circle(p, radius, LEFT), comfortable_circle(p, radius, RIGHT))
-    return AttackSide(side.role, p, side.region_radius, circles)
+    return AttackSide(side.role, p, side.region_radius, comfortable_circles(p, radius))
 
 
 def arrival_targets(side: AttackSide, radius: float, slack: float) -> tuple[AttackSide, ...]:
@@ -157,7 +156,7 @@ def arrival_targets(side: AttackSide, radius: float, slack: float) -> tuple[Atta
     fish at its point with any feasible heading, so a path may end with one."""
     if slack <= 0.0:
         return (side,)
-    return (side, turned(side, slack, radius), turned(side, -slack, radius))
+    return (side, _turned(side, slack, radius), _turned(side, -slack, radius))
 
 
 def turned_words(
@@ -490,8 +489,9 @@ def plan_path(
 
 def _as_target(pose: Pose, radius: float) -> AttackSide:
     """A pose as the target of a semi-feasible path (its two circles)."""
-    circles = (comfortable_circle(pose, radius, LEFT), comfortable_circle(pose, radius, RIGHT))
-    return AttackSide(role=Role.LEFT, point=pose, region_radius=0.0, forbidden=circles)
+    return AttackSide(
+        role=Role.LEFT, point=pose, region_radius=0.0, forbidden=comfortable_circles(pose, radius)
+    )
 
 
 def via_path(

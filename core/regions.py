@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from core.config import Config
 from core.decision import AttackSide, Role
-from core.geometry import LEFT, RIGHT, Pose, comfortable_circle, rectangle_corners, wrap_angle
+from core.geometry import Pose, comfortable_circles, rectangle_corners, wrap_angle
 
 __all__ = [
     "TaskRegions",
@@ -37,7 +37,7 @@ def attack_side(box: Pose, role: Role, config: Config) -> AttackSide:
         role=role,
         point=point,
         region_radius=config.attack_region_radius,
-        forbidden=(comfortable_circle(point, rc, LEFT), comfortable_circle(point, rc, RIGHT)),
+        forbidden=comfortable_circles(point, rc),
     )
 
 

@@ -8,7 +8,6 @@ reaches exactly one leaf.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -101,7 +100,7 @@ def classify(fish: Pose, other: Pose, box: Pose, role: Role, config: Config) -> 
             config.comfortable_radius,
             vias,
             prefer_clear=config.cca.prefer_clear_path,
-            slack=math.radians(config.cca.arrival_slack_deg),
+            slack=config.cca.arrival_slack,
             slack_price=config.cca.C,
         ),
         config,
