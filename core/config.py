@@ -461,6 +461,27 @@ class CCAConfig:
     """A fish that was in FAD at its point (SYN or NSYN) keeps counting as in its
     attacking region while its head stays within this many region radii of the point
     (same role, same face); 1 = the paper's region always."""
+    hold_angle_deg: float = extension(
+        60.0,
+        paper=0.0,
+        why="the box turning under an engaged pusher takes the pusher's heading past the "
+        "feasible angle",
+        tune=(45.0, 75.0),
+        judged="experiments/2026-12-22-face-and-hold.md",
+    )
+    """A fish that was in FAD at its point (SYN or NSYN) keeps a feasible direction
+    while its heading is within this angle of the box heading (same role, same face)
+    [deg]; 0 = the feasible angle always (the paper)."""
+    box_turn_radius_m: float = extension(
+        0.6,
+        paper=0.0,
+        why="a pushed box's centre turns on no less than about 0.6 m: a push further off "
+        "than that passes the goal",
+        judged="experiments/2026-12-22-face-and-hold.md",
+    )
+    """The smallest radius the pushed box's centre turns on [m]: a face whose push has
+    the goal nearer than 2 R sin|theta| would carry the box past it, and the face score
+    adds 45 deg to it (``docs/method.md``); 0 = off (the paper)."""
 
     @property
     def feasible_angle(self) -> float:
@@ -491,6 +512,9 @@ class CCAConfig:
         _nonneg(key, "wall_block_m", self.wall_block_m)
         if not 1.0 <= self.hold_region_factor <= 4.0:
             raise ConfigError(f"{key}.hold_region_factor", "must be in [1, 4]")
+        if not 0.0 <= self.hold_angle_deg < 90.0:
+            raise ConfigError(f"{key}.hold_angle_deg", "must be in [0, 90)")
+        _nonneg(key, "box_turn_radius_m", self.box_turn_radius_m)
 
 
 @dataclass(frozen=True)
@@ -979,6 +1003,8 @@ RANGES: dict[type, dict[str, _R]] = {
         "arrival_slack_deg": (0.0, 40.0),
         "wall_block_m": (0.0, 1.0),
         "hold_region_factor": (1.0, 4.0),
+        "hold_angle_deg": (0.0, 89.0),
+        "box_turn_radius_m": (0.0, 5.0),
     },
     FuzzyConfig: {"centroid_resolution": (11, 2001)},
     ControlConfig: {

@@ -147,6 +147,7 @@ class Controller:
             attack_region_factor=config.cca.attack_region_factor * b.length_m / b.width_m,
         )
         self._face_configs = (config, dataclasses.replace(config, box=side_box, cca=side_cca))
+        self._hold_configs = self._held(self._face_configs)
         self._faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[config.cca.push_faces]
         self._sync: FuzzyController = sync_controller(config)
         self._push: FuzzyController = push_controller(config)
@@ -179,6 +180,7 @@ class Controller:
             dataclasses.replace(front, control=control),
             dataclasses.replace(side, control=control),
         )
+        self._hold_configs = self._held(self._face_configs)
 
     def reset(self) -> None:
         """Forget roles and the goal-reached latch (a new trial)."""
@@ -273,8 +275,9 @@ class Controller:
             return side
 
         # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
+        held_cfg = self._hold_configs[face % 2]
         fadm: dict[tuple[int, Role], bool] = {
-            (i, r): in_fad(fish[i], region_side(i, r), box, cfg)
+            (i, r): in_fad(fish[i], region_side(i, r), box, held_cfg if st.held[i] is r else cfg)
             for i in (0, 1)
             for r in (Role.LEFT, Role.RIGHT)
         }
@@ -568,6 +571,18 @@ class Controller:
         return prev
 
     @staticmethod
+    def _held(configs: tuple[Config, Config]) -> tuple[Config, Config]:
+        """The face configurations as criterion 2 sees a fish engaged at its point: the
+        feasible angle widened to ``cca.hold_angle_deg`` (the box turning under a
+        pusher turns it off the box heading; the paper's 45 deg then ended the push)."""
+
+        def held(c: Config) -> Config:
+            a = max(c.cca.hold_angle_deg, c.cca.feasible_angle_deg)
+            return dataclasses.replace(c, cca=dataclasses.replace(c.cca, feasible_angle_deg=a))
+
+        return (held(configs[0]), held(configs[1]))
+
+    @staticmethod
     def _engaged(fish: Pose, side: AttackSide, box: Pose, cfg: Config) -> bool:
         """A fish in FAD at ``side``'s point, or within ``cca.role_lock_m`` of it: its
         role and the face it is arriving at are kept."""
@@ -619,8 +634,9 @@ class Controller:
         current: bool,
         blocked: bool | None = None,
     ) -> float:
-        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
-        when there is no room behind the pushed face for a fish to turn onto its
+        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/4
+        when the push cannot turn the box onto the goal (``cca.box_turn_radius_m``),
+        plus pi/2 when there is no room behind the pushed face for a fish to turn onto its
         attacking point (two comfortable radii to the wall), plus pi when the push
         would drive the box into a wall. The tests are looser for the ``current`` face,
         so a box jittering at a threshold does not flip the face back and forth.
@@ -631,6 +647,12 @@ class Controller:
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius * (0.9 if current else 1.0)
         score = abs(box_theta(box, goal))
+        # the box's centre turns on no less than R: a goal nearer than 2 R sin|theta|
+        # lies inside that circle, and the push carries the box past it
+        turn_r = cfg.cca.box_turn_radius_m
+        distance = math.hypot(goal[0] - box.x, goal[1] - box.y)
+        if turn_r > 0.0 and distance < 2.0 * turn_r * math.sin(min(score, math.pi / 2.0)):
+            score += math.pi / 4.0
         if room < needed:
             score += math.pi / 2.0
         if blocked is None:

@@ -326,3 +326,45 @@ def test_a_fish_at_a_wall_with_every_path_blocked_makes_room_first() -> None:
         x, y = Controller(CFG)._staging_point(task_regions(box, CFG).side(role))
         assert m <= x <= CFG.tank.length_m - m and m <= y <= CFG.tank.width_m - m
     assert m <= x <= CFG.tank.length_m - m and m <= y <= CFG.tank.width_m - m
+
+
+def test_a_face_whose_push_would_pass_the_goal_gives_way() -> None:
+    # goal 50 deg to the left at 0.8 m: the box's centre turns on no less than
+    # cca.box_turn_radius_m (0.6 m), so a push from the rear face passes the goal
+    # (0.8 < 2 * 0.6 * sin 50 deg); from the left face it is 40 deg off and reachable
+    box = Pose(1.6, 1.1, 0.0)
+    fish = _engaged(box)
+    a = math.radians(50.0)
+    near = (1.6 + 0.8 * math.cos(a), 1.1 + 0.8 * math.sin(a))
+    d = Controller(CFG).step(obs(box, fish, near))
+    assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
+    # the paper's face score (no turn radius) keeps the face the fish are engaged at
+    d = Controller(_with(box_turn_radius_m=0.0)).step(obs(box, fish, near))
+    assert d.box is not None and d.box.heading == pytest.approx(0.0)
+    # farther off, the same bearing is reachable from the rear face: it is kept
+    far = (1.6 + 1.2 * math.cos(a), 1.1 + 1.2 * math.sin(a))
+    d = Controller(CFG).step(obs(box, fish, far))
+    assert d.box is not None and d.box.heading == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize(
+    ("turned_deg", "hold_deg", "kept"), [(50, 60, True), (50, 0, False), (65, 60, False)]
+)
+def test_an_engaged_pusher_keeps_its_feasible_direction_to_the_hold_angle(
+    turned_deg: float, hold_deg: float, kept: bool
+) -> None:
+    box = Pose(1.6, 1.1, 0.0)
+    goal = (2.9, 1.1)
+    c = Controller(_with(hold_angle_deg=float(hold_deg)))
+    fish = _engaged(box)
+    d = c.step(obs(box, fish, goal))
+    assert [f.situation for f in d.fish] == [Situation.SYN, Situation.SYN]
+    # the box turns under fish 0 (or the fish turns on the face): past the paper's 45 deg
+    f0 = fish[0]
+    turned = (Pose(f0.x, f0.y, math.radians(turned_deg)), fish[1])
+    d = c.step(obs(box, turned, goal, t=0.1))
+    want = Situation.SYN if kept else Situation.NFAD
+    assert d.fish[0].situation is want
+    # a fish that was not engaged gets the paper's feasible angle: it does not push
+    d = Controller(_with(hold_angle_deg=float(hold_deg))).step(obs(box, turned, goal))
+    assert d.fish[0].situation not in (Situation.SYN, Situation.NSYN)
