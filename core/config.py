@@ -472,16 +472,6 @@ class CCAConfig:
     """A fish that was in FAD at its point (SYN or NSYN) keeps a feasible direction
     while its heading is within this angle of the box heading (same role, same face)
     [deg]; 0 = the feasible angle always (the paper)."""
-    box_turn_radius_m: float = extension(
-        0.6,
-        paper=0.0,
-        why="a pushed box's centre turns on no less than about 0.6 m: a push further off "
-        "than that passes the goal",
-        judged="experiments/2026-12-22-face-and-hold.md",
-    )
-    """The smallest radius the pushed box's centre turns on [m]: a face whose push has
-    the goal nearer than 2 R sin|theta| would carry the box past it, and the face score
-    adds 45 deg to it (``docs/method.md``); 0 = off (the paper)."""
 
     @property
     def feasible_angle(self) -> float:
@@ -514,7 +504,6 @@ class CCAConfig:
             raise ConfigError(f"{key}.hold_region_factor", "must be in [1, 4]")
         if not 0.0 <= self.hold_angle_deg < 90.0:
             raise ConfigError(f"{key}.hold_angle_deg", "must be in [0, 90)")
-        _nonneg(key, "box_turn_radius_m", self.box_turn_radius_m)
 
 
 @dataclass(frozen=True)
@@ -1004,7 +993,6 @@ RANGES: dict[type, dict[str, _R]] = {
         "wall_block_m": (0.0, 1.0),
         "hold_region_factor": (1.0, 4.0),
         "hold_angle_deg": (0.0, 89.0),
-        "box_turn_radius_m": (0.0, 5.0),
     },
     FuzzyConfig: {"centroid_resolution": (11, 2001)},
     ControlConfig: {
@@ -1442,6 +1430,9 @@ REMOVED_KEYS: frozenset[str] = frozenset(
         "control.run_in_width_m",
         "control.arrive_gain",
         "control.arrive_speed_m_s",
+        # judged within chance on top of cca.hold_angle_deg
+        # (docs/experiments/2026-12-22-face-and-hold.md)
+        "cca.box_turn_radius_m",
     }
 )
 """Keys that are gone: an old file that still sets one is told so, and why."""

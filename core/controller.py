@@ -634,9 +634,8 @@ class Controller:
         current: bool,
         blocked: bool | None = None,
     ) -> float:
-        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/4
-        when the push cannot turn the box onto the goal (``cca.box_turn_radius_m``),
-        plus pi/2 when there is no room behind the pushed face for a fish to turn onto its
+        """How good pushing along ``regions.box.heading`` is [rad]: |theta|, plus pi/2
+        when there is no room behind the pushed face for a fish to turn onto its
         attacking point (two comfortable radii to the wall), plus pi when the push
         would drive the box into a wall. The tests are looser for the ``current`` face,
         so a box jittering at a threshold does not flip the face back and forth.
@@ -647,12 +646,6 @@ class Controller:
         room = _ray_to_walls(rx, ry, box.heading + math.pi, cfg.tank.length_m, cfg.tank.width_m)
         needed = 2.0 * cfg.comfortable_radius * (0.9 if current else 1.0)
         score = abs(box_theta(box, goal))
-        # the box's centre turns on no less than R: a goal nearer than 2 R sin|theta|
-        # lies inside that circle, and the push carries the box past it
-        turn_r = cfg.cca.box_turn_radius_m
-        distance = math.hypot(goal[0] - box.x, goal[1] - box.y)
-        if turn_r > 0.0 and distance < 2.0 * turn_r * math.sin(min(score, math.pi / 2.0)):
-            score += math.pi / 4.0
         if room < needed:
             score += math.pi / 2.0
         if blocked is None:

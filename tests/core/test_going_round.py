@@ -328,25 +328,6 @@ def test_a_fish_at_a_wall_with_every_path_blocked_makes_room_first() -> None:
     assert m <= x <= CFG.tank.length_m - m and m <= y <= CFG.tank.width_m - m
 
 
-def test_a_face_whose_push_would_pass_the_goal_gives_way() -> None:
-    # goal 50 deg to the left at 0.8 m: the box's centre turns on no less than
-    # cca.box_turn_radius_m (0.6 m), so a push from the rear face passes the goal
-    # (0.8 < 2 * 0.6 * sin 50 deg); from the left face it is 40 deg off and reachable
-    box = Pose(1.6, 1.1, 0.0)
-    fish = _engaged(box)
-    a = math.radians(50.0)
-    near = (1.6 + 0.8 * math.cos(a), 1.1 + 0.8 * math.sin(a))
-    d = Controller(CFG).step(obs(box, fish, near))
-    assert d.box is not None and d.box.heading == pytest.approx(math.pi / 2)
-    # the paper's face score (no turn radius) keeps the face the fish are engaged at
-    d = Controller(_with(box_turn_radius_m=0.0)).step(obs(box, fish, near))
-    assert d.box is not None and d.box.heading == pytest.approx(0.0)
-    # farther off, the same bearing is reachable from the rear face: it is kept
-    far = (1.6 + 1.2 * math.cos(a), 1.1 + 1.2 * math.sin(a))
-    d = Controller(CFG).step(obs(box, fish, far))
-    assert d.box is not None and d.box.heading == pytest.approx(0.0)
-
-
 @pytest.mark.parametrize(
     ("turned_deg", "hold_deg", "kept"), [(50, 60, True), (50, 0, False), (65, 60, False)]
 )

@@ -106,7 +106,7 @@ def test_docs_deviations_is_generated_from_the_schema_and_its_record() -> None:
         assert set(pruning["groups"][group]) <= schema, group
 
 
-def test_the_removed_keys_are_exactly_those_the_pruning_and_the_baseline_removed() -> None:
+def test_the_removed_keys_are_exactly_those_the_records_removed() -> None:
     every = {f"{name}.{k}" for name, section in config_to_dict(Config.default()).items()
              if isinstance(section, dict) for k in section}  # fmt: skip
     assert not REMOVED_KEYS & every  # a removed key is not read from a log or a file
@@ -118,6 +118,8 @@ def test_the_removed_keys_are_exactly_those_the_pruning_and_the_baseline_removed
         "control.arrive_gain", "control.arrive_speed_m_s",
         # at the paper's or an identity value (the baseline's commit)
         "cca.fish_horizon_m", "control.hold_gain", "control.push_speed_scale",
+        # judged within chance (docs/experiments/2026-12-22-face-and-hold.md)
+        "cca.box_turn_radius_m",
     }  # fmt: skip
 
 
