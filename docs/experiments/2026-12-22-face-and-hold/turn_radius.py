@@ -1,4 +1,4 @@
-"""How tightly a pushed box's centre turns: the measurement behind ``cca.box_turn_radius_m``.
+"""How tightly a pushed box's centre turns: the measurement behind the face penalty the record judged (and removed).
 
 Two fish start at the attacking points of a box in open water, and push it as B_SYN
 does at the push controller's largest speed difference (the outer fish at ``speed``,
