@@ -466,7 +466,6 @@ class CCAConfig:
         paper=0.0,
         why="the box turning under an engaged pusher takes the pusher's heading past the "
         "feasible angle",
-        tune=(45.0, 75.0),
         judged="experiments/2026-12-22-face-and-hold.md",
     )
     """A fish that was in FAD at its point (SYN or NSYN) keeps a feasible direction
