@@ -147,7 +147,6 @@ class Controller:
             attack_region_factor=config.cca.attack_region_factor * b.length_m / b.width_m,
         )
         self._face_configs = (config, dataclasses.replace(config, box=side_box, cca=side_cca))
-        self._hold_configs = self._held(self._face_configs)
         self._faces = {1: (0,), 2: (0, 2), 4: (0, 1, 2, 3)}[config.cca.push_faces]
         self._sync: FuzzyController = sync_controller(config)
         self._push: FuzzyController = push_controller(config)
@@ -180,7 +179,6 @@ class Controller:
             dataclasses.replace(front, control=control),
             dataclasses.replace(side, control=control),
         )
-        self._hold_configs = self._held(self._face_configs)
 
     def reset(self) -> None:
         """Forget roles and the goal-reached latch (a new trial)."""
@@ -274,10 +272,14 @@ class Controller:
                 return dataclasses.replace(side, region_radius=side.region_radius * hold)
             return side
 
-        # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree
-        held_cfg = self._hold_configs[face % 2]
+        # criteria 1+2 for every (fish, point): used by eq. (3), roles and the tree; a
+        # fish engaged at its point keeps FAD to ``cca.hold_angle_deg``: the box turning
+        # under a pusher turns it off the box heading, and the paper's 45 deg ended the push
+        held_angle = math.radians(max(cfg.cca.hold_angle_deg, cfg.cca.feasible_angle_deg))
         fadm: dict[tuple[int, Role], bool] = {
-            (i, r): in_fad(fish[i], region_side(i, r), box, held_cfg if st.held[i] is r else cfg)
+            (i, r): in_fad(
+                fish[i], region_side(i, r), box, cfg, held_angle if st.held[i] is r else None
+            )
             for i in (0, 1)
             for r in (Role.LEFT, Role.RIGHT)
         }
@@ -569,18 +571,6 @@ class Controller:
             waiting = chosen.right if chosen.WR > chosen.WL else chosen.left
             return _Progress(prev.best, prev.since, waiting, t)
         return prev
-
-    @staticmethod
-    def _held(configs: tuple[Config, Config]) -> tuple[Config, Config]:
-        """The face configurations as criterion 2 sees a fish engaged at its point: the
-        feasible angle widened to ``cca.hold_angle_deg`` (the box turning under a
-        pusher turns it off the box heading; the paper's 45 deg then ended the push)."""
-
-        def held(c: Config) -> Config:
-            a = max(c.cca.hold_angle_deg, c.cca.feasible_angle_deg)
-            return dataclasses.replace(c, cca=dataclasses.replace(c.cca, feasible_angle_deg=a))
-
-        return (held(configs[0]), held(configs[1]))
 
     @staticmethod
     def _engaged(fish: Pose, side: AttackSide, box: Pose, cfg: Config) -> bool:

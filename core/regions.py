@@ -104,10 +104,11 @@ def in_region(fish: Pose, side: AttackSide, config: Config) -> bool:
     return in_attack_region(fish.x, fish.y, side, config.cca.face_tolerance_m)
 
 
-def feasible_direction(fish: Pose, box: Pose, config: Config) -> bool:
-    """Criterion 2 (FAD): heading within the feasible angle of the box heading, and the
-    heading ray meets the box."""
-    if abs(wrap_angle(fish.heading - box.heading)) > config.cca.feasible_angle:
+def feasible_direction(fish: Pose, box: Pose, config: Config, angle: float | None = None) -> bool:
+    """Criterion 2 (FAD): heading within the feasible angle of the box heading (or
+    ``angle`` [rad] when given), and the heading ray meets the box."""
+    limit = config.cca.feasible_angle if angle is None else angle
+    if abs(wrap_angle(fish.heading - box.heading)) > limit:
         return False
     return heading_ray_hits_box(fish, box, config)
 

@@ -39,9 +39,12 @@ class Classification:
     fad: bool
 
 
-def in_fad(fish: Pose, side: AttackSide, box: Pose, config: Config) -> bool:
-    """Criteria 1 and 2 together: in the attacking region with a feasible direction."""
-    return in_region(fish, side, config) and feasible_direction(fish, box, config)
+def in_fad(
+    fish: Pose, side: AttackSide, box: Pose, config: Config, angle: float | None = None
+) -> bool:
+    """Criteria 1 and 2 together: in the attacking region with a feasible direction
+    (within ``angle`` [rad] of the box heading when given, else the feasible angle)."""
+    return in_region(fish, side, config) and feasible_direction(fish, box, config, angle)
 
 
 def classify_in_region(fad: bool, other_fad: bool) -> Classification:
